@@ -1,0 +1,1 @@
+"""Placeholder: config and kinematics commands are added here."""

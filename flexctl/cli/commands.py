@@ -1,0 +1,3 @@
+"""Import every command module so that it registers on :data:`flexctl.cli.app.app`."""
+
+from flexctl.cli import basic  # noqa: F401

@@ -1,0 +1,32 @@
+"""Shared pydantic building blocks: strict models and finite, unit-named number types."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "StrictModel",
+    "Finite",
+    "PositiveFinite",
+    "NonNegativeFinite",
+    "Vec3",
+    "Vec6",
+    "PosVec6",
+]
+
+
+class StrictModel(BaseModel):
+    """Base of every config model: unknown keys and NaN/inf are rejected."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
+                              frozen=True)
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegativeFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Vec6 = Annotated[list[Finite], Field(min_length=6, max_length=6)]
+PosVec6 = Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)]

@@ -1,0 +1,171 @@
+"""Condensed linear MPC with move blocking (paper eq. 13), solved by the core QP wrapper.
+
+Model (discrete, affine)::
+
+    x(m+1) = A x(m) + B u(m) + c,      y(m) = C x(m)
+
+Decision variables are the first ``nc`` inputs ``u(0) .. u(nc-1)``; from ``nc`` to
+``np_ - 1`` the input is held at ``u(nc-1)`` (paper 13d). The cost is
+
+    sum_{m=1..np_} || y(m) - r(m) ||^2_Q  +  sum_{m=0..nc-1} || u(m) - u(m-1) ||^2_R
+
+with ``u(-1)`` the input applied last, subject to ``u_lo <= u(m) <= u_hi`` (paper 13c)
+and optionally ``|u(m) - u(m-1)| <= du_max``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexctl.core.qp import QPResult, solve_qp
+
+__all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "solve_condensed"]
+
+
+@dataclass(frozen=True)
+class AffineModel:
+    """Discrete affine model ``x+ = A x + B u + c``, ``y = C x``.
+
+    Shapes: ``A`` (nx, nx), ``B`` (nx, nu), ``c`` (nx,), ``C`` (ny, nx).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    C: np.ndarray
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Stacked outputs ``Y = Fx x0 + Fu U + f`` over the horizon.
+
+    ``Y`` has shape (np_ * ny,) ordered step-major (y(1), y(2), ...), ``U`` has
+    shape (nc * nu,) ordered step-major (u(0), u(1), ...).
+    """
+
+    Fx: np.ndarray  # (np_*ny, nx)
+    Fu: np.ndarray  # (np_*ny, nc*nu)
+    f: np.ndarray  # (np_*ny,)
+    np_: int
+    nc: int
+    ny: int
+    nu: int
+
+
+def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
+    """Condense the affine model over ``np_`` steps with ``nc`` free moves.
+
+    Parameters
+    ----------
+    model : AffineModel
+    np_ : int
+        Prediction horizon (number of predicted outputs), >= 1.
+    nc : int
+        Control horizon, ``1 <= nc <= np_``.
+    """
+    if not (1 <= nc <= np_):
+        raise ValueError(f"need 1 <= nc <= np_, got nc={nc}, np_={np_}")
+    A, B, c, C = model.A, model.B, model.c, model.C
+    nx, nu = B.shape
+    ny = C.shape[0]
+    # powers A^m, m = 0..np_
+    powers = np.empty((np_ + 1, nx, nx))
+    powers[0] = np.eye(nx)
+    for m in range(1, np_ + 1):
+        powers[m] = A @ powers[m - 1]
+    CA = np.einsum("yx,mxz->myz", C, powers)  # (np_+1, ny, nx): C A^m
+    Fx = CA[1:].reshape(np_ * ny, nx)
+    # impulse responses C A^i B and affine response sum_{i<m} C A^i c
+    CAB = np.einsum("myx,xu->myu", CA[:np_], B)  # (np_, ny, nu), index i
+    CAc = np.cumsum(np.einsum("myx,x->my", CA[:np_], c), axis=0)  # (np_, ny): sum_{i<=m-1}
+    f = CAc.reshape(np_ * ny)
+    # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j); u(j) = u(min(j, nc-1))
+    cum = np.cumsum(CAB, axis=0)  # cum[i] = sum_{l<=i} C A^l B
+    Fu = np.zeros((np_, ny, nc, nu))
+    for m in range(1, np_ + 1):
+        for j in range(min(m, nc)):
+            if j < nc - 1:
+                Fu[m - 1, :, j, :] = CAB[m - 1 - j]
+            else:  # the held last move covers inputs j .. m-1
+                Fu[m - 1, :, j, :] = cum[m - 1 - j]
+    return Prediction(Fx, Fu.reshape(np_ * ny, nc * nu), f, np_, nc, ny, nu)
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """Weights and bounds of the condensed MPC.
+
+    ``q_weight`` (ny,) and ``r_weight`` (nu,) are diagonal weights; ``u_lo``/``u_hi``
+    (nu,) the input box; ``du_max`` (nu,) optional move limits (``None`` = none).
+    """
+
+    q_weight: np.ndarray
+    r_weight: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    du_max: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class MPCSolution:
+    """First move and full plan of one MPC solve.
+
+    ``u`` (nc, nu) the optimal moves, ``u0`` (nu,) the one to apply; ``qp`` the
+    raw solver result (status, timing).
+    """
+
+    u: np.ndarray | None
+    qp: QPResult
+
+    @property
+    def ok(self) -> bool:
+        return self.qp.ok
+
+    @property
+    def u0(self) -> np.ndarray | None:
+        return None if self.u is None else self.u[0]
+
+
+def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
+            prob: MPCProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Hessian ``P`` and gradient ``q`` of the condensed cost (with the 1/2 convention).
+
+    ``ref`` has shape (np_, ny): the references r(1) .. r(np_).
+    """
+    nc, nu = pred.nc, pred.nu
+    Qd = np.tile(np.asarray(prob.q_weight, dtype=float), pred.np_)
+    Rd = np.tile(np.asarray(prob.r_weight, dtype=float), nc)
+    # move differences: D U - E u_prev
+    D = np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+    e = np.zeros(nc * nu)
+    e[:nu] = u_prev
+    resid0 = pred.Fx @ x0 + pred.f - np.asarray(ref, dtype=float).reshape(-1)
+    FuQ = pred.Fu.T * Qd
+    P = 2.0 * (FuQ @ pred.Fu + (D.T * Rd) @ D)
+    q = 2.0 * (FuQ @ resid0 - (D.T * Rd) @ e)
+    return P, q
+
+
+def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
+                    prob: MPCProblem, *, tol: float = 1e-9) -> MPCSolution:
+    """Solve one condensed MPC problem with Clarabel.
+
+    Returns an :class:`MPCSolution` whose ``u`` is None when the solve failed;
+    ``qp.reason`` says why. Never returns a silently wrong move.
+    """
+    nc, nu = pred.nc, pred.nu
+    P, q = qp_data(pred, x0, ref, u_prev, prob)
+    lb = np.tile(prob.u_lo, nc)
+    ub = np.tile(prob.u_hi, nc)
+    G = lo = hi = None
+    if prob.du_max is not None:
+        G = np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+        off = np.zeros(nc * nu)
+        off[:nu] = u_prev
+        dmax = np.tile(prob.du_max, nc)
+        lo, hi = off - dmax, off + dmax
+    res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol)
+    u = None if res.x is None else res.x.reshape(nc, nu)
+    return MPCSolution(u, res)

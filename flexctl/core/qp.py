@@ -1,0 +1,192 @@
+"""The single wrapper around the Clarabel QP solver (the only module importing clarabel).
+
+Problem form (dense data in, sparse CSC upper-triangular ``P`` to Clarabel)::
+
+    minimise    1/2 x' P x + q' x
+    subject to  lo <= G x <= hi          (rows with an infinite side are dropped)
+                lb <= x <= ub            (optional simple bounds)
+
+Clarabel facts this module guards against:
+
+* ``P`` must be CSC and upper-triangular; a CSR or full matrix is silently misread.
+* ``x`` comes back as a Python list.
+* Its Rust panics derive from ``BaseException``, not ``Exception``.
+* Solver statuses other than ``Solved`` are reported in :class:`QPResult`, never
+  hidden; the caller decides between an error and a documented fallback.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import clarabel
+import numpy as np
+from scipy import sparse
+
+__all__ = ["QPResult", "solve_qp"]
+
+_OK_STATUSES = {"Solved"}
+_ACCEPTABLE_STATUSES = {"Solved", "AlmostSolved"}
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """Outcome of one QP solve.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,) or None
+        The minimiser, ``None`` when the solver produced nothing usable.
+    status : str
+        Clarabel's status name (``"Solved"``, ``"PrimalInfeasible"``, ...), or
+        ``"Exception"`` when the solver raised.
+    ok : bool
+        True for ``Solved`` (and ``AlmostSolved`` when the caller accepts it).
+    objective : float
+        ``1/2 x'Px + q'x`` at ``x`` (nan when ``x`` is None).
+    iterations : int
+        Interior-point iterations.
+    solve_time_s : float
+        Clarabel's own reported solve time.
+    wall_time_s : float
+        Wall time of setup plus solve in this wrapper.
+    reason : str
+        Human-readable explanation when ``ok`` is False.
+    """
+
+    x: np.ndarray | None
+    status: str
+    ok: bool
+    objective: float
+    iterations: int
+    solve_time_s: float
+    wall_time_s: float
+    reason: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "x": None if self.x is None else self.x.tolist(),
+            "status": self.status,
+            "ok": self.ok,
+            "objective": self.objective,
+            "iterations": self.iterations,
+            "solve_time_s": self.solve_time_s,
+            "wall_time_s": self.wall_time_s,
+            "reason": self.reason,
+        }
+
+
+def _settings(tol: float, max_iter: int) -> clarabel.DefaultSettings:
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.max_iter = max_iter
+    s.tol_gap_abs = tol
+    s.tol_gap_rel = tol
+    s.tol_feas = tol
+    return s
+
+
+def solve_qp(
+    P: np.ndarray,
+    q: np.ndarray,
+    G: np.ndarray | None = None,
+    lo: np.ndarray | None = None,
+    hi: np.ndarray | None = None,
+    lb: np.ndarray | None = None,
+    ub: np.ndarray | None = None,
+    *,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    accept_almost: bool = True,
+) -> QPResult:
+    """Solve a convex QP with two-sided linear and simple bounds using Clarabel.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        Symmetric positive semidefinite Hessian (dense; symmetrised here).
+    q : ndarray, shape (n,)
+        Linear cost.
+    G : ndarray, shape (m, n), optional
+        Constraint matrix for ``lo <= G x <= hi``.
+    lo, hi : ndarray, shape (m,), optional
+        Lower/upper sides; ``-inf``/``inf`` entries are dropped.
+    lb, ub : ndarray, shape (n,), optional
+        Simple bounds on ``x``; infinite entries are dropped.
+    tol : float
+        Gap and feasibility tolerance handed to Clarabel.
+    max_iter : int
+        Iteration cap.
+    accept_almost : bool
+        Treat ``AlmostSolved`` (reduced accuracy) as usable.
+
+    Returns
+    -------
+    QPResult
+        Never raises for a solver failure; inspect ``ok``/``status``/``reason``.
+    """
+    t0 = time.perf_counter()
+    P = np.asarray(P, dtype=float)
+    q = np.asarray(q, dtype=float).ravel()
+    n = q.size
+    if P.shape != (n, n):
+        raise ValueError(f"P has shape {P.shape}, expected ({n}, {n})")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
+        return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0,
+                        time.perf_counter() - t0, "non-finite P or q")
+    rows: list[np.ndarray] = []
+    rhs: list[np.ndarray] = []
+
+    def add(mat: np.ndarray, low: np.ndarray | None, high: np.ndarray | None) -> None:
+        m = mat.shape[0]
+        low = np.full(m, -np.inf) if low is None else np.asarray(low, dtype=float).ravel()
+        high = np.full(m, np.inf) if high is None else np.asarray(high, dtype=float).ravel()
+        up = np.isfinite(high)
+        dn = np.isfinite(low)
+        if np.any(up):
+            rows.append(mat[up])
+            rhs.append(high[up])
+        if np.any(dn):
+            rows.append(-mat[dn])
+            rhs.append(-low[dn])
+
+    if G is not None:
+        add(np.asarray(G, dtype=float).reshape(-1, n), lo, hi)
+    if lb is not None or ub is not None:
+        add(np.eye(n), lb, ub)
+
+    Ps = sparse.triu(sparse.csc_matrix(0.5 * (P + P.T)), format="csc")
+    if rows:
+        A = sparse.csc_matrix(np.vstack(rows))
+        b = np.concatenate(rhs)
+        cones = [clarabel.NonnegativeConeT(b.size)]
+    else:
+        A = sparse.csc_matrix((0, n))
+        b = np.zeros(0)
+        cones = []
+    try:
+        solver = clarabel.DefaultSolver(Ps, q, A, b, cones, _settings(tol, max_iter))
+        sol = solver.solve()
+    except BaseException as exc:  # Clarabel's Rust panics derive from BaseException
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        return QPResult(None, "Exception", False, float("nan"), 0, 0.0,
+                        time.perf_counter() - t0, f"Clarabel raised {type(exc).__name__}: {exc}")
+    status = str(sol.status)
+    usable = _ACCEPTABLE_STATUSES if accept_almost else _OK_STATUSES
+    x = np.asarray(sol.x, dtype=float)
+    ok = status in usable and x.size == n and bool(np.all(np.isfinite(x)))
+    reason = "" if ok else f"Clarabel status {status} after {sol.iterations} iterations"
+    objective = float(0.5 * x @ P @ x + q @ x) if x.size == n else float("nan")
+    return QPResult(
+        x if ok else None,
+        status,
+        ok,
+        objective,
+        int(sol.iterations),
+        float(sol.solve_time),
+        time.perf_counter() - t0,
+        reason,
+    )
