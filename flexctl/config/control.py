@@ -1,0 +1,74 @@
+"""Controller schemas (``control:`` section): the PD bottom layer and the MPC layer."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from flexctl.config.base import NonNegativeFinite, PositiveFinite, PosVec6, StrictModel
+
+__all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "ControlConfig"]
+
+NonNegVec6 = Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
+ScalarOrVec6 = PositiveFinite | PosVec6
+
+
+class PDConfig(StrictModel):
+    """Joint PD (paper eq. 14), ``tau = -Kp (theta - theta_set) - Kd theta'``.
+
+    Gains default to the bandwidth rule of SPEC 5: ``Kp = Jeff w^2``,
+    ``Kd = 2 zeta Jeff w`` with ``Jeff = J + diag H(q at the first waypoint)``.
+    Explicit ``kp``/``kd`` override the rule.
+    """
+
+    w_rad_s: PositiveFinite = 30.0
+    zeta: PositiveFinite = 1.0
+    kp: PosVec6 | None = None
+    kd: NonNegVec6 | None = None
+    torque_limit_nm: PosVec6 | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "PDConfig":
+        if (self.kp is None) != (self.kd is None):
+            raise ValueError("give both kp and kd (explicit gains) or neither (bandwidth rule)")
+        return self
+
+
+class EstimatorConfig(StrictModel):
+    """State estimate fed to the MPC (see docs in flexctl.control.estimator)."""
+
+    kind: Literal["kalman", "none"] = "kalman"
+    angle_noise_std_rad: PositiveFinite = 5.8e-4
+    velocity_noise_std_rad_s: PositiveFinite = 1.0e-3
+    process_accel_std_rad_s2: PositiveFinite = 0.5
+    bias_walk_std_rad: PositiveFinite = 1.0e-3
+
+
+class MPCConfig(StrictModel):
+    """Set-point MPC (paper eq. 13) over the PD-controlled flexible-joint arm."""
+
+    np_: Annotated[int, Field(ge=1, le=200, alias="np")] = 30
+    nc: Annotated[int, Field(ge=1, le=50)] = 5
+    q_weight: ScalarOrVec6 = 1.0
+    r_weight: ScalarOrVec6 = 1.0e-4
+    setpoint_bounds_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
+    rate_limit_rad_s: ScalarOrVec6 | None = None
+    on_failure: Literal["hold", "error"] = "hold"
+    estimator: EstimatorConfig = EstimatorConfig()
+
+    model_config = StrictModel.model_config | {"populate_by_name": True}
+
+    @model_validator(mode="after")
+    def _check(self) -> "MPCConfig":
+        if self.nc > self.np_:
+            raise ValueError(f"nc ({self.nc}) must not exceed np ({self.np_})")
+        lo, hi = self.setpoint_bounds_deg
+        if not lo < hi:
+            raise ValueError(f"setpoint_bounds_deg must be [low, high] with low < high, got {self.setpoint_bounds_deg}")
+        return self
+
+
+class ControlConfig(StrictModel):
+    pd: PDConfig = PDConfig()
+    mpc: MPCConfig = MPCConfig()

@@ -1,0 +1,64 @@
+"""Planning-layer schema (``plan:`` section): waypoints, limits, GA/PSO settings."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from flexctl.config.base import PositiveFinite, StrictModel, Vec3, Vec6
+
+__all__ = ["GAConfig", "PSOConfig", "PlanConfig"]
+
+
+class GAConfig(StrictModel):
+    """Genetic algorithm settings. ``preset: paper`` is the paper's (100, 50, 0.8, 0.5)."""
+
+    preset: Literal["paper", "default"] = "default"
+    population: Annotated[int, Field(ge=4)] | None = None
+    generations: Annotated[int, Field(ge=1)] | None = None
+    crossover_rate: Annotated[float, Field(ge=0, le=1)] | None = None
+    mutation_rate: Annotated[float, Field(ge=0, le=1)] | None = None
+
+
+class PSOConfig(StrictModel):
+    """Particle swarm settings (paper 5.1 defaults)."""
+
+    particles: Annotated[int, Field(ge=2)] = 20
+    iterations: Annotated[int, Field(ge=1)] = 50
+    inertia_start: PositiveFinite = 0.9
+    inertia_end: PositiveFinite = 0.4
+    c1: PositiveFinite = 2.0
+    c2: PositiveFinite = 2.0
+
+
+Waypoints6 = Annotated[list[Vec6], Field(min_length=4, max_length=4,
+                                         description="Exactly four joint-space points (deg)")]
+Waypoints3 = Annotated[list[Vec3], Field(min_length=4, max_length=4,
+                                         description="Exactly four Cartesian points (mm)")]
+
+
+class PlanConfig(StrictModel):
+    """The time-optimal 3-5-3 planning problem (SPEC 3)."""
+
+    waypoints_deg: Waypoints6 | None = None
+    waypoints_mm: Waypoints3 | None = None
+    v_max_rad_s: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] = 1.0
+    a_max_rad_s2: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] | None = None
+    j_max_rad_s3: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] | None = None
+    method: Literal["ga", "pso", "exact"] = "ga"
+    mode: Literal["paper", "sync"] = "sync"
+    time_bounds_s: Annotated[list[PositiveFinite], Field(min_length=2, max_length=2)] = [0.05, 60.0]
+    seed: Annotated[int, Field(ge=0)] = 0
+    ga: GAConfig = GAConfig()
+    pso: PSOConfig = PSOConfig()
+
+    @model_validator(mode="after")
+    def _check(self) -> "PlanConfig":
+        if (self.waypoints_deg is None) == (self.waypoints_mm is None):
+            raise ValueError("give exactly one of waypoints_deg (4 x 6 joint angles) or "
+                             "waypoints_mm (4 x 3 Cartesian points)")
+        lo, hi = self.time_bounds_s
+        if not lo < hi:
+            raise ValueError(f"time_bounds_s must be [low, high] with low < high, got {self.time_bounds_s}")
+        return self

@@ -1,0 +1,61 @@
+"""Robot model schema (``configs/robots/*.yaml``): kinematics, inertia, drives, joints."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec3
+
+__all__ = ["JointConfig", "RobotConfig"]
+
+
+class JointConfig(StrictModel):
+    """One joint and the link it moves (DH row, inertial data, drive).
+
+    DH columns follow ``RobotConfig.dh_convention``: for ``standard`` the row is
+    (alpha_i, a_i, d_i) of frame i; for ``modified`` (Craig) it is (alpha_{i-1},
+    a_{i-1}, d_i). The joint variable enters as ``theta_i = q_i + offset``.
+    """
+
+    alpha_deg: Finite
+    a_m: Finite
+    d_m: Finite
+    offset_deg: Finite = 0.0
+    limits_deg: Annotated[list[Finite], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
+    mass_kg: NonNegativeFinite = 0.0
+    com_m: Vec3 = [0.0, 0.0, 0.0]
+    inertia_kg_m2: Annotated[list[Finite], Field(
+        min_length=3, max_length=6,
+        description="About the centre of mass in the link frame: [Ixx, Iyy, Izz] or "
+                    "[Ixx, Iyy, Izz, Ixy, Iyz, Ixz]")] = [0.0, 0.0, 0.0]
+    motor_inertia_kg_m2: NonNegativeFinite = 0.0
+    gear_ratio: Finite = 1.0
+    stiffness_nm_rad: PositiveFinite | None = Field(
+        None, description="Joint spring stiffness K_i; null for a rigid joint (not supported by "
+                          "the flexible-joint plant)")
+    spring_damping_nms_rad: NonNegativeFinite = 0.0
+    viscous_friction_nms_rad: NonNegativeFinite = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "JointConfig":
+        lo, hi = self.limits_deg
+        if not lo < hi:
+            raise ValueError(f"limits_deg must be [low, high] with low < high, got {self.limits_deg}")
+        if len(self.inertia_kg_m2) not in (3, 6):
+            raise ValueError("inertia_kg_m2 must have 3 (diagonal) or 6 (with products) entries, "
+                             f"got {len(self.inertia_kg_m2)}")
+        return self
+
+
+class RobotConfig(StrictModel):
+    """A serial arm with revolute, possibly flexible joints."""
+
+    name: str
+    description: str = ""
+    dh_convention: Literal["standard", "modified"]
+    gravity_m_s2: Vec3 = [0.0, 0.0, -9.81]
+    joints: Annotated[list[JointConfig], Field(min_length=1, max_length=12)]
+    sources: dict[str, str] = Field(default_factory=dict,
+                                    description="Where each parameter comes from (free text).")

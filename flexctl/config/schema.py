@@ -1,0 +1,102 @@
+"""The root config (one YAML file per run) and :func:`load_config`.
+
+A config file has the sections ``robot`` (a name such as ``paper-arm`` or a path
+to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``cases``,
+``sweep`` and ``hw``; every section but ``robot`` is optional where the command
+does not need it. Unknown keys anywhere are errors.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field
+
+from flexctl.config.base import StrictModel
+from flexctl.config.control import ControlConfig
+from flexctl.config.hw import HwConfig
+from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
+from flexctl.config.plan import PlanConfig
+from flexctl.config.robot import RobotConfig
+from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
+from flexctl.errors import ConfigError
+
+__all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require"]
+
+
+class FlexctlConfig(StrictModel):
+    """A complete flexctl run configuration (robot resolved to its model)."""
+
+    robot: RobotConfig
+    plan: PlanConfig | None = None
+    control: ControlConfig = ControlConfig()
+    sim: SimConfig | None = None
+    cases: CasesConfig = CasesConfig()
+    sweep: SweepConfig = SweepConfig()
+    hw: HwConfig | None = None
+    source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder relative paths in this config are resolved against."""
+        return Path(self.source_file).parent if self.source_file else Path.cwd()
+
+    def resolved(self) -> dict[str, Any]:
+        """The resolved config as a JSON-ready dict (robot inline, defaults filled)."""
+        return json.loads(self.model_dump_json(by_alias=True))
+
+
+def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line>",
+               field: str = "robot") -> RobotConfig:
+    """Load a robot model by name (``paper-arm``) or path."""
+    path = resolve_named_file(ref, robot_search_dirs(base), base, file, field)
+    data = read_yaml(path)
+    return validate(data, RobotConfig, str(path))
+
+
+def load_config(path: str | Path) -> FlexctlConfig:
+    """Read, resolve and validate a config file.
+
+    Raises
+    ------
+    ConfigError
+        With the file, the field path, the value and what was expected.
+    """
+    file = str(path)
+    data = read_yaml(path)
+    base = Path(path).parent
+    robot = data.get("robot")
+    if robot is None:
+        raise ConfigError(file, ["robot: missing required field (a robot name such as "
+                                 "'paper-arm' or a path to a robot YAML)"])
+    if isinstance(robot, str):
+        data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
+    elif not isinstance(robot, dict):
+        raise ConfigError(file, [f"robot: got {robot!r}; expected a robot name, a path or a mapping"])
+    if "source_file" in data:
+        raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
+    cfg = validate(data, FlexctlConfig, file)
+    return cfg.model_copy(update={"source_file": file})
+
+
+def require(cfg: FlexctlConfig, section: str, command: str) -> Any:
+    """Return ``cfg.<section>`` or raise a :class:`ConfigError` saying the command needs it."""
+    value = getattr(cfg, section)
+    if value is None:
+        raise ConfigError(cfg.source_file or "<config>",
+                          [f"{section}: missing section; `flexctl {command}` needs it"])
+    return value
+
+
+def json_schema() -> dict[str, Any]:
+    """JSON Schema of a config file as users write it (``robot`` may be a name)."""
+    schema = FlexctlConfig.model_json_schema(by_alias=True)
+    props = schema.get("properties", {})
+    props.pop("source_file", None)
+    if "robot" in props:
+        props["robot"] = {"anyOf": [{"type": "string", "description": "robot name or YAML path"},
+                                    props["robot"]]}
+    schema["title"] = "flexctl config"
+    return schema

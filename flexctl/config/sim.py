@@ -1,0 +1,72 @@
+"""Simulation and robustness-case schemas (``sim:`` and ``cases:`` sections)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
+
+__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig"]
+
+
+class TargetConfig(StrictModel):
+    """Where the joint target trajectory comes from.
+
+    * ``times``: the 3-5-3 through ``plan`` waypoints at the given segment times;
+    * ``plan_file``: a ``plan.json`` written by ``flexctl plan`` (path relative to the config);
+    * ``plan``: plan inline with the ``plan`` section's settings.
+    """
+
+    kind: Literal["times", "plan_file", "plan"] = "times"
+    times_s: Annotated[list[PositiveFinite], Field(min_length=3, max_length=3)] | None = None
+    path: str | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "TargetConfig":
+        if self.kind == "times" and self.times_s is None:
+            raise ValueError("kind 'times' needs times_s: [t1, t2, t3] in seconds")
+        if self.kind == "plan_file" and not self.path:
+            raise ValueError("kind 'plan_file' needs path: the plan.json to follow")
+        return self
+
+
+class SimConfig(StrictModel):
+    """Closed-loop simulation settings (paper 5.2)."""
+
+    dt_s: PositiveFinite = 0.02
+    pd_substeps: Annotated[int, Field(ge=1, le=1000)] = 30
+    k_max: Annotated[int, Field(ge=1)] | None = Field(
+        None, description="Number of samples; default: the planned duration rounded up to dt_s")
+    target: TargetConfig
+    angle_bound_deg: PositiveFinite = 720.0
+
+
+class NoiseCase(StrictModel):
+    """Case 1: uniform white noise on every measured angle, fresh at every PD update."""
+
+    amplitude_rad: PositiveFinite = 0.001
+    seeds: Annotated[int, Field(ge=1, le=1000)] = 10
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class DisturbanceCase(StrictModel):
+    """Case 2: a constant offset on the measured angles for a time window."""
+
+    amplitude_rad: float = Field(0.005, allow_inf_nan=False)
+    start_s: NonNegativeFinite = 5.0
+    duration_s: PositiveFinite = 1.0
+    joints: Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)] = [1, 2, 3, 4, 5, 6]
+
+
+class CasesConfig(StrictModel):
+    noise: NoiseCase = NoiseCase()
+    disturbance: DisturbanceCase = DisturbanceCase()
+
+
+class SweepConfig(StrictModel):
+    """PD-bandwidth sweep of ``flexctl compare``."""
+
+    w_rad_s: Annotated[list[PositiveFinite], Field(min_length=1)] = [15.0, 30.0, 60.0, 120.0]
+    kind: Literal["pd_bandwidth"] = "pd_bandwidth"
