@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
+
+import numpy as np
 
 from pydantic import Field, model_validator
 
 from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec3
+from flexctl.core.robot import RobotModel, inertia_matrix
 
 __all__ = ["JointConfig", "RobotConfig"]
 
@@ -59,3 +63,23 @@ class RobotConfig(StrictModel):
     joints: Annotated[list[JointConfig], Field(min_length=1, max_length=12)]
     sources: dict[str, str] = Field(default_factory=dict,
                                     description="Where each parameter comes from (free text).")
+
+    def to_model(self) -> RobotModel:
+        """The numeric model (SI units, radians) used by the core."""
+        js = self.joints
+        stiff = [j.stiffness_nm_rad for j in js]
+        return RobotModel.from_params(
+            self.name,
+            self.dh_convention,
+            np.array([[math.radians(j.alpha_deg), j.a_m, j.d_m] for j in js]),
+            offset=np.radians([j.offset_deg for j in js]),
+            limits=np.radians([j.limits_deg for j in js]),
+            mass=np.array([j.mass_kg for j in js]),
+            com=np.array([j.com_m for j in js]),
+            inertia=np.array([inertia_matrix(j.inertia_kg_m2) for j in js]),
+            motor_inertia=np.array([j.motor_inertia_kg_m2 * j.gear_ratio ** 2 for j in js]),
+            stiffness=None if any(k is None for k in stiff) else np.array(stiff),
+            spring_damping=np.array([j.spring_damping_nms_rad for j in js]),
+            friction=np.array([j.viscous_friction_nms_rad for j in js]),
+            gravity=np.array(self.gravity_m_s2),
+        )

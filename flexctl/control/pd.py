@@ -1,0 +1,77 @@
+"""The bottom-layer joint PD (paper eq. 14): ``tau = -Kp (theta_meas - theta_set) - Kd theta'_meas``.
+
+No gravity compensation (as in the paper). The default gain rule (SPEC 5) places
+each joint's motor-side loop at bandwidth ``w`` and damping ``zeta`` for the
+effective inertia ``Jeff_i = J_i + H_ii(q0)``::
+
+    Kp_i = Jeff_i w^2,      Kd_i = 2 zeta Jeff_i w
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PDGains", "bandwidth_gains", "pd_feedback_matrix", "pd_torque"]
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Diagonal PD gains.
+
+    Attributes
+    ----------
+    kp : ndarray, shape (n,)
+        Proportional gains (N m/rad).
+    kd : ndarray, shape (n,)
+        Derivative gains (N m s/rad).
+    rule : str
+        How they were obtained (``"bandwidth w=30 zeta=1"`` or ``"explicit"``).
+    torque_limit : ndarray, shape (n,) or None
+        Saturation (N m), None for none.
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    rule: str = "explicit"
+    torque_limit: np.ndarray | None = None
+
+    def to_dict(self) -> dict:
+        return {
+            "kp_nm_rad": self.kp.tolist(),
+            "kd_nms_rad": self.kd.tolist(),
+            "rule": self.rule,
+            "torque_limit_nm": None if self.torque_limit is None else self.torque_limit.tolist(),
+        }
+
+
+def bandwidth_gains(J: np.ndarray, H_diag: np.ndarray, w_rad_s: float, zeta: float,
+                    torque_limit: np.ndarray | None = None) -> PDGains:
+    """Gains of the SPEC 5 rule from rotor inertia ``J`` and ``diag H(q0)`` (both (n,), kg m^2)."""
+    jeff = np.asarray(J, dtype=float) + np.asarray(H_diag, dtype=float)
+    return PDGains(jeff * w_rad_s ** 2, 2.0 * zeta * jeff * w_rad_s,
+                   f"bandwidth w={w_rad_s:g} rad/s zeta={zeta:g}", torque_limit)
+
+
+def pd_feedback_matrix(gains: PDGains) -> np.ndarray:
+    """State-feedback form ``tau = u - Kx s`` on ``s = [q, theta, q', theta']``.
+
+    Returns ``Kx`` of shape (n, 4n): ``Kp`` on theta, ``Kd`` on theta'. The
+    feed-forward is ``u = Kp (theta_set - e_theta)`` with ``e_theta`` the
+    measurement offset (noise, disturbance) on the motor angle.
+    """
+    n = gains.kp.size
+    Kx = np.zeros((n, 4 * n))
+    Kx[:, n:2 * n] = np.diag(gains.kp)
+    Kx[:, 3 * n:] = np.diag(gains.kd)
+    return Kx
+
+
+def pd_torque(gains: PDGains, theta_meas: np.ndarray, thetad_meas: np.ndarray,
+              theta_set: np.ndarray) -> np.ndarray:
+    """Eq. 14 evaluated directly (with saturation when configured), shape (..., n)."""
+    tau = -gains.kp * (theta_meas - theta_set) - gains.kd * thetad_meas
+    if gains.torque_limit is not None:
+        tau = np.clip(tau, -gains.torque_limit, gains.torque_limit)
+    return tau

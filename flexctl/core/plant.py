@@ -1,0 +1,104 @@
+"""The flexible-joint plant (paper eq. 1-2, SPEC 4)::
+
+    H(q) q'' + C(q, q') q' + G(q) + F q' = K (theta - q) + D (theta' - q')     link side
+    J theta''                            = tau - K (theta - q) - D (theta' - q')  motor side
+
+``q`` link angles, ``theta`` motor angles (link side of the gears), ``tau`` motor
+torque, ``K`` joint stiffness, ``J`` reflected rotor inertia, ``D`` optional spring
+damping and ``F`` optional viscous link friction (both zero in the paper's model).
+
+The state vector is ``s = [q, theta, q', theta']`` (4n,), SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexctl.core.dynamics import Dynamics
+from flexctl.core.robot import RobotModel
+
+__all__ = ["FlexibleJointPlant", "split_state", "join_state"]
+
+
+def split_state(s: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(q, theta, qd, thetad)`` views of a state of shape (..., 4n)."""
+    return s[..., :n], s[..., n:2 * n], s[..., 2 * n:3 * n], s[..., 3 * n:]
+
+
+def join_state(q: np.ndarray, theta: np.ndarray, qd: np.ndarray, thetad: np.ndarray) -> np.ndarray:
+    """Stack ``(q, theta, qd, thetad)`` into a state of shape (..., 4n)."""
+    return np.concatenate([q, theta, qd, thetad], axis=-1)
+
+
+@dataclass(frozen=True)
+class _Linear:
+    """Constant matrices of the spring/damping coupling, for x = [q, theta], v = [qd, thetad]."""
+
+    S: np.ndarray  # (2n, 2n) stiffness coupling
+    Dm: np.ndarray  # (2n, 2n) damping coupling (spring damping + link friction)
+
+
+class FlexibleJointPlant:
+    """Flexible-joint arm dynamics built from a :class:`RobotModel`.
+
+    Parameters
+    ----------
+    model : RobotModel
+        Must carry inertial data, ``motor_inertia`` (J, > 0) and ``stiffness`` (K).
+    """
+
+    def __init__(self, model: RobotModel) -> None:
+        if not model.has_dynamics:
+            raise ValueError(f"robot {model.name!r} has no flexible-joint dynamics "
+                             "(needs stiffness and motor inertia on every joint)")
+        self.model = model
+        self.n = n = model.n
+        self.dyn = Dynamics(model)
+        self.J = model.motor_inertia.copy()
+        self.K = model.stiffness.copy()
+        self.Dsp = model.spring_damping.copy()
+        self.Fr = model.friction.copy()
+        K, Dsp, Fr = np.diag(self.K), np.diag(self.Dsp), np.diag(self.Fr)
+        self.lin = _Linear(S=np.block([[K, -K], [-K, K]]),
+                           Dm=np.block([[Dsp + Fr, -Dsp], [-Dsp, Dsp]]))
+
+    # -- pointwise dynamics (reference right-hand side) --------------------------------
+    def accelerations(self, s: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Link and motor accelerations ``(q'', theta'')`` at state ``s`` (4n,) under ``tau`` (n,)."""
+        q, th, qd, thd = split_state(s, self.n)
+        H, b = self.dyn.mass_and_bias(q, qd)
+        spring = self.K * (th - q) + self.Dsp * (thd - qd)
+        qdd = np.linalg.solve(H, spring - b - self.Fr * qd)
+        thdd = (tau - spring) / self.J
+        return qdd, thdd
+
+    def rhs(self, s: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``ds/dt`` (4n,) for a constant torque ``tau``; usable with ``solve_ivp``."""
+        qdd, thdd = self.accelerations(s, tau)
+        return np.concatenate([s[2 * self.n:], qdd, thdd])
+
+    # -- states and invariants ---------------------------------------------------------
+    def equilibrium(self, q: np.ndarray) -> np.ndarray:
+        """At rest at ``q`` with the springs at static equilibrium: ``theta = q + K^-1 G(q)``."""
+        q = np.asarray(q, dtype=float).reshape(self.n)
+        th = q + self.dyn.gravity(q) / self.K
+        z = np.zeros(self.n)
+        return join_state(q, th, z, z)
+
+    def energy(self, s: np.ndarray) -> np.ndarray:
+        """Total energy (J): link and rotor kinetic + gravity + spring, shape (...)."""
+        q, th, qd, thd = split_state(np.asarray(s, dtype=float), self.n)
+        kin = self.dyn.kinetic_energy(q, qd) + 0.5 * np.sum(self.J * thd ** 2, axis=-1)
+        spring = 0.5 * np.sum(self.K * (th - q) ** 2, axis=-1)
+        return kin + self.dyn.potential_energy(q) + spring
+
+    def natural_frequencies(self, q: np.ndarray) -> np.ndarray:
+        """Undamped spring-mode frequencies (rad/s) at ``q`` (motor free), ascending, shape (n,)."""
+        H = self.dyn.mass_matrix(np.asarray(q, dtype=float))
+        M = np.block([[H, np.zeros((self.n, self.n))], [np.zeros((self.n, self.n)), np.diag(self.J)]])
+        L = np.linalg.cholesky(M)
+        Li = np.linalg.inv(L)
+        w2 = np.linalg.eigvalsh(Li @ self.lin.S @ Li.T)
+        return np.sqrt(np.clip(w2[self.n:], 0.0, None))

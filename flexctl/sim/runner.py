@@ -1,0 +1,279 @@
+"""The closed-loop runner: strategy once per sample T, PD ``pd_substeps`` times per T, plant in between.
+
+A *strategy* maps the measured state and the target preview to joint set points
+once per sample (the PD strategy returns the target itself, the hierarchical
+strategy solves the MPC). The runner owns time, the plant, the PD bottom layer
+and the feedback-path corruption, so a new strategy plugs in without touching it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from flexctl.control.pd import PDGains, pd_feedback_matrix, pd_torque
+from flexctl.core.integrator import TrapezoidWindowIntegrator
+from flexctl.core.kinematics import fk
+from flexctl.core.plant import FlexibleJointPlant, split_state
+from flexctl.errors import SimulationError
+from flexctl.sim.feedback import FeedbackCorruption, NoCorruption
+from flexctl.sim.metrics import sse_metrics
+
+__all__ = ["Observation", "StrategyContext", "Strategy", "PDStrategy", "SimSettings", "SimResult",
+           "simulate", "TargetFn"]
+
+TargetFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""Target trajectory: times (m,) s -> (q_d, qd_d, qdd_d), each (m, n), holding the end point after the end."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a strategy measures at sample k (angles possibly corrupted; rad, rad/s)."""
+
+    k: int
+    t_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    theta: np.ndarray
+    thetad: np.ndarray
+
+    @property
+    def state(self) -> np.ndarray:
+        """Measured ``[q, theta, q', theta']`` (4n,)."""
+        return np.concatenate([self.q, self.theta, self.qd, self.thetad])
+
+
+@dataclass(frozen=True)
+class StrategyContext:
+    """Everything fixed for a run, handed to :meth:`Strategy.reset`.
+
+    ``target_q`` etc. hold the target at samples ``0 .. k_max + horizon_pad`` (rows),
+    so a strategy can look ``horizon_pad`` samples beyond the end (the target holds).
+    """
+
+    plant: FlexibleJointPlant
+    gains: PDGains
+    dt_s: float
+    pd_substeps: int
+    k_max: int
+    target_q: np.ndarray
+    target_qd: np.ndarray
+    target_qdd: np.ndarray
+
+
+class Strategy(Protocol):
+    """Set-point strategy interface (the MPC layer, or its absence)."""
+
+    name: str
+
+    def reset(self, ctx: StrategyContext) -> None:
+        ...
+
+    def set_points(self, obs: Observation) -> np.ndarray:
+        """Joint set points theta_set(k) (n,) for the coming sample."""
+        ...
+
+    def stats(self) -> dict:
+        ...
+
+
+class PDStrategy:
+    """The paper's baseline: ``theta_set(k) = q_d(kT)`` (SPEC 7)."""
+
+    name = "pd"
+
+    def reset(self, ctx: StrategyContext) -> None:
+        self._q = ctx.target_q
+
+    def set_points(self, obs: Observation) -> np.ndarray:
+        return self._q[obs.k]
+
+    def stats(self) -> dict:
+        return {}
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Run settings (paper 5.2 defaults): sample T, PD updates per T, samples, divergence bound."""
+
+    dt_s: float = 0.02
+    pd_substeps: int = 30
+    k_max: int = 705
+    angle_bound_rad: float = 4 * np.pi
+    horizon_pad: int = 200
+
+
+@dataclass
+class SimResult:
+    """A finished run: per-sample time series and summary metrics (SI units inside).
+
+    Arrays have one row per sample k = 0..k_max: ``t`` (K,), ``target``, ``set_points``,
+    ``q``, ``theta``, ``qd``, ``thetad``, ``tau`` (K, n) where ``tau`` is the torque
+    at the first PD update of the sample.
+    """
+
+    strategy: str
+    t: np.ndarray
+    target: np.ndarray
+    set_points: np.ndarray
+    q: np.ndarray
+    theta: np.ndarray
+    qd: np.ndarray
+    thetad: np.ndarray
+    tau: np.ndarray
+    terminal_mm: np.ndarray
+    target_terminal_mm: np.ndarray
+    metrics: dict
+    wall_time_s: float
+    integrator: dict
+    strategy_stats: dict = field(default_factory=dict)
+    corruption: dict = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated time / wall time (> 1 is faster than real time)."""
+        return float(self.t[-1] / self.wall_time_s) if self.wall_time_s > 0 else float("inf")
+
+    def to_dict(self) -> dict:
+        """The run's summary (what goes into ``summary.json``)."""
+        return {
+            "strategy": self.strategy,
+            "samples": int(self.t.size - 1),
+            "duration_s": float(self.t[-1]),
+            **self.metrics,
+            "wall_time_s": self.wall_time_s,
+            "realtime_factor": self.realtime_factor,
+            "integrator": self.integrator,
+            "strategy_stats": self.strategy_stats,
+            "feedback_corruption": self.corruption,
+        }
+
+    def timeseries(self) -> tuple[list[str], np.ndarray]:
+        """Header and rows of ``timeseries.csv`` (see README for the columns)."""
+        n = self.q.shape[1]
+        header = ["t_s"]
+        blocks = [self.t[:, None]]
+        for name, arr, unit in (("target", self.target, "rad"), ("set", self.set_points, "rad"),
+                                ("theta", self.theta, "rad"), ("q", self.q, "rad"),
+                                ("thetadot", self.thetad, "rad_s"), ("qdot", self.qd, "rad_s"),
+                                ("tau", self.tau, "nm")):
+            header += [f"{name}{i + 1}_{unit}" for i in range(n)]
+            blocks.append(arr)
+        header += ["x_mm", "y_mm", "z_mm", "target_x_mm", "target_y_mm", "target_z_mm"]
+        blocks += [self.terminal_mm, self.target_terminal_mm]
+        return header, np.hstack(blocks)
+
+
+def _check_state(s: np.ndarray, n: int, k: int, t: float, bound: float) -> None:
+    q, th, qd, thd = split_state(s, n)
+    for name, arr in (("q", q), ("theta", th), ("qdot", qd), ("thetadot", thd)):
+        bad = ~np.isfinite(arr)
+        if np.any(bad):
+            j = int(np.argmax(bad)) + 1
+            raise SimulationError(f"simulation diverged at sample {k} (t = {t:.3f} s): {name}{j} "
+                                  "is not finite; reduce gains or the step, or check the model")
+    for name, arr in (("q", q), ("theta", th)):
+        over = np.abs(arr) > bound
+        if np.any(over):
+            j = int(np.argmax(over)) + 1
+            raise SimulationError(
+                f"simulation diverged at sample {k} (t = {t:.3f} s): {name}{j} = "
+                f"{np.degrees(arr[j - 1]):.1f} deg exceeds the bound +-{np.degrees(bound):.0f} deg "
+                "(sim.angle_bound_deg)")
+
+
+def simulate(
+    plant: FlexibleJointPlant,
+    gains: PDGains,
+    target: TargetFn,
+    strategy: Strategy,
+    settings: SimSettings = SimSettings(),
+    corruption: FeedbackCorruption | None = None,
+    s0: np.ndarray | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SimResult:
+    """Run the closed loop for ``settings.k_max`` samples.
+
+    Parameters
+    ----------
+    plant : FlexibleJointPlant
+    gains : PDGains
+        The bottom layer, identical for every strategy.
+    target : TargetFn
+        ``q_d(t)`` and its derivatives.
+    strategy : Strategy
+    settings : SimSettings
+    corruption : FeedbackCorruption, optional
+        Noise/disturbance on the measured angles (default: none).
+    s0 : ndarray, shape (4n,), optional
+        Initial state; default at rest at ``q_d(0)`` with the springs at equilibrium.
+    progress : callable, optional
+        Called as ``progress(k, k_max)`` after each sample.
+
+    Raises
+    ------
+    SimulationError
+        Non-finite state or an angle beyond ``settings.angle_bound_rad``; names sample and joint.
+    """
+    n = plant.n
+    T, m, K = settings.dt_s, settings.pd_substeps, settings.k_max
+    h = T / m
+    corruption = corruption or NoCorruption()
+    t_all = np.arange(K + 1 + settings.horizon_pad) * T
+    q_d, qd_d, qdd_d = (np.asarray(a, dtype=float) for a in target(t_all))
+    ctx = StrategyContext(plant, gains, T, m, K, q_d, qd_d, qdd_d)
+    strategy.reset(ctx)
+    Kx = pd_feedback_matrix(gains)
+    integ = TrapezoidWindowIntegrator(plant, h, m)
+    s = plant.equilibrium(q_d[0]) if s0 is None else np.asarray(s0, dtype=float).copy()
+
+    states = np.empty((K + 1, 4 * n))
+    sets = np.empty((K + 1, n))
+    taus = np.empty((K + 1, n))
+    passes = np.zeros(K, dtype=int)
+    unconverged = 0
+    t_sub = np.arange(m) * h
+    start = time.perf_counter()
+    for k in range(K + 1):
+        t = k * T
+        offs = corruption.offsets(t + t_sub, n)  # (m, 2, n): (theta, q) offsets at each PD update
+        qm, thm, qdm, thdm = split_state(s, n)
+        obs = Observation(k, t, qm + offs[0, 1], qdm.copy(), thm + offs[0, 0], thdm.copy())
+        sp = np.asarray(strategy.set_points(obs), dtype=float)
+        if sp.shape != (n,) or not np.all(np.isfinite(sp)):
+            raise SimulationError(f"strategy {strategy.name!r} returned invalid set points at sample {k}: {sp}")
+        states[k], sets[k] = s, sp
+        taus[k] = pd_torque(gains, thm + offs[0, 0], thdm, sp)
+        if k == K:
+            break
+        u = gains.kp * (sp - offs[:, 0, :])  # feed-forward of tau = u - Kx s
+        res = integ.step(s, Kx, u, gains.torque_limit)
+        passes[k] = res.passes
+        unconverged += int(not res.converged)
+        s = res.states[-1]
+        _check_state(s, n, k + 1, (k + 1) * T, settings.angle_bound_rad)
+        if progress is not None:
+            progress(k + 1, K)
+    wall = time.perf_counter() - start
+
+    q, th, qd, thd = (a.copy() for a in split_state(states, n))
+    metrics = sse_metrics(plant.model, q, th, q_d[:K + 1])
+    return SimResult(
+        strategy=strategy.name,
+        t=t_all[:K + 1].copy(),
+        target=q_d[:K + 1].copy(),
+        set_points=sets,
+        q=q, theta=th, qd=qd, thetad=thd, tau=taus,
+        terminal_mm=fk(plant.model, q)[0] * 1e3,
+        target_terminal_mm=fk(plant.model, q_d[:K + 1])[0] * 1e3,
+        metrics=metrics,
+        wall_time_s=wall,
+        integrator={"scheme": "trapezoid-window (Picard-iterated rigid-body terms)",
+                    "substep_s": h, "passes_mean": float(passes.mean()) if K else 0.0,
+                    "passes_max": int(passes.max()) if K else 0, "unconverged_windows": unconverged},
+        strategy_stats=strategy.stats(),
+        corruption=corruption.describe(),
+    )
