@@ -1,1 +1,105 @@
-"""Placeholder: config and kinematics commands are added here."""
+"""Config and kinematics commands: ``check``, ``schema``, ``fk``, ``ik``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from flexctl.cli.app import app, console
+from flexctl.cli.common import ConfigArg, load, print_json, table
+from flexctl.config.schema import json_schema, load_robot
+from flexctl.core.kinematics import fk, ik_position
+from flexctl.errors import InputError
+from flexctl.io.results import atomic_write_text
+
+RobotOpt = typer.Option("paper-arm", "--robot", "-r",
+                        help="Robot name (configs/robots/<name>.yaml) or path to a robot YAML.")
+JsonOpt = typer.Option(False, "--json", help="Print one JSON object instead of a table.")
+
+
+@app.command()
+def check(config: Path = ConfigArg) -> None:
+    """Validate CONFIG and print the resolved config (robot inline, defaults filled)."""
+    cfg = load(config)
+    console.print_json(json.dumps(cfg.resolved()))
+    console.print(f"[green]ok[/]: {config} is a valid flexctl config", highlight=False)
+
+
+@app.command()
+def schema(out: Path = typer.Option(None, "--out", "-o", help="Write the schema to this file.")) -> None:
+    """Print the JSON Schema of config files (for editor completion and checking)."""
+    text = json.dumps(json_schema(), indent=2)
+    if out is None:
+        typer.echo(text)
+    else:
+        atomic_write_text(out, text + "\n")
+        console.print(f"wrote {out}")
+
+
+def _angles(model_n: int, deg: tuple[float, ...]) -> np.ndarray:
+    q = np.radians(np.asarray(deg, dtype=float))
+    if q.size != model_n or not np.all(np.isfinite(q)):
+        raise InputError(f"--deg: expected {model_n} finite joint angles in degrees, got {list(deg)}")
+    return q
+
+
+@app.command(name="fk")
+def fk_cmd(
+    deg: tuple[float, float, float, float, float, float] = typer.Option(
+        ..., "--deg", help="Six joint angles q1..q6 in degrees.", show_default=False),
+    robot: str = RobotOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Forward kinematics: terminal point (mm) and orientation for joint angles (deg).
+
+    For the paper arm the terminal point is the wrist centre (origin of frame 6).
+    """
+    model = load_robot(robot, base=Path.cwd()).to_model()
+    q = _angles(model.n, deg)
+    p, R = fk(model, q)
+    if as_json:
+        print_json({"robot": model.name, "q_deg": list(deg), "position_mm": (p * 1e3).tolist(),
+                    "rotation": R.tolist()})
+        return
+    console.print(table(f"FK of {model.name}", ["", "x", "y", "z"],
+                        [["position (mm)", *(p * 1e3).tolist()],
+                         *[[f"R row {i + 1}", *R[i].tolist()] for i in range(3)]]))
+
+
+@app.command(name="ik")
+def ik_cmd(
+    mm: tuple[float, float, float] = typer.Option(..., "--mm", help="Target point X Y Z in mm.",
+                                                  show_default=False),
+    robot: str = RobotOpt,
+    q0_deg: tuple[float, float, float, float, float, float] = typer.Option(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), "--q0-deg", help="Start guess; joints not moved keep these."),
+    joints: list[int] = typer.Option(None, "--joint", "-j",
+                                     help="1-based joint to move (repeatable); default 1 2 3."),
+    tol_mm: float = typer.Option(1e-5, "--tol-mm", help="Success threshold on the residual (mm)."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Position inverse kinematics by damped least squares (joints not used are held)."""
+    model = load_robot(robot, base=Path.cwd()).to_model()
+    target = np.asarray(mm, dtype=float) / 1e3
+    if not np.all(np.isfinite(target)):
+        raise InputError(f"--mm: expected three finite numbers, got {list(mm)}")
+    idx = [0, 1, 2] if not joints else [j - 1 for j in joints]
+    if any(not 0 <= j < model.n for j in idx):
+        raise InputError(f"--joint: expected joint numbers 1..{model.n}, got {joints}")
+    if not (np.isfinite(tol_mm) and tol_mm > 0):
+        raise InputError(f"--tol-mm: expected a positive number, got {tol_mm}")
+    res = ik_position(model, target, _angles(model.n, q0_deg), joints=idx, tol_m=tol_mm / 1e3,
+                      rng=np.random.default_rng(0))
+    if as_json:
+        print_json(res.to_dict())
+    else:
+        console.print(table(f"IK of {model.name} to {list(mm)} mm",
+                            ["joint", *[f"q{i + 1}" for i in range(model.n)]],
+                            [["q (deg)", *np.degrees(res.q).tolist()]],
+                            caption=f"success: {res.success}, residual {res.residual_m * 1e3:.3g} mm"
+                                    + (f" ({res.reason})" if res.reason else "")))
+    if not res.success:
+        raise typer.Exit(code=InputError.exit_code)  # unreachable point: bad input

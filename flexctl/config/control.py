@@ -41,7 +41,7 @@ class EstimatorConfig(StrictModel):
     kind: Literal["kalman", "none"] = "kalman"
     angle_noise_std_rad: PositiveFinite = 5.8e-4
     velocity_noise_std_rad_s: PositiveFinite = 1.0e-3
-    process_accel_std_rad_s2: PositiveFinite = 0.5
+    process_accel_std_rad_s2: PositiveFinite = 0.05
     bias_walk_std_rad: PositiveFinite = 1.0e-3
 
 
@@ -51,10 +51,13 @@ class MPCConfig(StrictModel):
     np_: Annotated[int, Field(ge=1, le=200, alias="np")] = 30
     nc: Annotated[int, Field(ge=1, le=50)] = 5
     q_weight: ScalarOrVec6 = 1.0
-    r_weight: ScalarOrVec6 = 1.0e-4
+    r_weight: ScalarOrVec6 = 1.0e-3
     setpoint_bounds_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
     rate_limit_rad_s: ScalarOrVec6 | None = None
     on_failure: Literal["hold", "error"] = "hold"
+    move_blocking: Literal["offset", "setpoint"] = Field(
+        "offset", description="What is held from nc on: the set point's offset from the target "
+                              "('offset', default) or the set point itself ('setpoint', paper eq. 13d)")
     estimator: EstimatorConfig = EstimatorConfig()
 
     model_config = StrictModel.model_config | {"populate_by_name": True}

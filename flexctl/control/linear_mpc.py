@@ -46,12 +46,13 @@ class Prediction:
     """
 
     Fx: np.ndarray  # (np_*ny, nx)
-    Fu: np.ndarray  # (np_*ny, nc*nu)
+    Fu: np.ndarray  # (np_*ny, nc*nu): response to the nc free moves (last one held)
     f: np.ndarray  # (np_*ny,)
     np_: int
     nc: int
     ny: int
     nu: int
+    Fu_full: np.ndarray | None = None  # (np_*ny, np_*nu): response to every input u(0..np_-1)
 
 
 def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
@@ -81,16 +82,15 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     CAB = np.einsum("myx,xu->myu", CA[:np_], B)  # (np_, ny, nu), index i
     CAc = np.cumsum(np.einsum("myx,x->my", CA[:np_], c), axis=0)  # (np_, ny): sum_{i<=m-1}
     f = CAc.reshape(np_ * ny)
-    # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j); u(j) = u(min(j, nc-1))
-    cum = np.cumsum(CAB, axis=0)  # cum[i] = sum_{l<=i} C A^l B
-    Fu = np.zeros((np_, ny, nc, nu))
-    for m in range(1, np_ + 1):
-        for j in range(min(m, nc)):
-            if j < nc - 1:
-                Fu[m - 1, :, j, :] = CAB[m - 1 - j]
-            else:  # the held last move covers inputs j .. m-1
-                Fu[m - 1, :, j, :] = cum[m - 1 - j]
-    return Prediction(Fx, Fu.reshape(np_ * ny, nc * nu), f, np_, nc, ny, nu)
+    # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz
+    m_idx, j_idx = np.meshgrid(np.arange(np_), np.arange(np_), indexing="ij")
+    lag = np.where(j_idx <= m_idx, m_idx - j_idx, np_)  # index np_ -> the zero block
+    CABz = np.concatenate([CAB, np.zeros((1, ny, nu))])
+    full = np.swapaxes(CABz[lag], 1, 2)  # (np_, ny, np_, nu)
+    # move blocking (paper 13d): u(j) = u(nc - 1) for j >= nc - 1
+    Fu = np.concatenate([full[:, :, :nc - 1, :], full[:, :, nc - 1:, :].sum(axis=2, keepdims=True)], axis=2)
+    return Prediction(Fx, Fu.reshape(np_ * ny, nc * nu), f, np_, nc, ny, nu,
+                      full.reshape(np_ * ny, np_ * nu))
 
 
 @dataclass(frozen=True)
@@ -128,20 +128,31 @@ class MPCSolution:
         return None if self.u is None else self.u[0]
 
 
+def _moves(nc: int, nu: int) -> np.ndarray:
+    """Difference operator ``D``: (D U)[m] = u(m) - u(m-1) with u(-1) taken from outside."""
+    return np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+
+
 def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-            prob: MPCProblem) -> tuple[np.ndarray, np.ndarray]:
+            prob: MPCProblem, *, u_ff: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Hessian ``P`` and gradient ``q`` of the condensed cost (with the 1/2 convention).
 
-    ``ref`` has shape (np_, ny): the references r(1) .. r(np_).
+    ``ref`` has shape (np_, ny): the references r(1) .. r(np_). With ``u_ff``
+    (np_, nu) the decision variables are offsets ``delta`` from that feed-forward
+    input sequence, ``u(m) = u_ff(m) + delta(min(m, nc - 1))``: move blocking then
+    holds the *offset*, not the input (see :func:`solve_condensed`).
     """
     nc, nu = pred.nc, pred.nu
     Qd = np.tile(np.asarray(prob.q_weight, dtype=float), pred.np_)
     Rd = np.tile(np.asarray(prob.r_weight, dtype=float), nc)
-    # move differences: D U - E u_prev
-    D = np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+    D = _moves(nc, nu)
     e = np.zeros(nc * nu)
     e[:nu] = u_prev
     resid0 = pred.Fx @ x0 + pred.f - np.asarray(ref, dtype=float).reshape(-1)
+    if u_ff is not None:
+        uff = np.asarray(u_ff, dtype=float).reshape(pred.np_ * nu)
+        resid0 = resid0 + pred.Fu_full @ uff
+        e = e - D @ uff[:nc * nu]
     FuQ = pred.Fu.T * Qd
     P = 2.0 * (FuQ @ pred.Fu + (D.T * Rd) @ D)
     q = 2.0 * (FuQ @ resid0 - (D.T * Rd) @ e)
@@ -149,23 +160,40 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
 
 
 def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-                    prob: MPCProblem, *, tol: float = 1e-9) -> MPCSolution:
+                    prob: MPCProblem, *, u_ff: np.ndarray | None = None, tol: float = 1e-9) -> MPCSolution:
     """Solve one condensed MPC problem with Clarabel.
 
-    Returns an :class:`MPCSolution` whose ``u`` is None when the solve failed;
-    ``qp.reason`` says why. Never returns a silently wrong move.
+    Parameters
+    ----------
+    pred : Prediction
+    x0 : ndarray, shape (nx,)
+    ref : ndarray, shape (np_, ny)
+    u_prev : ndarray, shape (nu,)
+        The input applied last (for the move penalty and rate limits).
+    prob : MPCProblem
+    u_ff : ndarray, shape (np_, nu), optional
+        Feed-forward inputs; the QP then optimises offsets from them and the
+        blocking holds the offset (``u_ff = None``: the input itself is held, the
+        literal paper eq. 13d). Input bounds hold for every ``m < np_`` either way.
+
+    Returns an :class:`MPCSolution` whose ``u`` (nc, nu) are the actual inputs
+    u(0) .. u(nc-1), or None when the solve failed; ``qp.reason`` says why. Never
+    returns a silently wrong move.
     """
-    nc, nu = pred.nc, pred.nu
-    P, q = qp_data(pred, x0, ref, u_prev, prob)
-    lb = np.tile(prob.u_lo, nc)
-    ub = np.tile(prob.u_hi, nc)
+    nc, nu, np_ = pred.nc, pred.nu, pred.np_
+    P, q = qp_data(pred, x0, ref, u_prev, prob, u_ff=u_ff)
+    uff = np.zeros((np_, nu)) if u_ff is None else np.asarray(u_ff, dtype=float).reshape(np_, nu)
+    lo_all = prob.u_lo - uff  # bounds on the offset at every step
+    hi_all = prob.u_hi - uff
+    lb = np.concatenate([lo_all[:nc - 1].reshape(-1), lo_all[nc - 1:].max(axis=0)])
+    ub = np.concatenate([hi_all[:nc - 1].reshape(-1), hi_all[nc - 1:].min(axis=0)])
     G = lo = hi = None
     if prob.du_max is not None:
-        G = np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
-        off = np.zeros(nc * nu)
-        off[:nu] = u_prev
+        G = _moves(nc, nu)
+        off = -G @ uff[:nc].reshape(-1)
+        off[:nu] += u_prev
         dmax = np.tile(prob.du_max, nc)
         lo, hi = off - dmax, off + dmax
     res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol)
-    u = None if res.x is None else res.x.reshape(nc, nu)
+    u = None if res.x is None else res.x.reshape(nc, nu) + uff[:nc]
     return MPCSolution(u, res)

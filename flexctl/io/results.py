@@ -8,6 +8,7 @@ into an existing non-empty folder unless asked to overwrite.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -22,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -38,11 +39,22 @@ __all__ = [
     "read_csv",
     "to_jsonable",
     "prepare_run_dir",
+    "staged_run_dir",
+    "default_out_dir",
     "Manifest",
     "git_commit",
 ]
 
 DEFAULT_RESULTS_DIR = Path("results") / "runs"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _umask()
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -74,6 +86,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; results are ordinary files
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -149,6 +162,47 @@ def prepare_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Path:
     if not os.access(out, os.W_OK):
         raise OutputError(f"output folder {out} is not writable")
     return out
+
+
+@contextlib.contextmanager
+def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
+    """Write a whole run folder atomically: stage it, then move it into place.
+
+    Yields a temporary sibling folder; on normal exit it replaces ``out`` (which
+    must be absent, empty, or ``overwrite`` must be True); on an exception it is
+    deleted, so a failed or interrupted run leaves nothing that looks complete.
+
+    Raises
+    ------
+    OutputError
+        ``out`` is a file, or a non-empty folder without ``overwrite``, or not writable.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"output path {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise OutputError(f"output folder {out} is not empty; choose another --out or pass "
+                          "--overwrite to replace its contents")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+        os.chmod(stage, 0o777 & ~_UMASK)
+    except OSError as exc:
+        raise OutputError(f"cannot create output folder {out}: {exc.strerror}") from None
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(stage, out)
+
+
+def default_out_dir(command: str) -> Path:
+    """``results/runs/<command>/<UTC timestamp>``: a fresh folder per run."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S-%f")[:-3]
+    return DEFAULT_RESULTS_DIR / command / stamp
 
 
 def git_commit(cwd: Path | None = None) -> str | None:

@@ -1,0 +1,79 @@
+"""Helpers shared by the command modules: config loading, output folders, rich rendering."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from flexctl.cli.app import console
+from flexctl.config.schema import FlexctlConfig, load_config
+from flexctl.io.results import default_out_dir, to_jsonable
+
+__all__ = ["ConfigArg", "OutOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
+           "progress_bar", "fmt"]
+
+ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
+OutOpt = typer.Option(None, "--out", "-o",
+                      help="Output folder (default: a new folder under results/runs/<command>/).")
+OverwriteOpt = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out folder.")
+
+
+def load(path: Path) -> FlexctlConfig:
+    """Load and validate a config (errors become exit code 2 in the app boundary)."""
+    return load_config(path)
+
+
+def resolve_out(out: Path | None, command: str) -> Path:
+    return out if out is not None else default_out_dir(command)
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """Compact number formatting for tables."""
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        if x == 0:
+            return "0"
+        ax = abs(x)
+        if ax >= 1e5 or ax < 1e-3:
+            return f"{x:.{digits - 1}e}"
+        return f"{x:.{digits}g}" if ax < 1 else f"{x:,.{max(digits - len(str(int(ax))), 1)}f}"
+    return str(x)
+
+
+def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], caption: str | None = None) -> Table:
+    t = Table(title=title, caption=caption, show_lines=False, header_style="bold")
+    for i, c in enumerate(columns):
+        t.add_column(c, justify="left" if i == 0 else "right")
+    for r in rows:
+        t.add_row(*[v if isinstance(v, str) else fmt(v) for v in r])
+    return t
+
+
+def print_json(obj: Any) -> None:
+    """Print one JSON object on stdout (machine-readable output)."""
+    typer.echo(json.dumps(to_jsonable(obj)))
+
+
+@contextmanager
+def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator[Callable[[int, int], None]]:
+    """A rich progress bar; yields ``update(done, total)``."""
+    if not enabled:
+        yield lambda done, tot: None
+        return
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console, transient=True) as prog:
+        task = prog.add_task(description, total=total)
+
+        def update(done: int, tot: int) -> None:
+            prog.update(task, completed=done, total=tot)
+
+        yield update

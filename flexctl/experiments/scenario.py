@@ -1,0 +1,118 @@
+"""Build a simulation scenario (plant, PD gains, target, settings) from a validated config.
+
+No files and no printing here: a target stored in a ``plan.json`` is loaded by the
+caller and passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from flexctl.config.control import PDConfig
+from flexctl.config.schema import FlexctlConfig
+from flexctl.control.pd import PDGains, bandwidth_gains
+from flexctl.core.plant import FlexibleJointPlant
+from flexctl.core.poly353 import Trajectory353
+from flexctl.core.robot import RobotModel
+from flexctl.errors import ConfigError
+from flexctl.sim.runner import SimSettings
+
+__all__ = ["Scenario", "build_scenario", "pd_gains", "joint_waypoints"]
+
+
+@dataclass
+class Scenario:
+    """Everything a closed-loop run needs, independent of the strategy."""
+
+    cfg: FlexctlConfig
+    model: RobotModel
+    plant: FlexibleJointPlant
+    gains: PDGains
+    target: Trajectory353
+    settings: SimSettings
+    target_source: dict = field(default_factory=dict)
+
+    def describe(self) -> dict:
+        return {
+            "robot": self.model.name,
+            "pd_gains": self.gains.to_dict(),
+            "target": {**self.target_source, "times_s": self.target.times_s.tolist(),
+                       "duration_s": self.target.duration_s},
+            "dt_s": self.settings.dt_s,
+            "pd_substeps": self.settings.pd_substeps,
+            "k_max": self.settings.k_max,
+        }
+
+
+def _cfg_error(cfg: FlexctlConfig, field_path: str, msg: str) -> ConfigError:
+    return ConfigError(cfg.source_file or "<config>", [f"{field_path}: {msg}"])
+
+
+def pd_gains(pd: PDConfig, plant: FlexibleJointPlant, q0: np.ndarray) -> PDGains:
+    """PD gains from the config: explicit ``kp``/``kd``, or the SPEC 5 bandwidth rule at ``q0``."""
+    limit = None if pd.torque_limit_nm is None else np.asarray(pd.torque_limit_nm, dtype=float)
+    if pd.kp is not None:
+        return PDGains(np.asarray(pd.kp, dtype=float), np.asarray(pd.kd, dtype=float), "explicit", limit)
+    H0 = plant.dyn.mass_matrix(q0)
+    return bandwidth_gains(plant.J, np.diag(H0), pd.w_rad_s, pd.zeta, limit)
+
+
+def joint_waypoints(cfg: FlexctlConfig, model: RobotModel,
+                    ik: Callable[[FlexctlConfig, RobotModel], np.ndarray] | None = None) -> np.ndarray:
+    """The four joint-space waypoints (4, n) in rad from ``plan.waypoints_deg`` (or via ``ik``)."""
+    plan = cfg.plan
+    if plan is None:
+        raise _cfg_error(cfg, "plan", "missing section; the target trajectory needs its waypoints")
+    if plan.waypoints_deg is not None:
+        w = np.radians(np.asarray(plan.waypoints_deg, dtype=float))
+        if w.shape[1] != model.n:
+            raise _cfg_error(cfg, "plan.waypoints_deg",
+                             f"got {w.shape[1]} joints per point; the robot has {model.n}")
+        return w
+    if ik is None:
+        raise _cfg_error(cfg, "plan.waypoints_mm", "Cartesian waypoints need inverse kinematics")
+    return ik(cfg, model)
+
+
+def build_scenario(cfg: FlexctlConfig, target: Trajectory353 | None = None, *,
+                   target_source: dict | None = None,
+                   ik: Callable[[FlexctlConfig, RobotModel], np.ndarray] | None = None,
+                   pd_override: PDConfig | None = None) -> Scenario:
+    """Assemble the scenario of ``cfg``.
+
+    Parameters
+    ----------
+    cfg : FlexctlConfig
+        Needs ``sim`` and, for ``target.kind: times``, ``plan`` waypoints.
+    target : Trajectory353, optional
+        A target already planned or loaded (``plan`` / ``plan_file`` kinds).
+    pd_override : PDConfig, optional
+        Replace ``control.pd`` (the PD-gain sweep).
+    """
+    sim = cfg.sim
+    if sim is None:
+        raise _cfg_error(cfg, "sim", "missing section; simulations need it")
+    model = cfg.robot.to_model()
+    if not model.has_dynamics:
+        raise _cfg_error(cfg, "robot", f"robot {model.name!r} has no stiffness/motor inertia on every "
+                                       "joint; the flexible-joint simulation needs them")
+    plant = FlexibleJointPlant(model)
+    source = dict(target_source or {})
+    if target is None:
+        if sim.target.kind != "times":
+            raise _cfg_error(cfg, "sim.target.kind", f"{sim.target.kind!r} needs the planned trajectory")
+        target = Trajectory353(joint_waypoints(cfg, model, ik), np.asarray(sim.target.times_s))
+        source = {"kind": "times", **source}
+    if target.n_joints != model.n:
+        raise _cfg_error(cfg, "sim.target", f"the target has {target.n_joints} joints; the robot has {model.n}")
+    k_max = sim.k_max if sim.k_max is not None else int(math.ceil(target.duration_s / sim.dt_s - 1e-9))
+    settings = SimSettings(dt_s=sim.dt_s, pd_substeps=sim.pd_substeps, k_max=k_max,
+                           angle_bound_rad=math.radians(sim.angle_bound_deg),
+                           horizon_pad=max(cfg.control.mpc.np_ + 2, 2))
+    q0 = target.evaluate(np.zeros(1))[0][0]
+    gains = pd_gains(pd_override or cfg.control.pd, plant, q0)
+    return Scenario(cfg, model, plant, gains, target, settings, source)
