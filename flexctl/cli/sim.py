@@ -1,4 +1,4 @@
-"""Simulation commands: ``simulate`` (more in later layers)."""
+"""Simulation commands: ``simulate``, ``compare``, ``noise``, ``disturb``."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from flexctl.cli.targets import resolve_target
 from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, fmt, load, progress_bar, resolve_out, table
 from flexctl.experiments.scenario import build_scenario
 from flexctl.experiments.runs import make_strategy, run_strategy
-from flexctl.io.results import Manifest, staged_run_dir
+from flexctl.experiments.compare import compare as compare_runs
+from flexctl.experiments.compare import disturbance_case, noise_study, pd_sweep
+from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
 from flexctl.io.runs import write_sim_run
 
 
@@ -53,4 +55,126 @@ def simulate(
         man.finish().write(stage)
     if not quiet:
         _render_summary(res)
+    console.print(f"results in {folder}")
+
+
+def _render_comparison(title: str, table_obj, spread: dict | None = None) -> None:
+    d = table_obj.to_dict()
+    n = len(d["pd"]["joint_sse_deg2"])
+    paper6 = d["paper_table6"]
+    rows = [["terminal (mm^2)", d["pd"]["terminal_sse_mm2"], d["hierarchical"]["terminal_sse_mm2"],
+             f"{d['improvement_pct']['terminal']:.3f} %", f"{paper6['improvement_pct']['terminal']:.2f} %"]]
+    for i in range(n):
+        rows.append([f"joint {i + 1} (deg^2)", d["pd"]["joint_sse_deg2"][i], d["hierarchical"]["joint_sse_deg2"][i],
+                     f"{d['improvement_pct']['joints'][i]:.3f} %", f"{paper6['improvement_pct']['joints'][i]:.2f} %"])
+    caption = "paper Table 6 units unstated; ours: link angles q, wrist-centre terminal point"
+    if spread is not None:
+        imp = spread["improvement_terminal_pct"]
+        caption += (f"; terminal improvement over seeds: min {imp['min']:.2f} %, "
+                    f"mean {imp['mean']:.2f} %, max {imp['max']:.2f} %")
+    console.print(table(title, ["", "PD SSE", "hierarchical SSE", "improvement", "paper"], rows, caption=caption))
+
+
+def _write_comparison(stage: Path, table_obj, runs: dict | None, sc) -> None:
+    write_json(stage / "compare.json", {**table_obj.to_dict(), "scenario": sc.describe()})
+    header, rows = table_obj.rows()
+    write_csv(stage / "compare.csv", header, rows)
+    for name, res in (runs or {}).items():
+        write_sim_run(stage / name, res, {"scenario": sc.describe()})
+
+
+@app.command()
+def compare(
+    config: Path = ConfigArg,
+    out: Path = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    sweep: bool = typer.Option(True, "--sweep/--no-sweep",
+                               help="Also repeat the comparison over the PD bandwidths of `sweep.w_rad_s`."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """PD vs hierarchical on the same scenario: SSE table (paper Table 6) and a PD-gain sweep."""
+    cfg = load(config)
+    folder = resolve_out(out, "compare")
+    man = Manifest("compare", cfg.resolved(), str(config))
+    tgt = resolve_target(cfg)
+    with staged_run_dir(folder, overwrite=overwrite) as stage:
+        sc = build_scenario(cfg, **tgt)
+        with progress_bar("compare", 2 * sc.settings.k_max, enabled=not quiet) as upd:
+            offset = {"pd": 0, "hierarchical": sc.settings.k_max}
+            table_obj, runs = compare_runs(sc, progress=lambda name, k, K: upd(offset[name] + k, 2 * K))
+        _write_comparison(stage, table_obj, runs, sc)
+        if sweep:
+            with progress_bar("PD-gain sweep", 1, enabled=not quiet) as upd:
+                sw = pd_sweep(cfg, tgt.get("target"), tgt.get("target_source"))
+                upd(1, 1)
+            write_json(stage / "sweep" / "sweep.json", sw.to_dict())
+            h, r = sw.rows()
+            write_csv(stage / "sweep" / "sweep.csv", h, r)
+        man.finish().write(stage)
+    if not quiet:
+        _render_comparison("PD vs hierarchical (nominal)", table_obj)
+        if sweep:
+            h, r = sw.rows()
+            console.print(table("PD-gain sweep (same MPC)", ["w (rad/s)", "PD terminal", "hier terminal",
+                                                             "improvement %"], [x[:4] for x in r]))
+    console.print(f"results in {folder}")
+
+
+@app.command()
+def noise(
+    config: Path = ConfigArg,
+    seeds: int = typer.Option(None, "--seeds", min=1, help="Number of seeds (default cases.noise.seeds)."),
+    out: Path = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    workers: int = typer.Option(None, "--workers", min=1, help="Parallel processes (default: CPU count)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Case 1: uniform noise on every measured angle, PD vs hierarchical over several seeds."""
+    cfg = load(config)
+    folder = resolve_out(out, "noise")
+    tgt = resolve_target(cfg)
+    n = seeds or cfg.cases.noise.seeds
+    man = Manifest("noise", cfg.resolved(), str(config), seed=cfg.cases.noise.seed, extra={"seeds": n})
+    with staged_run_dir(folder, overwrite=overwrite) as stage:
+        sc = build_scenario(cfg, **tgt)
+        with progress_bar("noise seeds", n, enabled=not quiet) as upd:
+            study, first = noise_study(cfg, tgt.get("target"), tgt.get("target_source"), seeds=n,
+                                       workers=workers, progress=upd)
+        write_json(stage / "compare.json", {**study.to_dict(), "scenario": sc.describe()})
+        header, rows = study.mean_table().rows()
+        write_csv(stage / "compare.csv", header, rows)
+        per_seed = [[s, t.pd["terminal_sse_mm2"], t.hierarchical["terminal_sse_mm2"], t.improvement["terminal"],
+                     *t.improvement["joints"]] for s, t in zip(study.seeds, study.tables)]
+        write_csv(stage / "seeds.csv", ["seed", "pd_terminal_sse_mm2", "hierarchical_terminal_sse_mm2",
+                                        "improvement_terminal_pct",
+                                        *[f"improvement_joint{i + 1}_pct" for i in range(sc.model.n)]], per_seed)
+        for name, res in (first or {}).items():
+            write_sim_run(stage / f"seed{study.seeds[0]}" / name, res, {"scenario": sc.describe()})
+        man.finish().write(stage)
+    if not quiet:
+        _render_comparison(f"Case 1, noise: mean over {n} seeds", study.mean_table(), study.spread())
+    console.print(f"results in {folder}")
+
+
+@app.command()
+def disturb(
+    config: Path = ConfigArg,
+    out: Path = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Case 2: a constant offset on the measured angles for a window (cases.disturbance)."""
+    cfg = load(config)
+    folder = resolve_out(out, "disturb")
+    man = Manifest("disturb", cfg.resolved(), str(config))
+    with staged_run_dir(folder, overwrite=overwrite) as stage:
+        sc = build_scenario(cfg, **resolve_target(cfg))
+        with progress_bar("disturb", 2 * sc.settings.k_max, enabled=not quiet) as upd:
+            offset = {"pd": 0, "hierarchical": sc.settings.k_max}
+            table_obj, runs = disturbance_case(sc, cfg.cases.disturbance,
+                                               progress=lambda name, k, K: upd(offset[name] + k, 2 * K))
+        _write_comparison(stage, table_obj, runs, sc)
+        man.finish().write(stage)
+    if not quiet:
+        _render_comparison("Case 2, disturbance", table_obj)
     console.print(f"results in {folder}")

@@ -31,12 +31,31 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexctl.config.control import EstimatorConfig
 from flexctl.control.linear_mpc import AffineModel
 from flexctl.control.pd import PDGains
 from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["PassThrough", "BiasKalman", "make_estimator"]
+__all__ = ["EstimatorSettings", "PassThrough", "BiasKalman", "make_estimator"]
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Noise model of the estimate (standard deviations, SI).
+
+    ``angle_noise_std_rad`` of the measured angles (uniform +-a has std a/sqrt(3)),
+    ``velocity_noise_std_rad_s`` of the measured velocities, ``process_accel_std_rad_s2``
+    the unmodelled acceleration (white over a sample), ``bias_walk_std_rad`` the step of
+    the offsets' random walk per sample. ``kind``: ``"kalman"`` or ``"none"``.
+    """
+
+    kind: str = "kalman"
+    angle_noise_std_rad: float = 5.8e-4
+    velocity_noise_std_rad_s: float = 1.0e-3
+    process_accel_std_rad_s2: float = 0.05
+    bias_walk_std_rad: float = 1.0e-3
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
 
 
 class PassThrough:
@@ -65,7 +84,7 @@ class _Noise:
 class BiasKalman:
     """Linear time-varying Kalman filter on ``[s (4n), d_q (n), d_theta (n)]`` (see module doc)."""
 
-    def __init__(self, cfg: EstimatorConfig, plant: FlexibleJointPlant, gains: PDGains, dt_s: float) -> None:
+    def __init__(self, cfg: EstimatorSettings, plant: FlexibleJointPlant, gains: PDGains, dt_s: float) -> None:
         n = plant.n
         self.n = n
         self.cfg = cfg
@@ -136,11 +155,11 @@ class BiasKalman:
         return self.x[4 * self.n:].copy()
 
     def describe(self) -> dict:
-        return {"kind": "kalman", **self.cfg.model_dump(), "updates": self.innovations,
+        return {**self.cfg.to_dict(), "updates": self.innovations,
                 "final_bias_estimate_rad": None if self.x is None else self.bias.tolist()}
 
 
-def make_estimator(cfg: EstimatorConfig, plant: FlexibleJointPlant, gains: PDGains, dt_s: float,
+def make_estimator(cfg: EstimatorSettings, plant: FlexibleJointPlant, gains: PDGains, dt_s: float,
                    pd_substeps: int) -> PassThrough | BiasKalman:
     """The estimator the config asks for."""
     if cfg.kind == "none":

@@ -1,0 +1,111 @@
+"""The layering of SPEC 11, checked on the real import statements of every module."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "flexctl"
+
+# flexctl sub-packages each layer may import (besides itself and the shared leaf modules)
+SHARED = {"errors", "paper", "__init__"}
+ALLOWED = {
+    "core": set(),
+    "planning": {"core"},
+    "control": {"core"},
+    "sim": {"core", "control", "planning"},
+    "experiments": {"sim", "control", "planning", "core", "config"},
+    "hw": {"core", "control", "config", "io"},
+    "config": {"core"},
+    "io": {"core", "sim", "planning", "config"},
+    "cli": {"core", "planning", "control", "sim", "experiments", "hw", "config", "io"},
+}
+# third-party modules confined to one place
+CONFINED = {
+    "typer": lambda mod: mod.startswith("flexctl.cli"),
+    "rich": lambda mod: mod.startswith("flexctl.cli"),
+    "click": lambda mod: False,  # typer vendors click; never import it directly
+    "serial": lambda mod: mod.startswith("flexctl.hw"),
+    "clarabel": lambda mod: mod == "flexctl.core.qp",
+    "matplotlib": lambda mod: mod.startswith("flexctl.io"),
+}
+# experiments/core/planning/control/sim do no file I/O or printing
+PURE_LAYERS = {"core", "planning", "control", "sim", "experiments"}
+
+
+def _modules() -> list[tuple[str, Path]]:
+    out = []
+    for path in sorted(PKG.rglob("*.py")):
+        rel = path.relative_to(PKG.parent).with_suffix("")
+        name = ".".join(rel.parts)
+        if name.endswith(".__init__"):
+            name = name[: -len(".__init__")]
+        out.append((name, path))
+    return out
+
+
+def _imports(path: Path, modname: str) -> list[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative import: resolve against the package
+                base = modname.split(".")[: -node.level] if not path.name == "__init__.py" else \
+                    modname.split(".")[: len(modname.split(".")) - node.level + 1]
+                found.append(".".join(base + ([node.module] if node.module else [])))
+            elif node.module:
+                found.append(node.module)
+    return found
+
+
+MODULES = _modules()
+
+
+def test_modules_found() -> None:
+    names = {m for m, _ in MODULES}
+    for layer in ALLOWED:
+        assert f"flexctl.{layer}" in names
+
+
+@pytest.mark.parametrize("modname,path", MODULES, ids=[m for m, _ in MODULES])
+def test_layering(modname: str, path: Path) -> None:
+    parts = modname.split(".")
+    layer = parts[1] if len(parts) > 1 else None
+    bad = []
+    for imp in _imports(path, modname):
+        top = imp.split(".")[0]
+        if top in CONFINED and not CONFINED[top](modname):
+            bad.append(f"{imp} (third-party module confined elsewhere)")
+        if top == "flexctl" and layer in ALLOWED:
+            target = imp.split(".")[1] if "." in imp else "__init__"
+            if target in SHARED or target == layer:
+                continue
+            if target not in ALLOWED[layer]:
+                bad.append(f"{imp} ({layer} may import {sorted(ALLOWED[layer]) or 'nothing'} of flexctl)")
+    assert not bad, f"{modname} has forbidden imports: {bad}"
+
+
+@pytest.mark.parametrize("modname,path", [m for m in MODULES if len(m[0].split(".")) > 1
+                                          and m[0].split(".")[1] in PURE_LAYERS],
+                         ids=[m for m, _ in MODULES if len(m.split(".")) > 1 and m.split(".")[1] in PURE_LAYERS])
+def test_pure_layers_do_no_io(modname: str, path: Path) -> None:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("print", "open"):
+            bad.append(f"line {node.lineno}: {node.func.id}()")
+    assert not bad, f"{modname} prints or opens files: {bad}"
+
+
+def test_checker_catches_a_forbidden_edge(tmp_path: Path) -> None:
+    """The checker itself must fail on a forbidden import (so the layering test can fail)."""
+    f = tmp_path / "bad.py"
+    f.write_text("import typer\nfrom flexctl.cli import app\n")
+    imps = _imports(f, "flexctl.core.bad")
+    assert "typer" in imps and "flexctl.cli" in imps
+    assert not CONFINED["typer"]("flexctl.core.bad")
+    assert "cli" not in ALLOWED["core"]
