@@ -42,8 +42,8 @@ def test_energy_conserved_without_torque_and_damping(paper_plant):
     """tau = 0, no damping: kinetic + gravity + spring energy is conserved.
 
     Stated bound: over 2 s (100 samples, 3000 trapezoid sub-steps, wrist mode at 2.5 kHz
-    not resolved by the step) the energy stays within 1e-3 of the energy in motion
-    (max of kinetic + spring energy); measured about 3e-4.
+    not resolved by the step) the energy stays within 1e-4 of the energy in motion
+    (max of kinetic + spring energy); measured 1.3e-5.
     """
     s0 = paper_plant.equilibrium(np.radians([10, -20, 30, -40, 50, -60]))
     s0[N:2 * N] += 0.002  # deflect the springs
@@ -54,7 +54,7 @@ def test_energy_conserved_without_torque_and_damping(paper_plant):
     moving = paper_plant.dyn.kinetic_energy(q, qd) + 0.5 * np.sum(paper_plant.J * thd ** 2, axis=1) \
         + 0.5 * np.sum(paper_plant.K * (th - q) ** 2, axis=1)
     drift = np.max(np.abs(E - E[0]))
-    assert drift / moving.max() < 1e-3, drift / moving.max()
+    assert drift / moving.max() < 1e-4, drift / moving.max()
     assert np.ptp(moving) > 0.1 * moving.max()  # energy really moves between forms
 
 

@@ -178,3 +178,22 @@ def disturb(
     if not quiet:
         _render_comparison("Case 2, disturbance", table_obj)
     console.print(f"results in {folder}")
+
+
+@app.command()
+def plot(
+    run_dir: Path = typer.Argument(..., help="A result folder written by flexctl (simulate, compare, noise, ...)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Where to put the PNGs (default RUN_DIR/figures)."),
+) -> None:
+    """Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."""
+    from flexctl.errors import InputError  # noqa: PLC0415
+    from flexctl.io.figures import plot_run_dir  # noqa: PLC0415 - matplotlib import is slow
+
+    if not run_dir.is_dir():
+        raise InputError(f"RUN_DIR: {run_dir} is not a folder")
+    paths = plot_run_dir(run_dir, out)
+    if not paths:
+        raise InputError(f"RUN_DIR: {run_dir} holds nothing flexctl can plot (no timeseries.csv, "
+                         "pd/ and hierarchical/ runs, or sweep/)")
+    for p in paths:
+        console.print(str(p))

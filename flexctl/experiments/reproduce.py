@@ -1,0 +1,63 @@
+"""Every result of the paper from the configs: the data behind ``flexctl reproduce`` (no files here).
+
+Sections (each optional so a caller can run a subset):
+
+* ``planning``: section 5.1 and Table 5 (GA/PSO over seeds, exact optimum, the paper's own times);
+* ``table6``: PD vs hierarchical on the paper's run;
+* ``noise``, ``disturbance``: Cases 1 and 2;
+* ``sweep``: the PD-gain sweep;
+* ``bench``: the LeArm bench run on the emulator (paper 5.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from flexctl.config.schema import FlexctlConfig
+from flexctl.experiments.compare import (Comparison, NoiseStudy, SweepResult, compare, disturbance_case,
+                                         noise_study, pd_sweep)
+from flexctl.experiments.scenario import build_scenario
+from flexctl.sim.runner import SimResult
+
+__all__ = ["SECTIONS", "Reproduction", "reproduce_simulation"]
+
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "bench")
+
+
+@dataclass
+class Reproduction:
+    """Results of the reproduced sections (``None`` where a section was not run)."""
+
+    scenario: dict = field(default_factory=dict)
+    table6: Comparison | None = None
+    table6_runs: dict[str, SimResult] = field(default_factory=dict)
+    noise: NoiseStudy | None = None
+    noise_runs: dict[str, SimResult] = field(default_factory=dict)
+    disturbance: Comparison | None = None
+    disturbance_runs: dict[str, SimResult] = field(default_factory=dict)
+    sweep: SweepResult | None = None
+    planning: Any = None
+    bench: Any = None
+
+
+def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, workers: int | None = None,
+                         say: Callable[[str], None] | None = None) -> Reproduction:
+    """Run the simulation sections (Table 6, Cases 1-2, sweep) of ``cfg`` (the paper's config)."""
+    say = say or (lambda _m: None)
+    sc = build_scenario(cfg)
+    rep = Reproduction(scenario=sc.describe())
+    if "table6" in sections:
+        say("Table 6: PD vs hierarchical")
+        rep.table6, rep.table6_runs = compare(sc, case={"kind": "nominal"})
+    if "noise" in sections:
+        say(f"Case 1: noise over {cfg.cases.noise.seeds} seeds")
+        rep.noise, first = noise_study(cfg, workers=workers)
+        rep.noise_runs = first or {}
+    if "disturbance" in sections:
+        say("Case 2: disturbance")
+        rep.disturbance, rep.disturbance_runs = disturbance_case(sc, cfg.cases.disturbance)
+    if "sweep" in sections:
+        say("PD-gain sweep")
+        rep.sweep = pd_sweep(cfg, workers=workers)
+    return rep

@@ -1,0 +1,104 @@
+"""``reproduce --check``: compare a fresh reproduction with the committed one, within stated tolerances.
+
+Every JSON file of the committed folder must exist in the fresh one with the same
+structure; numbers must agree within the tolerance of their section; timing and
+machine fields are ignored (they measure the machine, not the result). Figures
+and the report must exist (their pixels and wording are not compared).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["TOLERANCES", "IGNORED_KEYS", "Mismatch", "compare_trees"]
+
+# (relative, absolute) tolerance per top-level folder of results/paper
+TOLERANCES: dict[str, tuple[float, float]] = {
+    "planning": (1e-6, 1e-9),
+    "table6": (1e-6, 1e-9),
+    "noise": (1e-6, 1e-9),
+    "disturbance": (1e-6, 1e-9),
+    "sweep": (1e-6, 1e-9),
+    "integrator": (1e-3, 1e-12),
+    # the bench runs in real time against the emulator on pseudo-terminals: scheduling
+    # jitter changes the sampled curves, so only coarse agreement is required
+    "bench": (0.5, 1.0),
+    "": (1e-6, 1e-9),
+}
+IGNORED_KEYS = {
+    "wall_time_s", "realtime_factor", "runtime_s", "duration_s", "start_time", "end_time", "git_commit",
+    "step_time_median_ms", "step_time_p99_ms", "step_time_max_ms", "model_time_median_ms",
+    "clarabel_solve_time_median_ms", "clarabel_share_of_step", "platform", "machine", "processor",
+    "cpu_count", "python", "numpy", "load_average", "flexctl_version", "config_file", "overruns",
+    "loop_time_p99_ms", "loop_time_median_ms", "runtime_median_s", "runtime_max_s", "runtime_mean_s",
+}
+SKIP_FILES = {"manifest.json"}
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    file: str
+    path: str
+    committed: Any
+    fresh: Any
+    why: str
+
+    def __str__(self) -> str:
+        return f"{self.file}: {self.path}: committed {self.committed!r}, fresh {self.fresh!r} ({self.why})"
+
+
+def _cmp(a: Any, b: Any, path: str, tol: tuple[float, float], out: list[tuple[str, Any, Any, str]]) -> None:
+    rtol, atol = tol
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in a:
+            if k in IGNORED_KEYS:
+                continue
+            if k not in b:
+                out.append((f"{path}.{k}", a[k], None, "missing in the fresh result"))
+                continue
+            _cmp(a[k], b[k], f"{path}.{k}", tol, out)
+        return
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            out.append((path, f"{len(a)} items", f"{len(b)} items", "different length"))
+            return
+        for i, (x, y) in enumerate(zip(a, b)):
+            _cmp(x, y, f"{path}[{i}]", tol, out)
+        return
+    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
+        if a != b:
+            out.append((path, a, b, "different value"))
+        return
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
+        if a != b:
+            out.append((path, a, b, "different value"))
+        return
+    if abs(a - b) > atol + rtol * max(abs(a), abs(b)):
+        out.append((path, a, b, f"differs beyond rtol {rtol:g}, atol {atol:g}"))
+
+
+def compare_trees(committed: Path, fresh: Path) -> tuple[list[Mismatch], int]:
+    """All mismatches between two reproduction folders, and the number of files compared."""
+    problems: list[Mismatch] = []
+    n = 0
+    for f in sorted(committed.rglob("*")):
+        if not f.is_file():
+            continue
+        rel = f.relative_to(committed)
+        g = fresh / rel
+        if not g.exists():
+            problems.append(Mismatch(str(rel), "", "present", "absent", "not produced by the fresh run"))
+            continue
+        if f.suffix != ".json" or f.name in SKIP_FILES:
+            continue
+        n += 1
+        section = rel.parts[0] if len(rel.parts) > 1 else ""
+        tol = TOLERANCES.get(section, TOLERANCES[""])
+        found: list[tuple[str, Any, Any, str]] = []
+        _cmp(json.loads(f.read_text()), json.loads(g.read_text()), "$", tol, found)
+        problems += [Mismatch(str(rel), p, a, b, w) for p, a, b, w in found]
+    return problems, n

@@ -1,0 +1,223 @@
+"""Figures (matplotlib, headless): the paper's Figures 3-18 and 20-22 plus sweep and convergence plots.
+
+Every function takes arrays or run folders and writes one PNG atomically; axes
+carry units. ``plot_run_dir`` draws whatever a result folder holds.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from flexctl.io.results import atomic_write_bytes, read_csv  # noqa: E402
+
+__all__ = ["plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep", "plot_convergence",
+           "plot_bench_joints", "plot_run_dir", "STYLE"]
+
+STYLE = {"target": dict(color="k", lw=1.6, ls="--", label="target"),
+         "pd": dict(color="tab:red", lw=1.3, label="PD"),
+         "hierarchical": dict(color="tab:blue", lw=1.3, label="hierarchical (MPC + PD)")}
+JOINT_COLORS = plt.cm.tab10(np.arange(10))
+
+
+def _save(fig, path: Path) -> Path:
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _ts(folder: Path) -> dict[str, np.ndarray]:
+    header, data = read_csv(Path(folder) / "timeseries.csv")
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def plot_plan_curves(t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, label: str,
+                     v_max: float | np.ndarray | None, out_dir: Path, numbers: Sequence[int] = (3, 4, 5),
+                     junctions: Sequence[float] = ()) -> list[Path]:
+    """Joint position, velocity and acceleration of a plan (paper Figures 3-5 / 6-8)."""
+    paths = []
+    for num, (arr, name, unit) in zip(numbers, ((q, "position", "deg"), (qd, "velocity", "rad/s"),
+                                                (qdd, "acceleration", "rad/s^2"))):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        vals = np.degrees(arr) if unit == "deg" else arr
+        for j in range(arr.shape[1]):
+            ax.plot(t, vals[:, j], color=JOINT_COLORS[j], label=f"joint {j + 1}")
+        if name == "velocity" and v_max is not None:
+            vm = float(np.max(v_max))
+            ax.axhline(vm, color="k", ls=":", lw=1.2, label=f"V_max = {vm:g} rad/s")
+            ax.axhline(-vm, color="k", ls=":", lw=1.2)
+        for tj in junctions:
+            ax.axvline(tj, color="0.7", lw=0.8)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(f"joint {name} ({unit})")
+        ax.set_title(f"Fig. {num}: joint {name}, {label}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2, loc="best")
+        paths.append(_save(fig, out_dir / f"fig{num:02d}_{label.split()[0].lower()}_{name}.png"))
+    return paths
+
+
+def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_xy: int | None,
+                  title: str) -> list[Path]:
+    """Terminal (wrist-centre) trajectories, target vs strategies: 3-D and xy projection."""
+    data = {k: _ts(v) for k, v in runs.items()}
+    first = next(iter(data.values()))
+    paths = []
+    fig = plt.figure(figsize=(6.5, 5))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(first["target_x_mm"], first["target_y_mm"], first["target_z_mm"], **STYLE["target"])
+    for k, ts in data.items():
+        ax.plot(ts["x_mm"], ts["y_mm"], ts["z_mm"], **STYLE[k])
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title(f"Fig. {number_3d}: {title}")
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, out_dir / f"fig{number_3d:02d}_terminal_3d.png"))
+    if number_xy is not None:
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+        ax1.plot(first["target_x_mm"], first["target_y_mm"], **STYLE["target"])
+        for k, ts in data.items():
+            ax1.plot(ts["x_mm"], ts["y_mm"], **STYLE[k])
+        ax1.set_xlabel("x (mm)")
+        ax1.set_ylabel("y (mm)")
+        ax1.set_aspect("equal", adjustable="datalim")
+        ax1.set_title(f"Fig. {number_xy}: {title}, xy plane")
+        ax1.legend(fontsize=7)
+        ax1.grid(alpha=0.3)
+        for k, ts in data.items():
+            err = np.sqrt(sum((ts[c] - ts["target_" + c]) ** 2 for c in ("x_mm", "y_mm", "z_mm")))
+            ax2.semilogy(ts["t_s"], np.maximum(err, 1e-6), **STYLE[k])
+        ax2.set_xlabel("time (s)")
+        ax2.set_ylabel("terminal error |p - p_d| (mm)")
+        ax2.set_title("terminal tracking error (log scale)")
+        ax2.grid(alpha=0.3, which="both")
+        ax2.legend(fontsize=7)
+        paths.append(_save(fig, out_dir / f"fig{number_xy:02d}_terminal_xy.png"))
+    return paths
+
+
+def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 11,
+                      prefix: str = "") -> list[Path]:
+    """One figure per joint: target vs strategies, and the tracking error (paper Figures 11-16)."""
+    data = {k: _ts(v) for k, v in runs.items()}
+    first = next(iter(data.values()))
+    n = sum(1 for c in first if c.startswith("q") and c.endswith("_rad"))
+    paths = []
+    for j in range(1, n + 1):
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True, height_ratios=[2, 1])
+        ax1.plot(first["t_s"], np.degrees(first[f"target{j}_rad"]), **STYLE["target"])
+        for k, ts in data.items():
+            ax1.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"]), **STYLE[k])
+            ax2.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"] - ts[f"target{j}_rad"]), **STYLE[k])
+        ax1.set_ylabel(f"q{j} (deg)")
+        ax1.set_title(f"Fig. {first_number + j - 1}: angle of joint {j}{prefix}")
+        ax1.legend(fontsize=7)
+        ax1.grid(alpha=0.3)
+        ax2.set_xlabel("time (s)")
+        ax2.set_ylabel("error (deg)")
+        ax2.axhline(0, color="k", lw=0.6)
+        ax2.grid(alpha=0.3)
+        paths.append(_save(fig, out_dir / f"fig{first_number + j - 1:02d}_joint{j}.png"))
+    return paths
+
+
+def plot_sweep(sweep: dict, out: Path) -> Path:
+    """PD-gain sweep: SSE of both strategies and the improvement against the PD bandwidth."""
+    w = np.array(sweep["w_rad_s"])
+    pd = np.array([e["pd"]["terminal_sse_mm2"] for e in sweep["entries"]])
+    hi = np.array([e["hierarchical"]["terminal_sse_mm2"] for e in sweep["entries"]])
+    imp = np.array([e["improvement_pct"]["joints"] for e in sweep["entries"]])
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    ax1.loglog(w, pd, "o-", **{k: v for k, v in STYLE["pd"].items()})
+    ax1.loglog(w, hi, "s-", **{k: v for k, v in STYLE["hierarchical"].items()})
+    ax1.set_xlabel("PD bandwidth w (rad/s)")
+    ax1.set_ylabel("terminal SSE (mm^2)")
+    ax1.set_title("PD-gain sweep: terminal SSE")
+    ax1.grid(alpha=0.3, which="both")
+    ax1.legend(fontsize=8)
+    for j in range(imp.shape[1]):
+        ax2.semilogx(w, imp[:, j], "o-", color=JOINT_COLORS[j], label=f"joint {j + 1}")
+    ax2.semilogx(w, [e["improvement_pct"]["terminal"] for e in sweep["entries"]], "k*-", label="terminal")
+    ax2.set_xlabel("PD bandwidth w (rad/s)")
+    ax2.set_ylabel("improvement over PD (%)")
+    ax2.set_title("improvement of the hierarchy")
+    ax2.grid(alpha=0.3, which="both")
+    ax2.legend(fontsize=7, ncol=2)
+    return _save(fig, out)
+
+
+def plot_convergence(histories: dict[str, list[list[float]]], optimum_s: float | None, out: Path) -> Path:
+    """Best total time per generation/iteration for each run of each method."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colors = {"ga": "tab:green", "pso": "tab:purple"}
+    for method, runs in histories.items():
+        for i, h in enumerate(runs):
+            h = np.asarray(h, dtype=float)
+            ax.plot(np.arange(h.size), h, color=colors.get(method, None), alpha=0.6, lw=1,
+                    label=method.upper() if i == 0 else None)
+    if optimum_s is not None:
+        ax.axhline(optimum_s, color="k", ls="--", lw=1.2, label=f"exact optimum {optimum_s:.4f} s")
+    ax.set_xlabel("generation / iteration")
+    ax.set_ylabel("best feasible total time (s)")
+    ax.set_title("GA and PSO convergence (one line per seed)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out)
+
+
+def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Path,
+                      first_number: int = 20) -> list[Path]:
+    """Bench joint curves (paper Figures 20-22): target, PD and hierarchical from hw log CSVs."""
+    data = {}
+    for k, p in logs.items():
+        header, arr = read_csv(p)
+        data[k] = {h: arr[:, i] for i, h in enumerate(header)}
+    paths = []
+    for num, j in enumerate(joints, start=first_number):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ref = next(iter(data.values()))
+        ax.plot(ref["t_s"], ref[f"target{j}_deg"], **STYLE["target"])
+        for k, d in data.items():
+            ax.plot(d["t_s"], d[f"joint{j}_est_deg"], **STYLE[k])
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(f"joint {j} angle (deg)")
+        ax.set_title(f"Fig. {num}: joint {j} position on the bench")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out_dir / f"fig{num:02d}_bench_joint{j}.png"))
+    return paths
+
+
+def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
+    """Draw the figures a result folder supports (simulate, compare, noise, disturb, plan, study)."""
+    folder = Path(folder)
+    out_dir = Path(out_dir or folder / "figures")
+    paths: list[Path] = []
+    if (folder / "timeseries.csv").exists():
+        name = json.loads((folder / "summary.json").read_text()).get("strategy", "run") \
+            if (folder / "summary.json").exists() else "run"
+        runs = {name if name in STYLE else "hierarchical": folder}
+        paths += plot_terminal(runs, out_dir, 9, 10, "terminal trajectory")
+        paths += plot_joint_angles(runs, out_dir)
+    pairs = [folder] + sorted(p for p in folder.glob("seed*") if p.is_dir())
+    for base in pairs:
+        if (base / "pd" / "timeseries.csv").exists() and (base / "hierarchical" / "timeseries.csv").exists():
+            runs = {"pd": base / "pd", "hierarchical": base / "hierarchical"}
+            sub = out_dir if base == folder else out_dir / base.name
+            paths += plot_terminal(runs, sub, 9, 10, "terminal trajectories")
+            paths += plot_joint_angles(runs, sub)
+    if (folder / "sweep" / "sweep.json").exists():
+        paths.append(plot_sweep(json.loads((folder / "sweep" / "sweep.json").read_text()),
+                                out_dir / "pd_gain_sweep.png"))
+    return paths

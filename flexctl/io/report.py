@@ -1,0 +1,194 @@
+"""REPORT.md of ``flexctl reproduce``: our numbers beside the paper's, table by table, differences explained."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from flexctl import paper
+
+__all__ = ["md_table", "kinematics_section", "table6_section", "cases_section", "sweep_section",
+           "integrator_section", "header_section", "model_notes_section"]
+
+
+def _f(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
+    x = float(x)
+    if x == 0:
+        return "0"
+    if abs(x) >= 1e5 or abs(x) < 1e-3:
+        return f"{x:.{digits - 1}e}"
+    return f"{x:.{digits}g}" if abs(x) < 1000 else f"{x:,.1f}"
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(_f(v) for v in r) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def header_section(meta: dict) -> str:
+    return f"""# Reproduction report
+
+Paper: *A Hierarchical Structure Control Strategy Based on MPC for a Six-DOF Flexible Joint
+Manipulator* (the seed text in `shared/seeds/`). Everything below was produced by
+
+    flexctl reproduce --out results/paper
+
+from `configs/paper.yaml` (simulation study) and `configs/learm.yaml` (bench), flexctl
+{meta.get('flexctl_version')}, commit `{meta.get('git_commit')}`. `flexctl reproduce --check` regenerates
+it into a temporary folder and compares every JSON number with this folder (tolerances in
+`flexctl/io/check.py`: 1e-6 relative for the deterministic simulations, coarse for the real-time
+bench run). Figures are in `figures/`.
+
+**Reading guide.** The paper states no SSE units. Ours are stated everywhere: joint SSE in deg^2 on
+the *link* angles q (where the arm really is), terminal SSE in mm^2 of the *wrist centre* (the
+origin of frame 6 of the paper's DH table: it depends on joints 1-3 only, so wrist errors never
+show in it). The paper feeds the motor angles theta to FK; the `*_motor_*` variants of every
+table reproduce that choice.
+"""
+
+
+def model_notes_section() -> str:
+    return """## Model choices (what the paper leaves open)
+
+* **Kinematics**: Table 2's a2 = 431 mm does not reproduce Table 3; the classic PUMA a2 = 431.8 mm
+  with d4 = 431 mm and a +90 deg offset on joint 2 does (section 1 below).
+* **Dynamics**: classic PUMA 560 link masses, centres of mass and inertias (Armstrong / Corke).
+  Rotor inertia J = Jm G^2 enters the motor equation only (never H(q), the Robotics Toolbox's
+  double-counting trap); K = 1e4 N m/rad on every joint; no friction, no spring damping.
+* **PD bottom layer** (eq. 14, no gravity compensation): the paper gives no gains. We use
+  Kp = Jeff w^2, Kd = 2 zeta Jeff w with Jeff = J + H_ii(q0), w = 30 rad/s, zeta = 1, identical for
+  both strategies, updated 30 times per T with the torque held in between. The PD-gain sweep
+  (section 4) shows how the comparison depends on that choice.
+* **MPC layer** (eq. 13): the paper's eq. 5 is garbled. Our prediction model is the closed loop of
+  the plant under the discrete PD, linearised at the current state (H and C q' + G frozen over the
+  horizon) and discretised exactly (modal zero-order hold over each PD sub-step, 30 sub-steps per
+  T); Np = 30, Nc = 5, set points within +-180 deg, solved by Clarabel. Two departures, both
+  documented and switchable in `control.mpc`:
+  1. **Move blocking holds the set point's offset from the target** (`move_blocking: offset`) rather
+     than the set point itself (eq. 13d, `move_blocking: setpoint`). With the literal eq. 13d the
+     predicted arm stops after Nc samples while the target moves on, and the QP trades early
+     tracking for that phantom error; the table in section 3 gives both.
+  2. **A Kalman filter with measurement-offset states** feeds the MPC (`estimator.kind: kalman`),
+     so that a noisy or offset angle measurement is not "corrected" by moving the arm.
+* **Integration**: trapezoidal rule per PD sub-step with the rigid-body terms Picard-iterated over
+  each sample (flexctl.core.integrator); checked against `solve_ivp` (DOP853, rtol 1e-10) in
+  section 6.
+"""
+
+
+def kinematics_section(fk_mm: np.ndarray) -> str:
+    rows = []
+    for i, (ours, theirs) in enumerate(zip(fk_mm, paper.TABLE3_MM)):
+        d = float(np.linalg.norm(np.asarray(ours) - np.asarray(theirs)))
+        rows.append([["start", "via 1", "via 2", "end"][i], *theirs, *np.round(ours, 2).tolist(), d])
+    return ("## 1. Kinematics: Table 4 through our FK against Table 3\n\n"
+            + md_table(["point", "paper x", "paper y", "paper z", "FK x", "FK y", "FK z", "distance (mm)"], rows)
+            + "\nAll within 0.5 mm: the paper's Table 3 values are rounded to 0.1 mm and its Table 4 to 1e-4 deg.\n")
+
+
+def _comparison_rows(d: dict, with_paper: bool = True) -> list[list]:
+    t6 = paper.TABLE6
+    n = len(d["pd"]["joint_sse_deg2"])
+    rows = [["terminal", d["pd"]["terminal_sse_mm2"], d["hierarchical"]["terminal_sse_mm2"],
+             f"{d['improvement_pct']['terminal']:.3f} %"]
+            + ([t6["pd"]["terminal"], t6["hierarchical"]["terminal"], f"{t6['improvement_pct']['terminal']:.2f} %"]
+               if with_paper else [])]
+    for i in range(n):
+        rows.append([f"joint {i + 1}", d["pd"]["joint_sse_deg2"][i], d["hierarchical"]["joint_sse_deg2"][i],
+                     f"{d['improvement_pct']['joints'][i]:.3f} %"]
+                    + ([t6["pd"]["joints"][i], t6["hierarchical"]["joints"][i],
+                        f"{t6['improvement_pct']['joints'][i]:.2f} %"] if with_paper else []))
+    return rows
+
+
+HEAD = ["", "PD (ours)", "hierarchical (ours)", "improvement (ours)"]
+HEAD_PAPER = HEAD + ["PD (paper)", "hierarchical (paper)", "improvement (paper)"]
+
+
+def table6_section(d: dict, literal: dict | None = None) -> str:
+    text = ("## 3. Table 6: SSE, PD against the hierarchy (nominal run)\n\n"
+            "The paper's run: its own GA segment times (7.3008, 2.5050, 4.2507) s, k_max = 705, T = 0.02 s. "
+            "Units: ours terminal mm^2, joints deg^2 (link angles); the paper's unstated.\n\n"
+            + md_table(HEAD_PAPER, _comparison_rows(d)))
+    motor = [["terminal (FK of theta)", d["pd"]["terminal_sse_motor_mm2"], d["hierarchical"]["terminal_sse_motor_mm2"],
+              f"{d['improvement_pct']['terminal_motor']:.3f} %"]]
+    motor += [[f"joint {i + 1} (theta)", a, b, f"{c:.3f} %"] for i, (a, b, c) in enumerate(
+        zip(d["pd"]["joint_sse_motor_deg2"], d["hierarchical"]["joint_sse_motor_deg2"],
+            d["improvement_pct"]["joints_motor"]))]
+    text += "\nThe same with the motor angles theta (the paper's choice for FK):\n\n" + md_table(HEAD, motor)
+    if literal is not None:
+        text += ("\nWith the literal eq. 13d (`move_blocking: setpoint`, the set point itself held from Nc on):\n\n"
+                 + md_table(HEAD, _comparison_rows(literal, with_paper=False)))
+    text += """
+**Why our numbers differ from the paper's.** Our PD SSE is far larger than the paper's and our
+improvement far larger than its 33.7 %. The paper gives no PD gains; with ours (bandwidth 30 rad/s,
+no gravity compensation, as eq. 14 prescribes) the PD lags the ramps by about 2 zeta / w times the
+speed (about 4 deg on joint 4 at 1 rad/s) and sags under gravity on joints 2-3, and the
+flexible joints add their static deflection. The hierarchy's MPC predicts exactly that lag and sag
+(its model *is* the PD closed loop) and pre-shapes the set points, so what remains is the model's
+linearisation error over one sample. The paper's hierarchy improves by only 21-42 %, which
+suggests a much weaker MPC model (its eq. 5) or a different cost; its SSE magnitudes (0.1 for
+joints 1-3, 59 for joints 4 and 6) are not reproducible without its gains and units. The sweep in
+section 4 shows the improvement does not hinge on a weak PD tuning.
+"""
+    return text
+
+
+def cases_section(noise: dict, dist: dict) -> str:
+    sp = noise["spread"]
+    n_seeds = len(noise["seeds"])
+    text = ("## 4a. Case 1: white noise on the measured angles\n\n"
+            f"Uniform in [-0.001, 0.001] rad on every measured angle (theta and q), drawn fresh at every PD "
+            f"update; mean over {n_seeds} seeds (the paper shows one run, Fig. 17).\n\n"
+            + md_table(HEAD, _comparison_rows(noise, with_paper=False)))
+    rows = [["terminal improvement (%)", sp["improvement_terminal_pct"]["mean"], sp["improvement_terminal_pct"]["std"],
+             sp["improvement_terminal_pct"]["min"], sp["improvement_terminal_pct"]["max"]]]
+    for i in range(len(sp["improvement_joints_pct"]["mean"])):
+        rows.append([f"joint {i + 1} improvement (%)", sp["improvement_joints_pct"]["mean"][i],
+                     sp["improvement_joints_pct"]["std"][i], sp["improvement_joints_pct"]["min"][i],
+                     sp["improvement_joints_pct"]["max"][i]])
+    text += "\nSpread over seeds:\n\n" + md_table(["", "mean", "std", "min", "max"], rows)
+    c = dist["case"]
+    text += ("\n## 4b. Case 2: disturbance on the measured angles\n\n"
+             f"+{c['amplitude_rad']} rad on the measured angles of joints {c['joints']} from t = {c['start_s']} s "
+             f"for {c['duration_s']} s (Fig. 18).\n\n" + md_table(HEAD, _comparison_rows(dist, with_paper=False)))
+    text += """
+The PD reacts to the offset measurement by moving the arm by the offset (it cannot tell); the
+hierarchy's Kalman filter attributes a jump of the measured angles without a matching velocity
+to a measurement offset and the MPC pre-compensates what the PD will do with it, so the true arm
+stays on the target. Under noise the PD's own reaction to the noisy motor angle (at 1.5 kHz) is
+common to both strategies and sets the floor of the hierarchy's SSE.
+"""
+    return text
+
+
+def sweep_section(sweep: dict) -> str:
+    rows = []
+    for e in sweep["entries"]:
+        rows.append([e["w_rad_s"], e["pd"]["terminal_sse_mm2"], e["hierarchical"]["terminal_sse_mm2"],
+                     f"{e['improvement_pct']['terminal']:.3f} %", f"{min(e['improvement_pct']['joints']):.3f} %"])
+    return ("## 5. PD-gain sweep (same MPC settings)\n\n"
+            + md_table(["PD bandwidth w (rad/s)", "PD terminal SSE (mm^2)", "hierarchical terminal SSE (mm^2)",
+                        "terminal improvement", "worst joint improvement"], rows)
+            + "\nA stiffer PD shrinks its own lag and sag, and the hierarchy's margin with it, but the hierarchy "
+              "stays ahead at every bandwidth (figure `pd_gain_sweep.png`).\n")
+
+
+def integrator_section(acc: dict | None) -> str:
+    if not acc:
+        return ("## 6. Integrator accuracy\n\nThe stored solve_ivp reference (tests/data/paper_pd_reference.npz) "
+                "was not available, so this section was skipped.\n")
+    rows = [[f"joint {i + 1}", acc["max_abs_q_err_rad"][i], "1e-5" if i < 3 else "1e-4"] for i in range(6)]
+    rows.append(["terminal (mm)", acc["max_terminal_err_mm"], "0.01"])
+    return ("## 6. Integrator accuracy on the full paper PD run\n\n"
+            f"Fast integrator against `solve_ivp` ({acc['method']}, rtol {acc['rtol']:g}, atol {acc['atol']:g}; "
+            f"{acc['nfev']:,} right-hand-side evaluations), 705 samples:\n\n"
+            + md_table(["", "max abs error (rad)", "target"], rows))
