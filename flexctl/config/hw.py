@@ -1,11 +1,249 @@
-"""Bench-hardware schema (``hw:`` section). Owned by the hardware work (issue 6)."""
+"""Bench-hardware schema (``hw:`` section): LeArm servos, BWT901CL sensors, bench loop, emulator.
+
+SPEC 8. Units are in the field names (``_deg``, ``_us``, ``_s``); the bench code converts
+them to SI once. Every section has defaults that describe a stock LeArm with three
+BWT901CL sensors on links 2-4, so ``HwConfig()`` is a valid bench description.
+"""
 
 from __future__ import annotations
 
-from flexctl.config.base import StrictModel
+import re
+from typing import Annotated, Literal
 
-__all__ = ["HwConfig"]
+from pydantic import Field, model_validator
+
+from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec6
+
+__all__ = [
+    "ServoCalibrationConfig",
+    "ServoModelConfig",
+    "SensorConfig",
+    "TargetConfig",
+    "BenchMPCConfig",
+    "MetricsConfig",
+    "EmulatorConfig",
+    "HwConfig",
+    "SENSOR_RATES_HZ",
+]
+
+SENSOR_RATES_HZ = (10, 20, 50, 100)
+_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
+Limits = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+ScalarOrVec6 = PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)]
+
+
+class ServoCalibrationConfig(StrictModel):
+    """One joint's PWM servo: ``pulse_us = centre_us + sign * us_per_deg * angle_deg``.
+
+    ``limits_deg`` (joint space) and ``min_us``/``max_us`` (pulse space) are both
+    enforced before every send; the bench also intersects ``limits_deg`` with the
+    robot model's joint limits.
+    """
+
+    joint: Annotated[int, Field(ge=1, le=6)]
+    servo_id: Annotated[int, Field(ge=1, le=6, description="Board channel; SPEC 8: 7 - joint")]
+    centre_us: Annotated[float, Field(ge=500, le=2500, allow_inf_nan=False)] = 1500.0
+    sign: Literal[1, -1] = 1
+    us_per_deg: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] = 2000.0 / 180.0
+    min_us: Annotated[int, Field(ge=500, le=2500)] = 500
+    max_us: Annotated[int, Field(ge=500, le=2500)] = 2500
+    limits_deg: Limits = [-90.0, 90.0]
+
+    @model_validator(mode="after")
+    def _check(self) -> "ServoCalibrationConfig":
+        if not self.min_us < self.max_us:
+            raise ValueError(f"min_us ({self.min_us}) must be below max_us ({self.max_us})")
+        if not self.min_us <= self.centre_us <= self.max_us:
+            raise ValueError(f"centre_us ({self.centre_us}) must lie in [min_us, max_us] = "
+                             f"[{self.min_us}, {self.max_us}]")
+        lo, hi = self.limits_deg
+        if not lo < 0.0 < hi:
+            raise ValueError(f"limits_deg must be [low, high] with low < 0 < high, got {self.limits_deg}")
+        return self
+
+
+def _default_servos() -> list[ServoCalibrationConfig]:
+    return [ServoCalibrationConfig(joint=j, servo_id=7 - j) for j in range(1, 7)]
+
+
+class ServoModelConfig(StrictModel):
+    """The controller's servo model (SPEC 8): first-order lag plus a rate limit, per joint.
+
+    ``x(k+1) = x + clip((1 - a) (u - x), +-rate T)`` with ``a = exp(-T / time_constant)``.
+    """
+
+    time_constant_s: ScalarOrVec6 = 0.08
+    rate_limit_deg_s: ScalarOrVec6 = 200.0
+
+
+class SensorConfig(StrictModel):
+    """A BWT901CL on a link of the planar chain (joints 2-4).
+
+    The sensor angle on ``axis`` (after unwrapping) is ``zero_deg + sign * pitch``, where
+    ``pitch`` is the link's absolute pitch, the sum of the chain's joint angles up to
+    ``link``. ``zero_deg`` is the reading with the arm at its zero pose.
+    """
+
+    link: Annotated[int, Field(ge=1, le=6)]
+    axis: Literal["roll", "pitch", "yaw"] = "roll"
+    sign: Literal[1, -1] = 1
+    zero_deg: Finite = 0.0
+    baud: Annotated[int, Field(ge=1200, le=921600)] = 115200
+    port: str | None = Field(None, description="Default port; --sensor-port NAME=PORT overrides")
+
+
+def _default_sensors() -> dict[str, SensorConfig]:
+    return {"upper_arm": SensorConfig(link=2), "forearm": SensorConfig(link=3),
+            "hand": SensorConfig(link=4)}
+
+
+class TargetConfig(StrictModel):
+    """A target pose (joints 1..6, deg) held for ``hold_s`` seconds."""
+
+    pose_deg: Vec6
+    hold_s: PositiveFinite = 1.0
+
+
+def _default_targets() -> list[TargetConfig]:
+    return [TargetConfig(pose_deg=[0.0, 30.0, -30.0, 25.0, 0.0, 0.0], hold_s=1.0),
+            TargetConfig(pose_deg=[0.0, 5.0, 0.0, -5.0, 0.0, 0.0], hold_s=1.0)]
+
+
+class BenchMPCConfig(StrictModel):
+    """The bench MPC over the servo model (see ``flexctl.hw.strategies``).
+
+    Cost per joint: ``sum_m q (x(m) - r)^2 + speed_weight (x(m) - x(m-1))^2`` over ``np``
+    predicted steps plus ``r_weight (u(m) - u(m-1))^2`` over ``nc`` moves; the predicted
+    motion respects the model's rate limit (linear constraints). The input bias (servo
+    calibration error, gravity sag) is learned from the sensors while the model is at
+    rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
+    to ``bias_limit_deg``.
+    """
+
+    np_: Annotated[int, Field(ge=2, le=100, alias="np")] = 25
+    nc: Annotated[int, Field(ge=1, le=20)] = 5
+    q_weight: PositiveFinite = 1.0
+    r_weight: NonNegativeFinite = 1.0e-3
+    speed_weight: NonNegativeFinite = 30.0
+    bias_gain: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.1
+    bias_rest_deg_s: PositiveFinite = 10.0
+    bias_limit_deg: PositiveFinite = 10.0
+
+    model_config = StrictModel.model_config | {"populate_by_name": True}
+
+    @model_validator(mode="after")
+    def _check(self) -> "BenchMPCConfig":
+        if self.nc > self.np_:
+            raise ValueError(f"nc ({self.nc}) must not exceed np ({self.np_})")
+        return self
+
+
+class MetricsConfig(StrictModel):
+    """Step-response metrics of the summary (definitions in ``flexctl.hw.metrics``)."""
+
+    band_pct: PositiveFinite = 2.0
+    band_min_deg: PositiveFinite = 0.5
+    min_step_deg: PositiveFinite = 2.0
+    final_window_s: PositiveFinite = 0.2
+
+
+class EmulatorConfig(StrictModel):
+    """The emulated bench (``flexctl hw emulate``): deliberately NOT the controller's model.
+
+    Per servo: proportional position loop ``v_cmd = gain (c - p)`` with a deadband,
+    saturated at ``rate_limit_deg_s``, and a motor/load velocity lag ``motor_lag_s``
+    (the unmodelled inertia that makes a loaded hobby servo overshoot a step); the
+    command ``c`` is the board pulse held per 20 ms PWM frame and read through the
+    *true* calibration (nominal plus ``centre_error_us`` and ``scale_error``), plus a
+    gravity sag ``-gravity_sag_deg * cos(link pitch)`` on the chain joints. Sensors:
+    ``sensor_latency_s`` delay, Gaussian noise, 0.0055 deg quantisation, 10 Hz until the
+    host configures the rate.
+    """
+
+    servo_gain_1_s: ScalarOrVec6 = 13.0
+    motor_lag_s: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.045
+    rate_limit_deg_s: ScalarOrVec6 = 220.0
+    deadband_deg: NonNegativeFinite = 0.3
+    centre_error_us: Vec6 = [4.0, 9.0, -8.0, 7.0, -5.0, 3.0]
+    scale_error: Vec6 = [0.01, -0.02, 0.015, 0.02, 0.0, -0.01]
+    gravity_sag_deg: Vec6 = [0.0, 1.0, 0.6, 0.3, 0.0, 0.0]
+    sensor_noise_deg: NonNegativeFinite = 0.05
+    sensor_latency_s: Annotated[float, Field(ge=0.0, le=0.5, allow_inf_nan=False)] = 0.01
+    start_pose_deg: Vec6 = [0.0] * 6
+    battery_mv: Annotated[int, Field(ge=0, le=20000)] = 7400
+    firmware_version: Annotated[int, Field(ge=0, le=255)] = 3
+    seed: Annotated[int, Field(ge=0)] = 0
 
 
 class HwConfig(StrictModel):
-    """Placeholder until the bench hardware lands."""
+    """The bench: LeArm board and servos, BWT901CL sensors, the loop, targets, emulator."""
+
+    period_s: Annotated[float, Field(ge=0.005, le=1.0, allow_inf_nan=False)] = 0.02
+    board: Literal["esp32", "lsc6"] = Field(
+        "esp32", description="esp32: current ESP32/STM32 board (version, go home, read-back); "
+                             "lsc6: older LSC-6 board (battery voltage)")
+    arm_baud: Annotated[int, Field(ge=1200, le=921600)] = 9600
+    arm_port: str | None = Field(None, description="Default arm port; --port overrides")
+    servos: Annotated[list[ServoCalibrationConfig], Field(min_length=6, max_length=6)] = Field(
+        default_factory=_default_servos)
+    servo_model: ServoModelConfig = ServoModelConfig()
+    planar_chain: Annotated[list[int], Field(min_length=1, max_length=6)] = [2, 3, 4]
+    sensors: dict[str, SensorConfig] = Field(default_factory=_default_sensors)
+    sensor_rate_hz: Literal[10, 20, 50, 100] = 100
+    configure_sensors: bool = Field(
+        True, description="Send unlock + output-rate frames at start (never the save frame)")
+    sensor_timeout_s: PositiveFinite = 0.25
+    startup_timeout_s: PositiveFinite = 3.0
+    reply_timeout_s: PositiveFinite = 0.5
+    start_pose_deg: Vec6 = Field(
+        [0.0] * 6, description="Assumed start pose of joints without a sensor when the board "
+                               "cannot read back its pulses (lsc6)")
+    lead_in_s: NonNegativeFinite = 1.0
+    targets: Annotated[list[TargetConfig], Field(min_length=1, max_length=100)] = Field(
+        default_factory=_default_targets)
+    strategy: Literal["pd", "hierarchical"] = "hierarchical"
+    mpc: BenchMPCConfig = BenchMPCConfig()
+    metrics: MetricsConfig = MetricsConfig()
+    emulator: EmulatorConfig = EmulatorConfig()
+
+    @model_validator(mode="after")
+    def _check(self) -> "HwConfig":
+        joints = sorted(s.joint for s in self.servos)
+        if joints != [1, 2, 3, 4, 5, 6]:
+            raise ValueError(f"servos must list joints 1..6 once each, got joints {joints}")
+        ids = sorted(s.servo_id for s in self.servos)
+        if ids != [1, 2, 3, 4, 5, 6]:
+            raise ValueError(f"servo_id values must be 1..6 once each, got {ids}")
+        chain = self.planar_chain
+        if len(set(chain)) != len(chain) or chain != sorted(chain) or not all(1 <= j <= 6 for j in chain):
+            raise ValueError(f"planar_chain must list increasing joint numbers 1..6, got {chain}")
+        links: dict[int, str] = {}
+        for name, s in self.sensors.items():
+            if not _NAME_RE.match(name):
+                raise ValueError(f"sensor name {name!r}: use a letter then letters, digits, '_' "
+                                 "or '-' (it is used in --sensor-port NAME=PORT and CSV columns)")
+            if s.link not in chain:
+                raise ValueError(f"sensor {name!r}: link {s.link} is not in planar_chain {chain}; "
+                                 "a BWT901CL measures a link's pitch, which only chain links have")
+            if s.link in links:
+                raise ValueError(f"sensors {links[s.link]!r} and {name!r} are both on link {s.link}")
+            links[s.link] = name
+        by_joint = {s.joint: s for s in self.servos}
+        for k, t in enumerate(self.targets):
+            for j, v in enumerate(t.pose_deg, start=1):
+                lo, hi = by_joint[j].limits_deg
+                if not lo <= v <= hi:
+                    raise ValueError(f"targets[{k}].pose_deg joint {j} = {v} deg is outside the "
+                                     f"servo limits_deg [{lo}, {hi}]")
+        frame_bytes = 10  # the smallest move: one servo, 3*1 + 5 + 2 header bytes
+        if frame_bytes * 10.0 / self.arm_baud > self.period_s:
+            raise ValueError(f"a one-servo move takes {frame_bytes * 10.0 / self.arm_baud * 1e3:.1f} ms "
+                             f"at {self.arm_baud} baud, longer than period_s = {self.period_s}")
+        return self
+
+    def servo_for_joint(self, joint: int) -> ServoCalibrationConfig:
+        """Calibration of ``joint`` (1..6)."""
+        for s in self.servos:
+            if s.joint == joint:
+                return s
+        raise KeyError(joint)

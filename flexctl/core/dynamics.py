@@ -77,7 +77,6 @@ class Dynamics:
         return z, p, c, Ib
 
     def _rnea(self, z, p, c, Ib, qd, qdd, g) -> np.ndarray:
-        n = self.n
         zq = z * qd[..., None]
         w = np.cumsum(zq, axis=-2)  # angular velocity of link i (revolute chain: a sum)
         wdot = np.cumsum(z * qdd[..., None] + _cross(w, zq), axis=-2)  # (w_{i-1} x z_i qd_i = w_i x zq_i)

@@ -54,7 +54,7 @@ class FlexibleJointPlant:
             raise ValueError(f"robot {model.name!r} has no flexible-joint dynamics "
                              "(needs stiffness and motor inertia on every joint)")
         self.model = model
-        self.n = n = model.n
+        self.n = model.n
         self.dyn = Dynamics(model)
         self.J = model.motor_inertia.copy()
         self.K = model.stiffness.copy()

@@ -1,0 +1,178 @@
+"""``flexctl hw``: run the LeArm bench (``flexctl hw CONFIG --port ...``) and ``flexctl hw emulate``.
+
+``hw`` is a group whose default command is ``run``: ``flexctl hw CONFIG ...`` is the
+same as ``flexctl hw run CONFIG ...`` (a group callback with a positional CONFIG would
+swallow ``emulate``, so :class:`_HwGroup` inserts ``run`` unless the first argument
+names a subcommand or asks for help).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from datetime import datetime
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.table import Table
+from typer.core import TyperGroup
+
+from flexctl.cli.app import app, console, err_console
+from flexctl.config.schema import load_config, require
+from flexctl.errors import HardwareError, InputError, SafetyStop
+from flexctl.hw.emulator import FAULTS_HELP, BenchEmulator, parse_faults
+from flexctl.hw.session import BenchSession, run_session, sensor_ports
+from flexctl.io.results import DEFAULT_RESULTS_DIR
+
+__all__ = ["hw_app"]
+
+
+class _HwGroup(TyperGroup):
+    """Group that treats anything but a subcommand name (or help) as ``run``'s arguments."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ctx.help_option_names:
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+hw_app = typer.Typer(
+    cls=_HwGroup,
+    name="hw",
+    help=("LeArm bench over serial with BWT901CL sensor feedback (SPEC 8). "
+          "`flexctl hw CONFIG --port ARM_PORT --sensor-port NAME=PORT ...` runs the bench "
+          "(same as `flexctl hw run ...`; see `flexctl hw run --help`); "
+          "`flexctl hw emulate` starts a bench emulator on pseudo-terminals."),
+    no_args_is_help=True,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(hw_app, name="hw")
+
+
+def _parse_sensor_ports(items: list[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, port = item.partition("=")
+        if not sep or not name or not port:
+            raise InputError(f"--sensor-port: got {item!r}; expected NAME=PORT")
+        if name in out:
+            raise InputError(f"--sensor-port: sensor {name!r} given twice")
+        out[name] = port
+    return out
+
+
+def _summary_table(result) -> Table:
+    t = Table(title=f"bench summary: {result.strategy}, {result.status}", title_justify="left")
+    for col in ("joint", "fed back", "rise s", "overshoot %", "settling s", "|steady err| deg",
+                "SSE deg²"):
+        t.add_column(col, justify="right")
+
+    def f(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    for j in result.joints:
+        t.add_row(str(j.joint), "sensor" if j.measured else "model", f(j.rise_time_s_mean, ".3f"),
+                  f(j.overshoot_pct_max, ".2f"), f(j.settling_time_s_max, ".3f"),
+                  f(j.steady_state_error_deg_max_abs, ".2f"), f"{j.sse_deg2:.1f}")
+    return t
+
+
+@hw_app.command("run")
+def run(
+    config: Path = typer.Argument(..., help="Root config with an `hw:` section (e.g. configs/learm.yaml)."),
+    port: Optional[str] = typer.Option(None, "--port", help="LeArm board serial port (default: hw.arm_port)."),
+    sensor_port: list[str] = typer.Option(
+        [], "--sensor-port", help="NAME=PORT for a BWT901CL named in hw.sensors; repeat per sensor "
+                                  "(default: hw.sensors.NAME.port)."),
+    strategy: Optional[str] = typer.Option(
+        None, "--strategy", help="pd (target straight to the servos) or hierarchical (MPC over the "
+                                 "servo model with sensor feedback); default hw.strategy."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Run the loop on the sensors but never "
+                                                          "open or write the arm port."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/runs/hw-<strategy>-<time>)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out."),
+) -> None:
+    """Drive the LeArm through the configured target poses and log every period.
+
+    Writes log.csv (one flushed row per period: targets, set points, pulses
+    sent, sensor angles, joint estimates, dropped-byte counters), summary.json
+    (per joint: rise time, overshoot past the settled value, settling time,
+    steady-state error, SSE against the target) and manifest.json.
+
+    Safety: joint and pulse limits clamp every command. A sensor silent for
+    longer than hw.sensor_timeout_s, or Ctrl-C, sends Stop (Cmd 7), keeps the
+    log and exits with code 7. A missing, busy or forbidden port exits with 6.
+    """
+    cfg = load_config(config)
+    hw = require(cfg, "hw", "hw")
+    strat = strategy or hw.strategy
+    session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
+                           dry_run)
+    folder = out or DEFAULT_RESULTS_DIR / f"hw-{strat}-{datetime.now():%Y%m%d-%H%M%S}"
+    err_console.print(f"[dim]bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
+                      + (" (dry run: the arm port is not used)" if dry_run else "") + "[/]", markup=True)
+    result, folder = run_session(cfg, session, folder, overwrite=overwrite, config_file=str(config),
+                                 on_event=lambda msg: err_console.print(f"[dim]{msg}[/]", markup=True))
+    console.print(_summary_table(result))
+    console.print(f"periods {result.periods}, overruns {result.overruns} "
+                  f"({100.0 * result.overruns / max(result.periods, 1):.1f} %), max loop "
+                  f"{result.max_loop_ms:.1f} ms, deferred servo updates {result.deferred_servo_updates}, "
+                  f"clamped {result.clamped_commands}, MPC failures {result.mpc_failures}; "
+                  + ", ".join(f"{n}: {s['dropped_bytes']} bytes dropped / {s['bad_checksums']} bad "
+                              "checksums" for n, s in result.sensors.items()))
+    console.print(f"results in {folder}")
+    if result.status in ("sensor_timeout", "interrupted"):
+        raise SafetyStop(f"{result.reason}. Log written to {folder / 'log.csv'}.")
+    if result.status == "hardware_error":
+        raise HardwareError(f"{result.reason}. Log written to {folder / 'log.csv'}.")
+
+
+@hw_app.command("emulate")
+def emulate(
+    config: Optional[Path] = typer.Option(None, "--config", help="Root config whose hw: section "
+                                          "(sensors, board, emulator) to emulate; default: built-in LeArm."),
+    faults: str = typer.Option("", "--faults", help=FAULTS_HELP),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Noise seed (default hw.emulator.seed)."),
+) -> None:
+    """Emulate the bench on pseudo-terminals until interrupted.
+
+    Prints one JSON line with the ports first, e.g. {"arm": "/dev/pts/3",
+    "sensors": {"upper_arm": "/dev/pts/4", ...}}, then one JSON line per
+    notable event (host connected, sensor rate set, stop received, fault).
+
+    It speaks the LeArm protocol of hw.board, emulates the servos (position
+    loop with deadband, top speed, motor lag, true calibration error, gravity
+    sag: deliberately not the controller's model) and streams BWT901CL packets
+    computed from the emulated joints, with noise and latency.
+    """
+    from flexctl.config.hw import HwConfig
+
+    hw = require(load_config(config), "hw", "hw emulate") if config is not None else HwConfig()
+    fl = parse_faults(faults, list(hw.sensors))
+    rng = np.random.default_rng(hw.emulator.seed if seed is None else seed)
+
+    def emit(ev: dict) -> None:
+        sys.stdout.write(json.dumps(ev) + "\n")
+        sys.stdout.flush()
+
+    em = BenchEmulator(hw, fl, rng=rng, on_event=emit)
+    sys.stdout.write(json.dumps(em.ports) + "\n")
+    sys.stdout.flush()
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+    em.start()
+    try:
+        while not stop.wait(0.2):
+            if em.error is not None:
+                raise HardwareError(f"emulator failed: {em.error}")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        em.stop()
+        signal.signal(signal.SIGTERM, previous)
+    emit({"event": "exit", "counts": em.counts})

@@ -1,0 +1,104 @@
+"""Joint angle <-> servo pulse per servo, with joint-space and pulse-space limits (SPEC 8).
+
+``pulse_us = centre_us + sign * us_per_deg * angle_deg`` per joint. Every command goes
+through :meth:`Calibration.command`, which clamps the joint angles to the joint limits
+(the servo's ``limits_deg`` intersected with the robot model's), converts them, rounds
+to whole microseconds and clamps to ``[min_us, max_us]``, and reports what was clamped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexctl.config.hw import HwConfig
+
+__all__ = ["Calibration", "Command"]
+
+
+@dataclass(frozen=True)
+class Command:
+    """One period's servo command after the limits.
+
+    Attributes
+    ----------
+    angle : ndarray, shape (6,)
+        Joint set points actually commanded (rad), after both clamps.
+    pulse_us : ndarray of int, shape (6,)
+        Pulses per joint (joint order 1..6).
+    clamped : ndarray of bool, shape (6,)
+        True where a joint or pulse limit changed the request.
+    """
+
+    angle: np.ndarray
+    pulse_us: np.ndarray
+    clamped: np.ndarray
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Per-joint calibration arrays (joint order 1..6), SI angles.
+
+    Attributes
+    ----------
+    servo_id : ndarray of int
+        Board channel of each joint.
+    centre_us, sign, us_per_rad : ndarray
+        ``pulse = centre + sign * us_per_rad * angle``.
+    min_us, max_us : ndarray of int
+        Pulse limits.
+    lower, upper : ndarray
+        Joint limits (rad).
+    """
+
+    servo_id: np.ndarray
+    centre_us: np.ndarray
+    sign: np.ndarray
+    us_per_rad: np.ndarray
+    min_us: np.ndarray
+    max_us: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def from_config(cls, hw: HwConfig, robot_limits_deg: np.ndarray | None = None) -> "Calibration":
+        """Build from the ``hw`` section; ``robot_limits_deg`` (6, 2) narrows the joint limits."""
+        servos = [hw.servo_for_joint(j) for j in range(1, 7)]
+        lim = np.array([s.limits_deg for s in servos], dtype=float)
+        if robot_limits_deg is not None:
+            rl = np.asarray(robot_limits_deg, dtype=float).reshape(6, 2)
+            lim = np.column_stack([np.maximum(lim[:, 0], rl[:, 0]), np.minimum(lim[:, 1], rl[:, 1])])
+        return cls(
+            servo_id=np.array([s.servo_id for s in servos], dtype=int),
+            centre_us=np.array([s.centre_us for s in servos], dtype=float),
+            sign=np.array([s.sign for s in servos], dtype=float),
+            us_per_rad=np.degrees(np.array([s.us_per_deg for s in servos], dtype=float)),
+            min_us=np.array([s.min_us for s in servos], dtype=int),
+            max_us=np.array([s.max_us for s in servos], dtype=int),
+            lower=np.radians(lim[:, 0]),
+            upper=np.radians(lim[:, 1]),
+        )
+
+    def to_pulse(self, angle: np.ndarray) -> np.ndarray:
+        """Pulses (float us) for joint angles (rad), no limits."""
+        return self.centre_us + self.sign * self.us_per_rad * np.asarray(angle, dtype=float)
+
+    def to_angle(self, pulse_us: np.ndarray) -> np.ndarray:
+        """Joint angles (rad) for pulses (us)."""
+        return (np.asarray(pulse_us, dtype=float) - self.centre_us) / (self.sign * self.us_per_rad)
+
+    def command(self, angle: np.ndarray) -> Command:
+        """Clamp ``angle`` (rad, joints 1..6) to the joint limits, then the pulse limits.
+
+        Non-finite requests are a bug upstream; they are replaced by the joint's limit
+        midpoint clamp (never sent as NaN) and flagged as clamped.
+        """
+        req = np.asarray(angle, dtype=float).reshape(6)
+        bad = ~np.isfinite(req)
+        safe = np.where(bad, 0.5 * (self.lower + self.upper), req)
+        a = np.clip(safe, self.lower, self.upper)
+        p = np.rint(self.to_pulse(a)).astype(int)
+        pc = np.clip(p, self.min_us, self.max_us)
+        clamped = bad | (a != safe) | (pc != p)
+        return Command(self.to_angle(pc), pc, clamped)
