@@ -13,6 +13,7 @@ Exit codes
 5  optimisation solver failure that could not be handled
 6  hardware: serial port missing, busy, forbidden, or protocol failure
 7  hardware safety stop (sensor timeout, limit fault, interrupted run)
+8  ``reproduce --check`` found results that differ from the committed ones
 """
 
 from __future__ import annotations
@@ -80,3 +81,9 @@ class SafetyStop(HardwareError):
     """The bench loop stopped the arm for safety (sensor timeout, Ctrl-C, fault)."""
 
     exit_code = 7
+
+
+class CheckError(FlexctlError):
+    """A reproduction check found differences with the committed results."""
+
+    exit_code = 8

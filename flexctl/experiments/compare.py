@@ -26,7 +26,7 @@ from flexctl.sim.metrics import improvement_pct
 from flexctl.sim.runner import SimResult
 
 __all__ = ["Comparison", "compare", "noise_study", "disturbance_case", "pd_sweep", "NoiseStudy",
-           "SweepResult", "paper_table6"]
+           "SweepResult", "paper_table6", "strategy_entry"]
 
 CorruptionFactory = Callable[[], FeedbackCorruption | None]
 
@@ -44,7 +44,8 @@ def paper_table6() -> dict:
     }
 
 
-def _strategy_entry(res: SimResult) -> dict:
+def strategy_entry(res: SimResult) -> dict:
+    """The SSE entries of one strategy in a comparison table."""
     m = res.metrics
     return {
         "terminal_sse_mm2": m["terminal_sse_mm2"],
@@ -113,7 +114,7 @@ def compare(sc: Scenario, corruption: CorruptionFactory | None = None, case: dic
     for name in ("pd", "hierarchical"):
         cb = None if progress is None else (lambda k, K, name=name: progress(name, k, K))
         results[name] = run_strategy(sc, make_strategy(name, sc), corruption() if corruption else None, cb)
-    table = Comparison(_strategy_entry(results["pd"]), _strategy_entry(results["hierarchical"]), case or {})
+    table = Comparison(strategy_entry(results["pd"]), strategy_entry(results["hierarchical"]), case or {})
     return table, results
 
 

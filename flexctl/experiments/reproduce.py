@@ -16,7 +16,8 @@ from typing import Any, Callable
 
 from flexctl.config.schema import FlexctlConfig
 from flexctl.experiments.compare import (Comparison, NoiseStudy, SweepResult, compare, disturbance_case,
-                                         noise_study, pd_sweep)
+                                         noise_study, pd_sweep, strategy_entry)
+from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import build_scenario
 from flexctl.sim.runner import SimResult
 
@@ -32,6 +33,7 @@ class Reproduction:
     scenario: dict = field(default_factory=dict)
     table6: Comparison | None = None
     table6_runs: dict[str, SimResult] = field(default_factory=dict)
+    table6_literal: Comparison | None = None
     noise: NoiseStudy | None = None
     noise_runs: dict[str, SimResult] = field(default_factory=dict)
     disturbance: Comparison | None = None
@@ -50,6 +52,13 @@ def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTION
     if "table6" in sections:
         say("Table 6: PD vs hierarchical")
         rep.table6, rep.table6_runs = compare(sc, case={"kind": "nominal"})
+        say("Table 6 with the literal eq. 13d move blocking")
+        mpc = cfg.control.mpc.model_copy(update={"move_blocking": "setpoint"})
+        literal_cfg = cfg.model_copy(update={"control": cfg.control.model_copy(update={"mpc": mpc})})
+        lsc = build_scenario(literal_cfg)
+        lit = run_strategy(lsc, make_strategy("hierarchical", lsc))
+        rep.table6_literal = Comparison(rep.table6.pd, strategy_entry(lit),
+                                        {"kind": "nominal", "move_blocking": "setpoint (paper eq. 13d)"})
     if "noise" in sections:
         say(f"Case 1: noise over {cfg.cases.noise.seeds} seeds")
         rep.noise, first = noise_study(cfg, workers=workers)

@@ -21,7 +21,7 @@ from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json
 from flexctl.io.runlog import RunLog
 
-__all__ = ["BenchSession", "sensor_ports", "run_session"]
+__all__ = ["BenchSession", "sensor_ports", "run_session", "emulated_runs"]
 
 
 @dataclass(frozen=True)
@@ -103,3 +103,24 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
         for p in opened:
             p.close()
     return result, folder
+
+
+def emulated_runs(cfg: FlexctlConfig, out_dir: Path, strategies: tuple[str, ...] = ("pd", "hierarchical"),
+                  on_event: Callable[[str], None] | None = None) -> dict[str, tuple[BenchResult, Path]]:
+    """The bench experiment (paper 5.3) against the emulator: one session per strategy.
+
+    Each strategy gets a fresh emulator (same seed) so both start from the same state;
+    the sessions go through real pyserial on the emulator's pseudo-terminals.
+    """
+    from flexctl.hw.emulator import BenchEmulator  # noqa: PLC0415 - pty machinery only when asked
+
+    hw = require(cfg, "hw", "reproduce")
+    out: dict[str, tuple[BenchResult, Path]] = {}
+    for strat in strategies:
+        em = BenchEmulator(hw, None).start()
+        try:
+            session = BenchSession(strat, em.ports["arm"], dict(em.ports["sensors"]))
+            out[strat] = run_session(cfg, session, Path(out_dir) / strat, overwrite=True, on_event=on_event)
+        finally:
+            em.stop()
+    return out

@@ -81,14 +81,19 @@ def _cmp(a: Any, b: Any, path: str, tol: tuple[float, float], out: list[tuple[st
         out.append((path, a, b, f"differs beyond rtol {rtol:g}, atol {atol:g}"))
 
 
-def compare_trees(committed: Path, fresh: Path) -> tuple[list[Mismatch], int]:
-    """All mismatches between two reproduction folders, and the number of files compared."""
+def compare_trees(committed: Path, fresh: Path, only: set[str] | None = None) -> tuple[list[Mismatch], int]:
+    """All mismatches between two reproduction folders, and the number of files compared.
+
+    ``only`` restricts the comparison to those top-level folders (a partial reproduction).
+    """
     problems: list[Mismatch] = []
     n = 0
     for f in sorted(committed.rglob("*")):
         if not f.is_file():
             continue
         rel = f.relative_to(committed)
+        if only is not None and (len(rel.parts) < 2 or rel.parts[0] not in only):
+            continue
         g = fresh / rel
         if not g.exists():
             problems.append(Mismatch(str(rel), "", "present", "absent", "not produced by the fresh run"))

@@ -187,9 +187,9 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
     for num, j in enumerate(joints, start=first_number):
         fig, ax = plt.subplots(figsize=(7, 4))
         ref = next(iter(data.values()))
-        ax.plot(ref["t_s"], ref[f"target{j}_deg"], **STYLE["target"])
+        ax.plot(ref["time_s"], ref[f"target_deg_j{j}"], **STYLE["target"])
         for k, d in data.items():
-            ax.plot(d["t_s"], d[f"joint{j}_est_deg"], **STYLE[k])
+            ax.plot(d["time_s"], d[f"q_est_deg_j{j}"], **STYLE[k])
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"joint {j} angle (deg)")
         ax.set_title(f"Fig. {num}: joint {j} position on the bench")

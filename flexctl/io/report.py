@@ -66,7 +66,7 @@ def model_notes_section() -> str:
 * **PD bottom layer** (eq. 14, no gravity compensation): the paper gives no gains. We use
   Kp = Jeff w^2, Kd = 2 zeta Jeff w with Jeff = J + H_ii(q0), w = 30 rad/s, zeta = 1, identical for
   both strategies, updated 30 times per T with the torque held in between. The PD-gain sweep
-  (section 4) shows how the comparison depends on that choice.
+  (section 5) shows how the comparison depends on that choice.
 * **MPC layer** (eq. 13): the paper's eq. 5 is garbled. Our prediction model is the closed loop of
   the plant under the discrete PD, linearised at the current state (H and C q' + G frozen over the
   horizon) and discretised exactly (modal zero-order hold over each PD sub-step, 30 sub-steps per
@@ -123,7 +123,9 @@ def table6_section(d: dict, literal: dict | None = None) -> str:
     motor += [[f"joint {i + 1} (theta)", a, b, f"{c:.3f} %"] for i, (a, b, c) in enumerate(
         zip(d["pd"]["joint_sse_motor_deg2"], d["hierarchical"]["joint_sse_motor_deg2"],
             d["improvement_pct"]["joints_motor"]))]
-    text += "\nThe same with the motor angles theta (the paper's choice for FK):\n\n" + md_table(HEAD, motor)
+    text += ("\nThe same with the motor angles theta (the paper's choice for FK). The hierarchy puts the *link* "
+             "on target, so on joints 2-3 its theta sits a spring deflection K^-1 G(q) (about 0.1 deg) away "
+             "from it: that, not a tracking error, is what these numbers measure.\n\n" + md_table(HEAD, motor))
     if literal is not None:
         text += ("\nWith the literal eq. 13d (`move_blocking: setpoint`, the set point itself held from Nc on):\n\n"
                  + md_table(HEAD, _comparison_rows(literal, with_paper=False)))
@@ -137,7 +139,7 @@ flexible joints add their static deflection. The hierarchy's MPC predicts exactl
 linearisation error over one sample. The paper's hierarchy improves by only 21-42 %, which
 suggests a much weaker MPC model (its eq. 5) or a different cost; its SSE magnitudes (0.1 for
 joints 1-3, 59 for joints 4 and 6) are not reproducible without its gains and units. The sweep in
-section 4 shows the improvement does not hinge on a weak PD tuning.
+section 5 shows the improvement does not hinge on a weak PD tuning.
 """
     return text
 
@@ -145,7 +147,7 @@ section 4 shows the improvement does not hinge on a weak PD tuning.
 def cases_section(noise: dict, dist: dict) -> str:
     sp = noise["spread"]
     n_seeds = len(noise["seeds"])
-    text = ("## 4a. Case 1: white noise on the measured angles\n\n"
+    text = ("## 4. Robustness cases\n\n### Case 1: white noise on the measured angles\n\n"
             f"Uniform in [-0.001, 0.001] rad on every measured angle (theta and q), drawn fresh at every PD "
             f"update; mean over {n_seeds} seeds (the paper shows one run, Fig. 17).\n\n"
             + md_table(HEAD, _comparison_rows(noise, with_paper=False)))
@@ -157,7 +159,7 @@ def cases_section(noise: dict, dist: dict) -> str:
                      sp["improvement_joints_pct"]["max"][i]])
     text += "\nSpread over seeds:\n\n" + md_table(["", "mean", "std", "min", "max"], rows)
     c = dist["case"]
-    text += ("\n## 4b. Case 2: disturbance on the measured angles\n\n"
+    text += ("\n### Case 2: disturbance on the measured angles\n\n"
              f"+{c['amplitude_rad']} rad on the measured angles of joints {c['joints']} from t = {c['start_s']} s "
              f"for {c['duration_s']} s (Fig. 18).\n\n" + md_table(HEAD, _comparison_rows(dist, with_paper=False)))
     text += """
@@ -176,6 +178,8 @@ def sweep_section(sweep: dict) -> str:
         rows.append([e["w_rad_s"], e["pd"]["terminal_sse_mm2"], e["hierarchical"]["terminal_sse_mm2"],
                      f"{e['improvement_pct']['terminal']:.3f} %", f"{min(e['improvement_pct']['joints']):.3f} %"])
     return ("## 5. PD-gain sweep (same MPC settings)\n\n"
+            "Whether the hierarchy's advantage hinges on a weak PD: the nominal comparison repeated for PD "
+            "bandwidths from 15 to 120 rad/s (Kp and Kd by the same rule), MPC unchanged.\n\n"
             + md_table(["PD bandwidth w (rad/s)", "PD terminal SSE (mm^2)", "hierarchical terminal SSE (mm^2)",
                         "terminal improvement", "worst joint improvement"], rows)
             + "\nA stiffer PD shrinks its own lag and sag, and the hierarchy's margin with it, but the hierarchy "
@@ -192,3 +196,29 @@ def integrator_section(acc: dict | None) -> str:
             f"Fast integrator against `solve_ivp` ({acc['method']}, rtol {acc['rtol']:g}, atol {acc['atol']:g}; "
             f"{acc['nfev']:,} right-hand-side evaluations), 705 samples:\n\n"
             + md_table(["", "max abs error (rad)", "target"], rows))
+
+
+def bench_section(summaries: dict[str, dict], joints: Sequence[int] = (2, 3, 4)) -> str:
+    """Paper 5.3 on the emulator: rise, overshoot, settling and SSE per strategy for the sensed joints."""
+    rows = []
+    for j in joints:
+        row = [f"joint {j}"]
+        for strat in ("pd", "hierarchical"):
+            js = next(x for x in summaries[strat]["joints"] if x["joint"] == j)
+            row += [js.get("rise_time_s_mean"), js.get("overshoot_pct_max"), js.get("settling_time_s_max"),
+                    js.get("steady_state_error_deg_max_abs")]
+        rows.append(row)
+    head = ["", "PD rise (s)", "PD overshoot (%)", "PD settling (s)", "PD abs steady err (deg)",
+            "hier rise (s)", "hier overshoot (%)", "hier settling (s)", "hier abs steady err (deg)"]
+    status = ", ".join(f"{k}: {v['status']}, {v['periods']} periods, {v['overruns']} overruns"
+                       for k, v in summaries.items())
+    return ("## 7. Bench experiment (paper 5.3) on the emulator\n\n"
+            "The paper drives a LeArm to given joint targets with PD and with the hierarchy, measures joints 2-4 "
+            "with BWT901CL sensors and compares the curves (its Figures 20-22, no numbers). We run the same "
+            "experiment through `flexctl hw` against `flexctl hw emulate` (real pyserial on pseudo-terminals; "
+            "the emulator's servos deliberately differ from the controller's model, see docs/hardware.md). "
+            "Overshoot is how far a joint goes past where it settles, in % of the step.\n\n"
+            + md_table(head, rows)
+            + f"\nRuns: {status}. The numbers come from a real-time loop and vary slightly from run to run; "
+              "`--check` compares them coarsely. Not run on a real LeArm: the bench protocols and the safety "
+              "paths are tested byte-exact and end to end, the physics only against the emulator.\n")

@@ -1,0 +1,83 @@
+"""Write a reproduction folder (tables, figures, REPORT.md) from :class:`Reproduction` data.
+
+Large time series are written to a scratch sub-folder only to draw the figures and are
+removed afterwards, so the committed ``results/paper/`` stays small.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+import numpy as np
+
+from flexctl import paper
+from flexctl.experiments.compare import Comparison
+from flexctl.experiments.reproduce import Reproduction
+from flexctl.io import figures, report
+from flexctl.io.results import atomic_write_text, write_csv, write_json
+from flexctl.io.runs import write_sim_run
+
+__all__ = ["write_reproduction"]
+
+
+def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
+    write_json(folder / "compare.json", {**table.to_dict(), "scenario": scenario})
+    header, rows = table.rows()
+    write_csv(folder / "compare.csv", header, rows)
+    out = {}
+    for name, res in runs.items():
+        write_json(folder / name / "summary.json", {**res.to_dict(), "scenario": scenario})
+        write_sim_run(scratch / folder.name / name, res)
+        out[name] = scratch / folder.name / name
+    return out
+
+
+def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_mm: np.ndarray,
+                       integrator: dict | None = None, planning: dict | None = None,
+                       bench: dict | None = None) -> list[str]:
+    """Write everything into ``stage``; return the report's sections (markdown)."""
+    figs = stage / "figures"
+    scratch = stage / "_timeseries"
+    parts = [report.header_section(meta), report.model_notes_section(), report.kinematics_section(fk_table4_mm)]
+    write_json(stage / "kinematics" / "table3.json",
+               {"fk_of_table4_mm": fk_table4_mm.tolist(), "paper_table3_mm": [list(p) for p in paper.TABLE3_MM],
+                "distance_mm": np.linalg.norm(fk_table4_mm - np.array(paper.TABLE3_MM), axis=1).tolist()})
+    if planning is not None:
+        parts.append(planning["report"])
+    if rep.table6 is not None:
+        runs = _write_comparison(stage / "table6", rep.table6, rep.table6_runs, scratch, rep.scenario)
+        literal = rep.table6_literal.to_dict() if rep.table6_literal is not None else None
+        if literal is not None:
+            write_json(stage / "table6" / "literal_eq13d" / "compare.json", literal)
+        parts.append(report.table6_section(rep.table6.to_dict(), literal))
+        figures.plot_terminal(runs, figs, 9, 10, "terminal trajectories (nominal)")
+        figures.plot_joint_angles(runs, figs)
+    if rep.noise is not None and rep.disturbance is not None:
+        nd = rep.noise.to_dict()
+        write_json(stage / "noise" / "compare.json", {**nd, "scenario": rep.scenario})
+        h, r = rep.noise.mean_table().rows()
+        write_csv(stage / "noise" / "compare.csv", h, r)
+        runs = {}
+        for name, res in rep.noise_runs.items():
+            write_sim_run(scratch / "noise" / name, res)
+            runs[name] = scratch / "noise" / name
+        if runs:
+            figures.plot_terminal(runs, figs / "case1_noise", 17, 17, "Case 1, noise (first seed)")
+        runs = _write_comparison(stage / "disturbance", rep.disturbance, rep.disturbance_runs, scratch,
+                                 rep.scenario)
+        figures.plot_terminal(runs, figs / "case2_disturbance", 18, 18, "Case 2, disturbance")
+        parts.append(report.cases_section(nd, rep.disturbance.to_dict()))
+    if rep.sweep is not None:
+        write_json(stage / "sweep" / "sweep.json", rep.sweep.to_dict())
+        h, r = rep.sweep.rows()
+        write_csv(stage / "sweep" / "sweep.csv", h, r)
+        figures.plot_sweep(rep.sweep.to_dict(), figs / "pd_gain_sweep.png")
+        parts.append(report.sweep_section(rep.sweep.to_dict()))
+    if integrator is not None:
+        write_json(stage / "integrator" / "accuracy.json", integrator)
+    parts.append(report.integrator_section(integrator))
+    if bench is not None:
+        parts.append(bench["report"])
+    shutil.rmtree(scratch, ignore_errors=True)
+    atomic_write_text(stage / "REPORT.md", "\n".join(parts))
+    return parts
