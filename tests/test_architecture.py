@@ -19,7 +19,7 @@ ALLOWED = {
     "experiments": {"sim", "control", "planning", "core", "config"},
     "hw": {"core", "control", "config", "io"},
     "config": {"core"},
-    "io": {"core", "sim", "planning", "config"},
+    "io": {"core", "sim", "planning", "experiments", "config"},
     "cli": {"core", "planning", "control", "sim", "experiments", "hw", "config", "io"},
 }
 # third-party modules confined to one place

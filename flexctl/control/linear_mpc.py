@@ -16,6 +16,7 @@ and optionally ``|u(m) - u(m-1)| <= du_max``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -55,6 +56,13 @@ class Prediction:
     Fu_full: np.ndarray | None = None  # (np_*ny, np_*nu): response to every input u(0..np_-1)
 
 
+@lru_cache(maxsize=8)
+def _lags(np_: int) -> np.ndarray:
+    """``lag[m, j] = m - j`` below the diagonal, ``np_`` (a zero block) above it."""
+    m_idx, j_idx = np.meshgrid(np.arange(np_), np.arange(np_), indexing="ij")
+    return np.where(j_idx <= m_idx, m_idx - j_idx, np_)
+
+
 def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     """Condense the affine model over ``np_`` steps with ``nc`` free moves.
 
@@ -71,20 +79,17 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     A, B, c, C = model.A, model.B, model.c, model.C
     nx, nu = B.shape
     ny = C.shape[0]
-    # powers A^m, m = 0..np_
-    powers = np.empty((np_ + 1, nx, nx))
-    powers[0] = np.eye(nx)
-    for m in range(1, np_ + 1):
-        powers[m] = A @ powers[m - 1]
-    CA = np.einsum("yx,mxz->myz", C, powers)  # (np_+1, ny, nx): C A^m
+    # C A^m, m = 0..np_, by the recursion C A^(m+1) = (C A^m) A  (ny x nx products only)
+    CA = np.empty((np_ + 1, ny, nx))
+    CA[0] = C
+    for m in range(np_):
+        CA[m + 1] = CA[m] @ A
     Fx = CA[1:].reshape(np_ * ny, nx)
     # impulse responses C A^i B and affine response sum_{i<m} C A^i c
-    CAB = np.einsum("myx,xu->myu", CA[:np_], B)  # (np_, ny, nu), index i
-    CAc = np.cumsum(np.einsum("myx,x->my", CA[:np_], c), axis=0)  # (np_, ny): sum_{i<=m-1}
-    f = CAc.reshape(np_ * ny)
+    CAB = CA[:np_] @ B  # (np_, ny, nu), index i
+    f = np.cumsum(CA[:np_] @ c, axis=0).reshape(np_ * ny)  # sum_{i<=m-1} C A^i c
     # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz
-    m_idx, j_idx = np.meshgrid(np.arange(np_), np.arange(np_), indexing="ij")
-    lag = np.where(j_idx <= m_idx, m_idx - j_idx, np_)  # index np_ -> the zero block
+    lag = _lags(np_)
     CABz = np.concatenate([CAB, np.zeros((1, ny, nu))])
     full = np.swapaxes(CABz[lag], 1, 2)  # (np_, ny, np_, nu)
     # move blocking (paper 13d): u(j) = u(nc - 1) for j >= nc - 1

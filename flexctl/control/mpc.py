@@ -248,7 +248,7 @@ class SetpointMPC:
             "step_time_median_ms": float(np.median(t) * 1e3),
             "step_time_p99_ms": float(np.percentile(t, 99) * 1e3),
             "step_time_max_ms": float(t.max() * 1e3),
-            "model_time_median_ms": float(np.median(self.model_times) * 1e3),
+            "condense_time_median_ms": float(np.median(self.model_times) * 1e3),
             "clarabel_solve_time_median_ms": float(np.median(self.solver_times) * 1e3),
             "clarabel_share_of_step": float(np.sum(self.solver_times) / np.sum(t)),
             "status_counts": dict(self.status),

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import clarabel
 import numpy as np
@@ -78,6 +79,7 @@ class QPResult:
         }
 
 
+@lru_cache(maxsize=8)
 def _settings(tol: float, max_iter: int) -> clarabel.DefaultSettings:
     s = clarabel.DefaultSettings()
     s.verbose = False
@@ -86,6 +88,30 @@ def _settings(tol: float, max_iter: int) -> clarabel.DefaultSettings:
     s.tol_gap_rel = tol
     s.tol_feas = tol
     return s
+
+
+@lru_cache(maxsize=16)
+def _triu_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row and column indices of a dense upper triangle in CSC order, and its ``indptr``."""
+    cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
+    rows = np.concatenate([np.arange(j + 1) for j in range(n)])
+    indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+    return rows, cols, indptr
+
+
+def _upper_csc(P: np.ndarray) -> sparse.csc_matrix:
+    """The upper triangle of the symmetric dense ``P`` as CSC (what Clarabel expects)."""
+    n = P.shape[0]
+    rows, cols, indptr = _triu_pattern(n)
+    return sparse.csc_matrix(((0.5 * (P + P.T))[rows, cols], rows, indptr), shape=(n, n))
+
+
+@lru_cache(maxsize=16)
+def _box_matrix(n: int) -> sparse.csc_matrix:
+    """``[I; -I]`` (2n, n) in CSC: the constraint matrix of finite two-sided simple bounds."""
+    data = np.tile([1.0, -1.0], n)
+    indices = np.ravel(np.column_stack([np.arange(n), n + np.arange(n)]))
+    return sparse.csc_matrix((data, indices, np.arange(0, 2 * n + 1, 2)), shape=(2 * n, n))
 
 
 def solve_qp(
@@ -136,36 +162,36 @@ def solve_qp(
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
         return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0,
                         time.perf_counter() - t0, "non-finite P or q")
-    rows: list[np.ndarray] = []
-    rhs: list[np.ndarray] = []
-
-    def add(mat: np.ndarray, low: np.ndarray | None, high: np.ndarray | None) -> None:
-        m = mat.shape[0]
-        low = np.full(m, -np.inf) if low is None else np.asarray(low, dtype=float).ravel()
-        high = np.full(m, np.inf) if high is None else np.asarray(high, dtype=float).ravel()
-        up = np.isfinite(high)
-        dn = np.isfinite(low)
-        if np.any(up):
-            rows.append(mat[up])
-            rhs.append(high[up])
-        if np.any(dn):
-            rows.append(-mat[dn])
-            rhs.append(-low[dn])
-
-    if G is not None:
-        add(np.asarray(G, dtype=float).reshape(-1, n), lo, hi)
-    if lb is not None or ub is not None:
-        add(np.eye(n), lb, ub)
-
-    Ps = sparse.triu(sparse.csc_matrix(0.5 * (P + P.T)), format="csc")
-    if rows:
-        A = sparse.csc_matrix(np.vstack(rows))
-        b = np.concatenate(rhs)
-        cones = [clarabel.NonnegativeConeT(b.size)]
+    Ps = _upper_csc(P)
+    box_only = (G is None and lb is not None and ub is not None
+                and np.all(np.isfinite(lb)) and np.all(np.isfinite(ub)))
+    if box_only:  # the MPC's common case: a cached [I; -I]
+        A = _box_matrix(n)
+        b = np.concatenate([np.asarray(ub, dtype=float).ravel(), -np.asarray(lb, dtype=float).ravel()])
     else:
-        A = sparse.csc_matrix((0, n))
-        b = np.zeros(0)
-        cones = []
+        rows: list[np.ndarray] = []
+        rhs: list[np.ndarray] = []
+
+        def add(mat: np.ndarray, low: np.ndarray | None, high: np.ndarray | None) -> None:
+            m = mat.shape[0]
+            low = np.full(m, -np.inf) if low is None else np.asarray(low, dtype=float).ravel()
+            high = np.full(m, np.inf) if high is None else np.asarray(high, dtype=float).ravel()
+            up = np.isfinite(high)
+            dn = np.isfinite(low)
+            if np.any(up):
+                rows.append(mat[up])
+                rhs.append(high[up])
+            if np.any(dn):
+                rows.append(-mat[dn])
+                rhs.append(-low[dn])
+
+        if G is not None:
+            add(np.asarray(G, dtype=float).reshape(-1, n), lo, hi)
+        if lb is not None or ub is not None:
+            add(np.eye(n), lb, ub)
+        A = sparse.csc_matrix(np.vstack(rows)) if rows else sparse.csc_matrix((0, n))
+        b = np.concatenate(rhs) if rows else np.zeros(0)
+    cones = [clarabel.NonnegativeConeT(b.size)] if b.size else []
     try:
         solver = clarabel.DefaultSolver(Ps, q, A, b, cones, _settings(tol, max_iter))
         sol = solver.solve()

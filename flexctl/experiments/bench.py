@@ -83,10 +83,11 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
                      "note": f"wall {wall:.2f} s (best of {len(walls)})"})
         if name == "hierarchical":
             mpc = stats["mpc"]
-            rows.append({"name": "MPC step (model + QP), median", "value": mpc["step_time_median_ms"],
+            rows.append({"name": "MPC step (estimate, model, QP), median", "value": mpc["step_time_median_ms"],
                          "unit": "ms", "target": "< 1.5 ms",
-                         "note": f"Clarabel share {100 * mpc['clarabel_share_of_step']:.0f} %, "
-                                 f"model {mpc['model_time_median_ms']:.2f} ms"})
-            rows.append({"name": "MPC step (model + QP), p99", "value": mpc["step_time_p99_ms"], "unit": "ms",
+                         "note": f"estimate+model {mpc['estimate_and_model_time_median_ms']:.2f} ms, "
+                                 f"Clarabel {mpc['clarabel_solve_time_median_ms']:.2f} ms "
+                                 f"({100 * mpc['clarabel_share_of_step']:.0f} % of the step)"})
+            rows.append({"name": "MPC step (estimate, model, QP), p99", "value": mpc["step_time_p99_ms"], "unit": "ms",
                          "target": "< 4 ms", "note": f"max {mpc['step_time_max_ms']:.2f} ms"})
     return rows

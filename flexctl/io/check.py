@@ -32,7 +32,8 @@ TOLERANCES: dict[str, tuple[float, float]] = {
 IGNORED_KEYS = {
     "wall_time_s", "realtime_factor", "runtime_s", "duration_s", "start_time", "end_time", "git_commit",
     "step_time_median_ms", "step_time_p99_ms", "step_time_max_ms", "model_time_median_ms",
-    "clarabel_solve_time_median_ms", "clarabel_share_of_step", "platform", "machine", "processor",
+    "clarabel_solve_time_median_ms", "clarabel_share_of_step", "condense_time_median_ms",
+    "estimate_and_model_time_median_ms", "platform", "machine", "processor",
     "cpu_count", "python", "numpy", "load_average", "flexctl_version", "config_file", "overruns",
     "loop_time_p99_ms", "loop_time_median_ms", "runtime_median_s", "runtime_max_s", "runtime_mean_s",
 }

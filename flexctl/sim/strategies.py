@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from flexctl.control.estimator import EstimatorSettings, make_estimator
@@ -32,16 +34,31 @@ class HierarchicalStrategy:
         self.estimator = make_estimator(self.est_settings, ctx.plant, ctx.gains, ctx.dt_s, ctx.pd_substeps)
         self.u_prev = ctx.target_q[0].copy()
         self.np_ = self.settings.np_
+        self._times: list[tuple[float, float]] = []
 
     def set_points(self, obs: Observation) -> np.ndarray:
         k = obs.k
-        x_hat, affine = self.estimator.update(obs, self.u_prev, self.model)
+        t0 = time.perf_counter()
+        x_hat, affine = self.estimator.update(obs, self.u_prev, self.model)  # estimate + linearise
+        t1 = time.perf_counter()
         ref = self.ctx.target_q[k + 1:k + 1 + self.np_]
         u_ff = self.ctx.target_q[k:k + self.np_]
         step = self.mpc.step(x_hat, ref, self.u_prev, affine, u_ff)
         self.u_prev = step.u0
         self.estimator.applied(step.u0)
+        self._times.append((t1 - t0, time.perf_counter() - t0))
         return step.u0
 
     def stats(self) -> dict:
-        return {"mpc": self.mpc.stats(), "estimator": self.estimator.describe()}
+        """MPC timing per sample: the whole step (estimate, model, condense, QP) and its parts."""
+        mpc = self.mpc.stats()
+        if self._times:
+            est, total = (np.asarray(x) * 1e3 for x in zip(*self._times))
+            mpc = {**mpc,
+                   "step_time_median_ms": float(np.median(total)),
+                   "step_time_p99_ms": float(np.percentile(total, 99)),
+                   "step_time_max_ms": float(total.max()),
+                   "estimate_and_model_time_median_ms": float(np.median(est)),
+                   "clarabel_share_of_step": float(np.sum(self.mpc.solver_times) * 1e3 / total.sum()),
+                   "step_time_includes": "state estimate, linearisation + exact discretisation, condensing, QP"}
+        return {"mpc": mpc, "estimator": self.estimator.describe()}
