@@ -1,0 +1,87 @@
+"""The reproduction tooling: --check comparison rules, figures, the report's tables, the QP's CSC input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from scipy import sparse
+
+from flexctl.core.qp import _box_matrix, _upper_csc
+from flexctl.io.check import compare_trees
+from flexctl.io.report import md_table
+
+
+def _tree(root, files: dict) -> None:
+    for rel, obj in files.items():
+        p = root / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(obj))
+
+
+def test_check_accepts_equal_and_ignores_timing(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _tree(a, {"table6/compare.json": {"x": 1.0, "wall_time_s": 3.0, "v": [1, 2]}})
+    _tree(b, {"table6/compare.json": {"x": 1.0 + 1e-9, "wall_time_s": 99.0, "v": [1, 2]}})
+    problems, n = compare_trees(a, b)
+    assert n == 1 and problems == []
+
+
+def test_check_reports_a_changed_number_and_a_missing_file(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _tree(a, {"table6/compare.json": {"pd": {"terminal_sse_mm2": 100.0}}, "noise/compare.json": {"k": 1}})
+    _tree(b, {"table6/compare.json": {"pd": {"terminal_sse_mm2": 100.01}}})
+    problems, _ = compare_trees(a, b)
+    whys = {(p.file, p.path): p.why for p in problems}
+    assert ("table6/compare.json", "$.pd.terminal_sse_mm2") in whys
+    assert any(f == "noise/compare.json" for f, _ in whys)
+
+
+def test_check_bench_is_coarse(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _tree(a, {"bench/pd_summary.json": {"overshoot": 6.0, "status": "completed"}})
+    _tree(b, {"bench/pd_summary.json": {"overshoot": 6.8, "status": "completed"}})
+    assert compare_trees(a, b)[0] == []
+    _tree(b, {"bench/pd_summary.json": {"overshoot": 6.8, "status": "sensor_timeout"}})
+    assert compare_trees(a, b)[0]
+
+
+def test_check_only_restricts_sections(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _tree(a, {"table6/compare.json": {"x": 1}, "noise/compare.json": {"x": 1}})
+    _tree(b, {"table6/compare.json": {"x": 1}})
+    assert compare_trees(a, b, only={"table6"})[0] == []
+    assert compare_trees(a, b)[0]
+
+
+def test_markdown_table_shape():
+    t = md_table(["a", "b"], [[1.0, "x"], [1e-6, None]])
+    lines = t.strip().splitlines()
+    assert len(lines) == 4 and all(line.count("|") == 3 for line in lines)
+
+
+def test_upper_csc_is_what_clarabel_expects():
+    rng = np.random.default_rng(0)
+    M = rng.standard_normal((7, 7))
+    P = M @ M.T
+    U = _upper_csc(P)
+    assert U.format == "csc"
+    assert np.allclose(U.toarray(), np.triu(P))
+    assert np.allclose(U.toarray(), sparse.triu(sparse.csc_matrix(P)).toarray())
+    B = _box_matrix(4).toarray()
+    assert np.array_equal(B, np.vstack([np.eye(4), -np.eye(4)]))
+
+
+def test_plot_command(tmp_path, cli):
+    out = tmp_path / "sim"
+    r = cli("simulate", "configs/paper.yaml", "--out", str(out), "-q")
+    assert r.returncode == 0, r.stderr
+    r = cli("plot", str(out))
+    assert r.returncode == 0, r.stderr
+    pngs = sorted((out / "figures").glob("*.png"))
+    assert len(pngs) == 8  # terminal 3-D, xy, and six joints
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = cli("plot", str(empty))
+    assert r.returncode == 2 and "nothing flexctl can plot" in r.stderr
