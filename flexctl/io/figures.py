@@ -149,6 +149,9 @@ def plot_sweep(sweep: dict, out: Path) -> Path:
     for j in range(imp.shape[1]):
         ax2.semilogx(w, imp[:, j], "o-", color=JOINT_COLORS[j], label=f"joint {j + 1}")
     ax2.semilogx(w, [e["improvement_pct"]["terminal"] for e in sweep["entries"]], "k*-", label="terminal")
+    for ax in (ax1, ax2):  # label the swept bandwidths themselves
+        ax.set_xticks(w, [f"{x:g}" for x in w], minor=False)
+        ax.set_xticks([], minor=True)
     ax2.set_xlabel("PD bandwidth w (rad/s)")
     ax2.set_ylabel("improvement over PD (%)")
     ax2.set_title("improvement of the hierarchy")
