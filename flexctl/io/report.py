@@ -166,8 +166,11 @@ def cases_section(noise: dict, dist: dict) -> str:
 The PD reacts to the offset measurement by moving the arm by the offset (it cannot tell); the
 hierarchy's Kalman filter attributes a jump of the measured angles without a matching velocity
 to a measurement offset and the MPC pre-compensates what the PD will do with it, so the true arm
-stays on the target. Under noise the PD's own reaction to the noisy motor angle (at 1.5 kHz) is
-common to both strategies and sets the floor of the hierarchy's SSE.
+stays on the target. Under noise, what is left of the hierarchy's SSE is estimation error, not
+the PD's own reaction to the noisy motor angle (with the true state handed to the MPC the noisy
+run is within a factor of two of the nominal one). The filter's offset random walk
+(`estimator.bias_walk_std_rad`) trades the two cases: a smaller walk averages the noise better
+but follows a step offset more slowly.
 """
     return text
 

@@ -59,12 +59,13 @@ class ExactSettings:
     starts: int = 3
     window: int = 2
     shrink: float = 0.3
-    pattern_xtol: float = 1e-6
+    pattern_xtol: float = 1e-4
     xtol: float = 1e-11
     max_iterations: int = 400
     polish: bool = True
-    polish_candidates: int = 4
-    polish_iterations: int = 30
+    polish_candidates: int = 5
+    polish_iterations: int = 10
+    polish_rounds: int = 3
     fd_step: float = 1e-5
 
     def to_dict(self) -> dict:
@@ -210,65 +211,121 @@ _STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1],
                      [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
 
+def _newton_conditions(P: np.ndarray, idx: np.ndarray, m: np.ndarray, h: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Residual F and Jacobian J of the optimality conditions of each hypothesis.
+
+    ``P`` (H, 9, n) are the pieces on each hypothesis' stencil, ``idx`` (H, 3) its
+    (padded) pieces and ``m`` (H,) its size; derivatives by central differences.
+    """
+    sel = np.take_along_axis(P, idx[:, None, :], axis=2)                  # (H, 9, 3)
+    f = sel[:, 0]
+    g = np.stack([(sel[:, 1] - sel[:, 2]) / (2 * h), (sel[:, 3] - sel[:, 4]) / (2 * h)], axis=-1)
+    hxx = (sel[:, 1] - 2 * sel[:, 0] + sel[:, 2]) / h**2
+    hyy = (sel[:, 3] - 2 * sel[:, 0] + sel[:, 4]) / h**2
+    hxy = (sel[:, 5] - sel[:, 6] - sel[:, 7] + sel[:, 8]) / (4 * h**2)
+    Hs = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)   # (H, 3, 2, 2)
+    F = np.zeros((idx.shape[0], 2))
+    J = np.zeros((idx.shape[0], 2, 2))
+    k = m == 1                       # smooth minimum of one piece: grad f_a = 0
+    F[k] = g[k, 0]
+    J[k] = Hs[k, 0]
+    k = m == 2                       # ridge: f_a = f_b, gradients anti-parallel
+    ga, gb, Ha, Hb = g[k, 0], g[k, 1], Hs[k, 0], Hs[k, 1]
+    F[k, 0] = f[k, 0] - f[k, 1]
+    F[k, 1] = ga[:, 0] * gb[:, 1] - ga[:, 1] * gb[:, 0]
+    J[k, 0] = ga - gb
+    J[k, 1] = (Ha[:, 0, :] * gb[:, 1, None] + ga[:, 0, None] * Hb[:, 1, :]
+               - Ha[:, 1, :] * gb[:, 0, None] - ga[:, 1, None] * Hb[:, 0, :])
+    k = m == 3                       # vertex: f_a = f_b = f_c
+    F[k, 0] = f[k, 0] - f[k, 1]
+    F[k, 1] = f[k, 0] - f[k, 2]
+    J[k, 0] = g[k, 0] - g[k, 1]
+    J[k, 1] = g[k, 0] - g[k, 2]
+    return F, J
+
+
 def _polish(obj: _Objective, x0: np.ndarray, f0: float, settings: ExactSettings
             ) -> tuple[np.ndarray, float]:
-    """Active-set Newton polish with an exact line search on G (stage 3).
+    """Active-set Newton polish (stage 3).
 
-    At the incumbent, the pieces within ``5 %`` of G (at most ``polish_candidates``)
-    form the candidate active sets (every subset of size 1-3); each gives one Newton
-    step on its optimality conditions, and each step is line-searched on the exact G
-    (halving). The best point becomes the incumbent; stop when nothing improves.
+    The ``polish_candidates`` largest pieces at the incumbent (those within 20 % of G)
+    give every candidate active set of size 1-3; Newton's method is run on each set's
+    optimality conditions (batched) and the converged points are scored by the exact
+    G. The best one becomes the incumbent and the round repeats with its active set,
+    until nothing improves.
     """
     h = settings.fd_step
     x, fx = np.array(x0, dtype=float), float(f0)
-    alphas = 0.5 ** np.arange(0, 12)
-    for _ in range(settings.polish_iterations):
-        P = obj.pieces(x[None] + h * _STENCIL)                          # (9, n)
-        p0 = P[0]
-        if not np.all(np.isfinite(P)):
-            break
+    max_step = 0.05
+    for _ in range(settings.polish_rounds):
+        p0 = obj.pieces(x[None])[0]
         order = np.argsort(-p0, kind="stable")
-        top = [int(i) for i in order[: settings.polish_candidates] if p0[i] >= fx * 0.95]
-        hyps = [list(c) for m in (1, 2, 3) for c in _combinations(top, m)]
+        top = [int(i) for i in order[: settings.polish_candidates]
+               if np.isfinite(p0[i]) and p0[i] >= 0.8 * fx]
+        hyps = [list(c) for mm in (1, 2, 3) for c in _combinations(top, mm)]
         if not hyps:
             break
         m = np.array([len(c) for c in hyps])
-        idx = np.array([c + [c[0]] * (3 - len(c)) for c in hyps])       # (H, 3) padded
-        f_all = P[0]
-        g_all = np.stack([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)], axis=-1)
-        hxx = (P[1] - 2 * P[0] + P[2]) / h**2
-        hyy = (P[3] - 2 * P[0] + P[4]) / h**2
-        hxy = (P[5] - P[6] - P[7] + P[8]) / (4 * h**2)
-        H_all = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-        f, g, Hs = f_all[idx], g_all[idx], H_all[idx]                    # (H,3), (H,3,2), (H,3,2,2)
-        F = np.zeros((len(hyps), 2))
-        J = np.zeros((len(hyps), 2, 2))
-        k = m == 1
-        F[k] = g[k, 0]
-        J[k] = Hs[k, 0]
-        k = m == 2
-        ga, gb, Ha, Hb = g[k, 0], g[k, 1], Hs[k, 0], Hs[k, 1]
-        F[k, 0] = f[k, 0] - f[k, 1]
-        F[k, 1] = ga[:, 0] * gb[:, 1] - ga[:, 1] * gb[:, 0]
-        J[k, 0] = ga - gb
-        J[k, 1] = (Ha[:, 0, :] * gb[:, 1, None] + ga[:, 0, None] * Hb[:, 1, :]
-                   - Ha[:, 1, :] * gb[:, 0, None] - ga[:, 1, None] * Hb[:, 0, :])
-        k = m == 3
-        F[k, 0] = f[k, 0] - f[k, 1]
-        F[k, 1] = f[k, 0] - f[k, 2]
-        J[k, 0] = g[k, 0] - g[k, 1]
-        J[k, 1] = g[k, 0] - g[k, 2]
-        dx = -np.einsum("aij,aj->ai", np.linalg.pinv(J), F)              # (H, 2)
-        dx = dx[np.all(np.isfinite(dx), axis=1)]
-        if dx.shape[0] == 0:
-            break
-        cand = x[None, None, :] + alphas[None, :, None] * dx[:, None, :]  # (H, A, 2)
-        vals = np.max(obj.pieces(cand.reshape(-1, 2)), axis=-1)
+        idx = np.array([c + [c[0]] * (3 - len(c)) for c in hyps])
+        X = np.repeat(x[None], len(hyps), axis=0)
+        going = np.ones(len(hyps), dtype=bool)
+        for _ in range(settings.polish_iterations):
+            ia = np.nonzero(going)[0]
+            if ia.size == 0:
+                break
+            P = obj.pieces(X[ia, None, :] + h * _STENCIL[None])              # (A, 9, n)
+            F, J = _newton_conditions(P, idx[ia], m[ia], h)
+            ok = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
+            F = np.where(ok[:, None], F, 0.0)
+            J = np.where(ok[:, None, None], J, np.eye(2))
+            dx = -np.einsum("aij,aj->ai", np.linalg.pinv(J), F)
+            norm = np.linalg.norm(dx, axis=1)
+            dx *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))[:, None]
+            X[ia] = X[ia] + np.where(ok[:, None], dx, 0.0)
+            going[ia[~ok | (norm < settings.xtol)]] = False
+        vals = np.max(obj.pieces(X), axis=-1)
         b = int(np.argmin(vals))
         if not vals[b] < fx:
             break
-        x, fx = cand.reshape(-1, 2)[b], float(vals[b])
+        x, fx = X[b], float(vals[b])
+        if _certified(obj, x, fx, h):
+            break
     return x, fx
+
+
+def _certified(obj: _Objective, x: np.ndarray, fx: float, h: float, rtol: float = 1e-9
+               ) -> bool:
+    """First-order optimality check of a minimax point (local minimum certificate).
+
+    With the active pieces A (within ``rtol`` of G): 0 must lie in the convex hull of
+    their gradients (|A| = 3: barycentric multipliers >= 0; |A| = 2: anti-parallel
+    gradients; |A| = 1: vanishing gradient and positive-definite Hessian).
+    """
+    P = obj.pieces(x[None] + h * _STENCIL)
+    if not np.all(np.isfinite(P)):
+        return False
+    act = np.nonzero(P[0] >= fx * (1.0 - rtol))[0]
+    g = np.stack([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)], axis=-1)[act]
+    gnorm = np.linalg.norm(g, axis=1)
+    scale = max(float(np.max(gnorm)) if gnorm.size else 0.0, 1e-300)
+    if act.size == 1:
+        i = act[0]
+        hxx = (P[1, i] - 2 * P[0, i] + P[2, i]) / h**2
+        hyy = (P[3, i] - 2 * P[0, i] + P[4, i]) / h**2
+        hxy = (P[5, i] - P[6, i] - P[7, i] + P[8, i]) / (4 * h**2)
+        return bool(gnorm[0] <= 1e-6 * max(fx, 1.0) and hxx > 0 and hxx * hyy - hxy**2 > 0)
+    if act.size == 2:
+        cross = g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0]
+        return bool(np.dot(g[0], g[1]) < 0 and abs(cross) <= 1e-6 * gnorm[0] * gnorm[1])
+    if act.size == 3:
+        A = np.vstack([g.T, np.ones(3)])
+        try:
+            lam = np.linalg.solve(A, np.array([0.0, 0.0, 1.0]))
+        except np.linalg.LinAlgError:
+            return False
+        return bool(np.all(lam >= -1e-9))
+    return False
 
 
 def _combinations(items: list[int], m: int) -> list[tuple[int, ...]]:
