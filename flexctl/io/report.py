@@ -167,8 +167,9 @@ The PD reacts to the offset measurement by moving the arm by the offset (it cann
 hierarchy's Kalman filter attributes a jump of the measured angles without a matching velocity
 to a measurement offset and the MPC pre-compensates what the PD will do with it, so the true arm
 stays on the target. Under noise, what is left of the hierarchy's SSE is estimation error, not
-the PD's own reaction to the noisy motor angle (with the true state handed to the MPC the noisy
-run is within a factor of two of the nominal one). The filter's offset random walk
+the PD's own reaction to the noisy motor angle: in a one-off diagnostic (seed 0) that handed the
+MPC the true state while the PD still saw the noise, the terminal SSE was 0.54 mm^2 (nominal
+0.43 mm^2) instead of 17 mm^2 with the filter. The filter's offset random walk
 (`estimator.bias_walk_std_rad`) trades the two cases: a smaller walk averages the noise better
 but follows a step offset more slowly.
 """
