@@ -10,7 +10,7 @@ import typer
 
 from flexctl.cli.app import app, console
 from flexctl.cli.common import OutOpt, OverwriteOpt, fmt, load, resolve_out, table
-from flexctl.experiments.bench import bench_simulation
+from flexctl.experiments.bench import bench_planning, bench_simulation
 from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
 
 
@@ -44,8 +44,6 @@ def bench(
     folder = resolve_out(out, "bench")
     rows = []
     with console.status("benchmarking") as status:
-        from flexctl.experiments.bench_planning import bench_planning  # noqa: PLC0415
-
         rows += bench_planning(cfg, repeats=repeats, progress=lambda m: status.update(f"bench: {m}"))
         rows += bench_simulation(cfg, repeats=repeats, progress=lambda m: status.update(f"bench: {m}"))
     info = machine_info()

@@ -1,3 +1,3 @@
 """Import every command module so that it registers on :data:`flexctl.cli.app.app`."""
 
-from flexctl.cli import basic, bench, hw, reproduce, sim  # noqa: F401
+from flexctl.cli import planning, sim, hw, reproduce, bench, basic  # noqa: F401  (order = help order)

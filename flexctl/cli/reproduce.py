@@ -14,12 +14,12 @@ from flexctl.cli.app import app, console, err_console
 from flexctl.cli.common import load, table
 from flexctl.core.kinematics import fk
 from flexctl.errors import CheckError, InputError
-from flexctl.experiments.reproduce import SECTIONS, reproduce_simulation
+from flexctl.experiments.reproduce import SECTIONS, reproduce_planning, reproduce_simulation
 from flexctl.experiments.scenario import build_scenario
 from flexctl.io import figures, report
 from flexctl.io.check import compare_trees
 from flexctl.io.reference import load_reference
-from flexctl.io.reproduction import write_reproduction
+from flexctl.io.reproduction import write_planning, write_reproduction
 from flexctl.io.results import Manifest, git_commit, staged_run_dir, write_json
 from flexctl.sim.reference import accuracy, fingerprint
 
@@ -56,10 +56,8 @@ def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, 
         man = Manifest("reproduce", cfg.resolved(), "configs/paper.yaml", extra={"sections": list(sections)})
         planning = None
         if "planning" in sections:
-            from flexctl.cli.plan import reproduce_planning  # noqa: PLC0415
-
             say("planning: section 5.1 and Table 5")
-            planning = reproduce_planning(cfg, stage, workers=workers)
+            planning = write_planning(stage, reproduce_planning(cfg), cfg.sim.dt_s)
         rep = reproduce_simulation(cfg, sections, workers=workers, say=say)
         sc = build_scenario(cfg)
         integ = _integrator_accuracy(rep, sc)

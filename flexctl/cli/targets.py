@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from flexctl.config.schema import FlexctlConfig
-from flexctl.errors import ConfigError
+from flexctl.experiments.planning import plan_from_config, target_from_plan
+from flexctl.io.planio import load_plan
 
 
 def resolve_target(cfg: FlexctlConfig) -> dict:
@@ -16,5 +17,10 @@ def resolve_target(cfg: FlexctlConfig) -> dict:
     sim = cfg.sim
     if sim is None or sim.target.kind == "times":
         return {}
-    raise ConfigError(cfg.source_file or "<config>",
-                      [f"sim.target.kind: {sim.target.kind!r} is not available yet"])
+    if sim.target.kind == "plan_file":
+        path = cfg.base_dir / sim.target.path
+        traj, data = load_plan(path)
+        return {"target": traj, "target_source": {"kind": "plan_file", "path": str(path),
+                                                  "method": data.get("method"), "seed": data.get("seed")}}
+    traj, source = target_from_plan(plan_from_config(cfg))
+    return {"target": traj, "target_source": source}

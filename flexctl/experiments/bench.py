@@ -16,9 +16,13 @@ from flexctl.config.schema import FlexctlConfig
 from flexctl.control.pd import pd_feedback_matrix
 from flexctl.core.integrator import TrapezoidWindowIntegrator
 from flexctl.experiments.runs import make_strategy, run_strategy
+from flexctl.experiments.planning import problem_from_config
 from flexctl.experiments.scenario import build_scenario
+from flexctl.planning.exact import exact_optimum
+from flexctl.planning.planner import PlanSettings, plan
+from flexctl.planning.search import GA_PRESETS
 
-__all__ = ["bench_simulation", "BenchRow"]
+__all__ = ["bench_simulation", "bench_planning", "BenchRow"]
 
 BenchRow = dict
 
@@ -90,4 +94,33 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
                                  f"({100 * mpc['clarabel_share_of_step']:.0f} % of the step)"})
             rows.append({"name": "MPC step (estimate, model, QP), p99", "value": mpc["step_time_p99_ms"], "unit": "ms",
                          "target": "< 4 ms", "note": f"max {mpc['step_time_max_ms']:.2f} ms"})
+    return rows
+
+
+def bench_planning(cfg: FlexctlConfig, repeats: int = 3,
+                   progress: Callable[[str], None] | None = None) -> list[BenchRow]:
+    """Rows for the planning side: exact optimum, one GA run (paper and default presets), PSO."""
+    say = progress or (lambda _msg: None)
+    problem = problem_from_config(cfg)
+    rows: list[BenchRow] = []
+
+    def timed(fn) -> float:
+        t0 = time.perf_counter()
+        fn()
+        return time.perf_counter() - t0
+
+    say("exact optimum")
+    t = _best(lambda: timed(lambda: exact_optimum(problem)), repeats)
+    rows.append({"name": "exact optimum (paper problem)", "value": t * 1e3, "unit": "ms", "target": "< 50 ms",
+                 "note": f"{exact_optimum(problem).total_time_s:.6f} s"})
+    opt = exact_optimum(problem)
+    for label, method, mode, preset, target in (("GA, paper preset, per joint + Step 8", "ga", "paper", "paper", "< 0.5 s"),
+                                                ("GA, default preset, synchronised", "ga", "sync", "default", None),
+                                                ("PSO, paper settings, synchronised", "pso", "sync", "paper", None)):
+        say(label)
+        s = PlanSettings(method, mode, 0, GA_PRESETS[preset], ga_preset=preset)
+        t = _best(lambda s=s: timed(lambda: plan(problem, s, optimum=opt)), repeats)
+        res = plan(problem, s, optimum=opt)
+        rows.append({"name": f"one {label} run", "value": t, "unit": "s", "target": target,
+                     "note": f"{res.evaluations:,} time triples, gap {res.gap_to_optimum_pct:.3g} %"})
     return rows

@@ -17,11 +17,13 @@ from typing import Any, Callable
 from flexctl.config.schema import FlexctlConfig
 from flexctl.experiments.compare import (Comparison, NoiseStudy, SweepResult, compare, disturbance_case,
                                          noise_study, pd_sweep, strategy_entry)
+from flexctl.experiments.planning import plan_settings, problem_from_config
 from flexctl.experiments.runs import make_strategy, run_strategy
+from flexctl.planning.planner import PlanResult, StudyResult, plan, table5_study
 from flexctl.experiments.scenario import build_scenario
 from flexctl.sim.runner import SimResult
 
-__all__ = ["SECTIONS", "Reproduction", "reproduce_simulation"]
+__all__ = ["SECTIONS", "Reproduction", "reproduce_simulation", "reproduce_planning"]
 
 SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "bench")
 
@@ -70,3 +72,21 @@ def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTION
         say("PD-gain sweep")
         rep.sweep = pd_sweep(cfg, workers=workers)
     return rep
+
+
+@dataclass
+class PlanningReproduction:
+    """Section 5.1: the Table 5 study and the exact / default-GA plans of the paper's problem."""
+
+    study: StudyResult
+    ga_plan: PlanResult
+    exact_plan: PlanResult
+
+
+def reproduce_planning(cfg: FlexctlConfig, runs: int = 10) -> PlanningReproduction:
+    """Table 5 (GA and PSO over ``runs`` seeds from ``plan.seed``) and the config's own GA plan."""
+    problem = problem_from_config(cfg)
+    study = table5_study(problem, runs, cfg.plan.seed)
+    ga = plan(problem, plan_settings(cfg), optimum=study.optimum)
+    exact = plan(problem, plan_settings(cfg, method="exact"), optimum=study.optimum)
+    return PlanningReproduction(study, ga, exact)

@@ -160,21 +160,21 @@ def plot_sweep(sweep: dict, out: Path) -> Path:
     return _save(fig, out)
 
 
-def plot_convergence(histories: dict[str, list[list[float]]], optimum_s: float | None, out: Path) -> Path:
-    """Best total time per generation/iteration for each run of each method."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    colors = {"ga": "tab:green", "pso": "tab:purple"}
-    for method, runs in histories.items():
+def plot_convergence(histories: dict[str, list[list[float]]], optimum_s: float, out: Path) -> Path:
+    """Gap of the best feasible total time to the exact optimum per generation/iteration (log scale)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    colors = {"GA, paper preset": "tab:green", "PSO, paper settings": "tab:purple", "GA, default": "tab:orange"}
+    for (method, runs), color in zip(histories.items(), plt.cm.Dark2(np.arange(8))):
         for i, h in enumerate(runs):
-            h = np.asarray(h, dtype=float)
-            ax.plot(np.arange(h.size), h, color=colors.get(method, None), alpha=0.6, lw=1,
-                    label=method.upper() if i == 0 else None)
-    if optimum_s is not None:
-        ax.axhline(optimum_s, color="k", ls="--", lw=1.2, label=f"exact optimum {optimum_s:.4f} s")
+            h = np.array([np.nan if x is None else x for x in h], dtype=float)
+            gap = np.maximum(100.0 * (h - optimum_s) / optimum_s, 1e-10)
+            ax.semilogy(np.arange(h.size), gap, color=colors.get(method, color), alpha=0.6, lw=1,
+                        label=method if i == 0 else None)
+    ax.axhline(0.1, color="k", ls=":", lw=1, label="0.1 %")
     ax.set_xlabel("generation / iteration")
-    ax.set_ylabel("best feasible total time (s)")
-    ax.set_title("GA and PSO convergence (one line per seed)")
-    ax.grid(alpha=0.3)
+    ax.set_ylabel("gap to the exact optimum (%)")
+    ax.set_title(f"convergence (one line per seed), optimum {optimum_s:.4f} s")
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return _save(fig, out)
 

@@ -226,3 +226,49 @@ def bench_section(summaries: dict[str, dict], joints: Sequence[int] = (2, 3, 4))
             + f"\nRuns: {status}. The numbers come from a real-time loop and vary slightly from run to run; "
               "`--check` compares them coarsely. Not run on a real LeArm: the bench protocols and the safety "
               "paths are tested byte-exact and end to end, the physics only against the emulator.\n")
+
+
+def planning_section(study: dict, ga_plan: dict) -> str:
+    """Section 5.1 and Table 5."""
+    opt = study["optimum"]
+    runs = [r for r in study["runs"]]
+    n = max(r["run"] for r in runs)
+    rows = []
+    for i in range(1, n + 1):
+        get = {r["label"]: r for r in runs if r["run"] == i}
+        rows.append([i, get["ga_paper"]["total_time_s"], get["pso_paper"]["total_time_s"],
+                     get["ga_default"]["total_time_s"],
+                     paper.TABLE5_GA_S[i - 1] if i <= 10 else None, paper.TABLE5_PSO_S[i - 1] if i <= 10 else None])
+    s = study["summary"]
+    gap_rows = [[k, f"{v['feasible']}/{v['runs']}", v["gap_to_optimum_pct"]["min"], v["gap_to_optimum_pct"]["mean"],
+                 v["gap_to_optimum_pct"]["max"]] for k, v in s.items() if "feasible" in v]
+    gap_rows += [[k.replace("paper_table5_", "paper Table 5 "), "-", v["gap_to_optimum_pct"]["min"],
+                  v["gap_to_optimum_pct"]["mean"], v["gap_to_optimum_pct"]["max"]]
+                 for k, v in s.items() if "feasible" not in v]
+    pt = study["paper_times_evaluated"]
+    prow = [[k.upper(), ", ".join(f"{t:.4f}" for t in v["times_s"]), v["total_time_s"],
+             ", ".join(f"{x:.3f}" for x in v["peak_velocity_rad_s"]), v["respects_v_max"]] for k, v in pt.items()]
+    return ("## 2. Planning (section 5.1, Table 5)\n\n"
+            "The paper's problem: Table 4 waypoints, V_max = 1 rad/s on every joint. The **exact optimum** (scaling "
+            f"argument, 2-D search over the segment-time ratios) is **{opt['total_time_s']:.6f} s** with times "
+            f"({', '.join(f'{t:.4f}' for t in opt['times_s'])}) s; active constraint: {', '.join(opt['active'])}.\n\n"
+            "The paper's own published times evaluated exactly:\n\n"
+            + md_table(["", "times (s)", "total (s)", "peak abs velocity per joint (rad/s)", "respects V_max"], prow)
+            + "\n**The paper's GA result breaks its own speed limit** (joint 4 reaches about 1.16 rad/s); its PSO "
+              "result is feasible but almost three times the optimum.\n\n"
+              "Table 5, total time (s) per run, ours (seeds plan.seed + run - 1) beside the paper's:\n\n"
+            + md_table(["run", "GA, paper preset (per joint + Step 8)", "PSO, paper settings", "GA, our default",
+                        "paper GA", "paper PSO"], rows)
+            + "\nGap to the exact optimum (%):\n\n"
+            + md_table(["configuration", "feasible", "min", "mean", "max"], gap_rows)
+            + f"\nOur config's plan (`flexctl plan configs/paper.yaml`: {ga_plan['method']}, {ga_plan['mode']} mode) "
+              f"is {ga_plan['total_time_s']:.6f} s ({ga_plan['gap_to_optimum_pct']:.2e} % above the optimum).\n\n"
+              "**Why we differ.** With the paper's population, generations, crossover and mutation rates our GA lands "
+              "within 0.4 % of the optimum on every seed, and PSO with the paper's settings within 0.7 %; the paper's "
+              "Table 5 runs are 26-178 % above it. The paper does not give its search space, encoding or operators; "
+              "ours are a real-coded GA with tournament selection, mask crossover, elitism and a multiplicative "
+              "mutation (see flexctl.planning.search), evaluated with exact peaks. The default preset adds a "
+              "scaling repair that puts every individual on the speed-limit boundary, which makes the GA a search "
+              "over the two free time ratios and reaches the optimum to about 1e-8 %. Figures: `fig03-05` (the "
+              "paper's PSO times), `fig06-08` (the paper's GA times: joint 4 above the V_max line) and "
+              "`fig06-08_optimum` (the exact optimum); `convergence.png`.\n")

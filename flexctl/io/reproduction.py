@@ -15,6 +15,8 @@ from flexctl.experiments.compare import Comparison
 from flexctl.experiments.reproduce import Reproduction
 from flexctl.io import figures, report
 from flexctl.io.results import atomic_write_text, write_csv, write_json
+from flexctl.core.poly353 import Trajectory353
+from flexctl.io.planio import write_plan
 from flexctl.io.runs import write_sim_run
 
 __all__ = ["write_reproduction"]
@@ -32,8 +34,36 @@ def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path
     return out
 
 
+def write_planning(stage: Path, prep, dt_s: float) -> str:
+    """Section 5.1 outputs: study, plans, Figures 3-8, convergence; returns the report section."""
+    study = prep.study
+    folder = stage / "planning"
+    write_json(folder / "study.json", study)
+    header, rows = study.rows()
+    write_csv(folder / "study.csv", header, rows)
+    write_plan(folder / "plan_default_ga", prep.ga_plan, dt_s)
+    write_plan(folder / "plan_exact", prep.exact_plan, dt_s)
+    figs = stage / "figures"
+    problem = prep.ga_plan.problem
+    v_max = problem.v_max_rad_s
+    for label, times, numbers, suffix in (("PSO (paper's times)", paper.PSO_TIMES_S, (3, 4, 5), ""),
+                                          ("GA (paper's times)", paper.GA_TIMES_S, (6, 7, 8), ""),
+                                          ("exact optimum", prep.exact_plan.times_s, (6, 7, 8), "_optimum")):
+        traj = Trajectory353(problem.waypoints_rad, np.asarray(times))
+        t, q, qd, qdd = traj.sample(dt_s / 4)
+        paths = figures.plot_plan_curves(t, q, qd, qdd, label, v_max, figs, numbers,
+                                         junctions=np.cumsum(traj.times_s)[:2])
+        if suffix:
+            for p in paths:
+                p.rename(p.with_name(p.stem + suffix + p.suffix))
+    names = {"ga_paper": "GA, paper preset", "pso_paper": "PSO, paper settings", "ga_default": "GA, default"}
+    hist = {names[k]: [r.history_best_total_s for r in study.runs if r.label == k] for k in names}
+    figures.plot_convergence(hist, study.optimum.total_time_s, figs / "convergence.png")
+    return report.planning_section(study.to_dict(), prep.ga_plan.to_dict())
+
+
 def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_mm: np.ndarray,
-                       integrator: dict | None = None, planning: dict | None = None,
+                       integrator: dict | None = None, planning: str | None = None,
                        bench: dict | None = None) -> list[str]:
     """Write everything into ``stage``; return the report's sections (markdown)."""
     figs = stage / "figures"
@@ -43,7 +73,7 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
                {"fk_of_table4_mm": fk_table4_mm.tolist(), "paper_table3_mm": [list(p) for p in paper.TABLE3_MM],
                 "distance_mm": np.linalg.norm(fk_table4_mm - np.array(paper.TABLE3_MM), axis=1).tolist()})
     if planning is not None:
-        parts.append(planning["report"])
+        parts.append(planning)
     if rep.table6 is not None:
         runs = _write_comparison(stage / "table6", rep.table6, rep.table6_runs, scratch, rep.scenario)
         literal = rep.table6_literal.to_dict() if rep.table6_literal is not None else None

@@ -55,7 +55,7 @@ __all__ = ["ExactSettings", "ExactResult", "exact_optimum", "minimum_scale_total
 class ExactSettings:
     """Settings of the deterministic simplex search (see module docstring)."""
 
-    grid: int = 40
+    grid: int = 32
     starts: int = 3
     window: int = 2
     shrink: float = 0.3
@@ -64,7 +64,7 @@ class ExactSettings:
     max_iterations: int = 400
     polish: bool = True
     polish_candidates: int = 5
-    polish_iterations: int = 10
+    polish_iterations: int = 8
     polish_rounds: int = 3
     fd_step: float = 1e-5
 
@@ -270,11 +270,19 @@ def _polish(obj: _Objective, x0: np.ndarray, f0: float, settings: ExactSettings
         idx = np.array([c + [c[0]] * (3 - len(c)) for c in hyps])
         X = np.repeat(x[None], len(hyps), axis=0)
         going = np.ones(len(hyps), dtype=bool)
-        for _ in range(settings.polish_iterations):
+        for it in range(settings.polish_iterations):
             ia = np.nonzero(going)[0]
             if ia.size == 0:
                 break
             P = obj.pieces(X[ia, None, :] + h * _STENCIL[None])              # (A, 9, n)
+            if it >= 2:
+                # drop hypotheses that wander far uphill (they cannot win)
+                far = np.max(P[:, 0, :], axis=-1) > 1.05 * fx
+                going[ia[far]] = False
+                keep = ~far
+                ia, P = ia[keep], P[keep]
+                if ia.size == 0:
+                    break
             F, J = _newton_conditions(P, idx[ia], m[ia], h)
             ok = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
             F = np.where(ok[:, None], F, 0.0)
@@ -286,12 +294,44 @@ def _polish(obj: _Objective, x0: np.ndarray, f0: float, settings: ExactSettings
             going[ia[~ok | (norm < settings.xtol)]] = False
         vals = np.max(obj.pieces(X), axis=-1)
         b = int(np.argmin(vals))
-        if not vals[b] < fx:
-            break
-        x, fx = X[b], float(vals[b])
-        if _certified(obj, x, fx, h):
+        x_start, improved = x, False
+        if vals[b] < fx:
+            x, fx, improved = X[b], float(vals[b]), True
+            if _certified(obj, x, fx, h):
+                break
+        # ridge walk: the stationary point of a two-piece ridge may lie beyond the
+        # vertex where a third piece takes over; search along the ridge between the
+        # round's start and each two-piece Newton point (chord points projected back
+        # onto f_a = f_b), so that the third piece enters the next round's active set
+        ridge = np.nonzero(m == 2)[0]
+        if ridge.size:
+            xr, fr = _ridge_walk(obj, x_start, X[ridge], idx[ridge, :2], h)
+            if fr < fx:
+                x, fx, improved = xr, fr, True
+        if not improved:
             break
     return x, fx
+
+
+def _ridge_walk(obj: _Objective, x0: np.ndarray, ends: np.ndarray, pairs: np.ndarray,
+                h: float, n_points: int = 16, n_project: int = 3) -> tuple[np.ndarray, float]:
+    """Best exact G on the ridges ``f_a = f_b`` between ``x0`` and each end point."""
+    alphas = np.arange(1, n_points + 1) / n_points
+    C = x0[None, None, :] + alphas[None, :, None] * (ends - x0[None])[:, None, :]  # (R, A, 2)
+    a = np.repeat(pairs[:, 0], n_points)
+    b = np.repeat(pairs[:, 1], n_points)
+    C = C.reshape(-1, 2)
+    rows = np.arange(C.shape[0])
+    for _ in range(n_project):
+        P = obj.pieces(C[:, None, :] + h * _STENCIL[None, :5])                   # (N, 5, n)
+        d = P[:, :, a][rows, :, rows] - P[:, :, b][rows, :, rows]                # (N, 5)
+        w = np.stack([(d[:, 1] - d[:, 2]) / (2 * h), (d[:, 3] - d[:, 4]) / (2 * h)], axis=-1)
+        ww = np.sum(w * w, axis=1)
+        step = np.where((ww > 0) & np.isfinite(d[:, 0]), d[:, 0] / np.maximum(ww, 1e-300), 0.0)
+        C = C - step[:, None] * w
+    vals = np.max(obj.pieces(C), axis=-1)
+    k = int(np.argmin(vals))
+    return C[k], float(vals[k])
 
 
 def _certified(obj: _Objective, x: np.ndarray, fx: float, h: float, rtol: float = 1e-9
