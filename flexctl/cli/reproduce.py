@@ -17,7 +17,7 @@ from flexctl.errors import CheckError, InputError
 from flexctl.experiments.reproduce import SECTIONS, reproduce_planning, reproduce_simulation
 from flexctl.experiments.scenario import build_scenario
 from flexctl.io import figures, report
-from flexctl.io.check import compare_trees
+from flexctl.io.check import bench_headline, compare_trees
 from flexctl.io.reference import load_reference
 from flexctl.io.reproduction import write_planning, write_reproduction
 from flexctl.io.results import Manifest, git_commit, staged_run_dir, write_json
@@ -44,8 +44,9 @@ def _bench(out: Path, say) -> dict:
     cfg = load(ROOT / "configs" / "learm.yaml")
     runs = emulated_runs(cfg, out / "_bench_runs", on_event=None)
     summaries = {k: res.to_dict() for k, (res, _) in runs.items()}
-    for k, s in summaries.items():
-        write_json(out / "bench" / f"{k}_summary.json", s)
+    for k, s in summaries.items():  # full summaries: kept, not compared (ports, packet counts, timing)
+        write_json(out / "bench" / "full" / f"{k}_summary.json", s)
+    write_json(out / "bench" / "headline.json", bench_headline(summaries))
     figures.plot_bench_joints({k: f / "log.csv" for k, (_, f) in runs.items()}, (2, 3, 4), out / "figures")
     return {"report": report.bench_section(summaries), "summaries": summaries}
 

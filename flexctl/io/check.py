@@ -26,7 +26,7 @@ TOLERANCES: dict[str, tuple[float, float]] = {
     "integrator": (1e-3, 1e-12),
     # the bench runs in real time against the emulator on pseudo-terminals: scheduling
     # jitter changes the sampled curves, so only coarse agreement is required
-    "bench": (0.5, 1.0),
+    "bench": (0.5, 0.2),
     "": (1e-6, 1e-9),
 }
 IGNORED_KEYS = {
@@ -38,6 +38,26 @@ IGNORED_KEYS = {
     "loop_time_p99_ms", "loop_time_median_ms", "runtime_median_s", "runtime_max_s", "runtime_mean_s",
 }
 SKIP_FILES = {"manifest.json"}
+SKIP_DIRS = {("bench", "full")}
+
+
+def bench_headline(summaries: dict[str, dict], joints: tuple[int, ...] = (2, 3, 4)) -> dict:
+    """What ``--check`` compares of the real-time bench run: status and the sensed joints' step metrics.
+
+    Also records whether the hierarchy overshoots less than PD on every sensed joint (the
+    paper's qualitative claim), which must not change.
+    """
+    out: dict = {}
+    for strat, s in summaries.items():
+        js = {str(j["joint"]): {k: j.get(k) for k in ("overshoot_pct_max", "rise_time_s_mean",
+                                                      "settling_time_s_max", "steady_state_error_deg_max_abs")}
+              for j in s["joints"] if j["joint"] in joints}
+        out[strat] = {"status": s["status"], "periods": s["periods"], "joints": js}
+    if {"pd", "hierarchical"} <= set(out):
+        out["hierarchical_overshoots_less_on_every_sensed_joint"] = all(
+            (out["hierarchical"]["joints"][str(j)]["overshoot_pct_max"] or 0.0)
+            < (out["pd"]["joints"][str(j)]["overshoot_pct_max"] or 0.0) for j in joints)
+    return out
 
 
 @dataclass(frozen=True)
@@ -94,6 +114,8 @@ def compare_trees(committed: Path, fresh: Path, only: set[str] | None = None) ->
             continue
         rel = f.relative_to(committed)
         if only is not None and (len(rel.parts) < 2 or rel.parts[0] not in only):
+            continue
+        if tuple(rel.parts[:2]) in SKIP_DIRS:
             continue
         g = fresh / rel
         if not g.exists():

@@ -16,7 +16,6 @@ from flexctl.experiments.reproduce import Reproduction
 from flexctl.io import figures, report
 from flexctl.io.results import atomic_write_text, write_csv, write_json
 from flexctl.core.poly353 import Trajectory353
-from flexctl.io.planio import write_plan
 from flexctl.io.runs import write_sim_run
 
 __all__ = ["write_reproduction"]
@@ -41,8 +40,8 @@ def write_planning(stage: Path, prep, dt_s: float) -> str:
     write_json(folder / "study.json", study)
     header, rows = study.rows()
     write_csv(folder / "study.csv", header, rows)
-    write_plan(folder / "plan_default_ga", prep.ga_plan, dt_s)
-    write_plan(folder / "plan_exact", prep.exact_plan, dt_s)
+    write_json(folder / "plan_default_ga.json", {**prep.ga_plan.to_dict(), "dt_s": dt_s})  # no time series:
+    write_json(folder / "plan_exact.json", {**prep.exact_plan.to_dict(), "dt_s": dt_s})  # load_plan rebuilds it
     figs = stage / "figures"
     problem = prep.ga_plan.problem
     v_max = problem.v_max_rad_s
