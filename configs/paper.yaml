@@ -10,9 +10,13 @@ plan:
     - [-2.4565, 4.1385, -4.2978, -80.2392, -2.3538, 80.2373]
     - [-0.1005, 6.3281, -6.6750, -140.7006, -0.3724, 145.6874]
   v_max_rad_s: 1.0          # paper 5.1
-  method: ga
-  mode: paper
-  seed: 1
+  time_bounds_s: [0.05, 60.0]   # search space of every segment time (s); not stated in the paper
+  method: ga                # ga | pso | exact (--method)
+  mode: paper               # paper 3.3: one GA per joint, then Step 8; sync: shared times (--mode)
+  seed: 1                   # --seed overrides
+  ga:
+    preset: default         # this project's GA; `paper` = the paper's 100 / 50 / 0.8 / 0.5
+  pso: {particles: 20, iterations: 50, inertia_start: 0.9, inertia_end: 0.4, c1: 2.0, c2: 2.0}  # paper 5.1
 
 control:
   pd:

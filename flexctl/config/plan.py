@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import math
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from flexctl.config.base import PositiveFinite, StrictModel, Vec3, Vec6
 
@@ -52,6 +53,22 @@ class PlanConfig(StrictModel):
     seed: Annotated[int, Field(ge=0)] = 0
     ga: GAConfig = GAConfig()
     pso: PSOConfig = PSOConfig()
+
+    @field_validator("waypoints_deg", "waypoints_mm", mode="before")
+    @classmethod
+    def _four_points(cls, value: Any) -> Any:
+        # the count gets a plain-words message; each point's values are checked by the types
+        if isinstance(value, (list, tuple)) and len(value) != 4:
+            raise ValueError(f"exactly 4 waypoints (start, via point 1, via point 2, end), got {len(value)}")
+        return value
+
+    @field_validator("v_max_rad_s", "a_max_rad_s2", "j_max_rad_s3", mode="before")
+    @classmethod
+    def _finite_limit(cls, value: Any) -> Any:
+        # a non-finite scalar would otherwise be reported once per member of the union
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"a positive finite limit (one for all joints, or a list of 6), got {value}")
+        return value
 
     @model_validator(mode="after")
     def _check(self) -> "PlanConfig":

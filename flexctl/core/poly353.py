@@ -454,11 +454,12 @@ class PeakCandidates:
     Arrays have shape (..., n_joints, n_candidates):
 
     velocity_rad_s (5)
-        ``[seg 1 end, seg 3 start, seg 2 at the acceleration root in each of its three
-        monotone pieces]`` (0 where a piece has no root). Segment 2's end values equal
-        segments 1/3's by continuity.
+        ``[seg 1 end = seg 2 start, seg 2 end = seg 3 start, seg 2 at the acceleration
+        root in each of its three monotone pieces]`` (0 where a piece has no root); the
+        junction values belong to both adjacent segments (continuity).
     acceleration_rad_s2 (4), optional
-        ``[seg 1 end, seg 3 start, seg 2 at each root of its jerk (quadratic)]``.
+        ``[seg 1 end = seg 2 start, seg 2 end = seg 3 start, seg 2 at each root of its
+        jerk (quadratic)]``.
     jerk_rad_s3 (5), optional
         ``[seg 1 (constant), seg 3 (constant), seg 2 at tau = 0, at tau = t2, at the
         root of its snap (linear)]``.
@@ -468,10 +469,11 @@ class PeakCandidates:
     acceleration_rad_s2: np.ndarray | None
     jerk_rad_s3: np.ndarray | None
 
-    # which segment each candidate column belongs to (0, 1, 2)
-    VELOCITY_SEGMENTS = (0, 2, 1, 1, 1)
-    ACCELERATION_SEGMENTS = (0, 2, 1, 1)
-    JERK_SEGMENTS = (0, 2, 1, 1, 1)
+    # which segments each candidate column belongs to: velocity and acceleration are
+    # continuous, so the junction values are candidates of both adjacent segments
+    VELOCITY_SEGMENTS = ((0, 1), (1, 2), (1,), (1,), (1,))
+    ACCELERATION_SEGMENTS = ((0, 1), (1, 2), (1,), (1,))
+    JERK_SEGMENTS = ((0,), (2,), (1,), (1,), (1,))
 
 
 def peak_candidates(waypoints: np.ndarray, times: np.ndarray, *, acceleration: bool = False,
@@ -547,9 +549,9 @@ def peak_candidates(waypoints: np.ndarray, times: np.ndarray, *, acceleration: b
                           jerk_rad_s3=jrk)
 
 
-def _segment_max(cand: np.ndarray, segments: tuple[int, ...]) -> np.ndarray:
-    seg = np.asarray(segments)
-    return np.stack([np.max(cand[..., seg == k], axis=-1) for k in range(N_SEGMENTS)], axis=-1)
+def _segment_max(cand: np.ndarray, segments: tuple[tuple[int, ...], ...]) -> np.ndarray:
+    cols = [[i for i, segs in enumerate(segments) if k in segs] for k in range(N_SEGMENTS)]
+    return np.stack([np.max(cand[..., c], axis=-1) for c in cols], axis=-1)
 
 
 def fast_peaks(waypoints: np.ndarray, times: np.ndarray, *, acceleration: bool = False,

@@ -25,7 +25,11 @@ deterministically in three stages:
    stationary along the ridge); three: ``f_a = f_b = f_c`` (a vertex). Derivatives are
    central differences on a 3 x 3 stencil, all hypotheses batched. Each candidate point
    is scored by the exact G, and the best point found so far is kept, so the polish can
-   only improve on stage 2.
+   only improve on stage 2. When a ridge's stationary point lies beyond the vertex where
+   a third piece takes over, a *ridge walk* (chord points projected back onto
+   ``f_a = f_b``) brings that piece into the next round's active sets. A round ends
+   early once a first-order certificate holds (0 in the convex hull of the active
+   gradients).
 
 The result is always a feasible point (G is evaluated exactly), i.e. an upper bound
 on the true optimum that is, in tests, within rounding of it.
@@ -41,6 +45,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from itertools import combinations
 
 import numpy as np
 
@@ -211,6 +216,7 @@ _STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1],
                      [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
 
 
+@np.errstate(invalid="ignore", over="ignore")
 def _newton_conditions(P: np.ndarray, idx: np.ndarray, m: np.ndarray, h: float
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Residual F and Jacobian J of the optimality conditions of each hypothesis.
@@ -313,6 +319,7 @@ def _polish(obj: _Objective, x0: np.ndarray, f0: float, settings: ExactSettings
     return x, fx
 
 
+@np.errstate(invalid="ignore", over="ignore")
 def _ridge_walk(obj: _Objective, x0: np.ndarray, ends: np.ndarray, pairs: np.ndarray,
                 h: float, n_points: int = 16, n_project: int = 3) -> tuple[np.ndarray, float]:
     """Best exact G on the ridges ``f_a = f_b`` between ``x0`` and each end point."""
@@ -369,7 +376,6 @@ def _certified(obj: _Objective, x: np.ndarray, fx: float, h: float, rtol: float 
 
 
 def _combinations(items: list[int], m: int) -> list[tuple[int, ...]]:
-    from itertools import combinations
     return list(combinations(items, m))
 
 
