@@ -251,3 +251,14 @@ def test_cartesian_waypoints_through_ik(tmp_path, cli):
     model = load_robot("paper-arm").to_model()
     assert np.allclose(fk(model, w)[0] * 1e3, np.array(paper.TABLE3_MM), atol=0.01)
     assert np.allclose(w[:, 3:], 0.0)  # wrist joints are not needed for the position: held
+
+
+def test_exact_paper_mode_is_step8_of_per_joint_optima():
+    rng = np.random.default_rng(4)
+    w = np.cumsum(rng.normal(0, 0.8, (4, 3)), axis=0)
+    pb = PlanningProblem(w, rng.uniform(0.5, 2.0, 3), time_bounds_s=(0.01, 100.0))
+    r = plan(pb, PlanSettings("exact", "paper"))
+    per = np.array([exact_optimum(pb.joint(j)).times_s for j in range(3)])
+    assert np.allclose(r.times_s, per.max(axis=0), rtol=1e-12)
+    assert r.total_time_s >= exact_optimum(pb).total_time_s * (1 - 1e-9)  # never beats the synchronised optimum
+    assert r.evaluation.feasible == pb.evaluate(r.times_s).feasible

@@ -97,9 +97,9 @@ def plan_cmd(
             write_csv(stage / "study.csv", header, rows)
             man.finish().write(stage)
         else:
-            with progress_bar(f"{settings.method} ({settings.mode})", 1) as upd:
-                res = run_plan(problem, settings)
-                upd(1, 1)
+            steps = settings.ga.generations if settings.method == "ga" else settings.pso.iterations
+            with progress_bar(f"{settings.method} ({settings.mode})", steps) as upd:
+                res = run_plan(problem, settings, progress=upd)
             write_plan(stage, res, dt)
             man.finish().write(stage)
     if study is not None:

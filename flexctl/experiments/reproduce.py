@@ -88,5 +88,5 @@ def reproduce_planning(cfg: FlexctlConfig, runs: int = 10) -> PlanningReproducti
     problem = problem_from_config(cfg)
     study = table5_study(problem, runs, cfg.plan.seed)
     ga = plan(problem, plan_settings(cfg), optimum=study.optimum)
-    exact = plan(problem, plan_settings(cfg, method="exact"), optimum=study.optimum)
+    exact = plan(problem, plan_settings(cfg, method="exact", mode="sync"), optimum=study.optimum)
     return PlanningReproduction(study, ga, exact)

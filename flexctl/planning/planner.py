@@ -110,23 +110,34 @@ def _history(res: SearchResult, mode: str) -> list[float]:
 
 
 def plan(problem: PlanningProblem, settings: PlanSettings, rng: np.random.Generator | None = None,
-         optimum: ExactResult | None = None) -> PlanResult:
-    """Plan ``problem`` with ``settings`` (``rng`` defaults to one seeded with ``settings.seed``)."""
+         optimum: ExactResult | None = None, progress=None) -> PlanResult:
+    """Plan ``problem`` with ``settings`` (``rng`` defaults to one seeded with ``settings.seed``).
+
+    ``method="exact"`` with ``mode="paper"`` is Step 8 over each joint's own exact optimum
+    (which need not be the synchronised optimum, nor feasible). ``progress(done, total)``
+    is called once per generation/iteration.
+    """
     if settings.method not in METHODS or settings.mode not in MODES:
         raise ValueError(f"method must be one of {METHODS} and mode one of {MODES}")
     rng = rng if rng is not None else np.random.default_rng(settings.seed)
     t0 = time.perf_counter()
     opt = optimum if optimum is not None else exact_optimum(problem)
     if settings.method == "exact":
-        return PlanResult(settings, problem, opt.times_s.copy(), opt.evaluation, opt,
-                          time.perf_counter() - t0, [opt.total_time_s], None, opt.n_evaluations)
+        if settings.mode == "sync":
+            return PlanResult(settings, problem, opt.times_s.copy(), opt.evaluation, opt,
+                              time.perf_counter() - t0, [opt.total_time_s], None, opt.n_evaluations)
+        per = [exact_optimum(problem.joint(j)) for j in range(problem.n_joints)]
+        times = np.max([r.times_s for r in per], axis=0)  # Step 8
+        return PlanResult(settings, problem, times, problem.evaluate(times), opt, time.perf_counter() - t0,
+                          [float(times.sum())], [r.times_s.tolist() for r in per],
+                          sum(r.n_evaluations for r in per))
     t1 = time.perf_counter()
     if settings.mode == "paper":  # paper 3.3: per joint (eq. 11-12), then Step 8
         batch = ProblemBatch([problem.joint(j) for j in range(problem.n_joints)])
     else:
         batch = ProblemBatch([problem])
     run = run_ga if settings.method == "ga" else run_pso
-    res = run(batch, settings.ga if settings.method == "ga" else settings.pso, rng)
+    res = run(batch, settings.ga if settings.method == "ga" else settings.pso, rng, progress)
     times = res.times_s.max(axis=0) if settings.mode == "paper" else res.times_s[0]
     per_joint = res.times_s.tolist() if settings.mode == "paper" else None
     return PlanResult(settings, problem, times, problem.evaluate(times), opt, time.perf_counter() - t1,

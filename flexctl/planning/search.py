@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -134,8 +135,12 @@ def _record(pop: np.ndarray, feas: np.ndarray, total: np.ndarray, viol: np.ndarr
     return best_total, viol.min(axis=1), pop[np.arange(pop.shape[0]), best]
 
 
-def run_ga(batch: ProblemBatch, settings: GASettings, rng: np.random.Generator) -> SearchResult:
-    """The GA of paper section 3.3 (steps 1-7) on every problem of ``batch`` at once."""
+def run_ga(batch: ProblemBatch, settings: GASettings, rng: np.random.Generator,
+           progress: Callable[[int, int], None] | None = None) -> SearchResult:
+    """The GA of paper section 3.3 (steps 1-7) on every problem of ``batch`` at once.
+
+    ``progress(done, total)`` is called after each generation.
+    """
     t0 = time.perf_counter()
     P, M, G = batch.size, settings.population, settings.generations
     lo, hi = batch.time_bounds_s
@@ -188,13 +193,16 @@ def run_ga(batch: ProblemBatch, settings: GASettings, rng: np.random.Generator) 
             pop, viol = batch.repair_by_scaling(pop, viol)
             feas, total, viol = _fitness(batch, pop)
         hist_t[g + 1], hist_v[g + 1], hist_x[g + 1] = _record(pop, feas, total, viol)
+        if progress is not None:
+            progress(g + 1, G)
     best = rank_order(feas, total, viol)[:, 0]
     idx = (np.arange(P), best)
     return SearchResult(pop[idx], total[idx], feas[idx], viol[idx], hist_t, hist_v, hist_x,
                         batch.n_evaluations, time.perf_counter() - t0)
 
 
-def run_pso(batch: ProblemBatch, settings: PSOSettings, rng: np.random.Generator) -> SearchResult:
+def run_pso(batch: ProblemBatch, settings: PSOSettings, rng: np.random.Generator,
+            progress: Callable[[int, int], None] | None = None) -> SearchResult:
     """Particle swarm optimisation (paper 5.1) with the same fitness switching as the GA."""
     t0 = time.perf_counter()
     P, N, K = batch.size, settings.particles, settings.iterations
@@ -228,6 +236,8 @@ def run_pso(batch: ProblemBatch, settings: PSOSettings, rng: np.random.Generator
         bt = np.where(pb_f.any(axis=1), np.where(pb_f, pb_v, np.inf).min(axis=1), np.nan)
         hist_t[k + 1], hist_v[k + 1] = bt, viol.min(axis=1)
         hist_x[k + 1] = pb_x[rows, g_i]
+        if progress is not None:
+            progress(k + 1, K)
     bx = pb_x[rows, g_i]
     s = batch.required_scale(bx[:, None, :])[:, 0]
     return SearchResult(bx, bx.sum(axis=1), pb_f[rows, g_i], s, hist_t, hist_v, hist_x,
