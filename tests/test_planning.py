@@ -260,5 +260,7 @@ def test_exact_paper_mode_is_step8_of_per_joint_optima():
     r = plan(pb, PlanSettings("exact", "paper"))
     per = np.array([exact_optimum(pb.joint(j)).times_s for j in range(3)])
     assert np.allclose(r.times_s, per.max(axis=0), rtol=1e-12)
-    assert r.total_time_s >= exact_optimum(pb).total_time_s * (1 - 1e-9)  # never beats the synchronised optimum
     assert r.evaluation.feasible == pb.evaluate(r.times_s).feasible
+    # Step 8 can undercut the synchronised optimum only by breaking a limit: here it does
+    # (a joint's speed rises when another joint stretches one of its segments)
+    assert r.total_time_s < exact_optimum(pb).total_time_s and not r.feasible
