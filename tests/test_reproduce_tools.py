@@ -85,3 +85,13 @@ def test_plot_command(tmp_path, cli):
     empty.mkdir()
     r = cli("plot", str(empty))
     assert r.returncode == 2 and "nothing flexctl can plot" in r.stderr
+
+
+def test_plot_plan_study_and_bench_folders(tmp_path, cli):
+    plan_dir, study_dir = tmp_path / "plan", tmp_path / "study"
+    assert cli("plan", "configs/paper.yaml", "--out", str(plan_dir)).returncode == 0
+    assert cli("plan", "configs/paper.yaml", "--study", "table5", "--runs", "2", "--out", str(study_dir)).returncode == 0
+    r = cli("plot", str(plan_dir))
+    assert r.returncode == 0 and len(list((plan_dir / "figures").glob("*.png"))) == 3
+    r = cli("plot", str(study_dir))
+    assert r.returncode == 0 and (study_dir / "figures" / "convergence.png").exists()

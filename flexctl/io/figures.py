@@ -223,4 +223,24 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
     if (folder / "sweep" / "sweep.json").exists():
         paths.append(plot_sweep(json.loads((folder / "sweep" / "sweep.json").read_text()),
                                 out_dir / "pd_gain_sweep.png"))
+    if (folder / "plan.json").exists() and (folder / "trajectory.csv").exists():
+        d = json.loads((folder / "plan.json").read_text())
+        header, arr = read_csv(folder / "trajectory.csv")
+        col = {h: i for i, h in enumerate(header)}
+        n = len(d["waypoints_rad"][0])
+        q, qd, qdd = (arr[:, [col[f"{name}{i + 1}_{unit}"] for i in range(n)]]
+                      for name, unit in (("q", "rad"), ("qd", "rad_s"), ("qdd", "rad_s2")))
+        paths += plot_plan_curves(arr[:, col["t_s"]], q, qd, qdd,
+                                  f"{d['method'].upper()} ({d['mode']} mode)", d["problem"]["v_max_rad_s"], out_dir,
+                                  junctions=np.cumsum(d["times_s"])[:2])
+    if (folder / "study.json").exists():
+        d = json.loads((folder / "study.json").read_text())
+        hist: dict[str, list] = {}
+        for r in d["runs"]:
+            hist.setdefault(r["label"], []).append(r["history_best_total_s"])
+        paths.append(plot_convergence(hist, d["optimum"]["total_time_s"], out_dir / "convergence.png"))
+    if (folder / "log.csv").exists() and (folder / "summary.json").exists():
+        strat = json.loads((folder / "summary.json").read_text()).get("strategy", "hierarchical")
+        paths += plot_bench_joints({strat if strat in STYLE else "hierarchical": folder / "log.csv"}, (2, 3, 4),
+                                   out_dir)
     return paths
