@@ -236,8 +236,7 @@ def planning_section(study: dict, ga_plan: dict) -> str:
     rows = []
     for i in range(1, n + 1):
         get = {r["label"]: r for r in runs if r["run"] == i}
-        rows.append([i, get["ga_paper"]["total_time_s"], get["pso_paper"]["total_time_s"],
-                     get["ga_default"]["total_time_s"],
+        rows.append([i, *(f"{get[k]['total_time_s']:.4f}" for k in ("ga_paper", "pso_paper", "ga_default")),
                      paper.TABLE5_GA_S[i - 1] if i <= 10 else None, paper.TABLE5_PSO_S[i - 1] if i <= 10 else None])
     s = study["summary"]
     gap_rows = [[k, f"{v['feasible']}/{v['runs']}", v["gap_to_optimum_pct"]["min"], v["gap_to_optimum_pct"]["mean"],
