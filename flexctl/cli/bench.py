@@ -6,6 +6,7 @@ import os
 import platform
 from pathlib import Path
 
+import numpy as np
 import typer
 
 from flexctl.cli.app import app, console
@@ -25,8 +26,6 @@ def machine_info() -> dict:
                     break
     except OSError:
         pass
-    import numpy as np  # noqa: PLC0415 - version only
-
     return {"platform": platform.platform(), "machine": platform.machine(), "cpu": cpu,
             "cpu_count": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
             "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}

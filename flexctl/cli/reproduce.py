@@ -16,10 +16,8 @@ from flexctl.core.kinematics import fk
 from flexctl.errors import CheckError, InputError
 from flexctl.experiments.reproduce import SECTIONS, reproduce_planning, reproduce_simulation
 from flexctl.experiments.scenario import build_scenario
-from flexctl.io import figures, report
 from flexctl.io.check import bench_headline, compare_trees
 from flexctl.io.reference import load_reference
-from flexctl.io.reproduction import write_planning, write_reproduction
 from flexctl.io.results import Manifest, git_commit, staged_run_dir, write_json
 from flexctl.sim.reference import accuracy, fingerprint
 
@@ -40,6 +38,7 @@ def _integrator_accuracy(rep, sc) -> dict | None:
 
 def _bench(out: Path, say) -> dict:
     from flexctl.hw.session import emulated_runs  # noqa: PLC0415 - pty machinery only when asked
+    from flexctl.io import figures, report  # noqa: PLC0415 - matplotlib loads slowly; only here
 
     cfg = load(ROOT / "configs" / "learm.yaml")
     runs = emulated_runs(cfg, out / "_bench_runs", on_event=None)
@@ -52,6 +51,8 @@ def _bench(out: Path, say) -> dict:
 
 
 def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, say) -> None:
+    from flexctl.io.reproduction import write_planning, write_reproduction  # noqa: PLC0415 - matplotlib
+
     cfg = load(ROOT / "configs" / "paper.yaml")
     with staged_run_dir(out, overwrite=True) as stage:
         man = Manifest("reproduce", cfg.resolved(), "configs/paper.yaml", extra={"sections": list(sections)})

@@ -10,6 +10,7 @@ import typer
 from flexctl.cli.app import app, console
 from flexctl.cli.targets import resolve_target
 from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, fmt, load, progress_bar, resolve_out, table
+from flexctl.errors import InputError
 from flexctl.experiments.scenario import build_scenario
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.compare import compare as compare_runs
@@ -186,7 +187,6 @@ def plot(
     out: Path = typer.Option(None, "--out", "-o", help="Where to put the PNGs (default RUN_DIR/figures)."),
 ) -> None:
     """Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."""
-    from flexctl.errors import InputError  # noqa: PLC0415
     from flexctl.io.figures import plot_run_dir  # noqa: PLC0415 - matplotlib import is slow
 
     if not run_dir.is_dir():

@@ -34,6 +34,7 @@ from scipy.linalg import expm
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, MPCSolution, condense, solve_condensed
 from flexctl.control.pd import PDGains, pd_feedback_matrix
 from flexctl.core.plant import FlexibleJointPlant, split_state
+from flexctl.errors import SolverError
 
 __all__ = ["ClosedLoopModel", "MPCSettings", "SetpointMPC", "MPCStep"]
 
@@ -221,8 +222,6 @@ class SetpointMPC:
         if fallback:
             self.fallbacks += 1
             if self.s.on_failure == "error":
-                from flexctl.errors import SolverError  # noqa: PLC0415
-
                 raise SolverError(f"MPC QP failed: {sol.qp.reason}")
             if self._last_plan is not None and self._last_plan.shape[0] > 1:
                 u0 = self._last_plan[1]

@@ -355,7 +355,6 @@ def _certified(obj: _Objective, x: np.ndarray, fx: float, h: float, rtol: float 
     act = np.nonzero(P[0] >= fx * (1.0 - rtol))[0]
     g = np.stack([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)], axis=-1)[act]
     gnorm = np.linalg.norm(g, axis=1)
-    scale = max(float(np.max(gnorm)) if gnorm.size else 0.0, 1e-300)
     if act.size == 1:
         i = act[0]
         hxx = (P[1, i] - 2 * P[0, i] + P[2, i]) / h**2

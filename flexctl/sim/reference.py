@@ -18,7 +18,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from flexctl.control.pd import PDGains, pd_torque
+from flexctl.core.kinematics import fk
 from flexctl.core.plant import FlexibleJointPlant
+from flexctl.core.robot import RobotModel
 from flexctl.sim.runner import SimSettings, TargetFn
 
 __all__ = ["reference_pd_run", "fingerprint", "accuracy"]
@@ -84,10 +86,8 @@ def reference_pd_run(
             "settings": json.dumps({"dt_s": T, "pd_substeps": m})}
 
 
-def accuracy(model, q_fast: np.ndarray, q_ref: np.ndarray) -> dict:
+def accuracy(model: RobotModel, q_fast: np.ndarray, q_ref: np.ndarray) -> dict:
     """Max |q| error per joint (rad) and max terminal error (mm) of a run against a reference."""
-    from flexctl.core.kinematics import fk  # noqa: PLC0415
-
     err = np.max(np.abs(np.asarray(q_fast) - np.asarray(q_ref)), axis=0)
     dp = np.linalg.norm(fk(model, q_fast)[0] - fk(model, q_ref)[0], axis=1) * 1e3
     return {"max_abs_q_err_rad": err.tolist(), "max_terminal_err_mm": float(dp.max()), "samples": int(len(q_ref))}
