@@ -97,6 +97,31 @@ def _as_waypoints(waypoints: np.ndarray) -> np.ndarray:
     return w
 
 
+def _junctions_and_quintic(w: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Segment displacements, junction states and the quintic's top coefficients.
+
+    Returns ``(d1, d3, v0, a0, v1, a1, c3, c4, c5)``: ``d1 = phi1 - phi0``, ``d3 = phi3 - phi2``;
+    velocity/acceleration at the end of the first cubic (``v0``, ``a0``) and at the start of
+    the last (``v1``, ``a1``), which the quintic must match (conditions 11-14); and its
+    coefficients of ``tau^3 .. tau^5`` (Hermite quintic over ``t2``). Shapes (..., n_joints).
+    """
+    p0, p1, p2, p3 = (w[..., i, :] for i in range(4))
+    t1, t2, t3 = (t[..., i, None] for i in range(3))
+    d1 = p1 - p0
+    d3 = p3 - p2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v0 = 3.0 * d1 / t1
+        a0 = 6.0 * d1 / t1**2
+        v1 = 3.0 * d3 / t3
+        a1 = -6.0 * d3 / t3**2
+        dp = p2 - p1
+        T = t2
+        c3 = (20.0 * dp - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T**2) / (2.0 * T**3)
+        c4 = (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (2.0 * T**4)
+        c5 = (12.0 * dp - 6.0 * (v1 + v0) * T - (a0 - a1) * T**2) / (2.0 * T**5)
+    return d1, d3, v0, a0, v1, a1, c3, c4, c5
+
+
 def coefficients(waypoints: np.ndarray, times: np.ndarray) -> np.ndarray:
     """3-5-3 coefficients from the 14 boundary and continuity conditions (eq. 6-9).
 
@@ -117,21 +142,10 @@ def coefficients(waypoints: np.ndarray, times: np.ndarray) -> np.ndarray:
     """
     w = _as_waypoints(waypoints)
     t = _as_times(times)
-    p0, p1, p2, p3 = (w[..., i, :] for i in range(4))            # (..., J)
-    t1, t2, t3 = (t[..., i, None] for i in range(3))               # (..., 1)
-    d1 = p1 - p0
-    d3 = p3 - p2
+    p0, p1, p2, _ = (w[..., i, :] for i in range(4))            # (..., J)
+    t1, _, t3 = (t[..., i, None] for i in range(3))               # (..., 1)
+    d1, d3, v0, a0, _, _, c3, c4, c5 = _junctions_and_quintic(w, t)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # junction states (eq. conditions 11-14)
-        v0 = 3.0 * d1 / t1
-        a0 = 6.0 * d1 / t1**2
-        v1 = 3.0 * d3 / t3
-        a1 = -6.0 * d3 / t3**2
-        dp = p2 - p1
-        T = t2
-        c3 = (20.0 * dp - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T**2) / (2.0 * T**3)
-        c4 = (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (2.0 * T**4)
-        c5 = (12.0 * dp - 6.0 * (v1 + v0) * T - (a0 - a1) * T**2) / (2.0 * T**5)
         a13 = d1 / t1**3
         a33 = d3 / t3**3
         b1 = 3.0 * d3 / t3
@@ -505,23 +519,12 @@ def peak_candidates(waypoints: np.ndarray, times: np.ndarray, *, acceleration: b
     """
     w = _as_waypoints(waypoints)
     t = _as_times(times)
-    p0, p1, p2, p3 = (w[..., i, :] for i in range(4))
     t1, t2, t3 = (t[..., i, None] for i in range(3))
-    d1 = p1 - p0
-    d3 = p3 - p2
+    d1, d3, v0, a0, v1, a1, c3, c4, c5 = _junctions_and_quintic(w, t)
     ad1 = np.abs(d1)
     ad3 = np.abs(d3)
     with np.errstate(divide="ignore", invalid="ignore"):
-        v0 = 3.0 * d1 / t1
-        a0 = 6.0 * d1 / t1**2
-        v1 = 3.0 * d3 / t3
-        a1 = -6.0 * d3 / t3**2
-        dp = p2 - p1
-        T = t2 + np.zeros_like(dp + v0 + v1)
-        T2 = T * T
-        c3 = (20.0 * dp - (8.0 * v1 + 12.0 * v0) * T - (3.0 * a0 - a1) * T2) / (2.0 * T2 * T)
-        c4 = (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T2) / (2.0 * T2 * T2)
-        c5 = (12.0 * dp - 6.0 * (v1 + v0) * T - (a0 - a1) * T2) / (2.0 * T2 * T2 * T)
+        T = t2 + np.zeros_like(c3 + v0 + v1)
         z = np.zeros_like(T)
         c2 = 0.5 * a0 + z
         c1 = v0 + z

@@ -36,6 +36,7 @@ IGNORED_KEYS = {
     "estimate_and_model_time_median_ms", "platform", "machine", "processor",
     "cpu_count", "python", "numpy", "load_average", "flexctl_version", "config_file", "overruns",
     "loop_time_p99_ms", "loop_time_median_ms", "runtime_median_s", "runtime_max_s", "runtime_mean_s",
+    "n_evaluations", "evaluations",  # search effort: sensitive to rounding, not a result
 }
 SKIP_FILES = {"manifest.json"}
 SKIP_DIRS = {("bench", "full")}
