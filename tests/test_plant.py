@@ -102,17 +102,16 @@ def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     assert np.all(err_q[:3] < 1e-5) and np.all(err_q[3:] < 1e-4), err_q
     dp = np.linalg.norm(fk(sc.model, fast.q)[0] - fk(sc.model, S[:, :N])[0], axis=1) * 1e3
     assert dp.max() < 0.01
-    if REF_FILE.exists():  # the stored full-run reference starts exactly like this live one
-        stored = np.load(REF_FILE)
-        assert np.allclose(stored["states"][:26], S, rtol=0, atol=1e-9)
+    stored = np.load(REF_FILE)  # the stored full-run reference starts exactly like this live one
+    assert np.allclose(stored["states"][:26], S, rtol=0, atol=1e-9)
 
 
-@pytest.mark.skipif(not REF_FILE.exists(), reason="run benchmarks/make_reference.py to create the full reference")
 def test_integrator_matches_stored_full_reference():
     """The full paper PD run (705 samples) against the stored DOP853 reference (rtol 1e-10).
 
     Targets (issue 3): < 1e-5 rad on joints 1-3, < 1e-4 rad on joints 4-6, < 0.01 mm terminal.
     """
+    assert REF_FILE.exists(), "tests/data/paper_pd_reference.npz is missing: run benchmarks/make_reference.py"
     stored = np.load(REF_FILE)
     sc = build_scenario(load_config(PAPER_CFG))
     assert str(stored["fingerprint"]) == fingerprint(sc.plant, sc.gains, stored["set_points"], sc.settings), \
