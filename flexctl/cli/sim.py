@@ -16,7 +16,7 @@ from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.compare import compare as compare_runs
 from flexctl.experiments.compare import disturbance_case, noise_study, pd_sweep
 from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
-from flexctl.io.runs import write_sim_run
+from flexctl.io.runs import write_comparison, write_sim_run
 
 
 class StrategyName(str, Enum):
@@ -77,9 +77,7 @@ def _render_comparison(title: str, table_obj, spread: dict | None = None) -> Non
 
 
 def _write_comparison(stage: Path, table_obj, runs: dict | None, sc) -> None:
-    write_json(stage / "compare.json", {**table_obj.to_dict(), "scenario": sc.describe()})
-    header, rows = table_obj.rows()
-    write_csv(stage / "compare.csv", header, rows)
+    write_comparison(stage, table_obj, sc.describe())
     for name, res in (runs or {}).items():
         write_sim_run(stage / name, res, {"scenario": sc.describe()})
 

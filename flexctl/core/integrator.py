@@ -28,12 +28,6 @@ observations make it cheap:
    (change ~1e-9 rad): the accepted nodes are then within ~1e-13 rad of the fixed
    point. ``tol`` bounds the change of the last pass.
 
-Option ``rb_nodes = k`` evaluates the rigid-body terms at only ``k`` equally spaced
-nodes and interpolates (about 20 % faster). On the damped paper PD run the change is
-below 4e-9 rad, but when the spring modes ring freely (no PD, excited rotors) the
-interpolation cannot follow the Coriolis terms and the energy drift over 2 s grows
-from 1.3e-5 to 2e-3 of the energy in motion, so the default evaluates every node.
-
 The converged result is the trapezoidal solution of the full nonlinear system,
 independent of the prediction; accuracy against a tight ``solve_ivp`` reference is
 checked in the tests and by ``flexctl bench``.
@@ -93,13 +87,10 @@ class TrapezoidWindowIntegrator:
         factor times this change.
     max_passes : int
         Pass limit; a window that has not converged by then is reported so.
-    rb_nodes : int or None
-        Nodes per window where H and C q' + G are evaluated (interpolated in between);
-        None evaluates them at every node.
     """
 
     def __init__(self, plant: FlexibleJointPlant, h: float, m: int, *, tol: float = 1e-8,
-                 max_passes: int = 8, rb_nodes: int | None = None) -> None:
+                 max_passes: int = 8) -> None:
         self.plant = plant
         self.h = float(h)
         self.m = int(m)
@@ -121,18 +112,6 @@ class TrapezoidWindowIntegrator:
         self._M1_template = np.zeros((m, 2 * n, 2 * n))
         self._M1_template[:, n:, n:] = np.diag(plant.J)
         self._last = None  # previous window's nodes, for prediction
-        # rigid-body terms at rb_nodes equally spaced nodes, Lagrange-interpolated to all m + 1
-        k = m + 1 if rb_nodes is None or rb_nodes >= m + 1 else max(2, int(rb_nodes))
-        self.rb_nodes = k
-        self._rb_idx = np.round(np.linspace(0, m, k)).astype(int)
-        tn = self._rb_idx / m
-        t = np.arange(m + 1) / m
-        L = np.ones((m + 1, k))
-        for j in range(k):
-            for i in range(k):
-                if i != j:
-                    L[:, j] *= (t - tn[i]) / (tn[j] - tn[i])
-        self._interp = None if k == m + 1 else L
 
     # -- per-window linear maps ------------------------------------------------------------
     def _maps(self, H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -183,15 +162,9 @@ class TrapezoidWindowIntegrator:
         return Phi, Gam, gam
 
     def _rigid_body(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """H and C q' + G at every node (node 0 is s0 itself), possibly from fewer evaluations."""
+        """H and C q' + G at every node (node 0 is s0 itself), one batched evaluation."""
         n = self.n
-        if self._interp is None:
-            return self.plant.dyn.mass_and_bias(nodes[:, :n], nodes[:, 2 * n:3 * n])
-        sel = nodes[self._rb_idx]
-        Hk, bk = self.plant.dyn.mass_and_bias(sel[:, :n], sel[:, 2 * n:3 * n])
-        L = self._interp
-        H = (L @ Hk.reshape(len(sel), n * n)).reshape(-1, n, n)
-        return H, L @ bk
+        return self.plant.dyn.mass_and_bias(nodes[:, :n], nodes[:, 2 * n:3 * n])
 
     def _predict(self, s0: np.ndarray) -> np.ndarray:
         """Predicted node states: the previous window's increments continued from s0."""

@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from flexctl.io.results import atomic_write_bytes, read_csv  # noqa: E402
+from flexctl.io.results import atomic_write_bytes, read_csv_columns  # noqa: E402
 
 __all__ = ["plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep", "plot_convergence",
            "plot_bench_joints", "plot_run_dir", "STYLE"]
@@ -37,8 +37,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _ts(folder: Path) -> dict[str, np.ndarray]:
-    header, data = read_csv(Path(folder) / "timeseries.csv")
-    return {h: data[:, i] for i, h in enumerate(header)}
+    return read_csv_columns(Path(folder) / "timeseries.csv")
 
 
 def plot_plan_curves(t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, label: str,
@@ -184,8 +183,7 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
     """Bench joint curves (paper Figures 20-22): target, PD and hierarchical from hw log CSVs."""
     data = {}
     for k, p in logs.items():
-        header, arr = read_csv(p)
-        data[k] = {h: arr[:, i] for i, h in enumerate(header)}
+        data[k] = read_csv_columns(p)
     paths = []
     for num, j in enumerate(joints, start=first_number):
         fig, ax = plt.subplots(figsize=(7, 4))
@@ -225,12 +223,11 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
                                 out_dir / "pd_gain_sweep.png"))
     if (folder / "plan.json").exists() and (folder / "trajectory.csv").exists():
         d = json.loads((folder / "plan.json").read_text())
-        header, arr = read_csv(folder / "trajectory.csv")
-        col = {h: i for i, h in enumerate(header)}
+        cols = read_csv_columns(folder / "trajectory.csv")
         n = len(d["waypoints_rad"][0])
-        q, qd, qdd = (arr[:, [col[f"{name}{i + 1}_{unit}"] for i in range(n)]]
+        q, qd, qdd = (np.column_stack([cols[f"{name}{i + 1}_{unit}"] for i in range(n)])
                       for name, unit in (("q", "rad"), ("qd", "rad_s"), ("qdd", "rad_s2")))
-        paths += plot_plan_curves(arr[:, col["t_s"]], q, qd, qdd,
+        paths += plot_plan_curves(cols["t_s"], q, qd, qdd,
                                   f"{d['method'].upper()} ({d['mode']} mode)", d["problem"]["v_max_rad_s"], out_dir,
                                   junctions=np.cumsum(d["times_s"])[:2])
     if (folder / "study.json").exists():

@@ -16,15 +16,13 @@ from flexctl.experiments.reproduce import Reproduction
 from flexctl.io import figures, report
 from flexctl.io.results import atomic_write_text, write_csv, write_json
 from flexctl.core.poly353 import Trajectory353
-from flexctl.io.runs import write_sim_run
+from flexctl.io.runs import write_comparison, write_sim_run
 
 __all__ = ["write_reproduction"]
 
 
 def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
-    write_json(folder / "compare.json", {**table.to_dict(), "scenario": scenario})
-    header, rows = table.rows()
-    write_csv(folder / "compare.csv", header, rows)
+    write_comparison(folder, table, scenario)
     out = {}
     for name, res in runs.items():
         write_json(folder / name / "summary.json", {**res.to_dict(), "scenario": scenario})

@@ -37,6 +37,7 @@ __all__ = [
     "write_json",
     "write_csv",
     "read_csv",
+    "read_csv_columns",
     "to_jsonable",
     "prepare_run_dir",
     "staged_run_dir",
@@ -131,6 +132,12 @@ def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
         header = next(r)
         data = [[float(x) for x in row] for row in r if row]
     return header, np.asarray(data, dtype=float).reshape(-1, len(header))
+
+
+def read_csv_columns(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The columns of a numeric CSV by header name."""
+    header, data = read_csv(path)
+    return {h: data[:, i] for i, h in enumerate(header)}
 
 
 def prepare_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Path:

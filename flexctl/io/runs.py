@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from flexctl.io.results import read_csv, write_csv, write_json
+from flexctl.io.results import read_csv_columns, write_csv, write_json
 from flexctl.sim.runner import SimResult
 
-__all__ = ["write_sim_run", "read_timeseries"]
+__all__ = ["write_sim_run", "read_timeseries", "write_comparison"]
 
 
 def write_sim_run(folder: Path, result: SimResult, extra: dict[str, Any] | None = None) -> None:
@@ -22,5 +22,11 @@ def write_sim_run(folder: Path, result: SimResult, extra: dict[str, Any] | None 
 
 def read_timeseries(folder: Path) -> dict[str, np.ndarray]:
     """Columns of a run's ``timeseries.csv`` by name."""
-    header, data = read_csv(Path(folder) / "timeseries.csv")
-    return {h: data[:, i] for i, h in enumerate(header)}
+    return read_csv_columns(Path(folder) / "timeseries.csv")
+
+
+def write_comparison(folder: Path, table, scenario: dict) -> None:
+    """``compare.json`` (with the scenario) and ``compare.csv`` of a PD-vs-hierarchical table."""
+    write_json(Path(folder) / "compare.json", {**table.to_dict(), "scenario": scenario})
+    header, rows = table.rows()
+    write_csv(Path(folder) / "compare.csv", header, rows)
