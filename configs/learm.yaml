@@ -1,4 +1,4 @@
-# Hiwonder LeArm bench (SPEC 8, paper 5.3): ESP32 board, three BWT901CL sensors on links 2-4.
+# Hiwonder LeArm bench (docs/hardware.md, paper 5.3): ESP32 board, three BWT901CL sensors on links 2-4.
 # `flexctl hw configs/learm.yaml --port /dev/ttyUSB0 --sensor-port upper_arm=/dev/rfcomm0 ...`
 # Calibrate centre_us / sign / zero_deg on your arm first (docs/hardware.md).
 robot: learm
@@ -7,7 +7,7 @@ hw:
   period_s: 0.02            # T (paper 5.2)
   board: esp32              # esp32 (version, go home, read-back) | lsc6 (battery)
   arm_baud: 9600
-  # joint i = servo 7 - i (SPEC 8). pulse_us = centre_us + sign * us_per_deg * angle_deg
+  # joint i = servo 7 - i (docs/hardware.md). pulse_us = centre_us + sign * us_per_deg * angle_deg
   servos:
     - {joint: 1, servo_id: 6, centre_us: 1500, sign: 1, us_per_deg: 11.111, min_us: 500, max_us: 2500, limits_deg: [-90, 90]}
     - {joint: 2, servo_id: 5, centre_us: 1500, sign: 1, us_per_deg: 11.111, min_us: 600, max_us: 2400, limits_deg: [-80, 80]}

@@ -1,4 +1,4 @@
-"""Published values of the paper (SPEC 10), for side-by-side reports and tests.
+"""Published values of the paper (docs/paper-values.md), for side-by-side reports and tests.
 
 Units as printed: Table 3 in mm, Table 4 in degrees, times in seconds. The paper
 does not state the units of its Table 6 SSE values.

@@ -1,4 +1,4 @@
-"""The layering of SPEC 11, checked on the real import statements of every module."""
+"""The layering of docs/architecture.md, checked on the real import statements of every module."""
 
 from __future__ import annotations
 

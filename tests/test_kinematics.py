@@ -42,11 +42,11 @@ def _explicit_fk(model, q):
 
 
 def test_table4_reproduces_table3(paper_model, table4_rad):
-    """SPEC 10: FK of the Table 4 waypoints is within 0.5 mm of the paper's Table 3."""
+    """docs/paper-values.md: FK of the Table 4 waypoints is within 0.5 mm of the paper's Table 3."""
     p, _ = fk(paper_model, table4_rad)
     err = np.linalg.norm(p * 1e3 - np.array(paper.TABLE3_MM), axis=1)
     assert np.all(err < 0.5), err
-    # and equals the values SPEC 10 lists (computed with a2 = 431.8 mm, d4 = 431 mm, +90 deg on joint 2)
+    # and equals the values docs/paper-values.md lists (computed with a2 = 431.8 mm, d4 = 431 mm, +90 deg on joint 2)
     spec = np.array([(-431.00, -150.00, 452.10), (-444.15, -128.54, 452.18),
                      (-468.11, -130.06, 452.17), (-478.73, -149.16, 452.08)])
     assert np.allclose(p * 1e3, spec, atol=0.006)

@@ -105,7 +105,7 @@ def test_scaling_law(s):
 
 
 def test_paper_ga_times_violate_v_max_and_pso_times_do_not():
-    """SPEC 10: the paper's GA times give joint 4 a peak speed of about 1.16 rad/s."""
+    """docs/paper-values.md: the paper's GA times give joint 4 a peak speed of about 1.16 rad/s."""
     pb = PlanningProblem(W_PAPER, paper.V_MAX_RAD_S)
     ga = pb.evaluate(np.array(paper.GA_TIMES_S))
     assert not ga.feasible and 1.15 < ga.peak_velocity_rad_s[3].max() < 1.17

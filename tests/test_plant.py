@@ -132,6 +132,6 @@ def test_initial_state_is_static_equilibrium(paper_plant):
 
 
 def test_wrist_mode_frequency(paper_plant):
-    """SPEC 4: the light wrist link gives a mode near sqrt(K / 4e-5) = 1.6e4 rad/s."""
+    """docs/model.md: the light wrist link gives a mode near sqrt(K / 4e-5) = 1.6e4 rad/s."""
     w = paper_plant.natural_frequencies(np.zeros(N))
     assert 1.5e4 < w.max() < 1.7e4

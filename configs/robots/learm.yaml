@@ -1,4 +1,4 @@
-# Hiwonder LeArm desktop arm, SPEC section 2.2 (paper Table 7). Kinematics only: the bench
+# Hiwonder LeArm desktop arm, docs/model.md (paper Table 7). Kinematics only: the bench
 # controller works per joint with a servo model (configs/learm.yaml), so no inertial data.
 name: learm
 description: >
@@ -9,8 +9,8 @@ description: >
   the table is kept as printed.
 dh_convention: modified
 sources:
-  dh: Paper Table 7, read as modified DH (alpha_{i-1}, a_{i-1}, d_i); SPEC 2.2.
-  limits: PWM servos take 500-2500 us, about 0-180 deg around a 1500 us centre (SPEC 8) -> +-90 deg.
+  dh: Paper Table 7, read as modified DH (alpha_{i-1}, a_{i-1}, d_i); docs/model.md.
+  limits: PWM servos take 500-2500 us, about 0-180 deg around a 1500 us centre (docs/hardware.md) -> +-90 deg.
 joints:
   - {alpha_deg: 0.0,  a_m: 0.0,   d_m: 0.149, limits_deg: [-90.0, 90.0]}
   - {alpha_deg: 90.0, a_m: 0.0,   d_m: 0.0,   limits_deg: [-90.0, 90.0]}

@@ -1,4 +1,4 @@
-# The paper's 6-DOF flexible-joint arm (PUMA-560-like), SPEC section 2.1.
+# The paper's 6-DOF flexible-joint arm (PUMA-560-like), docs/model.md.
 name: paper-arm
 description: >
   PUMA-560-like arm of the paper (Table 2), standard DH, terminal point = origin of frame 6
@@ -6,11 +6,11 @@ description: >
   (Armstrong / Corke, as in the Robotics Toolbox); motor inertias reflected to the link
   side (J = Jm G^2) live in the motor equation only, never in H(q).
 dh_convention: standard
-gravity_m_s2: [0.0, 0.0, -9.81]      # 9.81 m/s^2 along -z of the base frame (SPEC 2.1)
+gravity_m_s2: [0.0, 0.0, -9.81]      # 9.81 m/s^2 along -z of the base frame (docs/model.md)
 sources:
   dh: >
     Paper Table 2 (alpha, a, d). Table 2 prints a2 = 431 mm; its Table 3 points are only
-    reproduced with the classic PUMA a2 = 431.8 mm together with d4 = 431 mm (SPEC 2.1), so
+    reproduced with the classic PUMA a2 = 431.8 mm together with d4 = 431 mm (docs/model.md), so
     those are used. Joint 2 carries a +90 deg offset (theta2 = q2 + 90 deg), with which FK of
     the Table 4 waypoints matches Table 3 within 0.5 mm.
   inertia: Classic PUMA 560 link masses, COM and inertias about the COM (Armstrong 1986 / Corke, Robotics Toolbox mdl_puma560).

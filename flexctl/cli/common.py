@@ -15,7 +15,7 @@ from flexctl.cli.app import console
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.io.results import default_out_dir, to_jsonable
 
-__all__ = ["ConfigArg", "OutOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
+__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
            "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
@@ -24,9 +24,15 @@ OutOpt = typer.Option(None, "--out", "-o",
 OverwriteOpt = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out folder.")
 
 
-def load(path: Path) -> FlexctlConfig:
-    """Load and validate a config (errors become exit code 2 in the app boundary)."""
-    return load_config(path)
+SetOpt = typer.Option(None, "--set",
+                      help="Override a config value: KEY=VALUE with a dotted KEY and a YAML VALUE "
+                           "(repeatable), e.g. --set sim.dt_s=0.01 --set control.mpc.np=20.",
+                      show_default=False)
+
+
+def load(path: Path, sets: list[str] | None = None) -> FlexctlConfig:
+    """Load and validate a config with ``--set`` overrides (errors become exit code 2)."""
+    return load_config(path, sets or ())
 
 
 def resolve_out(out: Path | None, command: str) -> Path:

@@ -43,7 +43,7 @@ class _HwGroup(TyperGroup):
 hw_app = typer.Typer(
     cls=_HwGroup,
     name="hw",
-    help=("LeArm bench over serial with BWT901CL sensor feedback (SPEC 8). "
+    help=("LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md). "
           "`flexctl hw CONFIG --port ARM_PORT --sensor-port NAME=PORT ...` runs the bench "
           "(same as `flexctl hw run ...`; see `flexctl hw run --help`); "
           "`flexctl hw emulate` starts a bench emulator on pseudo-terminals."),

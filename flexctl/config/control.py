@@ -17,7 +17,7 @@ ScalarOrVec6 = PositiveFinite | PosVec6
 class PDConfig(StrictModel):
     """Joint PD (paper eq. 14), ``tau = -Kp (theta - theta_set) - Kd theta'``.
 
-    Gains default to the bandwidth rule of SPEC 5: ``Kp = Jeff w^2``,
+    Gains default to the bandwidth rule of docs/control.md: ``Kp = Jeff w^2``,
     ``Kd = 2 zeta Jeff w`` with ``Jeff = J + diag H(q at the first waypoint)``.
     Explicit ``kp``/``kd`` override the rule.
     """

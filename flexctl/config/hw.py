@@ -1,6 +1,6 @@
 """Bench-hardware schema (``hw:`` section): LeArm servos, BWT901CL sensors, bench loop, emulator.
 
-SPEC 8. Units are in the field names (``_deg``, ``_us``, ``_s``); the bench code converts
+docs/hardware.md. Units are in the field names (``_deg``, ``_us``, ``_s``); the bench code converts
 them to SI once. Every section has defaults that describe a stock LeArm with three
 BWT901CL sensors on links 2-4, so ``HwConfig()`` is a valid bench description.
 """
@@ -41,7 +41,7 @@ class ServoCalibrationConfig(StrictModel):
     """
 
     joint: Annotated[int, Field(ge=1, le=6)]
-    servo_id: Annotated[int, Field(ge=1, le=6, description="Board channel; SPEC 8: 7 - joint")]
+    servo_id: Annotated[int, Field(ge=1, le=6, description="Board channel; docs/hardware.md: 7 - joint")]
     centre_us: Annotated[float, Field(ge=500, le=2500, allow_inf_nan=False)] = 1500.0
     sign: Literal[1, -1] = 1
     us_per_deg: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] = 2000.0 / 180.0
@@ -67,7 +67,7 @@ def _default_servos() -> list[ServoCalibrationConfig]:
 
 
 class ServoModelConfig(StrictModel):
-    """The controller's servo model (SPEC 8): first-order lag plus a rate limit, per joint.
+    """The controller's servo model (docs/hardware.md): first-order lag plus a rate limit, per joint.
 
     ``x(k+1) = x + clip((1 - a) (u - x), +-rate T)`` with ``a = exp(-T / time_constant)``.
     """

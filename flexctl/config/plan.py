@@ -40,7 +40,7 @@ Waypoints3 = Annotated[list[Vec3], Field(min_length=4, max_length=4,
 
 
 class PlanConfig(StrictModel):
-    """The time-optimal 3-5-3 planning problem (SPEC 3)."""
+    """The time-optimal 3-5-3 planning problem (docs/planning.md)."""
 
     waypoints_deg: Waypoints6 | None = None
     waypoints_mm: Waypoints3 | None = None

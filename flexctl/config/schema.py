@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from pydantic import Field
 
 from flexctl.config.base import StrictModel
 from flexctl.config.control import ControlConfig
 from flexctl.config.hw import HwConfig
+from flexctl.config.overrides import Override, apply_overrides, parse_override
 from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
 from flexctl.config.robot import RobotConfig
@@ -56,8 +57,16 @@ def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line
     return validate(data, RobotConfig, str(path))
 
 
-def load_config(path: str | Path) -> FlexctlConfig:
-    """Read, resolve and validate a config file.
+def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> FlexctlConfig:
+    """Read, resolve and validate a config file, with ``--set`` overrides applied first.
+
+    Parameters
+    ----------
+    path : str or Path
+        The YAML config file.
+    overrides : sequence of Override or ``"KEY=VALUE"`` str
+        Applied in order to the mapping as read (see :mod:`flexctl.config.overrides`);
+        the result is validated exactly like the file.
 
     Raises
     ------
@@ -66,6 +75,10 @@ def load_config(path: str | Path) -> FlexctlConfig:
     """
     file = str(path)
     data = read_yaml(path)
+    if overrides:
+        overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
+        data = apply_overrides(data, overrides)
+        file = f"{file} (with --set {', '.join(o.key for o in overrides)})"
     base = Path(path).parent
     robot = data.get("robot")
     if robot is None:
@@ -78,7 +91,7 @@ def load_config(path: str | Path) -> FlexctlConfig:
     if "source_file" in data:
         raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
     cfg = validate(data, FlexctlConfig, file)
-    return cfg.model_copy(update={"source_file": file})
+    return cfg.model_copy(update={"source_file": str(path)})
 
 
 def require(cfg: FlexctlConfig, section: str, command: str) -> Any:

@@ -1,9 +1,9 @@
-"""The MPC layer's prediction model and controller (paper eq. 5 and 13, SPEC 6).
+"""The MPC layer's prediction model and controller (paper eq. 5 and 13, docs/control.md).
 
 Prediction model
 ----------------
 The paper's eq. 5 (a Taylor-discretised model whose printed ``B`` and ``G_p`` are
-garbled) is replaced by the physically consistent version SPEC 6 asks for: the
+garbled) is replaced by the physically consistent version docs/control.md asks for: the
 *closed loop* of the flexible-joint plant under the PD bottom layer, with the set
 point as input, linearised about the current (estimated) state by holding
 ``H(q)`` and the bias ``b = C(q, q') q' + G(q)`` constant over the horizon::

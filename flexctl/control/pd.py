@@ -1,6 +1,6 @@
 """The bottom-layer joint PD (paper eq. 14): ``tau = -Kp (theta_meas - theta_set) - Kd theta'_meas``.
 
-No gravity compensation (as in the paper). The default gain rule (SPEC 5) places
+No gravity compensation (as in the paper). The default gain rule (docs/control.md) places
 each joint's motor-side loop at bandwidth ``w`` and damping ``zeta`` for the
 effective inertia ``Jeff_i = J_i + H_ii(q0)``::
 
@@ -48,7 +48,7 @@ class PDGains:
 
 def bandwidth_gains(J: np.ndarray, H_diag: np.ndarray, w_rad_s: float, zeta: float,
                     torque_limit: np.ndarray | None = None) -> PDGains:
-    """Gains of the SPEC 5 rule from rotor inertia ``J`` and ``diag H(q0)`` (both (n,), kg m^2)."""
+    """Gains of the docs/control.md rule from rotor inertia ``J`` and ``diag H(q0)`` (both (n,), kg m^2)."""
     jeff = np.asarray(J, dtype=float) + np.asarray(H_diag, dtype=float)
     return PDGains(jeff * w_rad_s ** 2, 2.0 * zeta * jeff * w_rad_s,
                    f"bandwidth w={w_rad_s:g} rad/s zeta={zeta:g}", torque_limit)

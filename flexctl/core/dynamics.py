@@ -8,7 +8,7 @@ and the inward recursion is a reverse cumulative sum of forces and moments. So a
 shape.
 
 Motor (rotor) inertia is NOT part of these terms: it belongs to the motor
-equation ``J theta'' + K (theta - q) = tau`` only (SPEC 2.1; the Robotics
+equation ``J theta'' + K (theta - q) = tau`` only (docs/model.md; the Robotics
 Toolbox's ``inertia()`` adds it to H, a double-counting trap).
 """
 

@@ -1,4 +1,4 @@
-"""The flexible-joint plant (paper eq. 1-2, SPEC 4)::
+"""The flexible-joint plant (paper eq. 1-2, docs/model.md)::
 
     H(q) q'' + C(q, q') q' + G(q) + F q' = K (theta - q) + D (theta' - q')     link side
     J theta''                            = tau - K (theta - q) - D (theta' - q')  motor side

@@ -19,7 +19,7 @@ def inertia_matrix(values: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class RobotModel:
-    """A serial arm of revolute joints, possibly with elastic joints (SPEC 2, 4).
+    """A serial arm of revolute joints, possibly with elastic joints (docs/model.md).
 
     Attributes
     ----------

@@ -59,7 +59,7 @@ def strategy_entry(res: SimResult) -> dict:
 
 @dataclass
 class Comparison:
-    """SSE of both strategies on one scenario, and the improvement (SPEC 7)."""
+    """SSE of both strategies on one scenario, and the improvement (docs/control.md)."""
 
     pd: dict
     hierarchical: dict

@@ -17,7 +17,7 @@ from flexctl.planning.search import GA_PRESETS, GASettings, PSOSettings
 __all__ = ["position_joints", "waypoints_from_cartesian", "problem_from_config", "plan_settings",
            "plan_from_config"]
 
-IK_TOL_M = 1e-5  # FK(IK(p)) must match p to 0.01 mm (SPEC 3)
+IK_TOL_M = 1e-5  # FK(IK(p)) must match p to 0.01 mm (docs/planning.md)
 
 
 def position_joints(model: RobotModel, q: np.ndarray | None = None) -> list[int]:

@@ -1,4 +1,4 @@
-"""Bench hardware (SPEC 8): LeArm board + BWT901CL sensors over serial, and an emulator.
+"""Bench hardware (docs/hardware.md): LeArm board + BWT901CL sensors over serial, and an emulator.
 
 Pure protocol modules (:mod:`~flexctl.hw.learm`, :mod:`~flexctl.hw.witmotion`), the
 pyserial transport (:mod:`~flexctl.hw.transport`, the only module importing pyserial),

@@ -1,4 +1,4 @@
-"""The bench loop (SPEC 8): sensors -> joint estimate -> strategy -> limits -> LeArm move.
+"""The bench loop (docs/hardware.md): sensors -> joint estimate -> strategy -> limits -> LeArm move.
 
 Every period ``T`` (``hw.period_s``, 0.02 s):
 

@@ -1,4 +1,4 @@
-"""Joint angle <-> servo pulse per servo, with joint-space and pulse-space limits (SPEC 8).
+"""Joint angle <-> servo pulse per servo, with joint-space and pulse-space limits (docs/hardware.md).
 
 ``pulse_us = centre_us + sign * us_per_deg * angle_deg`` per joint. Every command goes
 through :meth:`Calibration.command`, which clamps the joint angles to the joint limits

@@ -1,4 +1,4 @@
-"""Joint angles from BWT901CL link angles (SPEC 2.2, 8).
+"""Joint angles from BWT901CL link angles (docs/model.md, docs/hardware.md).
 
 A sensor on link ``L`` of the planar chain (joints 2-4 on the LeArm, parallel axes)
 reports that link's absolute pitch, the sum of the chain's joint angles up to ``L``.

@@ -1,4 +1,4 @@
-"""LeArm servo-board protocol (SPEC 8): pure bytes in, bytes out, no I/O.
+"""LeArm servo-board protocol (docs/hardware.md): pure bytes in, bytes out, no I/O.
 
 Frame: ``0x55 0x55 Len Cmd params...`` with ``Len = len(params) + 2``; 16-bit values
 little-endian; no checksum. Host -> board commands:
@@ -14,7 +14,7 @@ Cmd   name            params                                 boards
 15    battery         (none); reply ``55 55 04 0F mV u16``    lsc6
 ====  ==============  =====================================  =================
 
-Example (SPEC 8): ``55 55 08 03 01 E8 03 01 D0 07`` moves servo 1 to 2000 us in 1000 ms.
+Example (docs/hardware.md): ``55 55 08 03 01 E8 03 01 D0 07`` moves servo 1 to 2000 us in 1000 ms.
 
 Without a checksum, :class:`FrameParser` accepts a frame only when its ``Len`` is the
 one its ``Cmd`` must have in the parser's direction; anything else drops one byte

@@ -1,6 +1,6 @@
 """Servo models: the controller's first-order lag + rate limit, and the emulator's servo.
 
-The controller (SPEC 8) predicts each joint with ``x(k+1) = x + clip((1 - a)(u + b - x),
+The controller (docs/hardware.md) predicts each joint with ``x(k+1) = x + clip((1 - a)(u + b - x),
 +-rate T)``, ``a = exp(-T / tau)``, ``u`` the set point and ``b`` an input bias.
 
 The emulator's :class:`EmulatedServos` is deliberately richer (see

@@ -2,7 +2,7 @@
 
 ``pd``
     The paper's PD strategy on the bench: the target goes straight to the servo,
-    whose own position loop is the bottom layer (SPEC 7: ``theta_set = q_d``). The
+    whose own position loop is the bottom layer (docs/control.md: ``theta_set = q_d``). The
     sensors are logged but not fed back.
 
 ``hierarchical``

@@ -1,4 +1,4 @@
-"""WitMotion BWT901CL packet stream and configuration frames (SPEC 8): pure bytes, no I/O.
+"""WitMotion BWT901CL packet stream and configuration frames (docs/hardware.md): pure bytes, no I/O.
 
 Output packets are 11 bytes: ``0x55, type, four int16 little-endian, checksum`` with
 ``checksum = sum(first 10 bytes) & 0xFF``. Types decoded here:

@@ -37,7 +37,7 @@ def header_section(meta: dict) -> str:
     return f"""# Reproduction report
 
 Paper: *A Hierarchical Structure Control Strategy Based on MPC for a Six-DOF Flexible Joint
-Manipulator* (the seed text in `shared/seeds/`). Everything below was produced by
+Manipulator*. Everything below was produced by
 
     flexctl reproduce --out results/paper
 

@@ -1,4 +1,4 @@
-"""The exact time-optimal 3-5-3 by the time-scaling argument (SPEC 3).
+"""The exact time-optimal 3-5-3 by the time-scaling argument (docs/planning.md).
 
 Scaling all three segment times by ``s`` divides every velocity by ``s`` (acceleration
 by ``s^2``, jerk by ``s^3``). Write the times as ``t = T r`` with ratios ``r`` on the

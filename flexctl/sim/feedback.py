@@ -1,4 +1,4 @@
-"""Corruption of the feedback path: measurement noise and disturbances (SPEC 7).
+"""Corruption of the feedback path: measurement noise and disturbances (docs/control.md).
 
 Both controllers see corrupted *measured angles* (theta and q); the true state
 is never touched. A corruption produces additive offsets for every PD update of

@@ -55,7 +55,7 @@ def sse_metrics(model: RobotModel, q: np.ndarray, theta: np.ndarray, q_d: np.nda
 
 
 def improvement_pct(sse_pd: float | np.ndarray, sse_hier: float | np.ndarray) -> float | np.ndarray:
-    """``100 (SSE_PD - SSE_hier) / SSE_PD`` (SPEC 7)."""
+    """``100 (SSE_PD - SSE_hier) / SSE_PD`` (docs/control.md)."""
     pd = np.asarray(sse_pd, dtype=float)
     hi = np.asarray(sse_hier, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):

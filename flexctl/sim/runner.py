@@ -81,7 +81,7 @@ class Strategy(Protocol):
 
 
 class PDStrategy:
-    """The paper's baseline: ``theta_set(k) = q_d(kT)`` (SPEC 7)."""
+    """The paper's baseline: ``theta_set(k) = q_d(kT)`` (docs/control.md)."""
 
     name = "pd"
 

@@ -1,4 +1,4 @@
-"""Byte-exact LeArm frames (SPEC 8) and the resynchronising frame parser."""
+"""Byte-exact LeArm frames (docs/hardware.md) and the resynchronising frame parser."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def hx(s: str) -> bytes:
 
 
 def test_move_matches_spec_example():
-    # SPEC 8: moves servo 1 to 2000 us in 1000 ms
+    # docs/hardware.md: moves servo 1 to 2000 us in 1000 ms
     assert learm.encode_move({1: 2000}, 1000) == hx("55 55 08 03 01 E8 03 01 D0 07")
 
 

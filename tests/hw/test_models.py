@@ -26,7 +26,7 @@ def test_learm_config_loads_with_spec_servo_ids():
     assert cfg.robot.name == "learm"
     assert [cfg.hw.servo_for_joint(j).servo_id for j in range(1, 7)] == [6, 5, 4, 3, 2, 1]
     assert set(cfg.hw.sensors) == {"upper_arm", "forearm", "hand"}
-    assert HwConfig().servo_for_joint(1).servo_id == 6  # defaults follow SPEC 8 too
+    assert HwConfig().servo_for_joint(1).servo_id == 6  # defaults follow docs/hardware.md too
 
 
 @pytest.mark.parametrize("patch, needle", [

@@ -1,4 +1,4 @@
-"""Byte-exact BWT901CL packets and config frames (SPEC 8), and the stream parser's recovery."""
+"""Byte-exact BWT901CL packets and config frames (docs/hardware.md), and the stream parser's recovery."""
 
 from __future__ import annotations
 

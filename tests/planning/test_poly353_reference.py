@@ -1,7 +1,7 @@
 """3-5-3 polynomials against independent references.
 
 * the closed-form coefficients against a 14 x 14 linear system built here from the 14
-  boundary and continuity conditions (SPEC 3) and solved with ``numpy.linalg.solve``;
+  boundary and continuity conditions (docs/planning.md) and solved with ``numpy.linalg.solve``;
 * the specialised hot-path peaks against the generic root-based peaks, and both
   against dense sampling, for velocity, acceleration and jerk, including degenerate
   motions (a joint that does not move, repeated waypoints, reversals);
