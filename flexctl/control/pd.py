@@ -69,9 +69,9 @@ def pd_feedback_matrix(gains: PDGains) -> np.ndarray:
 
 
 def pd_torque(gains: PDGains, theta_meas: np.ndarray, thetad_meas: np.ndarray,
-              theta_set: np.ndarray) -> np.ndarray:
-    """Eq. 14 evaluated directly (with saturation when configured), shape (..., n)."""
-    tau = -gains.kp * (theta_meas - theta_set) - gains.kd * thetad_meas
+              theta_set: np.ndarray, tau_ff: np.ndarray | float = 0.0) -> np.ndarray:
+    """Eq. 14 plus a feed-forward torque, evaluated directly (saturated when configured), shape (..., n)."""
+    tau = -gains.kp * (theta_meas - theta_set) - gains.kd * thetad_meas + tau_ff
     if gains.torque_limit is not None:
         tau = np.clip(tau, -gains.torque_limit, gains.torque_limit)
     return tau

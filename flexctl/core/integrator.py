@@ -164,7 +164,7 @@ class TrapezoidWindowIntegrator:
     def _rigid_body(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H and C q' + G at every node (node 0 is s0 itself), one batched evaluation."""
         n = self.n
-        return self.plant.dyn.mass_and_bias(nodes[:, :n], nodes[:, 2 * n:3 * n])
+        return self.plant.mass_and_bias(nodes[:, :n], nodes[:, 2 * n:3 * n])
 
     def _predict(self, s0: np.ndarray) -> np.ndarray:
         """Predicted node states: the previous window's increments continued from s0."""

@@ -65,10 +65,20 @@ class FlexibleJointPlant:
                            Dm=np.block([[Dsp + Fr, -Dsp], [-Dsp, Dsp]]))
 
     # -- pointwise dynamics (reference right-hand side) --------------------------------
+    def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Link inertia ``H(q)`` (..., n, n) and every nonlinear link-side term ``b`` (..., n).
+
+        ``b = C(q, q') q' + G(q)`` for the model arm; this is the one place where a
+        plant adds further nonlinear link-side torques (so that the integrator, the
+        reference right-hand side and any plant variant agree). Linear terms (springs,
+        viscous friction, spring damping) are in :attr:`lin`.
+        """
+        return self.dyn.mass_and_bias(q, qd)
+
     def accelerations(self, s: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link and motor accelerations ``(q'', theta'')`` at state ``s`` (4n,) under ``tau`` (n,)."""
         q, th, qd, thd = split_state(s, self.n)
-        H, b = self.dyn.mass_and_bias(q, qd)
+        H, b = self.mass_and_bias(q, qd)
         spring = self.K * (th - q) + self.Dsp * (thd - qd)
         qdd = np.linalg.solve(H, spring - b - self.Fr * qd)
         thdd = (tau - spring) / self.J

@@ -1,9 +1,13 @@
 """The closed-loop runner: strategy once per sample T, PD ``pd_substeps`` times per T, plant in between.
 
-A *strategy* maps the measured state and the target preview to joint set points
-once per sample (the PD strategy returns the target itself, the hierarchical
-strategy solves the MPC). The runner owns time, the plant, the PD bottom layer
-and the feedback-path corruption, so a new strategy plugs in without touching it.
+A *strategy* maps the measured state and the target preview to a :class:`Command`
+once per sample: the motor set points ``theta_set`` and, optionally, a feed-forward
+torque ``tau_ff``, both held over the sample while the bottom layer applies
+``tau = Kp (theta_set - theta) - Kd theta' + tau_ff`` at every PD update (plain PD:
+``tau_ff = 0``, paper eq. 14). The runner owns time, the simulated plant, the PD
+bottom layer and the feedback-path corruption, so a new strategy plugs in without
+touching it. Strategies see only the *model* (the nominal robot of the config),
+never the simulated plant, which may differ from it.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from flexctl.errors import SimulationError
 from flexctl.sim.feedback import FeedbackCorruption, NoCorruption
 from flexctl.sim.metrics import sse_metrics
 
-__all__ = ["Observation", "StrategyContext", "Strategy", "PDStrategy", "SimSettings", "SimResult",
+__all__ = ["Observation", "Command", "StrategyContext", "Strategy", "PDStrategy", "SimSettings", "SimResult",
            "simulate", "TargetFn"]
 
 TargetFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -47,14 +51,33 @@ class Observation:
 
 
 @dataclass(frozen=True)
+class Command:
+    """What a strategy asks of the bottom layer for one sample.
+
+    Attributes
+    ----------
+    theta_set : ndarray, shape (n,)
+        Motor-angle set points (rad), held over the sample.
+    tau_ff : ndarray, shape (n,), optional
+        Feed-forward motor torque (N m) added to the PD torque at every PD update
+        of the sample; None means zero.
+    """
+
+    theta_set: np.ndarray
+    tau_ff: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
 class StrategyContext:
     """Everything fixed for a run, handed to :meth:`Strategy.reset`.
 
-    ``target_q`` etc. hold the target at samples ``0 .. k_max + horizon_pad`` (rows),
-    so a strategy can look ``horizon_pad`` samples beyond the end (the target holds).
+    ``model`` is the controller's model of the arm (the config's nominal robot), not
+    necessarily the simulated plant. ``target_q`` etc. hold the target at samples
+    ``0 .. k_max + horizon_pad`` (rows), so a strategy can look ``horizon_pad``
+    samples beyond the end (the target holds).
     """
 
-    plant: FlexibleJointPlant
+    model: FlexibleJointPlant
     gains: PDGains
     dt_s: float
     pd_substeps: int
@@ -65,15 +88,15 @@ class StrategyContext:
 
 
 class Strategy(Protocol):
-    """Set-point strategy interface (the MPC layer, or its absence)."""
+    """Strategy interface: the layer above the PD (the MPC layer, a baseline, or nothing)."""
 
     name: str
 
     def reset(self, ctx: StrategyContext) -> None:
         ...
 
-    def set_points(self, obs: Observation) -> np.ndarray:
-        """Joint set points theta_set(k) (n,) for the coming sample."""
+    def command(self, obs: Observation) -> Command:
+        """Set points (and optional feed-forward torque) for the coming sample."""
         ...
 
     def stats(self) -> dict:
@@ -88,8 +111,8 @@ class PDStrategy:
     def reset(self, ctx: StrategyContext) -> None:
         self._q = ctx.target_q
 
-    def set_points(self, obs: Observation) -> np.ndarray:
-        return self._q[obs.k]
+    def command(self, obs: Observation) -> Command:
+        return Command(self._q[obs.k])
 
     def stats(self) -> dict:
         return {}
@@ -194,6 +217,7 @@ def simulate(
     corruption: FeedbackCorruption | None = None,
     s0: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    model: FlexibleJointPlant | None = None,
 ) -> SimResult:
     """Run the closed loop for ``settings.k_max`` samples.
 
@@ -212,6 +236,8 @@ def simulate(
         Initial state; default at rest at ``q_d(0)`` with the springs at equilibrium.
     progress : callable, optional
         Called as ``progress(k, k_max)`` after each sample.
+    model : FlexibleJointPlant, optional
+        The strategy's model of the arm (default: ``plant`` itself, a perfect model).
 
     Raises
     ------
@@ -224,7 +250,7 @@ def simulate(
     corruption = corruption or NoCorruption()
     t_all = np.arange(K + 1 + settings.horizon_pad) * T
     q_d, qd_d, qdd_d = (np.asarray(a, dtype=float) for a in target(t_all))
-    ctx = StrategyContext(plant, gains, T, m, K, q_d, qd_d, qdd_d)
+    ctx = StrategyContext(plant if model is None else model, gains, T, m, K, q_d, qd_d, qdd_d)
     strategy.reset(ctx)
     Kx = pd_feedback_matrix(gains)
     integ = TrapezoidWindowIntegrator(plant, h, m)
@@ -242,14 +268,17 @@ def simulate(
         offs = corruption.offsets(t + t_sub, n)  # (m, 2, n): (theta, q) offsets at each PD update
         qm, thm, qdm, thdm = split_state(s, n)
         obs = Observation(k, t, qm + offs[0, 1], qdm.copy(), thm + offs[0, 0], thdm.copy())
-        sp = np.asarray(strategy.set_points(obs), dtype=float)
-        if sp.shape != (n,) or not np.all(np.isfinite(sp)):
-            raise SimulationError(f"strategy {strategy.name!r} returned invalid set points at sample {k}: {sp}")
+        cmd = strategy.command(obs)
+        sp = np.asarray(cmd.theta_set, dtype=float)
+        ff = np.zeros(n) if cmd.tau_ff is None else np.asarray(cmd.tau_ff, dtype=float)
+        if sp.shape != (n,) or ff.shape != (n,) or not (np.all(np.isfinite(sp)) and np.all(np.isfinite(ff))):
+            raise SimulationError(f"strategy {strategy.name!r} returned an invalid command at sample {k}: "
+                                  f"theta_set {sp}, tau_ff {ff}")
         states[k], sets[k] = s, sp
-        taus[k] = pd_torque(gains, thm + offs[0, 0], thdm, sp)
+        taus[k] = pd_torque(gains, thm + offs[0, 0], thdm, sp, ff)
         if k == K:
             break
-        u = gains.kp * (sp - offs[:, 0, :])  # feed-forward of tau = u - Kx s
+        u = gains.kp * (sp - offs[:, 0, :]) + ff  # feed-forward of tau = u - Kx s
         res = integ.step(s, Kx, u, gains.torque_limit)
         passes[k] = res.passes
         unconverged += int(not res.converged)

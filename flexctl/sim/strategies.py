@@ -8,7 +8,7 @@ import numpy as np
 
 from flexctl.control.estimator import EstimatorSettings, make_estimator
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings, SetpointMPC
-from flexctl.sim.runner import Observation, StrategyContext
+from flexctl.sim.runner import Command, Observation, StrategyContext
 
 __all__ = ["HierarchicalStrategy"]
 
@@ -29,14 +29,14 @@ class HierarchicalStrategy:
 
     def reset(self, ctx: StrategyContext) -> None:
         self.ctx = ctx
-        self.model = ClosedLoopModel(ctx.plant, ctx.gains, ctx.dt_s, ctx.pd_substeps)
+        self.model = ClosedLoopModel(ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
         self.mpc = SetpointMPC(self.model, self.settings)
-        self.estimator = make_estimator(self.est_settings, ctx.plant, ctx.gains, ctx.dt_s, ctx.pd_substeps)
+        self.estimator = make_estimator(self.est_settings, ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
         self.u_prev = ctx.target_q[0].copy()
         self.np_ = self.settings.np_
         self._times: list[tuple[float, float]] = []
 
-    def set_points(self, obs: Observation) -> np.ndarray:
+    def command(self, obs: Observation) -> Command:
         k = obs.k
         t0 = time.perf_counter()
         x_hat, affine = self.estimator.update(obs, self.u_prev, self.model)  # estimate + linearise
@@ -47,7 +47,7 @@ class HierarchicalStrategy:
         self.u_prev = step.u0
         self.estimator.applied(step.u0)
         self._times.append((t1 - t0, time.perf_counter() - t0))
-        return step.u0
+        return Command(step.u0)
 
     def stats(self) -> dict:
         """MPC timing per sample: the whole step (estimate, model, condense, QP) and its parts."""
