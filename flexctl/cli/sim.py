@@ -8,10 +8,9 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console
-from flexctl.cli.targets import resolve_target
 from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, fmt, load, progress_bar, resolve_out, table
 from flexctl.errors import InputError
-from flexctl.experiments.scenario import build_scenario
+from flexctl.experiments.scenario import build_scenario, resolve_target
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.compare import compare as compare_runs
 from flexctl.experiments.compare import disturbance_case, noise_study, pd_sweep

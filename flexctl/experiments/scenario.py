@@ -1,7 +1,8 @@
 """Build a simulation scenario (plant, PD gains, target, settings) from a validated config.
 
-No files and no printing here: a target stored in a ``plan.json`` is loaded by the
-caller and passed in.
+:func:`scenario_from_config` is the one place a config becomes a scenario: it
+resolves ``sim.target`` (given times, a ``plan.json`` read through the config
+layer, or a plan made now) and assembles the rest with :func:`build_scenario`.
 """
 
 from __future__ import annotations
@@ -13,15 +14,17 @@ from typing import Callable
 import numpy as np
 
 from flexctl.config.control import PDConfig
+from flexctl.config.planfile import read_plan_file
 from flexctl.config.schema import FlexctlConfig
 from flexctl.control.pd import PDGains, bandwidth_gains
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.core.poly353 import Trajectory353
 from flexctl.core.robot import RobotModel
 from flexctl.errors import ConfigError
+from flexctl.experiments.planning import plan_from_config, target_from_plan
 from flexctl.sim.runner import SimSettings
 
-__all__ = ["Scenario", "build_scenario", "pd_gains", "joint_waypoints"]
+__all__ = ["Scenario", "scenario_from_config", "resolve_target", "build_scenario", "pd_gains", "joint_waypoints"]
 
 
 @dataclass
@@ -116,3 +119,28 @@ def build_scenario(cfg: FlexctlConfig, target: Trajectory353 | None = None, *,
     q0 = target.evaluate(np.zeros(1))[0][0]
     gains = pd_gains(pd_override or cfg.control.pd, plant, q0)
     return Scenario(cfg, model, plant, gains, target, settings, source)
+
+
+def resolve_target(cfg: FlexctlConfig) -> dict:
+    """Keyword arguments of :func:`build_scenario` for the target ``cfg.sim.target`` asks for.
+
+    ``times``: nothing to do (the scenario builds the 3-5-3 at the given times);
+    ``plan_file``: read ``plan.json`` (relative to the config's folder);
+    ``plan``: plan now with the config's ``plan`` section.
+    """
+    sim = cfg.sim
+    if sim is None or sim.target.kind == "times":
+        return {}
+    if sim.target.kind == "plan_file":
+        path = cfg.base_dir / sim.target.path
+        data = read_plan_file(path)
+        return {"target": Trajectory353(data["waypoints_rad"], data["times_s"]),
+                "target_source": {"kind": "plan_file", "path": str(path),
+                                  "method": data.get("method"), "seed": data.get("seed")}}
+    traj, source = target_from_plan(plan_from_config(cfg))
+    return {"target": traj, "target_source": source}
+
+
+def scenario_from_config(cfg: FlexctlConfig, *, pd_override: PDConfig | None = None) -> Scenario:
+    """The scenario of ``cfg`` with its target resolved (see :func:`resolve_target`)."""
+    return build_scenario(cfg, **resolve_target(cfg), pd_override=pd_override)

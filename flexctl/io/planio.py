@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexctl.config.planfile import read_plan_file
 from flexctl.core.poly353 import Trajectory353
 from flexctl.errors import InputError
 from flexctl.io.results import write_csv, write_json
@@ -36,12 +37,5 @@ def load_plan(path: str | Path) -> tuple[Trajectory353, dict]:
 
     Raises :class:`InputError` for a missing, unreadable or malformed file.
     """
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-        traj = Trajectory353(np.asarray(data["waypoints_rad"], dtype=float), np.asarray(data["times_s"], dtype=float))
-    except FileNotFoundError:
-        raise InputError(f"plan file {p} not found (write one with `flexctl plan CONFIG --out DIR`)") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"plan file {p} is not a flexctl plan.json: {type(exc).__name__}: {exc}") from None
-    return traj, data
+    data = read_plan_file(path)
+    return Trajectory353(data["waypoints_rad"], data["times_s"]), data
