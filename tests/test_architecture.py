@@ -10,7 +10,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "flexctl"
 
 # flexctl sub-packages each layer may import (besides itself and the shared leaf modules)
-SHARED = {"errors", "paper", "__init__"}
+SHARED = {"errors", "paper", "resources", "__init__"}
 ALLOWED = {
     "core": set(),
     "planning": {"core"},

@@ -16,6 +16,8 @@ from typing import Any, Sequence
 
 import yaml
 
+from flexctl.config.limits import short
+from flexctl.config.loader import parse_yaml_text
 from flexctl.errors import ConfigError
 
 __all__ = ["Override", "parse_override", "parse_overrides", "apply_overrides", "MAX_OVERRIDE_CHARS"]
@@ -44,12 +46,14 @@ class Override:
 
 
 def _parse_value(text: str, key: str) -> Any:
+    if not text.strip():
+        return ""
     try:
-        # SafeLoader: no tags, no objects; size bounded by MAX_OVERRIDE_CHARS
-        return yaml.safe_load(text) if text.strip() else ""
-    except yaml.YAMLError as exc:
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(_SOURCE, [f"{key}: cannot parse the value {text[:80]!r} as YAML ({problem})"]) from None
+        # the bounded loader of config files: no tags, no objects, bounded depth and aliases
+        return parse_yaml_text(text, _SOURCE)
+    except ConfigError as exc:
+        problem = "; ".join(exc.problems)
+        raise ConfigError(_SOURCE, [f"{key}: cannot parse the value {short(text)} as YAML ({problem})"]) from None
 
 
 def parse_override(text: str) -> Override:
@@ -61,15 +65,15 @@ def parse_override(text: str) -> Override:
         No ``=``, an empty key or key part, an over-long text or a value that is not YAML.
     """
     if len(text) > MAX_OVERRIDE_CHARS:
-        raise ConfigError(_SOURCE, [f"{text[:40]!r}...: longer than {MAX_OVERRIDE_CHARS} characters"])
+        raise ConfigError(_SOURCE, [f"{short(text, 40)}: longer than {MAX_OVERRIDE_CHARS} characters"])
     if "=" not in text:
-        raise ConfigError(_SOURCE, [f"{text[:80]!r}: expected KEY=VALUE with a dotted KEY, "
+        raise ConfigError(_SOURCE, [f"{short(text)}: expected KEY=VALUE with a dotted KEY, "
                                     "for example sim.dt_s=0.01"])
     key, _, raw = text.partition("=")
     key = key.strip()
     parts = tuple(p.strip() for p in key.split("."))
     if not key or any(not p for p in parts):
-        raise ConfigError(_SOURCE, [f"{key!r}: expected a dotted key such as control.mpc.np"])
+        raise ConfigError(_SOURCE, [f"{short(key)}: expected a dotted key such as control.mpc.np"])
     return Override(parts, _parse_value(raw, key))
 
 

@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from flexctl.config.base import PositiveFinite, StrictModel, Vec3, Vec6
+from flexctl.config.limits import MAX_COUNT, MAX_DURATION_S, MAX_EVALUATIONS, MAX_SEED
 
 __all__ = ["GAConfig", "PSOConfig", "PlanConfig"]
 
@@ -16,21 +17,35 @@ class GAConfig(StrictModel):
     """Genetic algorithm settings. ``preset: paper`` is the paper's (100, 50, 0.8, 0.5)."""
 
     preset: Literal["paper", "default"] = "default"
-    population: Annotated[int, Field(ge=4)] | None = None
-    generations: Annotated[int, Field(ge=1)] | None = None
+    population: Annotated[int, Field(ge=4, le=10_000)] | None = None
+    generations: Annotated[int, Field(ge=1, le=MAX_COUNT)] | None = None
     crossover_rate: Annotated[float, Field(ge=0, le=1)] | None = None
     mutation_rate: Annotated[float, Field(ge=0, le=1)] | None = None
+
+    @model_validator(mode="after")
+    def _size(self) -> "GAConfig":
+        n = (self.population or 100) * (self.generations or 50)
+        if n > MAX_EVALUATIONS:
+            raise ValueError(f"population x generations = {n}; expected at most {MAX_EVALUATIONS} evaluations")
+        return self
 
 
 class PSOConfig(StrictModel):
     """Particle swarm settings (paper 5.1 defaults)."""
 
-    particles: Annotated[int, Field(ge=2)] = 20
-    iterations: Annotated[int, Field(ge=1)] = 50
+    particles: Annotated[int, Field(ge=2, le=10_000)] = 20
+    iterations: Annotated[int, Field(ge=1, le=MAX_COUNT)] = 50
     inertia_start: PositiveFinite = 0.9
     inertia_end: PositiveFinite = 0.4
     c1: PositiveFinite = 2.0
     c2: PositiveFinite = 2.0
+
+    @model_validator(mode="after")
+    def _size(self) -> "PSOConfig":
+        n = self.particles * self.iterations
+        if n > MAX_EVALUATIONS:
+            raise ValueError(f"particles x iterations = {n}; expected at most {MAX_EVALUATIONS} evaluations")
+        return self
 
 
 Waypoints6 = Annotated[list[Vec6], Field(min_length=4, max_length=4,
@@ -49,8 +64,9 @@ class PlanConfig(StrictModel):
     j_max_rad_s3: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] | None = None
     method: Literal["ga", "pso", "exact"] = "ga"
     mode: Literal["paper", "sync"] = "sync"
-    time_bounds_s: Annotated[list[PositiveFinite], Field(min_length=2, max_length=2)] = [0.05, 60.0]
-    seed: Annotated[int, Field(ge=0)] = 0
+    time_bounds_s: Annotated[list[Annotated[float, Field(gt=0, le=MAX_DURATION_S, allow_inf_nan=False)]],
+                             Field(min_length=2, max_length=2)] = [0.05, 60.0]
+    seed: Annotated[int, Field(ge=0, le=MAX_SEED)] = 0
     ga: GAConfig = GAConfig()
     pso: PSOConfig = PSOConfig()
 

@@ -35,7 +35,7 @@ class JointConfig(StrictModel):
         description="About the centre of mass in the link frame: [Ixx, Iyy, Izz] or "
                     "[Ixx, Iyy, Izz, Ixy, Iyz, Ixz]")] = [0.0, 0.0, 0.0]
     motor_inertia_kg_m2: NonNegativeFinite = 0.0
-    gear_ratio: Finite = 1.0
+    gear_ratio: Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)] = 1.0
     stiffness_nm_rad: PositiveFinite | None = Field(
         None, description="Joint spring stiffness K_i; null for a rigid joint (not supported by "
                           "the flexible-joint plant)")
@@ -50,18 +50,26 @@ class JointConfig(StrictModel):
         if len(self.inertia_kg_m2) not in (3, 6):
             raise ValueError("inertia_kg_m2 must have 3 (diagonal) or 6 (with products) entries, "
                              f"got {len(self.inertia_kg_m2)}")
+        tensor = inertia_matrix(self.inertia_kg_m2)
+        moments = np.linalg.eigvalsh(tensor)
+        if moments.min() < -1e-9 * max(1.0, float(np.abs(moments).max())):
+            raise ValueError("inertia_kg_m2 must describe a physical inertia tensor (positive "
+                             f"semi-definite: principal moments >= 0), got principal moments "
+                             f"{[float(f'{m:.6g}') for m in moments]} kg m^2")
+        if self.gear_ratio == 0:
+            raise ValueError("gear_ratio must not be 0 (the motor would not move the joint)")
         return self
 
 
 class RobotConfig(StrictModel):
     """A serial arm with revolute, possibly flexible joints."""
 
-    name: str
-    description: str = ""
+    name: Annotated[str, Field(min_length=1, max_length=64)]
+    description: Annotated[str, Field(max_length=4096)] = ""
     dh_convention: Literal["standard", "modified"]
     gravity_m_s2: Vec3 = [0.0, 0.0, -9.81]
     joints: Annotated[list[JointConfig], Field(min_length=1, max_length=12)]
-    sources: dict[str, str] = Field(default_factory=dict,
+    sources: Annotated[dict[str, str], Field(max_length=100)] = Field(default_factory=dict,
                                     description="Where each parameter comes from (free text).")
 
     def to_model(self) -> RobotModel:

@@ -12,13 +12,16 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from pydantic import Field
+import math
+
+from pydantic import Field, model_validator
 
 from flexctl.config.base import StrictModel
 from flexctl.config.control import ControlConfig
 from flexctl.config.hw import HwConfig
 from flexctl.config.overrides import Override, apply_overrides, parse_override
-from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
+from flexctl.config.limits import run_size_problem, short
+from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
 from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
@@ -39,6 +42,42 @@ class FlexctlConfig(StrictModel):
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
 
+    @model_validator(mode="after")
+    def _consistent(self) -> "FlexctlConfig":
+        # checks that need two sections (the robot and what is asked of it)
+        n = len(self.robot.joints)
+        limits = [j.limits_deg for j in self.robot.joints]
+        plan = self.plan
+        if plan is not None and plan.waypoints_deg is not None:
+            for k, point in enumerate(plan.waypoints_deg):
+                if len(point) != n:
+                    raise ValueError(f"plan.waypoints_deg[{k}] has {len(point)} joints; the robot "
+                                     f"{self.robot.name!r} has {n}")
+                for j, (v, (lo, hi)) in enumerate(zip(point, limits), start=1):
+                    if not lo <= v <= hi:
+                        raise ValueError(f"plan.waypoints_deg[{k}] joint {j} = {v} deg is outside the "
+                                         f"robot's limits_deg [{lo}, {hi}]")
+        for j in self.cases.disturbance.joints:
+            if j > n:
+                raise ValueError(f"cases.disturbance.joints: joint {j} does not exist; the robot has {n}")
+        if self.hw is not None:
+            if n != 6:
+                raise ValueError(f"hw: the LeArm bench drives 6 joints; the robot {self.robot.name!r} has {n}")
+            for k, t in enumerate(self.hw.targets):
+                for j, (v, (lo, hi)) in enumerate(zip(t.pose_deg, limits), start=1):
+                    if not lo <= v <= hi:
+                        raise ValueError(f"hw.targets[{k}].pose_deg joint {j} = {v} deg is outside the "
+                                         f"robot's limits_deg [{lo}, {hi}]")
+        sim = self.sim
+        if sim is not None:
+            k_max = sim.k_max
+            if k_max is None and sim.target.kind == "times":
+                k_max = int(math.ceil(sum(sim.target.times_s) / sim.dt_s - 1e-9))
+            problem = None if k_max is None else run_size_problem(k_max, sim.dt_s, sim.pd_substeps, n)
+            if problem:
+                raise ValueError(f"sim.k_max: {problem}")
+        return self
+
     @property
     def base_dir(self) -> Path:
         """Folder relative paths in this config are resolved against."""
@@ -54,6 +93,9 @@ def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line
     """Load a robot model by name (``paper-arm``) or path."""
     path = resolve_named_file(ref, robot_search_dirs(base), base, file, field)
     data = read_yaml(path)
+    if is_config_mapping(data):
+        raise ConfigError(file, [f"{field}: got {short(ref)}, but {path} is a flexctl config, not a robot "
+                                 "model (a robot file has name, dh_convention and joints)"])
     return validate(data, RobotConfig, str(path))
 
 
@@ -87,7 +129,7 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
     elif not isinstance(robot, dict):
-        raise ConfigError(file, [f"robot: got {robot!r}; expected a robot name, a path or a mapping"])
+        raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
     if "source_file" in data:
         raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
     cfg = validate(data, FlexctlConfig, file)

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
+from flexctl.config.limits import MAX_DURATION_S, MAX_SEED
 
 __all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig"]
 
@@ -20,8 +21,9 @@ class TargetConfig(StrictModel):
     """
 
     kind: Literal["times", "plan_file", "plan"] = "times"
-    times_s: Annotated[list[PositiveFinite], Field(min_length=3, max_length=3)] | None = None
-    path: str | None = None
+    times_s: Annotated[list[Annotated[float, Field(gt=0, le=MAX_DURATION_S, allow_inf_nan=False)]],
+                      Field(min_length=3, max_length=3)] | None = None
+    path: Annotated[str, Field(max_length=4096)] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> "TargetConfig":
@@ -35,28 +37,28 @@ class TargetConfig(StrictModel):
 class SimConfig(StrictModel):
     """Closed-loop simulation settings (paper 5.2)."""
 
-    dt_s: PositiveFinite = 0.02
+    dt_s: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.02
     pd_substeps: Annotated[int, Field(ge=1, le=1000)] = 30
     k_max: Annotated[int, Field(ge=1)] | None = Field(
         None, description="Number of samples; default: the planned duration rounded up to dt_s")
     target: TargetConfig
-    angle_bound_deg: PositiveFinite = 720.0
+    angle_bound_deg: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = 720.0
 
 
 class NoiseCase(StrictModel):
     """Case 1: uniform white noise on every measured angle, fresh at every PD update."""
 
-    amplitude_rad: PositiveFinite = 0.001
+    amplitude_rad: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.001
     seeds: Annotated[int, Field(ge=1, le=1000)] = 10
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0, le=MAX_SEED)] = 0
 
 
 class DisturbanceCase(StrictModel):
     """Case 2: a constant offset on the measured angles for a time window."""
 
-    amplitude_rad: float = Field(0.005, allow_inf_nan=False)
-    start_s: NonNegativeFinite = 5.0
-    duration_s: PositiveFinite = 1.0
+    amplitude_rad: float = Field(0.005, ge=-10.0, le=10.0, allow_inf_nan=False)
+    start_s: Annotated[float, Field(ge=0, le=MAX_DURATION_S, allow_inf_nan=False)] = 5.0
+    duration_s: Annotated[float, Field(gt=0, le=MAX_DURATION_S, allow_inf_nan=False)] = 1.0
     joints: Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)] = [1, 2, 3, 4, 5, 6]
 
 
@@ -68,5 +70,6 @@ class CasesConfig(StrictModel):
 class SweepConfig(StrictModel):
     """PD-bandwidth sweep of ``flexctl compare``."""
 
-    w_rad_s: Annotated[list[PositiveFinite], Field(min_length=1)] = [15.0, 30.0, 60.0, 120.0]
+    w_rad_s: Annotated[list[Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]],
+                      Field(min_length=1, max_length=100)] = [15.0, 30.0, 60.0, 120.0]
     kind: Literal["pd_bandwidth"] = "pd_bandwidth"

@@ -1,0 +1,65 @@
+"""Files that ship inside the flexctl package: the example configs and robot models.
+
+``flexctl/resources/configs/`` holds ``paper.yaml`` (the paper's simulation study),
+``learm.yaml`` (the LeArm bench) and ``robots/*.yaml`` (the robot models they name).
+A source checkout shows the same folder as ``configs/`` (a symbolic link, so there is
+one copy). They are read through :mod:`importlib.resources`, so an installed wheel
+finds them from any folder; ``flexctl init DIR`` copies them into a folder to edit.
+"""
+
+from __future__ import annotations
+
+import shutil
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["configs_dir", "robots_dir", "example_config", "EXAMPLE_CONFIGS", "init_folder"]
+
+EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml")
+"""The example configs ``flexctl init`` copies (with every robot file under ``robots/``)."""
+
+
+def configs_dir() -> Path:
+    """The packaged example-config folder (a real folder: flexctl is never run from a zip)."""
+    root = resources.files("flexctl.resources") / "configs"
+    return Path(str(root))
+
+
+def robots_dir() -> Path:
+    """The packaged robot models (``<name>.yaml``), searched last for a robot given by name."""
+    return configs_dir() / "robots"
+
+
+def example_config(name: str) -> Path:
+    """Path of a packaged example config (``paper.yaml`` or ``learm.yaml``)."""
+    if name not in EXAMPLE_CONFIGS:
+        raise ValueError(f"unknown example config {name!r}; expected one of {EXAMPLE_CONFIGS}")
+    return configs_dir() / name
+
+
+def init_folder(target: Path) -> tuple[list[Path], list[Path]]:
+    """Copy the example configs and robot files into ``target`` (created if absent).
+
+    An existing file is never overwritten: it is reported as skipped.
+
+    Returns
+    -------
+    written, skipped : list of Path
+        The files copied and the files left as they were.
+    """
+    src = configs_dir()
+    files = [src / n for n in EXAMPLE_CONFIGS] + sorted((src / "robots").glob("*.yaml"))
+    written: list[Path] = []
+    skipped: list[Path] = []
+    for f in files:
+        dest = target / f.relative_to(src)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            with open(dest, "xb") as fh:  # exclusive create: never replaces a file
+                fh.write(f.read_bytes())
+        except FileExistsError:
+            skipped.append(dest)
+            continue
+        shutil.copymode(f, dest)
+        written.append(dest)
+    return written, skipped
