@@ -1,43 +1,101 @@
 """The ``flexctl`` typer application and its error boundary.
 
 Commands live in sibling modules (``cli/<topic>.py``) that register themselves on
-:data:`app`. :func:`main` is the console entry point: it maps every
+:data:`app`; :mod:`flexctl.cli.commands` lists them. A module is imported only when
+one of its commands runs, so ``flexctl --help`` and ``--version`` start fast.
+:func:`main` is the console entry point: it maps every
 :class:`flexctl.errors.FlexctlError` to its exit code with a one-paragraph
 message on stderr and never shows a traceback (set ``FLEXCTL_DEBUG=1`` to see one).
+Messages are printed literally: text from the user (a value, a path, a port) is never
+read as rich markup.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
+from typing import Any
 
 import typer
 from rich.console import Console
+from rich.text import Text
+from typer.core import TyperCommand, TyperGroup
 
 from flexctl import __version__
+from flexctl.cli.commands import COMMANDS
 from flexctl.errors import FlexctlError
 
+__all__ = ["app", "console", "err_console", "main", "say", "say_error"]
+
+
+class _LazyGroup(TyperGroup):
+    """The root group: imports a command's module the first time the command is needed.
+
+    While the root help is formatted, commands not yet imported are shown from the
+    table in :mod:`flexctl.cli.commands` (no import at all).
+    """
+
+    _listing = False
+
+    def list_commands(self, ctx: Any) -> list[str]:
+        names = [name for name, _, _ in COMMANDS]
+        return names + [n for n in self.commands if n not in names]
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        entry = next((e for e in COMMANDS if e[0] == cmd_name), None)
+        if entry is None:
+            return None
+        if self._listing:
+            return TyperCommand(name=cmd_name, help=entry[2])
+        importlib.import_module(entry[1])  # registers its commands on ``app``
+        built = typer.main.get_command(app)
+        for name, cmd in built.commands.items():
+            self.commands.setdefault(name, cmd)
+        return self.commands.get(cmd_name)
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        self._listing = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
+
 app = typer.Typer(
+    cls=_LazyGroup,
     name="flexctl",
     help=(
         "Plan and control a 6-DOF flexible-joint arm: time-optimal 3-5-3 planning (GA, PSO, "
         "exact optimum), MPC set points over joint PD, robustness cases, and a LeArm bench "
         "over serial. Every command reads a validated YAML config and writes CSV/JSON "
-        "results with a manifest."
+        "results with a manifest. Start with `flexctl init` to get example configs."
     ),
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-err_console = Console(stderr=True, highlight=False)
-console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False, markup=False)
+console = Console(highlight=False, markup=False)
+
+
+def say(text: str, style: str | None = None, *, err: bool = False) -> None:
+    """Print ``text`` literally (never as markup), optionally in one rich ``style``."""
+    (err_console if err else console).print(Text(text, style=style or ""), soft_wrap=True)
+
+
+def say_error(label: str, text: str) -> None:
+    """``label: text`` on stderr, the label in bold red, the text literally."""
+    err_console.print(Text.assemble((f"{label}:", "bold red"), " ", text), soft_wrap=True)
 
 
 def _version_callback(value: bool) -> None:
     if value:
-        console.print(f"flexctl {__version__}")
+        say(f"flexctl {__version__}")
         raise typer.Exit()
 
 
@@ -49,14 +107,8 @@ def _root(
     """flexctl command line."""
 
 
-def _register_commands() -> None:
-    # Imported for their side effect of adding commands to ``app``.
-    from flexctl.cli import commands  # noqa: F401
-
-
 def main(argv: list[str] | None = None) -> None:
     """Console entry point with the domain-error boundary."""
-    _register_commands()
     debug = os.environ.get("FLEXCTL_DEBUG", "") not in ("", "0")
     try:
         # standalone mode: typer/click handle usage errors (exit 2) and --help themselves
@@ -64,16 +116,14 @@ def main(argv: list[str] | None = None) -> None:
     except FlexctlError as exc:
         if debug:
             raise
-        err_console.print(f"[bold red]error:[/] {exc}", markup=True, soft_wrap=True)
+        say_error("error", str(exc))
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        err_console.print("interrupted")
+        say("interrupted", err=True)
         sys.exit(130)
     except Exception as exc:  # the last line of defence: a bug, not a user error
         if debug:
             raise
-        err_console.print(
-            f"[bold red]internal error:[/] {type(exc).__name__}: {exc}\n"
-            "This is a bug in flexctl; rerun with FLEXCTL_DEBUG=1 for the traceback and report it.",
-            soft_wrap=True)
+        say_error("internal error", f"{type(exc).__name__}: {str(exc)[:2000]}\n"
+                  "This is a bug in flexctl; rerun with FLEXCTL_DEBUG=1 for the traceback and report it.")
         sys.exit(1)

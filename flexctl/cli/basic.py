@@ -1,45 +1,83 @@
-"""Config and kinematics commands: ``check``, ``schema``, ``fk``, ``ik``."""
+"""Config and kinematics commands: ``init``, ``check``, ``schema``, ``fk``, ``ik``."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import numpy as np
 import typer
 
-from flexctl.cli.app import app, console
-from flexctl.cli.common import ConfigArg, load, print_json, table
-from flexctl.config.schema import json_schema, load_robot
-from flexctl.core.kinematics import fk, ik_position
+from flexctl.cli.app import app, console, say
+from flexctl.cli.common import ConfigArg, SetOpt, load, print_json, table
 from flexctl.errors import InputError
-from flexctl.io.results import atomic_write_text
 
 RobotOpt = typer.Option("paper-arm", "--robot", "-r",
-                        help="Robot name (configs/robots/<name>.yaml) or path to a robot YAML.")
+                        help="Robot name (looked up in ./robots, $FLEXCTL_ROBOT_PATH, then the robots "
+                             "shipped with flexctl) or path to a robot YAML.")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object instead of a table.")
 
 
 @app.command()
-def check(config: Path = ConfigArg) -> None:
-    """Validate CONFIG and print the resolved config (robot inline, defaults filled)."""
-    cfg = load(config)
+def init(
+    folder: Path = typer.Argument(Path("."), help="Folder to put the example configs in (created if absent).",
+                                  show_default=True),
+) -> None:
+    """Copy the example configs (paper.yaml, learm.yaml) and robot files into DIR, ready to edit and run.
+
+    An existing file is never overwritten. Then, for example: `flexctl simulate paper.yaml`,
+    `flexctl plan paper.yaml`, `flexctl compare paper.yaml --no-sweep`.
+    """
+    from flexctl.resources import init_folder  # noqa: PLC0415
+
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"DIR: {folder} exists and is not a folder")
+    try:
+        written, skipped = init_folder(folder)
+    except OSError as exc:
+        raise InputError(f"DIR: cannot write into {folder}: {exc.strerror or exc}") from None
+    for p in written:
+        say(f"wrote {p}")
+    for p in skipped:
+        say(f"kept {p} (exists; not overwritten)")
+    cfg = folder / "paper.yaml"
+    say(f"next: flexctl check {cfg}  |  flexctl simulate {cfg}  |  flexctl plan {cfg}")
+
+
+@app.command()
+def check(config: Path = ConfigArg, sets: list[str] = SetOpt) -> None:
+    """Validate CONFIG with every check a run makes, and print the resolved config (robot inline, defaults filled).
+
+    Beyond the file's schema: the robot's physical validity, waypoints within the joint
+    limits, a feasible plan, the run's size against its bounds, and the simulation's
+    strategies built and stepped twice; exit code 2 names the field otherwise.
+    """
+    from flexctl.experiments.validate import check_config  # noqa: PLC0415
+
+    cfg = load(config, sets)
+    done = check_config(cfg)
     console.print_json(json.dumps(cfg.resolved()))
-    console.print(f"[green]ok[/]: {config} is a valid flexctl config", highlight=False)
+    for line in done:
+        say(f"checked {line}", err=True)
+    say(f"ok: {config} is a valid flexctl config", "green")
 
 
 @app.command()
 def schema(out: Path = typer.Option(None, "--out", "-o", help="Write the schema to this file.")) -> None:
     """Print the JSON Schema of config files (for editor completion and checking)."""
+    from flexctl.config.schema import json_schema  # noqa: PLC0415
+    from flexctl.io.results import atomic_write_text  # noqa: PLC0415
+
     text = json.dumps(json_schema(), indent=2)
     if out is None:
         typer.echo(text)
     else:
         atomic_write_text(out, text + "\n")
-        console.print(f"wrote {out}")
+        say(f"wrote {out}")
 
 
-def _angles(model_n: int, deg: tuple[float, ...]) -> np.ndarray:
+def _angles(model_n: int, deg: tuple[float, ...]):
+    import numpy as np  # noqa: PLC0415
+
     q = np.radians(np.asarray(deg, dtype=float))
     if q.size != model_n or not np.all(np.isfinite(q)):
         raise InputError(f"--deg: expected {model_n} finite joint angles in degrees, got {list(deg)}")
@@ -57,6 +95,9 @@ def fk_cmd(
 
     For the paper arm the terminal point is the wrist centre (origin of frame 6).
     """
+    from flexctl.config.schema import load_robot  # noqa: PLC0415
+    from flexctl.core.kinematics import fk  # noqa: PLC0415
+
     model = load_robot(robot, base=Path.cwd()).to_model()
     q = _angles(model.n, deg)
     p, R = fk(model, q)
@@ -82,6 +123,11 @@ def ik_cmd(
     as_json: bool = JsonOpt,
 ) -> None:
     """Position inverse kinematics by damped least squares (joints not used are held)."""
+    import numpy as np  # noqa: PLC0415
+
+    from flexctl.config.schema import load_robot  # noqa: PLC0415
+    from flexctl.core.kinematics import ik_position  # noqa: PLC0415
+
     model = load_robot(robot, base=Path.cwd()).to_model()
     target = np.asarray(mm, dtype=float) / 1e3
     if not np.all(np.isfinite(target)):

@@ -5,18 +5,18 @@ from __future__ import annotations
 import os
 import platform
 from pathlib import Path
+from typing import Optional
 
-import numpy as np
 import typer
 
-from flexctl.cli.app import app, console
-from flexctl.cli.common import OutOpt, OverwriteOpt, fmt, load, resolve_out, table
-from flexctl.experiments.bench import bench_planning, bench_simulation
-from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+from flexctl.cli.app import app, console, say
+from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, fmt, load, resolve_out, table
 
 
 def machine_info() -> dict:
     """What the figures were measured on."""
+    import numpy as np  # noqa: PLC0415
+
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -33,13 +33,20 @@ def machine_info() -> dict:
 
 @app.command()
 def bench(
-    config: Path = typer.Argument(Path("configs/paper.yaml"), help="Config whose scenario is timed."),
+    config: Optional[Path] = typer.Argument(None, help="Config whose scenario is timed (default: the "
+                                                      "packaged paper.yaml, as `flexctl init` writes it).",
+                                            show_default=False),
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
-    repeats: int = typer.Option(3, "--repeats", min=1, help="Repeats per figure (the best is kept)."),
+    repeats: int = typer.Option(3, "--repeats", min=1, max=100, help="Repeats per figure (the best is kept)."),
+    sets: list[str] = SetOpt,
 ) -> None:
     """Measure speed: planning, plant step, PD and hierarchical runs, MPC step times."""
-    cfg = load(config)
+    from flexctl.experiments.bench import bench_planning, bench_simulation  # noqa: PLC0415
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json  # noqa: PLC0415
+    from flexctl.resources import example_config  # noqa: PLC0415
+
+    cfg = load(config if config is not None else example_config("paper.yaml"), sets)
     folder = resolve_out(out, "bench")
     rows = []
     with console.status("benchmarking") as status:
@@ -50,9 +57,9 @@ def bench(
         write_json(stage / "bench.json", {"machine": info, "rows": rows})
         write_csv(stage / "bench.csv", ["name", "value", "unit", "target", "note"],
                   [[r["name"], r["value"], r["unit"], r["target"] or "", r["note"]] for r in rows])
-        Manifest("bench", cfg.resolved(), str(config)).finish().write(stage)
+        Manifest.for_config("bench", cfg, extra={"machine": info}).finish().write(stage)
     console.print(table("flexctl bench", ["figure", "value", "unit", "target", "note"],
                         [[r["name"], fmt(r["value"]), r["unit"], r["target"] or "", r["note"]] for r in rows],
                         caption=f"{info['cpu']} ({info['cpu_count']} cores), Python {info['python']}, "
                                 f"numpy {info['numpy']}, load {fmt(info['load_average'][0]) if info['load_average'] else '?'}"))
-    console.print(f"results in {folder}")
+    say(f"results in {folder}")

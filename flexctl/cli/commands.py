@@ -1,3 +1,41 @@
-"""Import every command module so that it registers on :data:`flexctl.cli.app.app`."""
+"""The command table: which module defines each top-level command, and its one-line help.
 
-from flexctl.cli import planning, sim, hw, reproduce, bench, basic  # noqa: F401  (order = help order)
+Command modules are imported only when their command runs (or its own ``--help`` is
+asked for), so ``flexctl --help`` and ``flexctl --version`` start without numpy, scipy
+or pydantic. The one-line help shown by ``flexctl --help`` is kept here;
+``tests/test_install.py`` checks it against each command's docstring. A new command
+module adds its rows here (order = help order).
+"""
+
+from __future__ import annotations
+
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("init", "flexctl.cli.basic",
+     "Copy the example configs (paper.yaml, learm.yaml) and robot files into DIR, ready to edit and run."),
+    ("plan", "flexctl.cli.planning",
+     "Plan the time-optimal 3-5-3: writes plan.json and trajectory.csv (or the Table 5 study)."),
+    ("simulate", "flexctl.cli.sim",
+     "Simulate one strategy on the flexible-joint arm; write timeseries.csv and summary.json."),
+    ("compare", "flexctl.cli.sim",
+     "PD vs hierarchical on the same scenario: SSE table (paper Table 6) and a PD-gain sweep."),
+    ("noise", "flexctl.cli.sim",
+     "Case 1: uniform noise on every measured angle, PD vs hierarchical over several seeds."),
+    ("disturb", "flexctl.cli.sim",
+     "Case 2: a constant offset on the measured angles for a window (cases.disturbance)."),
+    ("hw", "flexctl.cli.hw",
+     "LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md)."),
+    ("reproduce", "flexctl.cli.reproduce",
+     "Reproduce the paper's tables and figures from the packaged configs and write REPORT.md beside them."),
+    ("plot", "flexctl.cli.sim",
+     "Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."),
+    ("bench", "flexctl.cli.bench",
+     "Measure speed: planning, plant step, PD and hierarchical runs, MPC step times."),
+    ("check", "flexctl.cli.basic",
+     "Validate CONFIG with every check a run makes, and print the resolved config (robot inline, defaults filled)."),
+    ("schema", "flexctl.cli.basic",
+     "Print the JSON Schema of config files (for editor completion and checking)."),
+    ("fk", "flexctl.cli.basic",
+     "Forward kinematics: terminal point (mm) and orientation for joint angles (deg)."),
+    ("ik", "flexctl.cli.basic",
+     "Position inverse kinematics by damped least squares (joints not used are held)."),
+)

@@ -1,19 +1,23 @@
-"""Helpers shared by the command modules: config loading, output folders, rich rendering."""
+"""Helpers shared by the command modules: config loading, output folders, rich rendering.
+
+Light at import (no numpy, pydantic or flexctl.experiments): the modules that need
+them are imported inside the helpers, so a command module stays cheap to import.
+"""
 
 from __future__ import annotations
 
 import json
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from flexctl.cli.app import console
-from flexctl.config.schema import FlexctlConfig, load_config
-from flexctl.io.results import default_out_dir, to_jsonable
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from flexctl.config.schema import FlexctlConfig
 
 __all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
            "progress_bar", "fmt"]
@@ -30,12 +34,17 @@ SetOpt = typer.Option(None, "--set",
                       show_default=False)
 
 
-def load(path: Path, sets: list[str] | None = None) -> FlexctlConfig:
+def load(path: Path, sets: list[str] | None = None) -> "FlexctlConfig":
     """Load and validate a config with ``--set`` overrides (errors become exit code 2)."""
+    from flexctl.config.schema import load_config  # noqa: PLC0415 - pydantic only when a command runs
+
     return load_config(path, sets or ())
 
 
 def resolve_out(out: Path | None, command: str) -> Path:
+    """``--out`` or a fresh ``results/runs/<command>/<timestamp>/``."""
+    from flexctl.io.results import default_out_dir  # noqa: PLC0415
+
     return out if out is not None else default_out_dir(command)
 
 
@@ -66,17 +75,27 @@ def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], cap
 
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (machine-readable output)."""
+    from flexctl.io.results import to_jsonable  # noqa: PLC0415
+
     typer.echo(json.dumps(to_jsonable(obj)))
 
 
 @contextmanager
 def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator[Callable[[int, int], None]]:
-    """A rich progress bar; yields ``update(done, total)``."""
+    """A rich progress bar with elapsed time and ETA; yields ``update(done, total)``.
+
+    Used by every multi-run command. Drawn on the terminal only (transient, nothing in
+    a pipe or log); ``enabled=False`` (``--quiet``) draws nothing.
+    """
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # noqa: PLC0415
+                               TimeElapsedColumn, TimeRemainingColumn)
+
     if not enabled:
         yield lambda done, tot: None
         return
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    with Progress(TextColumn("{task.description}", style="bold", markup=False), BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
+                  TimeRemainingColumn(), console=console, transient=True) as prog:
         task = prog.add_task(description, total=total)
 
         def update(done: int, tot: int) -> None:

@@ -12,21 +12,18 @@ import json
 import signal
 import sys
 import threading
-from datetime import datetime
+from enum import Enum
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.table import Table
 from typer.core import TyperGroup
 
-from flexctl.cli.app import app, console, err_console
-from flexctl.config.schema import load_config, require
+from flexctl.cli.app import app, console, say
+from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, load, resolve_out
 from flexctl.errors import HardwareError, InputError, SafetyStop
-from flexctl.hw.emulator import FAULTS_HELP, BenchEmulator, parse_faults
-from flexctl.hw.session import BenchSession, run_session, sensor_ports
-from flexctl.io.results import DEFAULT_RESULTS_DIR
+from flexctl.hw.emulator import FAULTS_HELP  # the option's help text (this module loads only for `hw`)
 
 __all__ = ["hw_app"]
 
@@ -44,11 +41,11 @@ hw_app = typer.Typer(
     cls=_HwGroup,
     name="hw",
     help=("LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md). "
-          "`flexctl hw CONFIG --port ARM_PORT --sensor-port NAME=PORT ...` runs the bench "
+          "`flexctl hw CONFIG --port ARM_PORT --sensor-port upper_arm=PORT --sensor-port forearm=PORT "
+          "--sensor-port hand=PORT` (one --sensor-port per sensor) runs the bench "
           "(same as `flexctl hw run ...`; see `flexctl hw run --help`); "
           "`flexctl hw emulate` starts a bench emulator on pseudo-terminals."),
     no_args_is_help=True,
-    add_completion=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 app.add_typer(hw_app, name="hw")
@@ -59,15 +56,28 @@ def _parse_sensor_ports(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, port = item.partition("=")
         if not sep or not name or not port:
-            raise InputError(f"--sensor-port: got {item!r}; expected NAME=PORT")
+            raise InputError(f"--sensor-port: got {item!r}; expected NAME=PORT, once per sensor "
+                             "(--sensor-port upper_arm=/dev/rfcomm0 --sensor-port forearm=/dev/rfcomm1 ...)")
         if name in out:
             raise InputError(f"--sensor-port: sensor {name!r} given twice")
         out[name] = port
     return out
 
 
+class Strategy(str, Enum):
+    pd = "pd"
+    hierarchical = "hierarchical"
+
+
 def _summary_table(result) -> Table:
     t = Table(title=f"bench summary: {result.strategy}, {result.status}", title_justify="left")
+    if result.dry_run:  # the arm did not move: step metrics would describe nothing
+        t.caption = "dry run: the arm port was not used, so no step metrics"
+        for col in ("joint", "fed back"):
+            t.add_column(col, justify="right")
+        for j in result.joints:
+            t.add_row(str(j.joint), "sensor" if j.measured else "model")
+        return t
     for col in ("joint", "fed back", "rise s", "overshoot %", "settling s", "|steady err| deg",
                 "SSE deg²"):
         t.add_column(col, justify="right")
@@ -89,13 +99,14 @@ def run(
     sensor_port: list[str] = typer.Option(
         [], "--sensor-port", help="NAME=PORT for a BWT901CL named in hw.sensors; repeat per sensor "
                                   "(default: hw.sensors.NAME.port)."),
-    strategy: Optional[str] = typer.Option(
+    strategy: Optional[Strategy] = typer.Option(
         None, "--strategy", help="pd (target straight to the servos) or hierarchical (MPC over the "
                                  "servo model with sensor feedback); default hw.strategy."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Run the loop on the sensors but never "
                                                           "open or write the arm port."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/runs/hw-<strategy>-<time>)."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out."),
+    out: Optional[Path] = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    sets: list[str] = SetOpt,
 ) -> None:
     """Drive the LeArm through the configured target poses and log every period.
 
@@ -108,24 +119,28 @@ def run(
     longer than hw.sensor_timeout_s, or Ctrl-C, sends Stop (Cmd 7), keeps the
     log and exits with code 7. A missing, busy or forbidden port exits with 6.
     """
-    cfg = load_config(config)
+    from flexctl.config.schema import require  # noqa: PLC0415
+    from flexctl.hw.session import BenchSession, run_session, sensor_ports  # noqa: PLC0415
+
+    cfg = load(config, sets)
     hw = require(cfg, "hw", "hw")
-    strat = strategy or hw.strategy
+    strat = strategy.value if strategy is not None else hw.strategy
     session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
                            dry_run)
-    folder = out or DEFAULT_RESULTS_DIR / f"hw-{strat}-{datetime.now():%Y%m%d-%H%M%S}"
-    err_console.print(f"[dim]bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
-                      + (" (dry run: the arm port is not used)" if dry_run else "") + "[/]", markup=True)
+    folder = resolve_out(out, "hw")
+    say(f"bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
+        + (" (dry run: the arm port is not used)" if dry_run else ""), "dim", err=True)
     result, folder = run_session(cfg, session, folder, overwrite=overwrite, config_file=str(config),
-                                 on_event=lambda msg: err_console.print(f"[dim]{msg}[/]", markup=True))
+                                 overrides=list(cfg.overrides),
+                                 on_event=lambda msg: say(msg, "dim", err=True))
     console.print(_summary_table(result))
-    console.print(f"periods {result.periods}, overruns {result.overruns} "
+    say(f"periods {result.periods}, overruns {result.overruns} "
                   f"({100.0 * result.overruns / max(result.periods, 1):.1f} %), max loop "
                   f"{result.max_loop_ms:.1f} ms, deferred servo updates {result.deferred_servo_updates}, "
                   f"clamped {result.clamped_commands}, MPC failures {result.mpc_failures}; "
                   + ", ".join(f"{n}: {s['dropped_bytes']} bytes dropped / {s['bad_checksums']} bad "
                               "checksums" for n, s in result.sensors.items()))
-    console.print(f"results in {folder}")
+    say(f"results in {folder}")
     if result.status in ("sensor_timeout", "interrupted"):
         raise SafetyStop(f"{result.reason}. Log written to {folder / 'log.csv'}.")
     if result.status == "hardware_error":
@@ -150,9 +165,13 @@ def emulate(
     sag: deliberately not the controller's model) and streams BWT901CL packets
     computed from the emulated joints, with noise and latency.
     """
-    from flexctl.config.hw import HwConfig
+    import numpy as np  # noqa: PLC0415
 
-    hw = require(load_config(config), "hw", "hw emulate") if config is not None else HwConfig()
+    from flexctl.config.hw import HwConfig  # noqa: PLC0415
+    from flexctl.config.schema import require  # noqa: PLC0415
+    from flexctl.hw.emulator import BenchEmulator, parse_faults  # noqa: PLC0415
+
+    hw = require(load(config), "hw", "hw emulate") if config is not None else HwConfig()
     fl = parse_faults(faults, list(hw.sensors))
     rng = np.random.default_rng(hw.emulator.seed if seed is None else seed)
 

@@ -7,17 +7,10 @@ from pathlib import Path
 
 import typer
 
-from flexctl import paper
-from flexctl.cli.app import app, console
-from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, fmt, load, progress_bar, resolve_out, table
-from flexctl.config.schema import require
+from flexctl.cli.app import app, console, say
+from flexctl.cli.common import (ConfigArg, OutOpt, OverwriteOpt, SetOpt, fmt, load, progress_bar, resolve_out,
+                                table)
 from flexctl.errors import InputError
-from flexctl.experiments.planning import plan_settings, problem_from_config
-from flexctl.io.planio import write_plan
-from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
-from flexctl.planning.exact import exact_optimum
-from flexctl.planning.planner import plan as run_plan
-from flexctl.planning.planner import table5_study
 
 
 class Method(str, Enum):
@@ -36,6 +29,8 @@ class Study(str, Enum):
 
 
 def render_study(study) -> None:
+    from flexctl import paper  # noqa: PLC0415
+
     opt = study.optimum.total_time_s
     rows = []
     runs = max(r.run for r in study.runs)
@@ -75,9 +70,18 @@ def plan_cmd(
     runs: int = typer.Option(10, "--runs", min=1, help="Runs per configuration of the study."),
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
+    sets: list[str] = SetOpt,
 ) -> None:
     """Plan the time-optimal 3-5-3: writes plan.json and trajectory.csv (or the Table 5 study)."""
-    cfg = load(config)
+    from flexctl.config.schema import require  # noqa: PLC0415
+    from flexctl.experiments.planning import plan_settings, problem_from_config  # noqa: PLC0415
+    from flexctl.io.planio import write_plan  # noqa: PLC0415
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json  # noqa: PLC0415
+    from flexctl.planning.exact import exact_optimum  # noqa: PLC0415
+    from flexctl.planning.planner import plan as run_plan  # noqa: PLC0415
+    from flexctl.planning.planner import table5_study  # noqa: PLC0415
+
+    cfg = load(config, sets)
     require(cfg, "plan", "plan")
     problem = problem_from_config(cfg)
     try:
@@ -87,7 +91,7 @@ def plan_cmd(
     settings = plan_settings(cfg, method.value if method else None, mode.value if mode else None, seed)
     dt = cfg.sim.dt_s if cfg.sim is not None else 0.02
     folder = resolve_out(out, "plan")
-    man = Manifest("plan", cfg.resolved(), str(config), seed=settings.seed)
+    man = Manifest.for_config("plan", cfg, seed=settings.seed)
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         if study is not None:
             with progress_bar("Table 5 study", 3 * runs) as upd:
@@ -114,4 +118,4 @@ def plan_cmd(
             caption=f"feasible: {fmt(res.feasible)} ({res.evaluation.reason}); gap to optimum "
                     f"{res.gap_to_optimum_pct:.4f} %; peak |v| per joint "
                     + ", ".join(f"{v:.3f}" for v in d["peak_velocity_rad_s"]) + f" rad/s; {res.runtime_s:.3f} s"))
-    console.print(f"results in {folder}")
+    say(f"results in {folder}")

@@ -41,6 +41,8 @@ class FlexctlConfig(StrictModel):
     sweep: SweepConfig = SweepConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
+    overrides: tuple[str, ...] = Field((), exclude=True,
+                                       description="The --set overrides applied (KEY=VALUE), set by the loader.")
 
     @model_validator(mode="after")
     def _consistent(self) -> "FlexctlConfig":
@@ -117,6 +119,9 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
     """
     file = str(path)
     data = read_yaml(path)
+    for key in ("source_file", "overrides"):
+        if key in data:
+            raise ConfigError(file, [f"{key}: unknown key; it is set by flexctl"])
     if overrides:
         overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
         data = apply_overrides(data, overrides)
@@ -130,10 +135,9 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
         data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
     elif not isinstance(robot, dict):
         raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
-    if "source_file" in data:
-        raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
     cfg = validate(data, FlexctlConfig, file)
-    return cfg.model_copy(update={"source_file": str(path)})
+    return cfg.model_copy(update={"source_file": str(path),
+                                  "overrides": tuple(o.to_text() for o in overrides)})
 
 
 def require(cfg: FlexctlConfig, section: str, command: str) -> Any:
@@ -150,6 +154,7 @@ def json_schema() -> dict[str, Any]:
     schema = FlexctlConfig.model_json_schema(by_alias=True)
     props = schema.get("properties", {})
     props.pop("source_file", None)
+    props.pop("overrides", None)
     if "robot" in props:
         props["robot"] = {"anyOf": [{"type": "string", "description": "robot name or YAML path"},
                                     props["robot"]]}

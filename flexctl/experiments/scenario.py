@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from flexctl.config.control import PDConfig
+from flexctl.config.limits import run_size_problem
 from flexctl.config.planfile import read_plan_file
 from flexctl.config.schema import FlexctlConfig
 from flexctl.control.pd import PDGains, bandwidth_gains
@@ -113,6 +114,9 @@ def build_scenario(cfg: FlexctlConfig, target: Trajectory353 | None = None, *,
     if target.n_joints != model.n:
         raise _cfg_error(cfg, "sim.target", f"the target has {target.n_joints} joints; the robot has {model.n}")
     k_max = sim.k_max if sim.k_max is not None else int(math.ceil(target.duration_s / sim.dt_s - 1e-9))
+    too_big = run_size_problem(k_max, sim.dt_s, sim.pd_substeps, model.n)  # before any array is made
+    if too_big:
+        raise _cfg_error(cfg, "sim.k_max" if sim.k_max is not None else "sim.dt_s", too_big)
     settings = SimSettings(dt_s=sim.dt_s, pd_substeps=sim.pd_substeps, k_max=k_max,
                            angle_bound_rad=math.radians(sim.angle_bound_deg),
                            horizon_pad=max(cfg.control.mpc.np_ + 2, 2))

@@ -228,6 +228,8 @@ class Bench:
                 raise HardwareError(f"no reply from the LeArm board on {self.arm.path} to the {what} "
                                     f"within {self.hw.reply_timeout_s} s ({self.hw.arm_baud} baud); "
                                     f"{hint}")
+            if self.stop_requested():  # Ctrl-C while waiting for the board: stop at once
+                raise KeyboardInterrupt
             self.sleep(0.002)
 
     def _handshake(self) -> np.ndarray | None:
@@ -277,6 +279,8 @@ class Bench:
                     f"{self.hw.startup_timeout_s} s ({s.parser.dropped_bytes} bytes dropped, "
                     f"{s.parser.bad_checksums} bad checksums): check the port, the baud rate "
                     f"({self.hw.sensors[s.name].baud}) and that the sensor is on and paired")
+            if self.stop_requested():  # Ctrl-C while waiting for the sensors: stop at once
+                raise KeyboardInterrupt
             self.sleep(0.005)
 
     # --- the run -----------------------------------------------------------------------
@@ -346,7 +350,7 @@ class Bench:
             log_rows=state["k"])
 
     def _joint_summaries(self, series: dict, completed: bool) -> list[JointSummary]:
-        if len(series["t"]) < 2:
+        if len(series["t"]) < 2 or self.dry_run:  # a dry run never moved the arm: no step metrics
             return [JointSummary(j, bool(self.measured[j - 1])) for j in range(1, 7)]
         return summarise(np.array(series["t"]), np.array(series["seg"]),
                          np.degrees(np.array(series["target"])), np.degrees(np.array(series["q"])),

@@ -45,13 +45,14 @@ def sensor_ports(cfg: FlexctlConfig, given: dict[str, str]) -> dict[str, str]:
     ports.update(given)
     missing = [n for n in hw.sensors if n not in ports]
     if missing:
-        raise InputError("no port for sensor(s) " + ", ".join(missing) + "; give --sensor-port "
-                         + " ".join(f"{n}=PORT" for n in missing))
+        raise InputError("no port for sensor(s) " + ", ".join(missing) + "; give "
+                         + " ".join(f"--sensor-port {n}=PORT" for n in missing)
+                         + " (one --sensor-port per sensor) or set hw.sensors.NAME.port")
     return ports
 
 
 def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwrite: bool = False,
-                config_file: str | None = None,
+                config_file: str | None = None, overrides: list[str] | None = None,
                 on_event: Callable[[str], None] | None = None) -> tuple[BenchResult, Path]:
     """Run the bench and write ``log.csv`` (incrementally), ``summary.json`` and ``manifest.json``.
 
@@ -77,6 +78,7 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
             opened.append(sensors[n])
         folder = prepare_run_dir(folder, overwrite=overwrite)
         manifest = Manifest(command="hw", config=cfg.resolved(), config_file=config_file,
+                            overrides=list(overrides or []),
                             extra={"strategy": session.strategy, "dry_run": session.dry_run,
                                    "arm_port": session.arm_port, "sensor_ports": session.sensor_ports})
         model = cfg.robot.to_model()

@@ -2,8 +2,9 @@
 
 Every file is written to a temporary sibling and renamed into place, so an
 interrupted run never leaves a half-written file that looks complete. A run
-folder is claimed with :func:`prepare_run_dir`, which refuses to mix a new run
-into an existing non-empty folder unless asked to overwrite.
+folder is staged with :func:`staged_run_dir` (or claimed with :func:`prepare_run_dir`
+for a log written in place); neither ever deletes a file flexctl did not write:
+``--overwrite`` replaces only an earlier run, known by its ``manifest.json``.
 """
 
 from __future__ import annotations
@@ -140,28 +141,131 @@ def read_csv_columns(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return {h: data[:, i] for i, h in enumerate(header)}
 
 
+MANIFEST = "manifest.json"
+STAGE_PREFIX = ".flexctl-stage-"
+_MAX_MANIFEST_BYTES = 50_000_000
+
+
+def _refuse_special(out: Path) -> None:
+    """Refuse ``/``, the home folder, the current folder and its parents (``.``, ``..``)."""
+    try:
+        real = out.resolve()
+        cwd = Path.cwd().resolve()
+        home = Path.home().resolve()
+    except (OSError, RuntimeError):
+        return
+    if real == Path(real.anchor) or real == home or real == cwd or real in cwd.parents:
+        raise OutputError(f"output folder {out} is {'the root folder' if real == Path(real.anchor) else 'the home folder' if real == home else 'the current folder' if real == cwd else 'a parent of the current folder'}; "
+                          "a run needs a folder of its own: choose a new --out (for example results/runs/NAME)")
+
+
+def _walk_files(folder: Path) -> list[str]:
+    """Relative paths (POSIX) of every file and symlink under ``folder``, skipping run stages."""
+    out: list[str] = []
+    for dirpath, dirnames, filenames in os.walk(folder):
+        rel = Path(dirpath).relative_to(folder)
+        if rel == Path("."):
+            dirnames[:] = [d for d in dirnames if not d.startswith(STAGE_PREFIX)]
+        for d in list(dirnames):
+            if (Path(dirpath) / d).is_symlink():  # a symlink to a folder: listed, not followed
+                out.append((rel / d).as_posix())
+                dirnames.remove(d)
+        out += [(rel / f).as_posix() for f in filenames]
+    return sorted(out)
+
+
+def _entries(folder: Path) -> list[str]:
+    """Top-level entries of ``folder`` other than run stages."""
+    return sorted(e.name for e in folder.iterdir() if not e.name.startswith(STAGE_PREFIX))
+
+
+def _flexctl_files(folder: Path) -> set[str] | None:
+    """The files of ``folder`` that flexctl wrote, from its ``manifest.json``; None when
+    the folder holds no flexctl manifest (so flexctl may not replace anything in it)."""
+    m = folder / MANIFEST
+    try:
+        if not m.is_file() or m.is_symlink() or m.stat().st_size > _MAX_MANIFEST_BYTES:
+            return None
+        data = json.loads(m.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not isinstance(data, dict) or "flexctl_version" not in data or "command" not in data:
+        return None
+    files = data.get("files")
+    if files is None:  # a manifest from before file lists: everything but new arrivals is ours
+        return set(_walk_files(folder))
+    if not isinstance(files, list):
+        return None
+    return {str(f) for f in files} | {MANIFEST}
+
+
+def _check_replaceable(out: Path, overwrite: bool) -> None:
+    """Raise unless ``out`` is absent, empty, or (with ``overwrite``) holds only flexctl's files."""
+    if out.is_symlink() and not out.exists():
+        raise OutputError(f"output folder {out} is a dangling symbolic link")
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"output path {out} exists and is not a folder")
+    if not out.is_dir() or not _entries(out):
+        return
+    if not overwrite:
+        raise OutputError(f"output folder {out} is not empty; choose another --out or pass "
+                          "--overwrite to replace an earlier flexctl run there")
+    ours = _flexctl_files(out)
+    if ours is None:
+        raise OutputError(f"output folder {out} is not empty and holds no flexctl manifest.json: "
+                          "--overwrite only replaces a folder written by flexctl; nothing was deleted. "
+                          "Choose another --out")
+    foreign = [f for f in _walk_files(out) if f not in ours]
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise OutputError(f"output folder {out} holds files flexctl did not write ({shown}); "
+                          "--overwrite only replaces a flexctl run; nothing was deleted. Move them "
+                          "away or choose another --out")
+
+
+def _remove_flexctl_files(out: Path) -> None:
+    """Delete the files of an earlier flexctl run in ``out`` (after :func:`_check_replaceable`),
+    then the folders they leave empty; never anything else."""
+    ours = _flexctl_files(out) or set()
+    for rel in _walk_files(out):
+        if rel in ours:
+            (out / rel).unlink(missing_ok=True)
+    for dirpath, _dirnames, _files in sorted(os.walk(out), key=lambda t: -len(t[0])):
+        d = Path(dirpath)
+        if d != out and not d.name.startswith(STAGE_PREFIX) and STAGE_PREFIX not in str(d.relative_to(out)):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only succeeds when empty
+
+
+def _state(out: Path) -> tuple | None:
+    """What ``out`` looks like now: None (absent or empty) or an identity of its contents."""
+    if not out.is_dir() or not _entries(out):
+        return None
+    try:
+        st = (out / MANIFEST).stat()
+        return ("manifest", st.st_ino, st.st_mtime_ns, tuple(_entries(out)))
+    except OSError:
+        return ("other", tuple(_entries(out)))
+
+
 def prepare_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Path:
-    """Create (or claim) the output folder of a run.
+    """Create (or claim) the output folder of a run written in place (the bench log).
+
+    ``overwrite`` replaces only an earlier flexctl run (a folder with a flexctl
+    ``manifest.json`` and nothing else); its files are deleted, nothing else is.
 
     Raises
     ------
     OutputError
-        ``out`` exists and is a file, or is a non-empty folder and ``overwrite``
-        is False, or cannot be created.
+        ``out`` is a file, ``/``, the home or current folder or a parent of it, a
+        non-empty folder without ``overwrite``, a folder holding files flexctl did not
+        write, or cannot be created.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"output path {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not overwrite:
-            raise OutputError(
-                f"output folder {out} is not empty; choose another --out or pass --overwrite "
-                "to replace its contents")
-        for child in out.iterdir():
-            if child.is_dir() and not child.is_symlink():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
+    _refuse_special(out)
+    _check_replaceable(out, overwrite)
+    if out.is_dir() and _entries(out):
+        _remove_flexctl_files(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -171,39 +275,88 @@ def prepare_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Path:
     return out
 
 
+def _list_in_manifest(stage: Path) -> None:
+    m = stage / MANIFEST
+    if m.is_file():
+        data = json.loads(m.read_text(encoding="utf-8"))
+        data["files"] = [f for f in _walk_files(stage) if f != MANIFEST]
+        write_json(m, data)
+
+
+def _keep(stage: Path, out: Path, why: str) -> OutputError:
+    """Move a finished stage to a clearly named sibling of ``out``; the error says where."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S-%f")
+    for dest in (out.parent / f"{out.name}.flexctl-kept-{stamp}", out / f"flexctl-kept-{stamp}"):
+        try:
+            os.rename(stage, dest)
+        except OSError:
+            continue
+        return OutputError(f"{why}; nothing there was changed. The finished results are kept in {dest}")
+    return OutputError(f"{why}; nothing there was changed. The finished results are kept in {stage}")
+
+
 @contextlib.contextmanager
 def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
-    """Write a whole run folder atomically: stage it, then move it into place.
+    """Write a whole run folder safely: stage it, then move it into place.
 
-    Yields a temporary sibling folder; on normal exit it replaces ``out`` (which
-    must be absent, empty, or ``overwrite`` must be True); on an exception it is
-    deleted, so a failed or interrupted run leaves nothing that looks complete.
+    Yields a temporary folder (a hidden sibling of ``out``, or a hidden folder inside an
+    existing ``out`` so that a mount point or a symbolic link to a folder works). On
+    normal exit the run moves into ``out``; on an exception the stage is deleted, so a
+    failed or interrupted run leaves nothing that looks complete.
+
+    ``out`` must be absent or empty, or (with ``overwrite``) hold an earlier flexctl run:
+    a flexctl ``manifest.json`` and only the files it lists. Nothing else is ever
+    deleted. The check is repeated when the run ends: if ``out`` was changed meanwhile
+    (a file dropped in, another run finished there), the results are kept in a sibling
+    ``<out>.flexctl-kept-<time>`` and :class:`OutputError` says where.
 
     Raises
     ------
     OutputError
-        ``out`` is a file, or a non-empty folder without ``overwrite``, or not writable.
+        ``out`` is a file, ``/``, the home or current folder or a parent of it, a non-empty
+        folder without ``overwrite``, a folder with files flexctl did not write, or not writable.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"output path {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise OutputError(f"output folder {out} is not empty; choose another --out or pass "
-                          "--overwrite to replace its contents")
+    _refuse_special(out)
+    _check_replaceable(out, overwrite)
+    before = _state(out)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+        if out.is_dir():
+            stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, suffix=".partial", dir=out))
+        else:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
         os.chmod(stage, 0o777 & ~_UMASK)
     except OSError as exc:
         raise OutputError(f"cannot create output folder {out}: {exc.strerror}") from None
     try:
         yield stage
+        _list_in_manifest(stage)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(stage, out)
+    if _state(out) != before:
+        raise _keep(stage, out, f"output folder {out} changed while this run was computing (another "
+                                "run or a new file)")
+    if not out.exists():
+        try:
+            os.rename(stage, out)  # atomic; fails if another run created out meanwhile
+            return
+        except OSError:
+            raise _keep(stage, out, f"output folder {out} appeared while this run was computing") from None
+    try:
+        _check_replaceable(out, overwrite)
+    except OutputError as exc:
+        raise _keep(stage, out, str(exc).split(";")[0]) from None
+    if before is not None:
+        _remove_flexctl_files(out)
+    entries = [e for e in sorted(stage.iterdir()) if e.name != MANIFEST]
+    for e in entries + ([stage / MANIFEST] if (stage / MANIFEST).exists() else []):  # the manifest last
+        dest = out / e.name
+        if dest.exists() or dest.is_symlink():
+            raise _keep(stage, out, f"output folder {out} gained {e.name} while this run was computing")
+        os.rename(e, dest)
+    stage.rmdir()
 
 
 def default_out_dir(command: str) -> Path:
@@ -215,6 +368,8 @@ def default_out_dir(command: str) -> Path:
 def git_commit(cwd: Path | None = None) -> str | None:
     """The git commit of the flexctl source checkout, or None when unavailable."""
     root = cwd or Path(flexctl.__file__).resolve().parents[1]
+    if cwd is None and not (root / ".git").exists():  # an installed flexctl: no checkout of its own
+        return None
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                              text=True, timeout=5, check=False)
@@ -247,6 +402,13 @@ class Manifest:
     start_time: float = field(default_factory=time.time)
     end_time: float | None = None
     extra: dict = field(default_factory=dict)
+    overrides: list[str] = field(default_factory=list)
+
+    @classmethod
+    def for_config(cls, command: str, cfg: Any, **kw: Any) -> "Manifest":
+        """The manifest of a run of ``cfg`` (a loaded config): its resolved form, its file
+        and the ``--set`` overrides applied to it."""
+        return cls(command, cfg.resolved(), cfg.source_file, overrides=list(cfg.overrides), **kw)
 
     def finish(self) -> "Manifest":
         self.end_time = time.time()
@@ -259,6 +421,7 @@ class Manifest:
             "git_commit": git_commit(),
             "command": self.command,
             "config_file": self.config_file,
+            "overrides": list(self.overrides),
             "seed": self.seed,
             "start_time": _iso(self.start_time),
             "end_time": _iso(end),
@@ -274,4 +437,8 @@ class Manifest:
         }
 
     def write(self, folder: str | os.PathLike) -> Path:
-        return write_json(Path(folder) / "manifest.json", self.to_dict())
+        """Write ``manifest.json`` listing the files already in ``folder`` (what flexctl wrote:
+        ``--overwrite`` later replaces those and nothing else)."""
+        folder = Path(folder)
+        files = [f for f in _walk_files(folder) if f != MANIFEST] if folder.is_dir() else []
+        return write_json(folder / MANIFEST, {**self.to_dict(), "files": files})

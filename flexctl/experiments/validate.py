@@ -1,0 +1,72 @@
+"""Every semantic check a command makes before it runs, without running it (``flexctl check``).
+
+A config that passes :func:`check_config` is accepted by ``plan``, ``simulate``,
+``compare``, ``noise``, ``disturb`` and ``hw`` (ports and hardware aside): the same
+builders run here, and each strategy takes two closed-loop samples so a problem that
+only shows when the controllers are built (a singular mass matrix, an MPC that cannot
+be set up) is reported now, with exit code 2, instead of after a long run starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from flexctl.config.schema import FlexctlConfig
+from flexctl.errors import ConfigError, FlexctlError, InputError
+
+__all__ = ["check_config"]
+
+
+def _fail(cfg: FlexctlConfig, field: str, msg: str) -> ConfigError:
+    return ConfigError(cfg.source_file or "<config>", [f"{field}: {msg}"])
+
+
+def check_config(cfg: FlexctlConfig) -> list[str]:
+    """Run the semantic checks of every section ``cfg`` has; return what was checked.
+
+    Raises
+    ------
+    ConfigError, InputError
+        Exit code 2, naming the field; a planning or solver failure on a config that
+        validates is reported as an :class:`InputError` naming the section.
+    """
+    from flexctl.experiments.planning import problem_from_config  # noqa: PLC0415
+    from flexctl.experiments.runs import make_strategy, run_strategy  # noqa: PLC0415
+    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
+    from flexctl.planning.exact import exact_optimum  # noqa: PLC0415
+
+    done: list[str] = []
+    model = cfg.robot.to_model()
+    done.append(f"robot {model.name!r}: {model.n} joints, physical masses and inertia")
+    if cfg.plan is not None:
+        try:
+            exact_optimum(problem_from_config(cfg))
+        except InputError as exc:
+            raise _fail(cfg, "plan", str(exc)) from None
+        done.append("plan: a feasible 3-5-3 exists within time_bounds_s")
+    if cfg.sim is not None:
+        try:
+            sc = scenario_from_config(cfg)
+        except ConfigError:
+            raise
+        except FlexctlError as exc:
+            raise _fail(cfg, "sim.target", str(exc)) from None
+        H0 = sc.plant.dyn.mass_matrix(sc.target.evaluate(np.zeros(1))[0][0])
+        if not np.all(np.linalg.eigvalsh(0.5 * (H0 + H0.T)) > 0):
+            raise _fail(cfg, "robot", "the link mass matrix H(q) at the first waypoint is not positive "
+                                      "definite (every joint must move some mass or inertia)")
+        short = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, k_max=min(2, sc.settings.k_max)))
+        for name in ("pd", "hierarchical"):
+            try:
+                res = run_strategy(short, make_strategy(name, short))
+            except FlexctlError as exc:
+                raise _fail(cfg, "control" if name == "hierarchical" else "sim",
+                            f"the {name} strategy fails on its first samples: {exc}") from None
+            if not np.all(np.isfinite(res.q)):
+                raise _fail(cfg, "sim", f"the {name} strategy gives non-finite joint angles at once")
+        done.append(f"sim: {sc.settings.k_max} samples of {sc.settings.dt_s} s, both strategies start")
+    if cfg.hw is not None:
+        done.append(f"hw: {len(cfg.hw.targets)} targets within the servo and robot limits")
+    return done
