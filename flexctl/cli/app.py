@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
 from typing import Any
 
 import typer
@@ -110,6 +111,10 @@ def _root(
 def main(argv: list[str] | None = None) -> None:
     """Console entry point with the domain-error boundary."""
     debug = os.environ.get("FLEXCTL_DEBUG", "") not in ("", "0")
+    if not debug:
+        # numpy floating-point warnings (overflow in a diverging run, ...) are not messages for
+        # the user: the run's status and the exit code say what happened
+        warnings.simplefilter("ignore", RuntimeWarning)
     try:
         # standalone mode: typer/click handle usage errors (exit 2) and --help themselves
         app(args=argv, prog_name="flexctl")

@@ -131,6 +131,11 @@ class BenchMPCConfig(StrictModel):
 
     model_config = StrictModel.model_config | {"populate_by_name": True}
 
+    @property
+    def np(self) -> int:
+        """The prediction horizon ``np`` (stored as ``np_``: ``np`` names numpy in Python code)."""
+        return self.np_
+
     @model_validator(mode="after")
     def _check(self) -> "BenchMPCConfig":
         if self.nc > self.np_:

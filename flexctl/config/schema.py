@@ -86,8 +86,13 @@ class FlexctlConfig(StrictModel):
         return Path(self.source_file).parent if self.source_file else Path.cwd()
 
     def resolved(self) -> dict[str, Any]:
-        """The resolved config as a JSON-ready dict (robot inline, defaults filled)."""
+        """The resolved config as a JSON-ready dict (robot inline, defaults filled; keys as
+        written in a file, e.g. ``control.mpc.np``)."""
         return json.loads(self.model_dump_json(by_alias=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Same as :meth:`resolved`."""
+        return self.resolved()
 
 
 def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line>",

@@ -121,6 +121,10 @@ def build_scenario(cfg: FlexctlConfig, target: Trajectory353 | None = None, *,
                            angle_bound_rad=math.radians(sim.angle_bound_deg),
                            horizon_pad=max(cfg.control.mpc.np_ + 2, 2))
     q0 = target.evaluate(np.zeros(1))[0][0]
+    H0 = plant.dyn.mass_matrix(q0)
+    if not (np.all(np.isfinite(H0)) and np.all(np.linalg.eigvalsh(0.5 * (H0 + H0.T)) > 0)):
+        raise _cfg_error(cfg, "robot", "the link mass matrix H(q) at the first waypoint is not positive "
+                                       "definite (every joint must move some mass or inertia)")
     gains = pd_gains(pd_override or cfg.control.pd, plant, q0)
     return Scenario(cfg, model, plant, gains, target, settings, source)
 

@@ -53,10 +53,6 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
             raise
         except FlexctlError as exc:
             raise _fail(cfg, "sim.target", str(exc)) from None
-        H0 = sc.plant.dyn.mass_matrix(sc.target.evaluate(np.zeros(1))[0][0])
-        if not np.all(np.linalg.eigvalsh(0.5 * (H0 + H0.T)) > 0):
-            raise _fail(cfg, "robot", "the link mass matrix H(q) at the first waypoint is not positive "
-                                      "definite (every joint must move some mass or inertia)")
         short = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, k_max=min(2, sc.settings.k_max)))
         for name in ("pd", "hierarchical"):
             try:
@@ -64,6 +60,10 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
             except FlexctlError as exc:
                 raise _fail(cfg, "control" if name == "hierarchical" else "sim",
                             f"the {name} strategy fails on its first samples: {exc}") from None
+            except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+                raise _fail(cfg, "robot", f"the model is numerically degenerate for the {name} strategy "
+                                          f"({type(exc).__name__}: {exc}); check masses, inertias, "
+                                          "gear ratios and stiffness") from None
             if not np.all(np.isfinite(res.q)):
                 raise _fail(cfg, "sim", f"the {name} strategy gives non-finite joint angles at once")
         done.append(f"sim: {sc.settings.k_max} samples of {sc.settings.dt_s} s, both strategies start")
