@@ -1,0 +1,36 @@
+"""Ctrl-C while the bench waits at start-up (sensors silent) stops at once, not after the timeout."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from hw_bench_helpers import ROOT, port_args, read_summary, start_emulator
+
+from flexctl.hw.emulator import Faults
+
+
+def test_ctrl_c_during_start_up_aborts_at_once(bench_config, tmp_path):
+    out = tmp_path / "run"
+    em = start_emulator(bench_config, Faults(silent_after_s=0.0))  # no angle packet ever arrives
+    try:
+        env = {**os.environ, "COLUMNS": "200"}
+        env.pop("FLEXCTL_DEBUG", None)
+        proc = subprocess.Popen([sys.executable, "-m", "flexctl", "hw", str(bench_config), *port_args(em),
+                                 "--out", str(out), "--set", "hw.startup_timeout_s=120"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        deadline = time.monotonic() + 60
+        while not (out / "log.csv").exists():  # the run folder exists: ports open, start-up under way
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)  # far below the 120 s start-up timeout
+    finally:
+        em.stop()
+    assert proc.returncode == 7, (proc.returncode, stderr)
+    assert "Ctrl-C" in stderr and "Traceback" not in stderr
+    assert read_summary(out)["status"] == "interrupted"
