@@ -54,7 +54,7 @@ def test_same_seed_same_table_different_seed_different():
     b, _ = noise_study(cfg, seeds=2, workers=2, keep_first=False)
     assert a.to_dict()["seeds"] == b.to_dict()["seeds"]  # bit-identical, whatever the worker count
     ta, tb = a.tables
-    assert ta.pd["joint_sse_deg2"] != tb.pd["joint_sse_deg2"]
+    assert ta.scores["pd"].joint_sse_deg2 != tb.scores["pd"].joint_sse_deg2
 
 
 @pytest.fixture(scope="module")
@@ -111,21 +111,46 @@ def test_sse_recomputed_from_timeseries(cli_runs):
     assert np.isclose(np.sum(d ** 2), summary["terminal_sse_mm2"], rtol=1e-12)
 
 
-def _check_compare_shape(d: dict) -> None:
-    for s in ("pd", "hierarchical"):
-        assert len(d[s]["joint_sse_deg2"]) == 6 and d[s]["terminal_sse_mm2"] > 0
-    assert set(d["improvement_pct"]) >= {"terminal", "joints"}
+STRATEGIES = ["pd", "pd-gravity", "feedforward", "hierarchical"]  # configs/paper.yaml's compare section
+
+
+def _check_compare_shape(d: dict) -> dict:
+    """compare.json holds the baseline and one entry per strategy; returns the hierarchy's improvement."""
+    assert d["baseline"] == "pd"
+    assert list(d["strategies"]) == STRATEGIES
+    for s, e in d["strategies"].items():
+        assert len(e["joint_sse_deg2"]) == 6 and e["terminal_sse_mm2"] > 0
+        assert len(e["improvement_pct"]["joints"]) == 6
+    base = d["strategies"]["pd"]
+    for s, e in d["strategies"].items():  # improvement_pct is recomputable from the SSEs it sits beside
+        assert np.isclose(e["improvement_pct"]["terminal"],
+                          100 * (base["terminal_sse_mm2"] - e["terminal_sse_mm2"]) / base["terminal_sse_mm2"])
     assert d["paper_table6"]["improvement_pct"]["terminal"] == 33.70
+    return d["strategies"]["hierarchical"]["improvement_pct"]
 
 
 def test_nominal_targets(cli_runs):
-    """Issue 5: terminal SSE >= 99 % lower with the hierarchy, every joint >= 95 % lower."""
+    """Terminal SSE >= 99 % lower with the hierarchy than with plain PD, every joint >= 95 % lower."""
     d = json.loads((cli_runs["compare"] / "compare.json").read_text())
-    _check_compare_shape(d)
-    assert d["improvement_pct"]["terminal"] >= 99.0
-    assert min(d["improvement_pct"]["joints"]) >= 95.0
-    assert (cli_runs["compare"] / "pd" / "timeseries.csv").exists()
-    assert (cli_runs["compare"] / "hierarchical" / "summary.json").exists()
+    imp = _check_compare_shape(d)
+    assert imp["terminal"] >= 99.0
+    assert min(imp["joints"]) >= 95.0
+    for s in STRATEGIES:
+        assert (cli_runs["compare"] / s / "timeseries.csv").exists()
+        assert (cli_runs["compare"] / s / "summary.json").exists()
+
+
+def test_compare_csv_is_long_form_with_units(cli_runs):
+    with open(cli_runs["compare"] / "compare.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    d = json.loads((cli_runs["compare"] / "compare.json").read_text())
+    ours = {(r["strategy"], r["quantity"], r["location"]): (float(r["value"]), r["unit"])
+            for r in rows if r["source"] == "ours"}
+    for s in STRATEGIES:
+        assert ours[(s, "sse", "terminal")] == (d["strategies"][s]["terminal_sse_mm2"], "mm2")
+        assert ours[(s, "sse", "joint3")] == (d["strategies"][s]["joint_sse_deg2"][2], "deg2")
+    assert ours[("feedforward", "improvement_pct", "terminal")][1] == "pct"
+    assert ("pd", "improvement_pct", "terminal") not in ours  # the baseline has no improvement over itself
 
 
 def test_noise_targets_every_seed(cli_runs):
@@ -133,14 +158,20 @@ def test_noise_targets_every_seed(cli_runs):
     _check_compare_shape(d)
     assert len(d["seeds"]) == 3
     for entry in d["seeds"]:
-        assert entry["improvement_pct"]["terminal"] >= 95.0
-        assert min(entry["improvement_pct"]["joints"]) > 0.0  # better than PD on every joint
-    assert "spread" in d and d["spread"]["improvement_terminal_pct"]["min"] >= 95.0
+        imp = entry["strategies"]["hierarchical"]["improvement_pct"]
+        assert imp["terminal"] >= 95.0
+        assert min(imp["joints"]) > 0.0  # better than PD on every joint
+    sp = d["spread"]["hierarchical"]
+    assert sp["improvement_terminal_pct"]["min"] >= 95.0
+    terms = [e["strategies"]["feedforward"]["terminal_sse_mm2"] for e in d["seeds"]]
+    assert np.isclose(d["spread"]["feedforward"]["terminal_sse_mm2"]["mean"], np.mean(terms))
+    with open(cli_runs["noise"] / "seeds.csv", newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == 3 * len(STRATEGIES)
 
 
 def test_disturbance_targets(cli_runs):
     d = json.loads((cli_runs["disturb"] / "compare.json").read_text())
-    _check_compare_shape(d)
-    assert d["improvement_pct"]["terminal"] >= 95.0
-    assert min(d["improvement_pct"]["joints"]) > 0.0
+    imp = _check_compare_shape(d)
+    assert imp["terminal"] >= 95.0
+    assert min(imp["joints"]) > 0.0
     assert d["case"]["kind"] == "step_disturbance"

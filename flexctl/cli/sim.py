@@ -1,26 +1,33 @@
-"""Simulation commands: ``simulate``, ``compare``, ``noise``, ``disturb``."""
+"""Simulation commands: ``simulate``, ``compare``, ``noise``, ``disturb``.
+
+Thin by design: parse, call the use case in :mod:`flexctl.experiments`, write
+with :mod:`flexctl.io`, render. Heavy modules are imported inside the commands so
+that ``flexctl --help`` starts fast.
+"""
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 
 import typer
 
 from flexctl.cli.app import app, console
-from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, fmt, load, progress_bar, resolve_out, table
+from flexctl.cli.common import (ConfigArg, OutOpt, OverwriteOpt, SetOpt, fmt, load, progress_bar, resolve_out,
+                                table)
 from flexctl.errors import InputError
-from flexctl.experiments.scenario import build_scenario, resolve_target
-from flexctl.experiments.runs import make_strategy, run_strategy
-from flexctl.experiments.compare import compare as compare_runs
-from flexctl.experiments.compare import disturbance_case, noise_study, pd_sweep
-from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
-from flexctl.io.runs import write_comparison, write_sim_run
+from flexctl.experiments.strategies import strategy_specs
+
+_NAMES = ", ".join(f"{s.name} ({s.summary})" for s in strategy_specs())
+StrategiesOpt = typer.Option(
+    None, "--strategies", show_default=False,
+    help=f"Comma-separated strategies to run (default: the config's compare.strategies). Registered: {_NAMES}.")
+BaselineOpt = typer.Option(None, "--baseline", show_default=False,
+                           help="Strategy the improvements are measured against (default: compare.baseline, pd).")
+QuietOpt = typer.Option(False, "--quiet", "-q", help="No progress bar or table.")
 
 
-class StrategyName(str, Enum):
-    pd = "pd"
-    hierarchical = "hierarchical"
+def _split(text: str | None) -> list[str] | None:
+    return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
 
 
 def _render_summary(res) -> None:
@@ -36,20 +43,27 @@ def _render_summary(res) -> None:
 @app.command()
 def simulate(
     config: Path = ConfigArg,
-    strategy: StrategyName = typer.Option(StrategyName.pd, "--strategy", "-s",
-                                          help="pd: set point = target; hierarchical: MPC set points."),
+    strategy: str = typer.Option("pd", "--strategy", "-s", help=f"Strategy to run. Registered: {_NAMES}."),
+    sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
+    quiet: bool = QuietOpt,
 ) -> None:
     """Simulate one strategy on the flexible-joint arm; write timeseries.csv and summary.json."""
-    cfg = load(config)
+    from flexctl.experiments.runs import make_strategy, run_strategy
+    from flexctl.experiments.scenario import scenario_from_config
+    from flexctl.experiments.strategies import check_strategy_names
+    from flexctl.io.results import Manifest, staged_run_dir
+    from flexctl.io.runs import write_sim_run
+
+    check_strategy_names([strategy], "--strategy")
+    cfg = load(config, sets)
     folder = resolve_out(out, "simulate")
-    man = Manifest("simulate", cfg.resolved(), str(config), extra={"strategy": strategy.value})
+    man = Manifest("simulate", cfg.resolved(), str(config), extra={"strategy": strategy, "overrides": sets or []})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
-        sc = build_scenario(cfg, **resolve_target(cfg))
-        strat = make_strategy(strategy.value, sc)
-        with progress_bar(f"simulate {strategy.value}", sc.settings.k_max, enabled=not quiet) as upd:
+        sc = scenario_from_config(cfg)
+        strat = make_strategy(strategy, sc)
+        with progress_bar(f"simulate {strategy}", sc.settings.k_max, enabled=not quiet) as upd:
             res = run_strategy(sc, strat, progress=upd)
         write_sim_run(stage, res, {"scenario": sc.describe()})
         man.finish().write(stage)
@@ -58,63 +72,84 @@ def simulate(
     console.print(f"results in {folder}")
 
 
-def _render_comparison(title: str, table_obj, spread: dict | None = None) -> None:
-    d = table_obj.to_dict()
-    n = len(d["pd"]["joint_sse_deg2"])
-    paper6 = d["paper_table6"]
-    rows = [["terminal (mm^2)", d["pd"]["terminal_sse_mm2"], d["hierarchical"]["terminal_sse_mm2"],
-             f"{d['improvement_pct']['terminal']:.3f} %", f"{paper6['improvement_pct']['terminal']:.2f} %"]]
-    for i in range(n):
-        rows.append([f"joint {i + 1} (deg^2)", d["pd"]["joint_sse_deg2"][i], d["hierarchical"]["joint_sse_deg2"][i],
-                     f"{d['improvement_pct']['joints'][i]:.3f} %", f"{paper6['improvement_pct']['joints'][i]:.2f} %"])
-    caption = "paper Table 6 units unstated; ours: link angles q, wrist-centre terminal point"
+def _render_comparison(title: str, cmp, spread: dict | None = None) -> None:
+    """One row per strategy: terminal SSE, its improvement over the baseline, the worst joint."""
+    rows = []
+    for name in cmp.strategies:
+        sc = cmp.scores[name]
+        j = max(range(len(sc.joint_sse_deg2)), key=lambda i: sc.joint_sse_deg2[i])
+        imp = "baseline" if name == cmp.baseline else f"{cmp.improvement(name)['terminal']:.3f} %"
+        row = [name, sc.terminal_sse_mm2, imp, f"{fmt(sc.joint_sse_deg2[j])} (joint {j + 1})"]
+        if spread is not None:
+            sp = spread[name]["terminal_sse_mm2"]
+            row.insert(2, f"{fmt(sp['min'])} .. {fmt(sp['max'])}")
+        rows.append(row)
+    cols = ["strategy", "terminal SSE (mm^2)", f"vs {cmp.baseline}", "worst joint SSE (deg^2)"]
     if spread is not None:
-        imp = spread["improvement_terminal_pct"]
-        caption += (f"; terminal improvement over seeds: min {imp['min']:.2f} %, "
-                    f"mean {imp['mean']:.2f} %, max {imp['max']:.2f} %")
-    console.print(table(title, ["", "PD SSE", "hierarchical SSE", "improvement", "paper"], rows, caption=caption))
+        cols.insert(2, "min .. max")
+    console.print(table(title, cols, rows,
+                        caption="link angles q; terminal point = wrist centre; every joint and the paper's "
+                                "Table 6 in compare.json / compare.csv"))
 
 
-def _write_comparison(stage: Path, table_obj, runs: dict | None, sc) -> None:
-    write_comparison(stage, table_obj, sc.describe())
+def _write_comparison(stage: Path, cmp, runs: dict | None, sc) -> None:
+    from flexctl.io.runs import write_comparison, write_sim_run
+
+    write_comparison(stage, cmp, sc.describe())
     for name, res in (runs or {}).items():
         write_sim_run(stage / name, res, {"scenario": sc.describe()})
+
+
+def _run_all(label: str, names: list[str], k_max: int, quiet: bool, fn):
+    """Run ``fn(progress)`` with one bar over every strategy's samples."""
+    offset = {name: i * k_max for i, name in enumerate(names)}
+    total = len(names) * k_max
+    with progress_bar(label, total, enabled=not quiet) as upd:
+        return fn(lambda name, k, K: upd(offset[name] + k, total))
 
 
 @app.command()
 def compare(
     config: Path = ConfigArg,
+    strategies: str = StrategiesOpt,
+    baseline: str = BaselineOpt,
+    sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
     sweep: bool = typer.Option(True, "--sweep/--no-sweep",
                                help="Also repeat the comparison over the PD bandwidths of `sweep.w_rad_s`."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    workers: int = typer.Option(None, "--workers", min=1, help="Parallel processes for the sweep (default: CPUs)."),
+    quiet: bool = QuietOpt,
 ) -> None:
-    """PD vs hierarchical on the same scenario: SSE table (paper Table 6) and a PD-gain sweep."""
-    cfg = load(config)
+    """Strategies on the same scenario: SSE table against a baseline (paper Table 6) and a PD-gain sweep."""
+    from flexctl.experiments.compare import compare as compare_runs
+    from flexctl.experiments.compare import pd_sweep, select_strategies
+    from flexctl.experiments.scenario import resolve_target, build_scenario
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+
+    cfg = load(config, sets)
+    names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "compare")
-    man = Manifest("compare", cfg.resolved(), str(config))
-    tgt = resolve_target(cfg)
+    man = Manifest("compare", cfg.resolved(), str(config),
+                   extra={"strategies": names, "baseline": base, "overrides": sets or []})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
+        tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
-        with progress_bar("compare", 2 * sc.settings.k_max, enabled=not quiet) as upd:
-            offset = {"pd": 0, "hierarchical": sc.settings.k_max}
-            table_obj, runs = compare_runs(sc, progress=lambda name, k, K: upd(offset[name] + k, 2 * K))
-        _write_comparison(stage, table_obj, runs, sc)
+        cmp, runs = _run_all("compare", names, sc.settings.k_max, quiet,
+                             lambda cb: compare_runs(sc, names, base, progress=cb))
+        _write_comparison(stage, cmp, runs, sc)
         if sweep:
-            with progress_bar("PD-gain sweep", 1, enabled=not quiet) as upd:
-                sw = pd_sweep(cfg, tgt.get("target"), tgt.get("target_source"))
-                upd(1, 1)
+            with progress_bar("PD-gain sweep", len(cfg.sweep.w_rad_s), enabled=not quiet) as upd:
+                sw = pd_sweep(cfg, tgt.get("target"), tgt.get("target_source"), workers=workers,
+                              strategies=names, baseline=base, progress=upd)
             write_json(stage / "sweep" / "sweep.json", sw.to_dict())
-            h, r = sw.rows()
-            write_csv(stage / "sweep" / "sweep.csv", h, r)
+            write_csv(stage / "sweep" / "sweep.csv", *sw.rows())
         man.finish().write(stage)
     if not quiet:
-        _render_comparison("PD vs hierarchical (nominal)", table_obj)
+        _render_comparison("nominal case", cmp)
         if sweep:
             h, r = sw.rows()
-            console.print(table("PD-gain sweep (same MPC)", ["w (rad/s)", "PD terminal", "hier terminal",
-                                                             "improvement %"], [x[:4] for x in r]))
+            console.print(table(f"PD-gain sweep (improvement over {base})", h[:4], [x[:4] for x in r]))
     console.print(f"results in {folder}")
 
 
@@ -122,30 +157,35 @@ def compare(
 def noise(
     config: Path = ConfigArg,
     seeds: int = typer.Option(None, "--seeds", min=1, help="Number of seeds (default cases.noise.seeds)."),
+    strategies: str = StrategiesOpt,
+    baseline: str = BaselineOpt,
+    sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
     workers: int = typer.Option(None, "--workers", min=1, help="Parallel processes (default: CPU count)."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = QuietOpt,
 ) -> None:
-    """Case 1: uniform noise on every measured angle, PD vs hierarchical over several seeds."""
-    cfg = load(config)
+    """Case 1: uniform noise on every measured angle, every strategy over several seeds."""
+    from flexctl.experiments.compare import noise_study, select_strategies
+    from flexctl.experiments.scenario import resolve_target, build_scenario
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+    from flexctl.io.runs import write_sim_run
+
+    cfg = load(config, sets)
+    names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "noise")
-    tgt = resolve_target(cfg)
     n = seeds or cfg.cases.noise.seeds
-    man = Manifest("noise", cfg.resolved(), str(config), seed=cfg.cases.noise.seed, extra={"seeds": n})
+    man = Manifest("noise", cfg.resolved(), str(config), seed=cfg.cases.noise.seed,
+                   extra={"seeds": n, "strategies": names, "baseline": base, "overrides": sets or []})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
+        tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
         with progress_bar("noise seeds", n, enabled=not quiet) as upd:
             study, first = noise_study(cfg, tgt.get("target"), tgt.get("target_source"), seeds=n,
-                                       workers=workers, progress=upd)
+                                       workers=workers, strategies=names, baseline=base, progress=upd)
         write_json(stage / "compare.json", {**study.to_dict(), "scenario": sc.describe()})
-        header, rows = study.mean_table().rows()
-        write_csv(stage / "compare.csv", header, rows)
-        per_seed = [[s, t.pd["terminal_sse_mm2"], t.hierarchical["terminal_sse_mm2"], t.improvement["terminal"],
-                     *t.improvement["joints"]] for s, t in zip(study.seeds, study.tables)]
-        write_csv(stage / "seeds.csv", ["seed", "pd_terminal_sse_mm2", "hierarchical_terminal_sse_mm2",
-                                        "improvement_terminal_pct",
-                                        *[f"improvement_joint{i + 1}_pct" for i in range(sc.model.n)]], per_seed)
+        write_csv(stage / "compare.csv", *study.mean_table().rows())
+        write_csv(stage / "seeds.csv", *study.rows())
         for name, res in (first or {}).items():
             write_sim_run(stage / f"seed{study.seeds[0]}" / name, res, {"scenario": sc.describe()})
         man.finish().write(stage)
@@ -157,24 +197,31 @@ def noise(
 @app.command()
 def disturb(
     config: Path = ConfigArg,
+    strategies: str = StrategiesOpt,
+    baseline: str = BaselineOpt,
+    sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = QuietOpt,
 ) -> None:
     """Case 2: a constant offset on the measured angles for a window (cases.disturbance)."""
-    cfg = load(config)
+    from flexctl.experiments.compare import disturbance_case, select_strategies
+    from flexctl.experiments.scenario import scenario_from_config
+    from flexctl.io.results import Manifest, staged_run_dir
+
+    cfg = load(config, sets)
+    names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "disturb")
-    man = Manifest("disturb", cfg.resolved(), str(config))
+    man = Manifest("disturb", cfg.resolved(), str(config),
+                   extra={"strategies": names, "baseline": base, "overrides": sets or []})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
-        sc = build_scenario(cfg, **resolve_target(cfg))
-        with progress_bar("disturb", 2 * sc.settings.k_max, enabled=not quiet) as upd:
-            offset = {"pd": 0, "hierarchical": sc.settings.k_max}
-            table_obj, runs = disturbance_case(sc, cfg.cases.disturbance,
-                                               progress=lambda name, k, K: upd(offset[name] + k, 2 * K))
-        _write_comparison(stage, table_obj, runs, sc)
+        sc = scenario_from_config(cfg)
+        cmp, runs = _run_all("disturb", names, sc.settings.k_max, quiet,
+                             lambda cb: disturbance_case(sc, cfg.cases.disturbance, names, base, progress=cb))
+        _write_comparison(stage, cmp, runs, sc)
         man.finish().write(stage)
     if not quiet:
-        _render_comparison("Case 2, disturbance", table_obj)
+        _render_comparison("Case 2, disturbance", cmp)
     console.print(f"results in {folder}")
 
 

@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, PosVec6, StrictModel
 
-__all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "ControlConfig"]
+__all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "BaselinesConfig", "ControlConfig"]
 
 NonNegVec6 = Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
 ScalarOrVec6 = PositiveFinite | PosVec6
@@ -72,6 +72,15 @@ class MPCConfig(StrictModel):
         return self
 
 
+class BaselinesConfig(StrictModel):
+    """Settings of the model-based PD baselines ``pd-gravity`` and ``feedforward`` (docs/control.md)."""
+
+    reference_timing: Literal["mid_sample", "sample_instant"] = Field(
+        "mid_sample", description="Where in each held sample the reference is evaluated: the middle of "
+                                  "the hold (default, compensates the zero-order hold) or its start")
+
+
 class ControlConfig(StrictModel):
     pd: PDConfig = PDConfig()
     mpc: MPCConfig = MPCConfig()
+    baselines: BaselinesConfig = BaselinesConfig()

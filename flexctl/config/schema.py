@@ -21,7 +21,7 @@ from flexctl.config.overrides import Override, apply_overrides, parse_override
 from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
 from flexctl.config.robot import RobotConfig
-from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
+from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
 __all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require"]
@@ -36,6 +36,7 @@ class FlexctlConfig(StrictModel):
     sim: SimConfig | None = None
     cases: CasesConfig = CasesConfig()
     sweep: SweepConfig = SweepConfig()
+    compare: CompareConfig = CompareConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
 

@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
 
-__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig"]
+__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig", "SweepConfig", "CompareConfig"]
 
 
 class TargetConfig(StrictModel):
@@ -70,3 +70,18 @@ class SweepConfig(StrictModel):
 
     w_rad_s: Annotated[list[PositiveFinite], Field(min_length=1)] = [15.0, 30.0, 60.0, 120.0]
     kind: Literal["pd_bandwidth"] = "pd_bandwidth"
+
+
+StrategyName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+
+
+class CompareConfig(StrictModel):
+    """Which strategies ``compare``, ``noise`` and ``disturb`` run, and the baseline of the improvements.
+
+    Names are checked against the strategy registry when a command runs (``flexctl
+    simulate --help`` lists them); the baseline is added when it is not in the list.
+    """
+
+    strategies: Annotated[list[StrategyName], Field(min_length=1, max_length=32)] = [
+        "pd", "pd-gravity", "feedforward", "hierarchical"]
+    baseline: StrategyName = "pd"

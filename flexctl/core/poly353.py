@@ -58,6 +58,7 @@ import numpy as np
 
 __all__ = [
     "N_SEGMENTS",
+    "evaluate_derivatives",
     "coefficients",
     "evaluate",
     "segment_derivatives",
@@ -212,12 +213,30 @@ def evaluate(coeffs: np.ndarray, times: np.ndarray, t: np.ndarray
     q, qd, qdd : ndarray, shape (n_steps, n_joints)
         rad, rad/s, rad/s^2 (time-major).
     """
+    q, qd, qdd = evaluate_derivatives(coeffs, times, t, 2)
+    return q, qd, qdd
+
+
+def evaluate_derivatives(coeffs: np.ndarray, times: np.ndarray, t: np.ndarray, order: int) -> np.ndarray:
+    """The trajectory and its time derivatives up to ``order`` at global times.
+
+    Same conventions as :func:`evaluate`; inside a segment the derivatives are those
+    of its polynomial (at a junction, the later segment's: from the third derivative
+    on they jump there), before the start and after the end all derivatives are 0.
+
+    Returns
+    -------
+    ndarray, shape (order + 1, n_steps, n_joints)
+        ``[q, q', q'', ...]`` in rad, rad/s, rad/s^2, ...
+    """
     c = np.asarray(coeffs, dtype=float)
     if c.ndim != 3 or c.shape[1:] != (N_SEGMENTS, _NCOEF):
         raise ValueError(f"coeffs must have shape (n_joints, 3, 6), got {c.shape}")
     tt = _as_times(times)
     if tt.shape != (3,):
         raise ValueError(f"times must have shape (3,), got {tt.shape}")
+    if not 0 <= int(order) < _NCOEF:
+        raise ValueError(f"order must be 0..{_NCOEF - 1}, got {order}")
     tg = np.atleast_1d(np.asarray(t, dtype=float))
     if tg.ndim != 1:
         raise ValueError(f"t must be a scalar or 1-D, got shape {tg.shape}")
@@ -232,14 +251,14 @@ def evaluate(coeffs: np.ndarray, times: np.ndarray, t: np.ndarray
     seg_c = np.where(before, 0, seg_c)
     cs = c[:, seg_c, :].transpose(1, 0, 2)                        # (n, J, 6)
     x = tau[:, None]
-    q = _polyval(cs, x)
-    qd = _polyval(_polyder(cs), x)
-    qdd = _polyval(_polyder(_polyder(cs)), x)
+    out = np.empty((int(order) + 1, tg.size, c.shape[0]))
+    for d in range(int(order) + 1):
+        out[d] = _polyval(cs, x)
+        cs = _polyder(cs)
     # exact holds: the end conditions are zero velocity and acceleration
     done = (seg >= N_SEGMENTS) | before
-    qd[done] = 0.0
-    qdd[done] = 0.0
-    return q, qd, qdd
+    out[1:, done] = 0.0
+    return out
 
 
 # ---------------------------------------------------------------------------------
@@ -686,6 +705,10 @@ class Trajectory353:
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, qd, qdd at global times ``t`` (s), each (n_steps, n_joints); holds outside."""
         return evaluate(self.coeffs, self.times_s, t)
+
+    def derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        """``[q, q', ..., q^(order)]`` at global times ``t``, shape (order + 1, n_steps, n_joints)."""
+        return evaluate_derivatives(self.coeffs, self.times_s, t, order)
 
     def sample(self, dt_s: float, n_steps: int | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -3,7 +3,8 @@
 Sections (each optional so a caller can run a subset):
 
 * ``planning``: section 5.1 and Table 5 (GA/PSO over seeds, exact optimum, the paper's own times);
-* ``table6``: PD vs hierarchical on the paper's run;
+* ``table6``: every configured strategy (``compare.strategies``: the paper's PD and hierarchy,
+  and the model-based baselines) on the paper's run;
 * ``noise``, ``disturbance``: Cases 1 and 2;
 * ``sweep``: the PD-gain sweep;
 * ``bench``: the LeArm bench run on the emulator (paper 5.3).
@@ -15,8 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from flexctl.config.schema import FlexctlConfig
-from flexctl.experiments.compare import (Comparison, NoiseStudy, SweepResult, compare, disturbance_case,
-                                         noise_study, pd_sweep, strategy_entry)
+from flexctl.experiments.compare import (Comparison, NoiseStudy, StrategyScore, SweepResult, compare,
+                                         disturbance_case, noise_study, pd_sweep, select_strategies)
 from flexctl.experiments.planning import plan_settings, problem_from_config
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.planning.planner import PlanResult, StudyResult, plan, table5_study
@@ -50,27 +51,28 @@ def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTION
     """Run the simulation sections (Table 6, Cases 1-2, sweep) of ``cfg`` (the paper's config)."""
     say = say or (lambda _m: None)
     sc = build_scenario(cfg)
+    names, base = select_strategies(cfg)
     rep = Reproduction(scenario=sc.describe())
     if "table6" in sections:
-        say("Table 6: PD vs hierarchical")
-        rep.table6, rep.table6_runs = compare(sc, case={"kind": "nominal"})
+        say(f"Table 6: {', '.join(names)} against {base}")
+        rep.table6, rep.table6_runs = compare(sc, names, base, case={"kind": "nominal"})
         say("Table 6 with the literal eq. 13d move blocking")
         mpc = cfg.control.mpc.model_copy(update={"move_blocking": "setpoint"})
         literal_cfg = cfg.model_copy(update={"control": cfg.control.model_copy(update={"mpc": mpc})})
         lsc = build_scenario(literal_cfg)
         lit = run_strategy(lsc, make_strategy("hierarchical", lsc))
-        rep.table6_literal = Comparison(rep.table6.pd, strategy_entry(lit),
+        rep.table6_literal = Comparison("pd", {"pd": rep.table6.scores["pd"], "hierarchical": StrategyScore.from_result(lit)},
                                         {"kind": "nominal", "move_blocking": "setpoint (paper eq. 13d)"})
     if "noise" in sections:
         say(f"Case 1: noise over {cfg.cases.noise.seeds} seeds")
-        rep.noise, first = noise_study(cfg, workers=workers)
+        rep.noise, first = noise_study(cfg, workers=workers, strategies=names, baseline=base)
         rep.noise_runs = first or {}
     if "disturbance" in sections:
         say("Case 2: disturbance")
-        rep.disturbance, rep.disturbance_runs = disturbance_case(sc, cfg.cases.disturbance)
+        rep.disturbance, rep.disturbance_runs = disturbance_case(sc, cfg.cases.disturbance, names, base)
     if "sweep" in sections:
         say("PD-gain sweep")
-        rep.sweep = pd_sweep(cfg, workers=workers)
+        rep.sweep = pd_sweep(cfg, workers=workers, strategies=names, baseline=base)
     return rep
 
 

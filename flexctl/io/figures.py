@@ -20,12 +20,22 @@ import numpy as np  # noqa: E402
 from flexctl.io.results import atomic_write_bytes, read_csv_columns  # noqa: E402
 
 __all__ = ["plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep", "plot_convergence",
-           "plot_bench_joints", "plot_run_dir", "STYLE"]
+           "plot_bench_joints", "plot_run_dir", "STYLE", "style"]
 
 STYLE = {"target": dict(color="k", lw=1.6, ls="--", label="target"),
          "pd": dict(color="tab:red", lw=1.3, label="PD"),
+         "pd-gravity": dict(color="tab:orange", lw=1.3, label="PD + gravity"),
+         "feedforward": dict(color="tab:green", lw=1.3, label="PD + flatness feed-forward"),
          "hierarchical": dict(color="tab:blue", lw=1.3, label="hierarchical (MPC + PD)")}
 JOINT_COLORS = plt.cm.tab10(np.arange(10))
+_EXTRA_COLORS = plt.cm.Dark2(np.arange(8))
+
+
+def style(name: str) -> dict:
+    """Line style of a strategy (registered strategies without a style get one from a palette)."""
+    if name in STYLE:
+        return STYLE[name]
+    return dict(color=_EXTRA_COLORS[sum(map(ord, name)) % len(_EXTRA_COLORS)], lw=1.3, label=name)
 
 
 def _save(fig, path: Path) -> Path:
@@ -76,7 +86,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
     ax = fig.add_subplot(projection="3d")
     ax.plot(first["target_x_mm"], first["target_y_mm"], first["target_z_mm"], **STYLE["target"])
     for k, ts in data.items():
-        ax.plot(ts["x_mm"], ts["y_mm"], ts["z_mm"], **STYLE[k])
+        ax.plot(ts["x_mm"], ts["y_mm"], ts["z_mm"], **style(k))
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
@@ -87,7 +97,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
         ax1.plot(first["target_x_mm"], first["target_y_mm"], **STYLE["target"])
         for k, ts in data.items():
-            ax1.plot(ts["x_mm"], ts["y_mm"], **STYLE[k])
+            ax1.plot(ts["x_mm"], ts["y_mm"], **style(k))
         ax1.set_xlabel("x (mm)")
         ax1.set_ylabel("y (mm)")
         ax1.set_aspect("equal", adjustable="datalim")
@@ -96,7 +106,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
         ax1.grid(alpha=0.3)
         for k, ts in data.items():
             err = np.sqrt(sum((ts[c] - ts["target_" + c]) ** 2 for c in ("x_mm", "y_mm", "z_mm")))
-            ax2.semilogy(ts["t_s"], np.maximum(err, 1e-6), **STYLE[k])
+            ax2.semilogy(ts["t_s"], np.maximum(err, 1e-6), **style(k))
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel("terminal error |p - p_d| (mm)")
         ax2.set_title("terminal tracking error (log scale)")
@@ -117,8 +127,8 @@ def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True, height_ratios=[2, 1])
         ax1.plot(first["t_s"], np.degrees(first[f"target{j}_rad"]), **STYLE["target"])
         for k, ts in data.items():
-            ax1.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"]), **STYLE[k])
-            ax2.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"] - ts[f"target{j}_rad"]), **STYLE[k])
+            ax1.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"]), **style(k))
+            ax2.plot(ts["t_s"], np.degrees(ts[f"q{j}_rad"] - ts[f"target{j}_rad"]), **style(k))
         ax1.set_ylabel(f"q{j} (deg)")
         ax1.set_title(f"Fig. {first_number + j - 1}: angle of joint {j}{prefix}")
         ax1.legend(fontsize=7)
@@ -132,30 +142,27 @@ def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 
 
 
 def plot_sweep(sweep: dict, out: Path) -> Path:
-    """PD-gain sweep: SSE of both strategies and the improvement against the PD bandwidth."""
+    """PD-gain sweep: terminal SSE of every strategy, and each one's improvement over the baseline."""
     w = np.array(sweep["w_rad_s"])
-    pd = np.array([e["pd"]["terminal_sse_mm2"] for e in sweep["entries"]])
-    hi = np.array([e["hierarchical"]["terminal_sse_mm2"] for e in sweep["entries"]])
-    imp = np.array([e["improvement_pct"]["joints"] for e in sweep["entries"]])
+    base = sweep["baseline"]
+    names = list(sweep["entries"][0]["strategies"])
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    ax1.loglog(w, pd, "o-", **{k: v for k, v in STYLE["pd"].items()})
-    ax1.loglog(w, hi, "s-", **{k: v for k, v in STYLE["hierarchical"].items()})
-    ax1.set_xlabel("PD bandwidth w (rad/s)")
-    ax1.set_ylabel("terminal SSE (mm^2)")
-    ax1.set_title("PD-gain sweep: terminal SSE")
-    ax1.grid(alpha=0.3, which="both")
-    ax1.legend(fontsize=8)
-    for j in range(imp.shape[1]):
-        ax2.semilogx(w, imp[:, j], "o-", color=JOINT_COLORS[j], label=f"joint {j + 1}")
-    ax2.semilogx(w, [e["improvement_pct"]["terminal"] for e in sweep["entries"]], "k*-", label="terminal")
+    for name in names:
+        sse = [e["strategies"][name]["terminal_sse_mm2"] for e in sweep["entries"]]
+        ax1.loglog(w, np.maximum(sse, 1e-12), "o-", **style(name))
+        if name != base:
+            ax2.semilogx(w, [e["strategies"][name]["improvement_pct"]["terminal"] for e in sweep["entries"]],
+                         "o-", **style(name))
     for ax in (ax1, ax2):  # label the swept bandwidths themselves
         ax.set_xticks(w, [f"{x:g}" for x in w], minor=False)
         ax.set_xticks([], minor=True)
-    ax2.set_xlabel("PD bandwidth w (rad/s)")
-    ax2.set_ylabel("improvement over PD (%)")
-    ax2.set_title("improvement of the hierarchy")
-    ax2.grid(alpha=0.3, which="both")
-    ax2.legend(fontsize=7, ncol=2)
+        ax.set_xlabel("PD bandwidth w (rad/s)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    ax1.set_ylabel("terminal SSE (mm^2)")
+    ax1.set_title("PD-gain sweep: terminal SSE")
+    ax2.set_ylabel(f"terminal improvement over {base} (%)")
+    ax2.set_title(f"improvement over {base}")
     return _save(fig, out)
 
 
@@ -190,7 +197,7 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
         ref = next(iter(data.values()))
         ax.plot(ref["time_s"], ref[f"target_deg_j{j}"], **STYLE["target"])
         for k, d in data.items():
-            ax.plot(d["time_s"], d[f"q_est_deg_j{j}"], **STYLE[k])
+            ax.plot(d["time_s"], d[f"q_est_deg_j{j}"], **style(k))
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"joint {j} angle (deg)")
         ax.set_title(f"Fig. {num}: joint {j} position on the bench")
@@ -208,13 +215,16 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
     if (folder / "timeseries.csv").exists():
         name = json.loads((folder / "summary.json").read_text()).get("strategy", "run") \
             if (folder / "summary.json").exists() else "run"
-        runs = {name if name in STYLE else "hierarchical": folder}
+        runs = {name: folder}
         paths += plot_terminal(runs, out_dir, 9, 10, "terminal trajectory")
         paths += plot_joint_angles(runs, out_dir)
+    names = []
+    if (folder / "compare.json").exists():
+        names = list(json.loads((folder / "compare.json").read_text()).get("strategies", {}))
     pairs = [folder] + sorted(p for p in folder.glob("seed*") if p.is_dir())
     for base in pairs:
-        if (base / "pd" / "timeseries.csv").exists() and (base / "hierarchical" / "timeseries.csv").exists():
-            runs = {"pd": base / "pd", "hierarchical": base / "hierarchical"}
+        runs = {n: base / n for n in names if (base / n / "timeseries.csv").exists()}
+        if runs:
             sub = out_dir if base == folder else out_dir / base.name
             paths += plot_terminal(runs, sub, 9, 10, "terminal trajectories")
             paths += plot_joint_angles(runs, sub)
@@ -238,6 +248,6 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
         paths.append(plot_convergence(hist, d["optimum"]["total_time_s"], out_dir / "convergence.png"))
     if (folder / "log.csv").exists() and (folder / "summary.json").exists():
         strat = json.loads((folder / "summary.json").read_text()).get("strategy", "hierarchical")
-        paths += plot_bench_joints({strat if strat in STYLE else "hierarchical": folder / "log.csv"}, (2, 3, 4),
+        paths += plot_bench_joints({strat: folder / "log.csv"}, (2, 3, 4),
                                    out_dir)
     return paths

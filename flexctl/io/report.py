@@ -8,7 +8,7 @@ import numpy as np
 
 from flexctl import paper
 
-__all__ = ["md_table", "kinematics_section", "table6_section", "cases_section", "sweep_section",
+__all__ = ["md_table", "kinematics_section", "table6_section", "baselines_section", "strategy_table", "cases_section", "sweep_section",
            "integrator_section", "header_section", "model_notes_section"]
 
 
@@ -66,7 +66,7 @@ def model_notes_section() -> str:
 * **PD bottom layer** (eq. 14, no gravity compensation): the paper gives no gains. We use
   Kp = Jeff w^2, Kd = 2 zeta Jeff w with Jeff = J + H_ii(q0), w = 30 rad/s, zeta = 1, identical for
   both strategies, updated 30 times per T with the torque held in between. The PD-gain sweep
-  (section 5) shows how the comparison depends on that choice.
+  (section 6) shows how the comparison depends on that choice.
 * **MPC layer** (eq. 13): the paper's eq. 5 is garbled. Our prediction model is the closed loop of
   the plant under the discrete PD, linearised at the current state (H and C q' + G frozen over the
   horizon) and discretised exactly (modal zero-order hold over each PD sub-step, 30 sub-steps per
@@ -80,7 +80,7 @@ def model_notes_section() -> str:
      so that a noisy or offset angle measurement is not "corrected" by moving the arm.
 * **Integration**: trapezoidal rule per PD sub-step with the rigid-body terms Picard-iterated over
   each sample (flexctl.core.integrator); checked against `solve_ivp` (DOP853, rtol 1e-10) in
-  section 6.
+  section 7.
 """
 
 
@@ -94,16 +94,16 @@ def kinematics_section(fk_mm: np.ndarray) -> str:
             + "\nAll within 0.5 mm: the paper's Table 3 values are rounded to 0.1 mm and its Table 4 to 1e-4 deg.\n")
 
 
-def _comparison_rows(d: dict, with_paper: bool = True) -> list[list]:
+def _pair_rows(d: dict, with_paper: bool = True) -> list[list]:
+    """PD against the hierarchy per location (the paper's Table 6 layout), ours and optionally the paper's."""
     t6 = paper.TABLE6
-    n = len(d["pd"]["joint_sse_deg2"])
-    rows = [["terminal", d["pd"]["terminal_sse_mm2"], d["hierarchical"]["terminal_sse_mm2"],
-             f"{d['improvement_pct']['terminal']:.3f} %"]
+    pd, hi = d["strategies"]["pd"], d["strategies"]["hierarchical"]
+    imp = hi["improvement_pct"]
+    rows = [["terminal", pd["terminal_sse_mm2"], hi["terminal_sse_mm2"], f"{imp['terminal']:.3f} %"]
             + ([t6["pd"]["terminal"], t6["hierarchical"]["terminal"], f"{t6['improvement_pct']['terminal']:.2f} %"]
                if with_paper else [])]
-    for i in range(n):
-        rows.append([f"joint {i + 1}", d["pd"]["joint_sse_deg2"][i], d["hierarchical"]["joint_sse_deg2"][i],
-                     f"{d['improvement_pct']['joints'][i]:.3f} %"]
+    for i in range(len(pd["joint_sse_deg2"])):
+        rows.append([f"joint {i + 1}", pd["joint_sse_deg2"][i], hi["joint_sse_deg2"][i], f"{imp['joints'][i]:.3f} %"]
                     + ([t6["pd"]["joints"][i], t6["hierarchical"]["joints"][i],
                         f"{t6['improvement_pct']['joints'][i]:.2f} %"] if with_paper else []))
     return rows
@@ -113,22 +113,61 @@ HEAD = ["", "PD (ours)", "hierarchical (ours)", "improvement (ours)"]
 HEAD_PAPER = HEAD + ["PD (paper)", "hierarchical (paper)", "improvement (paper)"]
 
 
+def strategy_table(d: dict, spread: dict | None = None) -> str:
+    """Every strategy of a comparison: terminal SSE, improvement over the baseline, joint SSEs."""
+    base = d["baseline"]
+    names = list(d["strategies"])
+    n = len(d["strategies"][base]["joint_sse_deg2"])
+    head = ["strategy", "terminal SSE (mm^2)", f"vs {base}", *[f"joint {i + 1} (deg^2)" for i in range(n)]]
+    if spread is not None:
+        head.insert(2, "terminal min .. max")
+    rows = []
+    for name in names:
+        e = d["strategies"][name]
+        row = [f"`{name}`", e["terminal_sse_mm2"],
+               "baseline" if name == base else f"{e['improvement_pct']['terminal']:.3f} %", *e["joint_sse_deg2"]]
+        if spread is not None:
+            sp = spread[name]["terminal_sse_mm2"]
+            row.insert(2, f"{_f(sp['min'])} .. {_f(sp['max'])}")
+        rows.append(row)
+    return md_table(head, rows)
+
+
+def _ranking(d: dict) -> str:
+    """One sentence: who leads on terminal SSE, and where the hierarchy stands against the best baseline."""
+    terms = {k: v["terminal_sse_mm2"] for k, v in d["strategies"].items()}
+    order = sorted(terms, key=terms.get)
+    text = "Terminal SSE, best first: " + ", ".join(f"`{k}` {_f(terms[k])}" for k in order) + " mm^2."
+    if "hierarchical" in terms and len(terms) > 1:
+        others = {k: v for k, v in terms.items() if k != "hierarchical"}
+        best = min(others, key=others.get)
+        h, b = terms["hierarchical"], others[best]
+        if h <= b:
+            text += f" The hierarchy leads; the best other strategy, `{best}`, has {_f(b / h if h > 0 else np.inf)}x its SSE."
+        else:
+            text += (f" **The hierarchy does not lead**: `{best}` reaches {_f(b)} mm^2, "
+                     f"{_f(h / b if b > 0 else np.inf)}x lower than the hierarchy's {_f(h)} mm^2.")
+    return text
+
+
 def table6_section(d: dict, literal: dict | None = None) -> str:
     text = ("## 3. Table 6: SSE, PD against the hierarchy (nominal run)\n\n"
             "The paper's run: its own GA segment times (7.3008, 2.5050, 4.2507) s, k_max = 705, T = 0.02 s. "
-            "Units: ours terminal mm^2, joints deg^2 (link angles); the paper's unstated.\n\n"
-            + md_table(HEAD_PAPER, _comparison_rows(d)))
-    motor = [["terminal (FK of theta)", d["pd"]["terminal_sse_motor_mm2"], d["hierarchical"]["terminal_sse_motor_mm2"],
-              f"{d['improvement_pct']['terminal_motor']:.3f} %"]]
+            "Units: ours terminal mm^2, joints deg^2 (link angles); the paper's unstated. The paper's "
+            "baseline is its plain PD; section 4 compares the hierarchy with stronger baselines.\n\n"
+            + md_table(HEAD_PAPER, _pair_rows(d)))
+    pd, hi = d["strategies"]["pd"], d["strategies"]["hierarchical"]
+    imp = hi["improvement_pct"]
+    motor = [["terminal (FK of theta)", pd["terminal_sse_motor_mm2"], hi["terminal_sse_motor_mm2"],
+              f"{imp['terminal_motor']:.3f} %"]]
     motor += [[f"joint {i + 1} (theta)", a, b, f"{c:.3f} %"] for i, (a, b, c) in enumerate(
-        zip(d["pd"]["joint_sse_motor_deg2"], d["hierarchical"]["joint_sse_motor_deg2"],
-            d["improvement_pct"]["joints_motor"]))]
+        zip(pd["joint_sse_motor_deg2"], hi["joint_sse_motor_deg2"], imp["joints_motor"]))]
     text += ("\nThe same with the motor angles theta (the paper's choice for FK). The hierarchy puts the *link* "
              "on target, so on joints 2-3 its theta sits a spring deflection K^-1 G(q) (about 0.1 deg) away "
              "from it: that, not a tracking error, is what these numbers measure.\n\n" + md_table(HEAD, motor))
     if literal is not None:
         text += ("\nWith the literal eq. 13d (`move_blocking: setpoint`, the set point itself held from Nc on):\n\n"
-                 + md_table(HEAD, _comparison_rows(literal, with_paper=False)))
+                 + md_table(HEAD, _pair_rows(literal, with_paper=False)))
     text += """
 **Why our numbers differ from the paper's.** Our PD SSE is far larger than the paper's and our
 improvement far larger than its 33.7 %. The paper gives no PD gains; with ours (bandwidth 30 rad/s,
@@ -138,30 +177,63 @@ flexible joints add their static deflection. The hierarchy's MPC predicts exactl
 (its model *is* the PD closed loop) and pre-shapes the set points, so what remains is the model's
 linearisation error over one sample. The paper's hierarchy improves by only 21-42 %, which
 suggests a much weaker MPC model (its eq. 5) or a different cost; its SSE magnitudes (0.1 for
-joints 1-3, 59 for joints 4 and 6) are not reproducible without its gains and units. The sweep in
-section 5 shows the improvement does not hinge on a weak PD tuning.
+joints 1-3, 59 for joints 4 and 6) are not reproducible without its gains and units. **The ~100 %
+improvement measures the plain PD's lag and sag, not the MPC**: section 4 sets the hierarchy
+against PD with gravity compensation and against a flatness-based feed-forward PD.
+"""
+    return text
+
+
+def baselines_section(nominal: dict, noise: dict | None, dist: dict | None) -> str:
+    """Every strategy in the nominal, noise and disturbance cases, with what each result says."""
+    text = ("## 4. Against standard baselines\n\n"
+            "The paper measures the hierarchy against a PD without any model. A control engineer would deploy "
+            "a model-based PD instead; both baselines below drive the same PD bottom layer with the same gains "
+            "(docs/control.md, \"Baselines\"):\n\n"
+            "* `pd-gravity`: set point q_d + K^-1 G(q_d) and feed-forward torque G(q_d);\n"
+            "* `feedforward`: the flatness-based inverse dynamics of the flexible-joint model along the planned "
+            "3-5-3 (set point theta_d, feed-forward tau_d + Kd theta_d'), both held over the sample and "
+            "evaluated at mid-sample, where the zero-order hold makes them count.\n\n"
+            "Improvements are over the paper's plain `pd`.\n\n### Nominal run\n\n"
+            + strategy_table(nominal) + "\n" + _ranking(nominal) + "\n")
+    if noise is not None:
+        text += (f"\n### Case 1: noise, mean over {len(noise['seeds'])} seeds\n\n"
+                 + strategy_table(noise, noise["spread"]) + "\n" + _ranking(noise) + "\n")
+    if dist is not None:
+        text += ("\n### Case 2: offset on the measured angles\n\n"
+                 + strategy_table(dist) + "\n" + _ranking(dist) + "\n")
+    text += """
+**What this says.** With an exact model and clean measurements, the flatness feed-forward puts the
+arm on the trajectory up to the zero-order hold, so the PD has nothing left to correct: it is the
+strongest nominal baseline, and the hierarchy's MPC, which re-derives the motion from a model
+linearised once per sample, does not reach it. The hierarchy's margin over plain PD is real but is
+mostly what any model-based controller gains over a model-free PD. The measurement-offset case is
+different in kind: every PD-type strategy moves the arm by the offset (it cannot tell it from a real
+error), while the hierarchy's filter attributes it to the sensor. Whether that prior is right is a
+modelling choice (a real displacement of the arm looks the same on joints where gravity does not
+couple).
 """
     return text
 
 
 def cases_section(noise: dict, dist: dict) -> str:
-    sp = noise["spread"]
+    sp = noise["spread"]["hierarchical"]
     n_seeds = len(noise["seeds"])
-    text = ("## 4. Robustness cases\n\n### Case 1: white noise on the measured angles\n\n"
+    text = ("## 5. Robustness cases of the paper\n\n### Case 1: white noise on the measured angles\n\n"
             f"Uniform in [-0.001, 0.001] rad on every measured angle (theta and q), drawn fresh at every PD "
             f"update; mean over {n_seeds} seeds (the paper shows one run, Fig. 17).\n\n"
-            + md_table(HEAD, _comparison_rows(noise, with_paper=False)))
+            + md_table(HEAD, _pair_rows(noise, with_paper=False)))
     rows = [["terminal improvement (%)", sp["improvement_terminal_pct"]["mean"], sp["improvement_terminal_pct"]["std"],
              sp["improvement_terminal_pct"]["min"], sp["improvement_terminal_pct"]["max"]]]
     for i in range(len(sp["improvement_joints_pct"]["mean"])):
         rows.append([f"joint {i + 1} improvement (%)", sp["improvement_joints_pct"]["mean"][i],
                      sp["improvement_joints_pct"]["std"][i], sp["improvement_joints_pct"]["min"][i],
                      sp["improvement_joints_pct"]["max"][i]])
-    text += "\nSpread over seeds:\n\n" + md_table(["", "mean", "std", "min", "max"], rows)
+    text += "\nSpread over seeds of the hierarchy's improvement over PD:\n\n" + md_table(["", "mean", "std", "min", "max"], rows)
     c = dist["case"]
     text += ("\n### Case 2: disturbance on the measured angles\n\n"
              f"+{c['amplitude_rad']} rad on the measured angles of joints {c['joints']} from t = {c['start_s']} s "
-             f"for {c['duration_s']} s (Fig. 18).\n\n" + md_table(HEAD, _comparison_rows(dist, with_paper=False)))
+             f"for {c['duration_s']} s (Fig. 18).\n\n" + md_table(HEAD, _pair_rows(dist, with_paper=False)))
     text += """
 The PD reacts to the offset measurement by moving the arm by the offset (it cannot tell); the
 hierarchy's Kalman filter attributes a jump of the measured angles without a matching velocity
@@ -177,26 +249,32 @@ but follows a step offset more slowly.
 
 
 def sweep_section(sweep: dict) -> str:
-    rows = []
-    for e in sweep["entries"]:
-        rows.append([e["w_rad_s"], e["pd"]["terminal_sse_mm2"], e["hierarchical"]["terminal_sse_mm2"],
-                     f"{e['improvement_pct']['terminal']:.3f} %", f"{min(e['improvement_pct']['joints']):.3f} %"])
-    return ("## 5. PD-gain sweep (same MPC settings)\n\n"
-            "Whether the hierarchy's advantage hinges on a weak PD: the nominal comparison repeated for PD "
-            "bandwidths from 15 to 120 rad/s (Kp and Kd by the same rule), MPC unchanged.\n\n"
-            + md_table(["PD bandwidth w (rad/s)", "PD terminal SSE (mm^2)", "hierarchical terminal SSE (mm^2)",
-                        "terminal improvement", "worst joint improvement"], rows)
-            + "\nA stiffer PD shrinks its own lag and sag, and the hierarchy's margin with it, but the hierarchy "
-              "stays ahead at every bandwidth (figure `pd_gain_sweep.png`).\n")
+    names = list(sweep["entries"][0]["strategies"])
+    rows = [[e["w_rad_s"], *(e["strategies"][n]["terminal_sse_mm2"] for n in names)] for e in sweep["entries"]]
+    hier = ""
+    if "hierarchical" in names and "pd" in names:
+        imps = [e["strategies"]["hierarchical"]["improvement_pct"] for e in sweep["entries"]] \
+            if sweep["baseline"] == "pd" else None
+        if imps:
+            hier = (" The hierarchy's terminal improvement over `pd` ranges "
+                    f"{_f(min(i['terminal'] for i in imps))}-{_f(max(i['terminal'] for i in imps))} %, worst joint "
+                    f"{_f(min(min(i['joints']) for i in imps))} %.")
+    return ("## 6. PD-gain sweep (same MPC settings)\n\n"
+            "Whether the comparison hinges on the PD tuning: the nominal run repeated for PD bandwidths from 15 "
+            "to 120 rad/s (Kp and Kd by the same rule, the same gains under every strategy), MPC unchanged. "
+            "Terminal SSE (mm^2):\n\n"
+            + md_table(["PD bandwidth w (rad/s)", *(f"`{n}`" for n in names)], rows)
+            + "\nA stiffer PD shrinks its own lag and sag, and every strategy's error with it (figure "
+              f"`pd_gain_sweep.png`).{hier}\n")
 
 
 def integrator_section(acc: dict | None) -> str:
     if not acc:
-        return ("## 6. Integrator accuracy\n\nThe stored solve_ivp reference (tests/data/paper_pd_reference.npz) "
+        return ("## 7. Integrator accuracy\n\nThe stored solve_ivp reference (tests/data/paper_pd_reference.npz) "
                 "was not available, so this section was skipped.\n")
     rows = [[f"joint {i + 1}", acc["max_abs_q_err_rad"][i], "1e-5" if i < 3 else "1e-4"] for i in range(6)]
     rows.append(["terminal (mm)", acc["max_terminal_err_mm"], "0.01"])
-    return ("## 6. Integrator accuracy on the full paper PD run\n\n"
+    return ("## 7. Integrator accuracy on the full paper PD run\n\n"
             f"Fast integrator against `solve_ivp` ({acc['method']}, rtol {acc['rtol']:g}, atol {acc['atol']:g}; "
             f"{acc['nfev']:,} right-hand-side evaluations), 705 samples:\n\n"
             + md_table(["", "max abs error (rad)", "target"], rows))
@@ -216,7 +294,7 @@ def bench_section(summaries: dict[str, dict], joints: Sequence[int] = (2, 3, 4))
             "hier rise (s)", "hier overshoot (%)", "hier settling (s)", "hier abs steady err (deg)"]
     status = ", ".join(f"{k}: {v['status']}, {v['periods']} periods, {v['overruns']} overruns"
                        for k, v in summaries.items())
-    return ("## 7. Bench experiment (paper 5.3) on the emulator\n\n"
+    return ("## 8. Bench experiment (paper 5.3) on the emulator\n\n"
             "The paper drives a LeArm to given joint targets with PD and with the hierarchy, measures joints 2-4 "
             "with BWT901CL sensors and compares the curves (its Figures 20-22, no numbers). We run the same "
             "experiment through `flexctl hw` against `flexctl hw emulate` (real pyserial on pseudo-terminals; "

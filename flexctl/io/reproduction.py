@@ -82,8 +82,8 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
     if rep.noise is not None and rep.disturbance is not None:
         nd = rep.noise.to_dict()
         write_json(stage / "noise" / "compare.json", {**nd, "scenario": rep.scenario})
-        h, r = rep.noise.mean_table().rows()
-        write_csv(stage / "noise" / "compare.csv", h, r)
+        write_csv(stage / "noise" / "compare.csv", *rep.noise.mean_table().rows())
+        write_csv(stage / "noise" / "seeds.csv", *rep.noise.rows())
         runs = {}
         for name, res in rep.noise_runs.items():
             write_sim_run(scratch / "noise" / name, res)
@@ -93,6 +93,8 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
         runs = _write_comparison(stage / "disturbance", rep.disturbance, rep.disturbance_runs, scratch,
                                  rep.scenario)
         figures.plot_terminal(runs, figs / "case2_disturbance", 18, 18, "Case 2, disturbance")
+        parts.append(report.baselines_section(rep.table6.to_dict(), nd, rep.disturbance.to_dict())
+                     if rep.table6 is not None else "")
         parts.append(report.cases_section(nd, rep.disturbance.to_dict()))
     if rep.sweep is not None:
         write_json(stage / "sweep" / "sweep.json", rep.sweep.to_dict())

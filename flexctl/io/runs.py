@@ -26,7 +26,7 @@ def read_timeseries(folder: Path) -> dict[str, np.ndarray]:
 
 
 def write_comparison(folder: Path, table, scenario: dict) -> None:
-    """``compare.json`` (with the scenario) and ``compare.csv`` of a PD-vs-hierarchical table."""
+    """``compare.json`` (with the scenario) and ``compare.csv`` (long form) of a comparison table."""
     write_json(Path(folder) / "compare.json", {**table.to_dict(), "scenario": scenario})
     header, rows = table.rows()
     write_csv(Path(folder) / "compare.csv", header, rows)

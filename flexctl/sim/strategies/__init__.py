@@ -1,0 +1,11 @@
+"""Strategies above the PD bottom layer (the runner's :class:`~flexctl.sim.runner.Strategy` protocol).
+
+``pd`` (:class:`flexctl.sim.runner.PDStrategy`), the model-based baselines of
+:mod:`.baselines` and the MPC hierarchy of :mod:`.hierarchical`. They are named
+and built from a scenario by the registry in :mod:`flexctl.experiments.strategies`.
+"""
+
+from flexctl.sim.strategies.baselines import FeedforwardStrategy, GravityPDStrategy
+from flexctl.sim.strategies.hierarchical import HierarchicalStrategy
+
+__all__ = ["FeedforwardStrategy", "GravityPDStrategy", "HierarchicalStrategy"]
