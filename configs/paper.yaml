@@ -20,7 +20,7 @@ plan:
 
 control:
   pd:
-    w_rad_s: 30.0           # docs/control.md default gain rule; the paper gives no gains
+    w_rad_s: 30.0           # default gain rule (docs/control.md); the paper gives no gains
     zeta: 1.0
   mpc:
     np: 30                  # paper 5.2

@@ -24,7 +24,7 @@ def test_mass_matrix_symmetric_positive_definite(paper_plant):
 def test_mass_matrix_excludes_motor_inertia(paper_plant, paper_model):
     """docs/model.md: J lives in the motor equation only; H(0) diagonal is the link-only value."""
     H0 = paper_plant.dyn.mass_matrix(np.zeros(6))
-    # the bandwidth rule of docs/control.md quotes Kp = (J + H_ii) w^2 = (2397, 4010, 844, 173, 154, 175) at w = 30
+    # docs/control.md quotes the bandwidth rule's Kp = (J + H_ii) w^2 = (2397, 4010, 844, 173, 154, 175) at w = 30
     kp = (paper_model.motor_inertia + np.diag(H0)) * 30.0 ** 2
     assert np.allclose(kp, [2397, 4010, 844, 173, 154, 175], rtol=2e-3)
     assert np.allclose(paper_model.motor_inertia, [0.7840, 2.3248, 0.5769, 0.1908, 0.1707, 0.1941], atol=1e-4)

@@ -3,7 +3,7 @@
 Prediction model
 ----------------
 The paper's eq. 5 (a Taylor-discretised model whose printed ``B`` and ``G_p`` are
-garbled) is replaced by the physically consistent version docs/control.md asks for: the
+garbled) is replaced by a physically consistent version (see docs/control.md): the
 *closed loop* of the flexible-joint plant under the PD bottom layer, with the set
 point as input, linearised about the current (estimated) state by holding
 ``H(q)`` and the bias ``b = C(q, q') q' + G(q)`` constant over the horizon::

@@ -48,7 +48,7 @@ class PDGains:
 
 def bandwidth_gains(J: np.ndarray, H_diag: np.ndarray, w_rad_s: float, zeta: float,
                     torque_limit: np.ndarray | None = None) -> PDGains:
-    """Gains of the docs/control.md rule from rotor inertia ``J`` and ``diag H(q0)`` (both (n,), kg m^2)."""
+    """Gains of the bandwidth rule (docs/control.md) from rotor inertia ``J`` and ``diag H(q0)`` (both (n,), kg m^2)."""
     jeff = np.asarray(J, dtype=float) + np.asarray(H_diag, dtype=float)
     return PDGains(jeff * w_rad_s ** 2, 2.0 * zeta * jeff * w_rad_s,
                    f"bandwidth w={w_rad_s:g} rad/s zeta={zeta:g}", torque_limit)

@@ -56,7 +56,7 @@ def _cfg_error(cfg: FlexctlConfig, field_path: str, msg: str) -> ConfigError:
 
 
 def pd_gains(pd: PDConfig, plant: FlexibleJointPlant, q0: np.ndarray) -> PDGains:
-    """PD gains from the config: explicit ``kp``/``kd``, or the docs/control.md bandwidth rule at ``q0``."""
+    """PD gains from the config: explicit ``kp``/``kd``, or the bandwidth rule (docs/control.md) at ``q0``."""
     limit = None if pd.torque_limit_nm is None else np.asarray(pd.torque_limit_nm, dtype=float)
     if pd.kp is not None:
         return PDGains(np.asarray(pd.kp, dtype=float), np.asarray(pd.kd, dtype=float), "explicit", limit)

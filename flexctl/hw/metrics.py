@@ -16,8 +16,8 @@ target changed). For segment ``k`` with target ``r``:
   ``max(band_pct % of |step_deg|, band_min_deg)``; ``None`` if it never settles
   before the final window.
 * ``steady_state_error_deg = y_final - r``.
-* ``sse_deg2``: sum over the segment's samples of ``(y - r)^2`` (docs/control.md's SSE, on
-  the bench's sample grid; depends on the number of samples, so compare runs of
+* ``sse_deg2``: sum over the segment's samples of ``(y - r)^2`` (the SSE of docs/control.md
+  on the bench's sample grid; depends on the number of samples, so compare runs of
   the same config only).
 """
 
