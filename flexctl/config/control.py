@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, PosVec6, StrictModel
 
-__all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "BaselinesConfig", "ControlConfig"]
+__all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "BaselinesConfig", "TrackingConfig", "ControlConfig"]
 
 NonNegVec6 = Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
 ScalarOrVec6 = PositiveFinite | PosVec6
@@ -80,7 +80,26 @@ class BaselinesConfig(StrictModel):
                                   "the hold (default, compensates the zero-order hold) or its start")
 
 
+class TrackingConfig(StrictModel):
+    """Strategy ``hierarchical-ff``: the MPC correcting the flatness feed-forward (docs/control.md).
+
+    Horizons, weights and bounds come from ``control.mpc``; this section sets its filter.
+    """
+
+    disturbance: Literal["link_torque", "measurement_offset"] = Field(
+        "link_torque", description="What the filter assumes a persistent mismatch is: a torque on the links "
+                                   "(default: model error, loads, a real displacement) or offsets on the "
+                                   "measured angles (a miscalibrated sensor, the paper's assumption)")
+    angle_noise_std_rad: PositiveFinite = 5.8e-4
+    velocity_noise_std_rad_s: PositiveFinite = 1.0e-3
+    process_accel_std_rad_s2: PositiveFinite = 0.05
+    torque_walk_std_nm: PositiveFinite = 0.5
+    offset_walk_std_rad: PositiveFinite = 1.0e-3
+    gate_sigma: Annotated[float, Field(gt=1.0, le=1e6, allow_inf_nan=False)] = 6.0
+
+
 class ControlConfig(StrictModel):
     pd: PDConfig = PDConfig()
     mpc: MPCConfig = MPCConfig()
     baselines: BaselinesConfig = BaselinesConfig()
+    mpc_ff: TrackingConfig = TrackingConfig()

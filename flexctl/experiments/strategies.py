@@ -133,8 +133,26 @@ def _hierarchical(sc: Scenario) -> Strategy:
     return HierarchicalStrategy(mpc_settings(mpc, sc.model.n, sc.settings.dt_s), estimator_settings(mpc))
 
 
+def _tracking_settings(sc: Scenario):
+    from flexctl.control.tracking import TrackingSettings
+
+    t = sc.cfg.control.mpc_ff
+    return TrackingSettings(t.disturbance, t.angle_noise_std_rad, t.velocity_noise_std_rad_s,
+                            t.process_accel_std_rad_s2, t.torque_walk_std_nm, t.offset_walk_std_rad, t.gate_sigma)
+
+
+def _hierarchical_ff(sc: Scenario) -> Strategy:
+    from flexctl.sim.strategies import FeedforwardMPCStrategy
+
+    mpc = sc.cfg.control.mpc
+    return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
+                                  _tracking_settings(sc), sc.cfg.control.baselines.reference_timing)
+
+
 # the built-in strategies (factories import their modules when called)
 register("pd", _pd, "the paper's baseline: set point = target, no model")
 register("pd-gravity", _pd_gravity, "PD + gravity compensation and a deflection-corrected set point")
 register("feedforward", _feedforward, "PD + flatness-based inverse dynamics of the flexible-joint model")
 register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)")
+register("hierarchical-ff", _hierarchical_ff,
+         "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter")

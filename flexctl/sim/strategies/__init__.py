@@ -7,5 +7,6 @@ and built from a scenario by the registry in :mod:`flexctl.experiments.strategie
 
 from flexctl.sim.strategies.baselines import FeedforwardStrategy, GravityPDStrategy
 from flexctl.sim.strategies.hierarchical import HierarchicalStrategy
+from flexctl.sim.strategies.tracking import FeedforwardMPCStrategy
 
-__all__ = ["FeedforwardStrategy", "GravityPDStrategy", "HierarchicalStrategy"]
+__all__ = ["FeedforwardStrategy", "GravityPDStrategy", "HierarchicalStrategy", "FeedforwardMPCStrategy"]

@@ -1,0 +1,193 @@
+"""MPC around the flatness feed-forward: deviation model, disturbance-augmented Kalman filter, QP.
+
+Why
+---
+The paper's MPC re-derives the whole motion every sample from a model linearised
+at the estimate, so its linearisation error over the horizon becomes tracking
+error (nominally it loses to a plain feed-forward PD), and its filter explains
+every mismatch as a *measurement* offset, which under a wrong plant model is not
+detectable and destabilises the loop (stiffness 0.5x or 2x). This formulation
+(strategy ``hierarchical-ff``, docs/control.md) keeps the paper's structure -- an
+MPC computing the PD's set points from a model of the PD closed loop -- and
+changes what it optimises:
+
+1. **Nominal input = the flatness feed-forward.** The planned motion
+   ``x_d(t) = [q_d, theta_d, q_d', theta_d']`` and the held command
+   ``(theta_set, tau_ff)`` that realises it on the nominal model are computed
+   once (:mod:`flexctl.sim.strategies.reference`). The MPC optimises only a
+   set-point *correction* ``delta``: ``theta_set = theta_d + delta``.
+2. **Deviation model.** With ``e = s - x_d`` the sample model of the PD closed
+   loop (:class:`~flexctl.control.mpc.ClosedLoopModel`, linearised on the planned
+   state) gives ``e(k+1) = A e(k) + B delta(k) + E d(k)``: the nominal part is
+   exact by construction, so with a perfect model and a perfect measurement
+   ``delta = 0`` and the strategy *is* the feed-forward; it only acts on what
+   the measurement says differs.
+3. **Disturbance model (the prior).** ``d`` is either a constant torque on the
+   links (``link_torque``, default: covers gravity/mass/stiffness/friction error,
+   external torques and a real displacement of the arm, and makes the loop
+   offset-free at rest) or offsets on the measured angles (``measurement_offset``:
+   the paper's assumption, right for a miscalibrated sensor, wrong for a real
+   step). Where gravity does not couple the two give identical measurements, so
+   this is a choice, not something an estimator can learn.
+4. **Filter tuned from the stated sensor noise** with an innovation gate: a
+   measurement whose normalised innovation exceeds ``gate_sigma`` standard
+   deviations has its noise inflated for that update (counted in the stats).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
+from flexctl.control.mpc import ClosedLoopModel
+
+__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC"]
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """Settings of the MPC around the feed-forward (SI; standard deviations per sample).
+
+    ``disturbance``: ``"link_torque"`` or ``"measurement_offset"`` (the prior, see module doc).
+    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes.
+    ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
+    ``torque_walk_std_nm``: random-walk step of the link-torque disturbance per sample.
+    ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
+    ``gate_sigma``: innovation gate (normalised, per measured component).
+    """
+
+    disturbance: str = "link_torque"
+    angle_noise_std_rad: float = 5.8e-4
+    velocity_noise_std_rad_s: float = 1.0e-3
+    process_accel_std_rad_s2: float = 0.05
+    torque_walk_std_nm: float = 0.5
+    offset_walk_std_rad: float = 1.0e-3
+    gate_sigma: float = 6.0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def link_torque_map(model: ClosedLoopModel, H0: np.ndarray, b0: np.ndarray) -> np.ndarray:
+    """``E`` (4n, n): the change of the sample map's offset per N m of constant link torque.
+
+    The offset ``c`` of the affine sample model is linear in the link-side bias
+    ``b0``; a disturbance torque ``d`` on the links enters as ``b0 - d``, so
+    ``E = -dc/db0``, taken column by column (exact up to rounding: ``c`` is linear).
+    """
+    n = model.n
+    c0 = model.from_terms(H0, b0).c
+    scale = 1.0
+    E = np.empty((4 * n, n))
+    for i in range(n):
+        b = b0.copy()
+        b[i] -= scale
+        E[:, i] = (model.from_terms(H0, b).c - c0) / scale
+    return E
+
+
+class DeviationKalman:
+    """Kalman filter on ``z = [e (4n), d]`` with ``e`` the deviation from the planned state.
+
+    ``d`` is a link torque (n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
+    """
+
+    def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray) -> None:
+        if cfg.disturbance not in ("link_torque", "measurement_offset"):
+            raise ValueError(f"disturbance must be 'link_torque' or 'measurement_offset', got {cfg.disturbance!r}")
+        self.cfg, self.n = cfg, n
+        self.offsets = cfg.disturbance == "measurement_offset"
+        nd = 2 * n if self.offsets else n
+        self.nd, self.N = nd, 4 * n + nd
+        sa, T = cfg.process_accel_std_rad_s2, dt_s
+        walk = cfg.offset_walk_std_rad if self.offsets else cfg.torque_walk_std_nm
+        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2),
+                                np.full(nd, walk ** 2)])
+        self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2),
+                               np.full(2 * n, cfg.velocity_noise_std_rad_s ** 2)])
+        self.Hm = np.zeros((4 * n, self.N))
+        self.Hm[:, :4 * n] = np.eye(4 * n)
+        if self.offsets:
+            self.Hm[:2 * n, 4 * n:] = np.eye(2 * n)  # measured angles = true + offset
+        self.E = E  # link torque -> state, per sample
+        self.z: np.ndarray | None = None
+        self.P: np.ndarray | None = None
+        self.gated = 0
+        self.updates = 0
+
+    def _transition(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, N = self.n, self.N
+        F = np.eye(N)
+        F[:4 * n, :4 * n] = A
+        G = np.zeros((N, n))
+        G[:4 * n] = B
+        if self.offsets:
+            F[:4 * n, 5 * n:] = -B  # the PD acts on theta + offset: as if the set point were lower
+        else:
+            F[:4 * n, 4 * n:] = self.E
+        return F, G
+
+    def update(self, e_meas: np.ndarray, A: np.ndarray, B: np.ndarray, delta_prev: np.ndarray | None) -> np.ndarray:
+        """Predict with the last sample's model and correction, fuse ``e_meas`` (4n,); return ``z_hat``."""
+        if self.z is None:
+            self.z = np.concatenate([e_meas, np.zeros(self.nd)])
+            self.P = np.diag(np.r_[np.diag(self.R), np.full(self.nd, self.Qd[-1, -1] * 100)])
+            return self.z.copy()
+        F, G = self._transition(A, B)
+        self.z = F @ self.z + G @ delta_prev
+        self.P = F @ self.P @ F.T + self.Qd
+        S = self.Hm @ self.P @ self.Hm.T + self.R
+        nu = e_meas - self.Hm @ self.z
+        R = self.R
+        big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
+        if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
+            self.gated += 1
+            R = R.copy()
+            R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
+            S = self.Hm @ self.P @ self.Hm.T + R
+        K = np.linalg.solve(S, self.Hm @ self.P).T
+        self.z = self.z + K @ nu
+        IKH = np.eye(self.N) - K @ self.Hm
+        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
+        self.updates += 1
+        return self.z.copy()
+
+    def describe(self) -> dict:
+        return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
+                "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:].tolist(),
+                "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link torque)"}
+
+
+class DeviationMPC:
+    """Condensed MPC on the deviation model: corrections ``delta`` (nc moves, then held).
+
+    Cost ``sum_m |q-deviation(k+m)|^2_Q + sum_m |delta(m) - delta(m-1)|^2_R`` over ``np_``
+    samples, with the set point ``theta_d + delta`` kept inside ``[u_lo, u_hi]``.
+    """
+
+    def __init__(self, np_: int, nc: int, q_weight: np.ndarray, r_weight: np.ndarray,
+                 u_lo: np.ndarray, u_hi: np.ndarray) -> None:
+        self.np_, self.nc = np_, nc
+        self.q_weight, self.r_weight = q_weight, r_weight
+        self.u_lo, self.u_hi = u_lo, u_hi
+        self.status: dict[str, int] = {}
+        self.fallbacks = 0
+
+    def step(self, A: np.ndarray, B: np.ndarray, offset: np.ndarray, e_hat: np.ndarray,
+             delta_prev: np.ndarray, theta_nominal: np.ndarray) -> np.ndarray:
+        """The correction to apply now (n,); ``offset`` (4n,) is the disturbance's effect per sample."""
+        n = B.shape[1]
+        C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
+        pred = condense(AffineModel(A, B, offset, C), self.np_, self.nc)
+        prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
+        sol = solve_condensed(pred, e_hat, np.zeros((self.np_, n)), delta_prev, prob)
+        self.status[sol.qp.status] = self.status.get(sol.qp.status, 0) + 1
+        if not sol.ok:
+            self.fallbacks += 1
+            return np.clip(delta_prev, prob.u_lo, prob.u_hi)
+        return sol.u0
+
+    def describe(self) -> dict:
+        return {"np": self.np_, "nc": self.nc, "status_counts": dict(self.status), "fallbacks": self.fallbacks}
