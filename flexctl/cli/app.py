@@ -108,6 +108,12 @@ def _root(
     """flexctl command line."""
 
 
+def _register_commands() -> None:
+    """Import every command module now (for tools that walk ``app``, e.g. typer's CliRunner tests)."""
+    for _name, module, _help in COMMANDS:
+        importlib.import_module(module)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point with the domain-error boundary."""
     debug = os.environ.get("FLEXCTL_DEBUG", "") not in ("", "0")
