@@ -142,3 +142,47 @@ def test_file_dropped_in_during_a_run_survives_and_results_are_kept(tmp_path):
     assert kept.name.startswith("run.flexctl-kept-") and (kept / "summary.json").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]
     assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_an_existing_out_is_never_renamed_or_replaced(tmp_path, monkeypatch):
+    """A mount point (or any existing folder) is written inside: the stage lives in it, on the same
+    filesystem, and no rename ever targets or moves the folder itself."""
+    from flexctl.io import results
+
+    out = tmp_path / "mnt"
+    out.mkdir()
+    calls = []
+    real_rename = os.rename
+
+    def rename(src, dst):
+        calls.append((Path(src), Path(dst)))
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(results.os, "rename", rename)
+    for overwrite in (False, True):
+        with results.staged_run_dir(out, overwrite=overwrite) as stage:
+            assert stage.parent == out  # same filesystem as the folder's contents
+            (stage / "a.txt").write_text("a")
+            results.Manifest("test").finish().write(stage)
+    assert calls and all(out not in (src, dst) for src, dst in calls)
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt", "manifest.json"]
+
+
+def test_prepare_run_dir_follows_the_same_rule(tmp_path):
+    """The bench log's folder (written in place): a user's file is never deleted."""
+    from flexctl.errors import OutputError
+    from flexctl.io import results
+
+    out = tmp_path / "hw"
+    out.mkdir()
+    (out / "thesis.tex").write_text("keep")
+    for overwrite in (False, True):
+        with pytest.raises(OutputError):
+            results.prepare_run_dir(out, overwrite=overwrite)
+    assert (out / "thesis.tex").read_text() == "keep"
+    (out / "thesis.tex").unlink()
+    results.prepare_run_dir(out)
+    (out / "log.csv").write_text("t\n0\n")
+    results.Manifest("hw").finish().write(out)
+    results.prepare_run_dir(out, overwrite=True)  # an earlier bench run is replaced
+    assert list(out.iterdir()) == []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -34,3 +35,5 @@ def test_ctrl_c_during_start_up_aborts_at_once(bench_config, tmp_path):
     assert proc.returncode == 7, (proc.returncode, stderr)
     assert "Ctrl-C" in stderr and "Traceback" not in stderr
     assert read_summary(out)["status"] == "interrupted"
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["overrides"] == ["hw.startup_timeout_s=120"] and manifest["command"] == "hw"
