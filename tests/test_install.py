@@ -176,11 +176,14 @@ def test_command_table_matches_the_commands():
     """The one-line help `flexctl --help` shows (without importing) is each command's own."""
     import typer
 
-    from flexctl.cli.app import app
-    from flexctl.cli.commands import COMMANDS
+    from flexctl.cli.app import _register_commands, app, available_commands
 
+    _register_commands()
     group = typer.main.get_command(app)
-    for name, module, short in COMMANDS:
+    rows = available_commands()
+    assert {"init", "plan", "simulate", "compare", "hw", "reproduce", "check"} <= {r[0] for r in rows}
+    for name, module, short in rows:
+        module = module.split(",")[0]
         cmd = group.get_command(None, name)
         assert cmd is not None and cmd.callback is not None or name == "hw", name
         assert _first_sentence(cmd.help) == short.rstrip("."), name

@@ -13,6 +13,7 @@ read as rich markup.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import sys
 import warnings
@@ -30,6 +31,19 @@ from flexctl.errors import FlexctlError
 __all__ = ["app", "console", "err_console", "main", "say", "say_error"]
 
 
+def _modules(entry: tuple[str, str, str]) -> list[str]:
+    """The installed modules of a command-table row (none when its first module is absent)."""
+    names = entry[1].split(",")
+    if importlib.util.find_spec(names[0]) is None:
+        return []
+    return [names[0]] + [m for m in names[1:] if importlib.util.find_spec(m) is not None]
+
+
+def available_commands() -> list[tuple[str, str, str]]:
+    """The rows of :data:`flexctl.cli.commands.COMMANDS` whose module is installed."""
+    return [e for e in COMMANDS if _modules(e)]
+
+
 class _LazyGroup(TyperGroup):
     """The root group: imports a command's module the first time the command is needed.
 
@@ -40,18 +54,19 @@ class _LazyGroup(TyperGroup):
     _listing = False
 
     def list_commands(self, ctx: Any) -> list[str]:
-        names = [name for name, _, _ in COMMANDS]
+        names = [name for name, _, _ in available_commands()]
         return names + [n for n in self.commands if n not in names]
 
     def get_command(self, ctx: Any, cmd_name: str) -> Any:
         if cmd_name in self.commands:
             return self.commands[cmd_name]
-        entry = next((e for e in COMMANDS if e[0] == cmd_name), None)
+        entry = next((e for e in available_commands() if e[0] == cmd_name), None)
         if entry is None:
             return None
         if self._listing:
             return TyperCommand(name=cmd_name, help=entry[2])
-        importlib.import_module(entry[1])  # registers its commands on ``app``
+        for module in _modules(entry):
+            importlib.import_module(module)  # registers its commands on ``app``
         built = typer.main.get_command(app)
         for name, cmd in built.commands.items():
             self.commands.setdefault(name, cmd)
@@ -110,8 +125,9 @@ def _root(
 
 def _register_commands() -> None:
     """Import every command module now (for tools that walk ``app``, e.g. typer's CliRunner tests)."""
-    for _name, module, _help in COMMANDS:
-        importlib.import_module(module)
+    for entry in available_commands():
+        for module in _modules(entry):
+            importlib.import_module(module)
 
 
 def main(argv: list[str] | None = None) -> None:

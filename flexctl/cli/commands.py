@@ -4,7 +4,10 @@ Command modules are imported only when their command runs (or its own ``--help``
 asked for), so ``flexctl --help`` and ``flexctl --version`` start without numpy, scipy
 or pydantic. The one-line help shown by ``flexctl --help`` is kept here;
 ``tests/test_install.py`` checks it against each command's docstring. A new command
-module adds its rows here (order = help order).
+module adds its rows here (order = help order). The module field may list several
+modules separated by commas (a group whose subcommands live in more than one module);
+modules that are not installed are skipped, and a row whose first module is absent
+is not shown.
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
      "Case 1: uniform noise on every measured angle, every strategy over several seeds."),
     ("disturb", "flexctl.cli.sim",
      "Case 2: a constant offset on the measured angles for a window (cases.disturbance)."),
-    ("hw", "flexctl.cli.hw",
+    ("hw", "flexctl.cli.hw,flexctl.cli.hw_bringup",
      "LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md)."),
+    ("sweep", "flexctl.cli.sweep",
+     "Sweep config values: every grid point x strategy (x seed) -> sweep.csv, sweep.json, figures."),
     ("reproduce", "flexctl.cli.reproduce",
      "Reproduce the paper's tables and figures from the packaged configs and write REPORT.md beside them."),
     ("plot", "flexctl.cli.sim",
