@@ -2,7 +2,7 @@
 
 A config that passes :func:`check_config` is accepted by ``plan``, ``simulate``,
 ``compare``, ``noise``, ``disturb`` and ``hw`` (ports and hardware aside): the same
-builders run here, and each strategy takes two closed-loop samples so a problem that
+builders run here, and every registered strategy takes two closed-loop samples so a problem that
 only shows when the controllers are built (a singular mass matrix, an MPC that cannot
 be set up) is reported now, with exit code 2, instead of after a long run starts.
 """
@@ -33,7 +33,7 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
         validates is reported as an :class:`InputError` naming the section.
     """
     from flexctl.experiments.planning import problem_from_config  # noqa: PLC0415
-    from flexctl.experiments.runs import make_strategy, run_strategy  # noqa: PLC0415
+    from flexctl.experiments.runs import make_strategy, run_strategy, strategy_names  # noqa: PLC0415
     from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
     from flexctl.planning.exact import exact_optimum  # noqa: PLC0415
 
@@ -54,11 +54,11 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
         except FlexctlError as exc:
             raise _fail(cfg, "sim.target", str(exc)) from None
         short = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, k_max=min(2, sc.settings.k_max)))
-        for name in ("pd", "hierarchical"):
+        for name in strategy_names():
             try:
                 res = run_strategy(short, make_strategy(name, short))
             except FlexctlError as exc:
-                raise _fail(cfg, "control" if name == "hierarchical" else "sim",
+                raise _fail(cfg, "sim" if name == "pd" else "control",
                             f"the {name} strategy fails on its first samples: {exc}") from None
             except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
                 raise _fail(cfg, "robot", f"the model is numerically degenerate for the {name} strategy "
@@ -66,7 +66,8 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
                                           "gear ratios and stiffness") from None
             if not np.all(np.isfinite(res.q)):
                 raise _fail(cfg, "sim", f"the {name} strategy gives non-finite joint angles at once")
-        done.append(f"sim: {sc.settings.k_max} samples of {sc.settings.dt_s} s, both strategies start")
+        done.append(f"sim: {sc.settings.k_max} samples of {sc.settings.dt_s} s; strategies "
+                    f"{', '.join(strategy_names())} start")
     if cfg.hw is not None:
         done.append(f"hw: {len(cfg.hw.targets)} targets within the servo and robot limits")
     return done
