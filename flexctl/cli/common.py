@@ -25,7 +25,9 @@ __all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "load", "resolve_out
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
 OutOpt = typer.Option(None, "--out", "-o",
                       help="Output folder (default: a new folder under results/runs/<command>/).")
-OverwriteOpt = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out folder.")
+OverwriteOpt = typer.Option(False, "--overwrite",
+                            help="Replace an earlier flexctl run in --out (a folder holding a flexctl "
+                                 "manifest.json and only the files it lists); nothing else is ever deleted.")
 
 
 SetOpt = typer.Option(None, "--set",
