@@ -49,7 +49,7 @@ def check(config: Path = ConfigArg, sets: list[str] = SetOpt) -> None:
 
     Beyond the file's schema: the robot's physical validity, waypoints within the joint
     limits, a feasible plan, the run's size against its bounds, and the simulation's
-    strategies built and stepped twice; exit code 2 names the field otherwise.
+    strategies built and run for their first samples; exit code 2 names the field otherwise.
     """
     from flexctl.experiments.validate import check_config  # noqa: PLC0415
 

@@ -106,8 +106,10 @@ def _set(node: Any, path: tuple[str, ...], value: Any, key: str) -> None:
                 if child is None:
                     child = node[part] = {}
                 elif not isinstance(child, (dict, list)):
+                    hint = ("; it names a robot file: edit that file (flexctl init copies the "
+                            "robots), or override the whole mapping") if where == "robot" else ""
                     raise ConfigError(_SOURCE, [f"{key}: {where!r} holds a single value, "
-                                                f"so it has no field {path[depth + 1]!r}"])
+                                                f"so it has no field {path[depth + 1]!r}{hint}"])
                 node = child
         else:  # pragma: no cover - guarded by the branches above
             raise ConfigError(_SOURCE, [f"{key}: cannot descend into {where!r}"])

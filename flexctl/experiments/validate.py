@@ -2,7 +2,7 @@
 
 A config that passes :func:`check_config` is accepted by ``plan``, ``simulate``,
 ``compare``, ``noise``, ``disturb`` and ``hw`` (ports and hardware aside): the same
-builders run here, and every registered strategy takes two closed-loop samples so a problem that
+builders run here, and every registered strategy runs its first ``_PROBE_SAMPLES`` closed-loop samples so a problem that
 only shows when the controllers are built (a singular mass matrix, an MPC that cannot
 be set up) is reported now, with exit code 2, instead of after a long run starts.
 """
@@ -17,6 +17,9 @@ from flexctl.config.schema import FlexctlConfig
 from flexctl.errors import ConfigError, FlexctlError, InputError
 
 __all__ = ["check_config"]
+
+_PROBE_SAMPLES = 10
+"""Closed-loop samples each strategy runs in :func:`check_config` (0.2 s of the paper run)."""
 
 
 def _fail(cfg: FlexctlConfig, field: str, msg: str) -> ConfigError:
@@ -53,7 +56,7 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
             raise
         except FlexctlError as exc:
             raise _fail(cfg, "sim.target", str(exc)) from None
-        short = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, k_max=min(2, sc.settings.k_max)))
+        short = dataclasses.replace(sc, settings=dataclasses.replace(sc.settings, k_max=min(_PROBE_SAMPLES, sc.settings.k_max)))
         for name in strategy_names():
             try:
                 res = run_strategy(short, make_strategy(name, short))
