@@ -1,22 +1,27 @@
-"""``flexctl bench``: the performance figures in one table, with the machine they ran on."""
+"""``flexctl bench``: the performance figures in one table, with their targets and the machine they ran on."""
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
 
-import numpy as np
 import typer
 
 from flexctl.cli.app import app, console
 from flexctl.cli.common import OutOpt, OverwriteOpt, fmt, load, resolve_out, table
-from flexctl.experiments.bench import bench_planning, bench_simulation
-from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+from flexctl.errors import InputError
 
 
 def machine_info() -> dict:
     """What the figures were measured on."""
+    import numpy as np
+
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -31,28 +36,98 @@ def machine_info() -> dict:
             "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
 
 
+def _timed_process(args: list[str]) -> float:
+    """Wall time (s) of ``python -m flexctl ARGS`` as a fresh process (start-up included)."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "flexctl", *args], capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise InputError(f"bench: `flexctl {' '.join(args)}` failed with exit code {proc.returncode}: "
+                         f"{proc.stderr.strip()[-400:]}")
+    return wall
+
+
+def process_rows(config: Path, sim_time_s: float, repeats: int) -> list[dict]:
+    """Whole-process figures: ``flexctl --version`` and ``flexctl simulate CONFIG -q`` per strategy."""
+    import numpy as np
+
+    from flexctl.experiments.bench import bench_row
+
+    rows = []
+    walls = [_timed_process(["--version"]) for _ in range(repeats)]
+    rows.append(bench_row("start-up: flexctl --version (whole process)", min(walls), "s",
+                          f"best of {repeats}, median {np.median(walls):.3f} s", "startup"))
+    with tempfile.TemporaryDirectory(prefix="flexctl-bench-") as tmp:
+        for strategy in ("pd", "hierarchical"):
+            walls = [_timed_process(["simulate", str(config), "-q", "--strategy", strategy,
+                                     "-o", str(Path(tmp) / f"{strategy}-{i}")]) for i in range(repeats)]
+            rows.append(bench_row(f"whole process: flexctl simulate -q --strategy {strategy}",
+                                  sim_time_s / min(walls), "x real time",
+                                  f"wall {min(walls):.3f} s incl. start-up (best of {repeats}, "
+                                  f"median {np.median(walls):.3f} s)", f"{strategy}_process"))
+    return rows
+
+
+def _read_bench(path: Path) -> list[dict]:
+    """Rows of an earlier ``bench.json`` (its folder or the file)."""
+    f = path / "bench.json" if path.is_dir() else path
+    try:
+        rows = json.loads(f.read_text(encoding="utf-8"))["rows"]
+        if not all(isinstance(r, dict) and "name" in r and "value" in r for r in rows):
+            raise ValueError("a row lacks name or value")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"--compare {path}: not a readable bench.json written by `flexctl bench` "
+                         f"({type(exc).__name__}: {exc})") from None
+    return rows
+
+
+def _met(r: dict) -> str:
+    return "" if r.get("met") is None else ("yes" if r["met"] else "NO")
+
+
 @app.command()
 def bench(
     config: Path = typer.Argument(Path("configs/paper.yaml"), help="Config whose scenario is timed."),
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
     repeats: int = typer.Option(3, "--repeats", min=1, help="Repeats per figure (the best is kept)."),
+    compare: Path = typer.Option(None, "--compare", help="An earlier bench.json (or its folder): show each "
+                                 "figure beside it as a ratio now / before.", show_default=False),
+    processes: bool = typer.Option(True, "--processes/--no-processes",
+                                   help="Also time whole processes (start-up, `simulate -q` per strategy)."),
 ) -> None:
-    """Measure speed: planning, plant step, PD and hierarchical runs, MPC step times."""
+    """Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."""
+    from flexctl.experiments.bench import bench_planning, bench_simulation, compare_rows, simulated_time_s
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+
+    before = None if compare is None else _read_bench(compare)
     cfg = load(config)
     folder = resolve_out(out, "bench")
     rows = []
     with console.status("benchmarking") as status:
         rows += bench_planning(cfg, repeats=repeats, progress=lambda m: status.update(f"bench: {m}"))
         rows += bench_simulation(cfg, repeats=repeats, progress=lambda m: status.update(f"bench: {m}"))
+        if processes:
+            status.update("bench: whole processes")
+            rows += process_rows(config, simulated_time_s(cfg), repeats)
     info = machine_info()
+    cmp_rows = None if before is None else compare_rows(before, rows)
     with staged_run_dir(folder, overwrite=overwrite) as stage:
-        write_json(stage / "bench.json", {"machine": info, "rows": rows})
-        write_csv(stage / "bench.csv", ["name", "value", "unit", "target", "note"],
-                  [[r["name"], r["value"], r["unit"], r["target"] or "", r["note"]] for r in rows])
+        doc = {"machine": info, "rows": rows}
+        if cmp_rows is not None:
+            doc["compare"] = {"file": str(compare), "rows": cmp_rows}
+        write_json(stage / "bench.json", doc)
+        write_csv(stage / "bench.csv", ["name", "value", "unit", "target", "met", "note"],
+                  [[r["name"], r["value"], r["unit"], r["target"] or "", _met(r), r["note"]] for r in rows])
         Manifest("bench", cfg.resolved(), str(config)).finish().write(stage)
-    console.print(table("flexctl bench", ["figure", "value", "unit", "target", "note"],
-                        [[r["name"], fmt(r["value"]), r["unit"], r["target"] or "", r["note"]] for r in rows],
+    load_avg = fmt(info["load_average"][0]) if info["load_average"] else "?"
+    console.print(table("flexctl bench", ["figure", "value", "unit", "target", "met", "note"],
+                        [[r["name"], fmt(r["value"]), r["unit"], r["target"] or "", _met(r), r["note"]] for r in rows],
                         caption=f"{info['cpu']} ({info['cpu_count']} cores), Python {info['python']}, "
-                                f"numpy {info['numpy']}, load {fmt(info['load_average'][0]) if info['load_average'] else '?'}"))
+                                f"numpy {info['numpy']}, load {load_avg}"))
+    if cmp_rows is not None:
+        console.print(table(f"now vs {compare}", ["figure", "unit", "before", "now", "now / before", "better"],
+                            [[r["name"], r["unit"], "" if r["before"] is None else fmt(r["before"]), fmt(r["now"]),
+                              "" if r["ratio"] is None else f"{r['ratio']:.3g}",
+                              "" if r["better"] is None else ("yes" if r["better"] else "no")] for r in cmp_rows]))
     console.print(f"results in {folder}")

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from flexctl.core.kernels import block_toeplitz, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
 __all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "solve_condensed"]
@@ -53,14 +54,7 @@ class Prediction:
     nc: int
     ny: int
     nu: int
-    Fu_full: np.ndarray | None = None  # (np_*ny, np_*nu): response to every input u(0..np_-1)
-
-
-@lru_cache(maxsize=8)
-def _lags(np_: int) -> np.ndarray:
-    """``lag[m, j] = m - j`` below the diagonal, ``np_`` (a zero block) above it."""
-    m_idx, j_idx = np.meshgrid(np.arange(np_), np.arange(np_), indexing="ij")
-    return np.where(j_idx <= m_idx, m_idx - j_idx, np_)
+    impulse: np.ndarray | None = None  # (np_, ny, nu): C A^i B, the response i + 1 steps after an input
 
 
 def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
@@ -76,26 +70,27 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     """
     if not (1 <= nc <= np_):
         raise ValueError(f"need 1 <= nc <= np_, got nc={nc}, np_={np_}")
-    A, B, c, C = model.A, model.B, model.c, model.C
+    A, B, c, C = (np.asarray(x, dtype=float) for x in (model.A, model.B, model.c, model.C))
     nx, nu = B.shape
     ny = C.shape[0]
-    # C A^m, m = 0..np_, by the recursion C A^(m+1) = (C A^m) A  (ny x nx products only)
-    CA = np.empty((np_ + 1, ny, nx))
-    CA[0] = C
-    for m in range(np_):
-        CA[m + 1] = CA[m] @ A
+    # C A^m, m = 0..np_, by doubling: rows [C A^0 .. C A^(h-1)] times A^h give C A^h .. C A^(2h-1)
+    CA = np.empty(((np_ + 1) * ny, nx))
+    CA[:ny] = C
+    have, Ah = 1, A
+    while have < np_ + 1:
+        take = min(have, np_ + 1 - have)
+        np.matmul(CA[:take * ny], Ah, out=CA[have * ny:(have + take) * ny])
+        have += take
+        if have < np_ + 1:
+            Ah = Ah @ Ah
+    CA = CA.reshape(np_ + 1, ny, nx)
     Fx = CA[1:].reshape(np_ * ny, nx)
     # impulse responses C A^i B and affine response sum_{i<m} C A^i c
     CAB = CA[:np_] @ B  # (np_, ny, nu), index i
     f = np.cumsum(CA[:np_] @ c, axis=0).reshape(np_ * ny)  # sum_{i<=m-1} C A^i c
-    # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz
-    lag = _lags(np_)
-    CABz = np.concatenate([CAB, np.zeros((1, ny, nu))])
-    full = np.swapaxes(CABz[lag], 1, 2)  # (np_, ny, np_, nu)
-    # move blocking (paper 13d): u(j) = u(nc - 1) for j >= nc - 1
-    Fu = np.concatenate([full[:, :, :nc - 1, :], full[:, :, nc - 1:, :].sum(axis=2, keepdims=True)], axis=2)
-    return Prediction(Fx, Fu.reshape(np_ * ny, nc * nu), f, np_, nc, ny, nu,
-                      full.reshape(np_ * ny, np_ * nu))
+    # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz, and with
+    # move blocking (paper 13d) u(j) = u(nc - 1) for j >= nc - 1
+    return Prediction(Fx, block_toeplitz(CAB, nc), f, np_, nc, ny, nu, CAB)
 
 
 @dataclass(frozen=True)
@@ -133,9 +128,12 @@ class MPCSolution:
         return None if self.u is None else self.u[0]
 
 
+@lru_cache(maxsize=16)
 def _moves(nc: int, nu: int) -> np.ndarray:
-    """Difference operator ``D``: (D U)[m] = u(m) - u(m-1) with u(-1) taken from outside."""
-    return np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+    """Difference operator ``D``: (D U)[m] = u(m) - u(m-1) with u(-1) taken from outside (read-only)."""
+    D = np.eye(nc * nu) - np.eye(nc * nu, k=-nu)
+    D.setflags(write=False)
+    return D
 
 
 def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
@@ -151,21 +149,25 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
     Qd = np.tile(np.asarray(prob.q_weight, dtype=float), pred.np_)
     Rd = np.tile(np.asarray(prob.r_weight, dtype=float), nc)
     D = _moves(nc, nu)
+    DR = D.T * Rd
     e = np.zeros(nc * nu)
     e[:nu] = u_prev
     resid0 = pred.Fx @ x0 + pred.f - np.asarray(ref, dtype=float).reshape(-1)
     if u_ff is not None:
-        uff = np.asarray(u_ff, dtype=float).reshape(pred.np_ * nu)
-        resid0 = resid0 + pred.Fu_full @ uff
-        e = e - D @ uff[:nc * nu]
+        if pred.impulse is None:
+            raise ValueError("a feed-forward input needs the impulse responses of condense() in the Prediction")
+        uff = np.ascontiguousarray(u_ff, dtype=float).reshape(pred.np_, nu)
+        resid0 = resid0 + toeplitz_apply(pred.impulse, uff)
+        e = e - D @ uff[:nc].reshape(-1)
     FuQ = pred.Fu.T * Qd
-    P = 2.0 * (FuQ @ pred.Fu + (D.T * Rd) @ D)
-    q = 2.0 * (FuQ @ resid0 - (D.T * Rd) @ e)
+    P = 2.0 * (FuQ @ pred.Fu + DR @ D)
+    q = 2.0 * (FuQ @ resid0 - DR @ e)
     return P, q
 
 
 def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-                    prob: MPCProblem, *, u_ff: np.ndarray | None = None, tol: float = 1e-9) -> MPCSolution:
+                    prob: MPCProblem, *, u_ff: np.ndarray | None = None, tol: float = 1e-9,
+                    unconstrained_first: bool = False) -> MPCSolution:
     """Solve one condensed MPC problem with Clarabel.
 
     Parameters
@@ -180,6 +182,9 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
         Feed-forward inputs; the QP then optimises offsets from them and the
         blocking holds the offset (``u_ff = None``: the input itself is held, the
         literal paper eq. 13d). Input bounds hold for every ``m < np_`` either way.
+    unconstrained_first : bool
+        Return the unconstrained optimum without Clarabel when it violates no bound
+        (exact: see :mod:`flexctl.core.qp`).
 
     Returns an :class:`MPCSolution` whose ``u`` (nc, nu) are the actual inputs
     u(0) .. u(nc-1), or None when the solve failed; ``qp.reason`` says why. Never
@@ -199,6 +204,6 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
         off[:nu] += u_prev
         dmax = np.tile(prob.du_max, nc)
         lo, hi = off - dmax, off + dmax
-    res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol)
+    res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol, unconstrained_first=unconstrained_first)
     u = None if res.x is None else res.x.reshape(nc, nu) + uff[:nc]
     return MPCSolution(u, res)

@@ -61,6 +61,8 @@ class ClosedLoopModel:
         self._Kx = pd_feedback_matrix(gains)
         self._C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
         self._steps = [int(b) for b in bin(pd_substeps)[2:]]  # binary powering of the sub-step map
+        self._damped = bool(np.any(plant.Dsp) or np.any(plant.Fr))
+        self._sqrt_J = np.sqrt(plant.J)
 
     def continuous(self, H0: np.ndarray, b0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``ds/dt = Ac s + Bc tau + cc`` with H and bias frozen: shapes (4n,4n), (4n,n), (4n,)."""
@@ -102,7 +104,7 @@ class ClosedLoopModel:
         """
         n, N, h = self.n, 4 * self.n, self.h
         p = self.plant
-        if np.any(p.Dsp) or np.any(p.Fr):
+        if self._damped:
             Ac, Bc, cc = self.continuous(H0, b0)
             aug = np.zeros((N + n + 1, N + n + 1))
             aug[:N, :N] = Ac
@@ -113,7 +115,7 @@ class ClosedLoopModel:
         n2 = 2 * n
         L = np.zeros((n2, n2))
         L[:n, :n] = np.linalg.cholesky(H0)
-        L[n:, n:] = np.diag(np.sqrt(p.J))
+        L[n:, n:] = np.diag(self._sqrt_J)
         Li = np.linalg.inv(L)
         w2, U = np.linalg.eigh(Li @ p.lin.S @ Li.T)
         w = np.sqrt(np.clip(w2, 0.0, None))
@@ -143,12 +145,14 @@ class ClosedLoopModel:
         step[:N, N:N + n] = Bd * self.gains.kp
         step[:N, -1] = cd
         step[N:, N:] = np.eye(n + 1)
-        total = np.eye(N + n + 1)
+        total = None
         power = step
-        for bit in reversed(self._steps):  # step ** m by binary powering
+        bits = self._steps[::-1]
+        for i, bit in enumerate(bits):  # step ** m by binary powering
             if bit:
-                total = power @ total
-            power = power @ power
+                total = power if total is None else power @ total
+            if i + 1 < len(bits):
+                power = power @ power
         return AffineModel(total[:N, :N], total[:N, N:N + n], total[:N, -1], self._C)
 
 
@@ -163,7 +167,9 @@ class MPCSettings:
     failure; ``"error"`` raises. ``blocking``: what move blocking holds from ``nc``
     on: ``"setpoint"`` the set point itself (paper eq. 13d, literally), or
     ``"offset"`` the set point's offset from the target (the set point keeps
-    following the target's preview beyond ``nc``).
+    following the target's preview beyond ``nc``). ``qp_shortcut``: take the
+    unconstrained optimum without calling Clarabel when it violates no bound (exact,
+    :mod:`flexctl.core.qp`); False always runs Clarabel.
     """
 
     np_: int = 30
@@ -175,6 +181,7 @@ class MPCSettings:
     du_max: np.ndarray | None = None
     on_failure: str = "hold"
     blocking: str = "offset"
+    qp_shortcut: bool = True
 
 
 @dataclass(frozen=True)
@@ -198,6 +205,7 @@ class SetpointMPC:
                                   np.asarray(settings.u_lo, float), np.asarray(settings.u_hi, float),
                                   None if settings.du_max is None else np.asarray(settings.du_max, float))
         self.status = Counter()
+        self.methods = Counter()
         self.times: list[float] = []
         self.model_times: list[float] = []
         self.solver_times: list[float] = []
@@ -216,8 +224,10 @@ class SetpointMPC:
         pred = condense(aff, self.s.np_, self.s.nc)
         t1 = time.perf_counter()
         ff = u_ff if self.s.blocking == "offset" else None
-        sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff)
+        sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff,
+                              unconstrained_first=self.s.qp_shortcut)
         self.status[sol.qp.status] += 1
+        self.methods[sol.qp.method] += 1
         fallback = not sol.ok
         if fallback:
             self.fallbacks += 1
@@ -251,5 +261,6 @@ class SetpointMPC:
             "clarabel_solve_time_median_ms": float(np.median(self.solver_times) * 1e3),
             "clarabel_share_of_step": float(np.sum(self.solver_times) / np.sum(t)),
             "status_counts": dict(self.status),
+            "qp_method_counts": dict(self.methods),
             "fallbacks": self.fallbacks,
         }

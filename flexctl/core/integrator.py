@@ -14,10 +14,11 @@ the full nonlinear system, with the motor torque held (zero-order hold). Two
 observations make it cheap:
 
 1. With the rigid-body terms ``H(q)`` and ``b = C q' + G`` fixed at the sub-step
-   nodes, the trapezoidal update is *linear* in the state and torque, so it is a
-   matrix map ``s+ = Phi_n s + Gamma_n tau_n + gamma_n`` that can be built for all
-   30 sub-steps of a sample at once (batched 6x6 / 12x12 algebra). A linear
-   state-feedback torque law (the PD, eq. 14) folds into the map.
+   nodes, the trapezoidal update is *linear* in the state and torque: one
+   symmetric positive definite 12x12 solve per sub-step (written out at
+   :func:`flexctl.core.kernels.trapezoid_sweep`),
+   with the torque law (the PD, eq. 14, optionally saturated) evaluated at each
+   node. The 30 sub-steps of a sample run as one compiled sweep.
 2. ``H`` and ``b`` vary slowly (on the time scale of the motion, not of the
    springs), so they can be evaluated for all nodes of the sample in one batched
    rigid-body call at *predicted* node states, then re-evaluated at the computed
@@ -39,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexctl.core.kernels import trapezoid_sweep
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["WindowResult", "TrapezoidWindowIntegrator"]
@@ -98,68 +100,11 @@ class TrapezoidWindowIntegrator:
         self.max_passes = max_passes
         n = plant.n
         self.n = n
-        S, Dm = plant.lin.S, plant.lin.Dm
-        hh = self.h
-        self._S = S
-        self._Dm = Dm
-        # Schur-complement pieces of W = M1 + h/2 Dm + h^2/4 S (see _maps)
-        c2, c1 = hh * hh / 4, hh / 2
-        beta = c1 * plant.Dsp + c2 * plant.K
-        delta = plant.J + beta
-        self._r = beta / delta
-        self._schur_diag = np.diag(c1 * (plant.Dsp + plant.Fr) + c2 * plant.K - beta * beta / delta)
-        self._inv_delta = np.diag(1.0 / delta)
-        self._M1_template = np.zeros((m, 2 * n, 2 * n))
-        self._M1_template[:, n:, n:] = np.diag(plant.J)
+        self._S = np.ascontiguousarray(plant.lin.S, dtype=float)
+        self._Dm = np.ascontiguousarray(plant.lin.Dm, dtype=float)
+        self._J = np.ascontiguousarray(plant.J, dtype=float)
+        self._no_limit = np.full(n, np.inf)
         self._last = None  # previous window's nodes, for prediction
-
-    # -- per-window linear maps ------------------------------------------------------------
-    def _maps(self, H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Phi (m, 4n, 4n), Gamma (m, 4n, n), gamma (m, 4n) from node values H (m+1, n, n), b (m+1, n).
-
-        Trapezoidal sub-step with ``x = [q, theta]``, ``v = [q', theta']``, ``M = blkdiag(H, J)``::
-
-            x1 = x0 + h/2 (v0 + v1)
-            M1 (v1 - v0) = h/2 M1 M0^-1 (F0 - S x0 - Dm v0) + h/2 (F1 - S x1 - Dm v1)
-
-        with ``F = [-b, tau]``. Solving for ``v1`` needs ``W = M1 + h/2 Dm + h^2/4 S``,
-        inverted through its Schur complement (its motor block is diagonal).
-        """
-        n, hh = self.n, self.h
-        S, Dm = self._S, self._Dm
-        n2 = 2 * n
-        H0, H1 = H[:-1], H[1:]
-        b0, b1 = b[:-1], b[1:]
-        G = np.swapaxes(np.linalg.solve(np.swapaxes(H0, -1, -2), np.swapaxes(H1, -1, -2)), -1, -2)  # H1 H0^-1
-        # W^-1 by blocks: W = [[H1 + diag(a), -diag(beta)], [-diag(beta), diag(delta)]]
-        Si = np.linalg.inv(H1 + self._schur_diag)
-        r = self._r
-        P = np.empty((H1.shape[0], n2, n2))
-        P[:, :n, :n] = Si
-        P[:, :n, n:] = Si * r
-        P[:, n:, :n] = r[:, None] * Si
-        P[:, n:, n:] = self._inv_delta + r[:, None] * Si * r
-        M1 = self._M1_template.copy()
-        M1[:, :n, :n] = H1
-        R1Dm = np.broadcast_to(Dm, M1.shape).copy()
-        R1S = np.broadcast_to(S, M1.shape).copy()
-        R1Dm[:, :n, :] = G @ Dm[:n, :]
-        R1S[:, :n, :] = G @ S[:n, :]
-        Pv = P @ (M1 - (hh * hh / 4) * S - (hh / 2) * R1Dm)
-        Px = -(hh / 2) * (P @ (S + R1S))
-        Ptau = hh * P[:, :, n:]
-        rb = (G @ b0[..., None])[..., 0] + b1
-        pb = -(hh / 2) * (P[:, :, :n] @ rb[..., None])[..., 0]
-        N = 2 * n2
-        Phi = np.empty((H1.shape[0], N, N))
-        I2 = np.eye(n2)
-        Phi[:, :n2, :n2] = I2 + (hh / 2) * Px
-        Phi[:, :n2, n2:] = (hh / 2) * (I2 + Pv)
-        Phi[:, n2:, :n2] = Px
-        Phi[:, n2:, n2:] = Pv
-        Gam = np.concatenate([(hh / 2) * Ptau, Ptau], axis=1)
-        gam = np.concatenate([(hh / 2) * pb, pb], axis=1)
-        return Phi, Gam, gam
 
     def _rigid_body(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H and C q' + G at every node (node 0 is s0 itself), one batched evaluation."""
@@ -168,7 +113,7 @@ class TrapezoidWindowIntegrator:
 
     def _predict(self, s0: np.ndarray) -> np.ndarray:
         """Predicted node states: the previous window's increments continued from s0."""
-        if self._last is None or not np.allclose(self._last[-1], s0, rtol=0, atol=1e-6):
+        if self._last is None or not np.max(np.abs(self._last[-1] - s0)) <= 1e-6:
             return np.repeat(s0[None, :], self.m + 1, axis=0)
         prev = self._last
         return s0[None, :] + (prev - prev[0])  # same increments as last window
@@ -185,35 +130,27 @@ class TrapezoidWindowIntegrator:
         tau_max : ndarray, shape (n,), optional
         """
         n, m = self.n, self.m
+        s0 = np.ascontiguousarray(s0, dtype=float)
+        Kx = np.ascontiguousarray(Kx, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        limit = self._no_limit if tau_max is None else np.ascontiguousarray(
+            np.broadcast_to(np.asarray(tau_max, dtype=float), (n,)))
         nodes = self._predict(s0)
         passes = 0
         converged = False
+        torques = np.empty((m, n))
         while passes < self.max_passes:
             passes += 1
             H, b = self._rigid_body(nodes)
-            Phi, Gam, gam = self._maps(H, b)
             new = np.empty_like(nodes)
-            new[0] = s0
-            if tau_max is None:
-                A = Phi - Gam @ Kx
-                c = (Gam @ u[..., None])[..., 0] + gam
-                s = s0
-                for k in range(m):
-                    s = A[k] @ s + c[k]
-                    new[k + 1] = s
-                torques = u - new[:-1] @ Kx.T
-            else:
-                torques = np.empty((m, n))
-                s = s0
-                for k in range(m):
-                    tau = np.clip(u[k] - Kx @ s, -tau_max, tau_max)
-                    torques[k] = tau
-                    s = Phi[k] @ s + Gam[k] @ tau + gam[k]
-                    new[k + 1] = s
-            change = np.max(np.abs(new[1:, :n] - nodes[1:, :n])) + \
-                self.h * np.max(np.abs(new[1:, 2 * n:3 * n] - nodes[1:, 2 * n:3 * n]))
+            ok = trapezoid_sweep(s0, np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(b, dtype=float),
+                                 Kx, u, limit, self._S, self._Dm, self._J, self.h, new, torques)
+            if not ok:  # a non-finite or indefinite intermediate: report the window as failed
+                new[1:] = np.nan
+            d = np.abs(new[1:] - nodes[1:])
+            change = d[:, :n].max() + self.h * d[:, 2 * n:3 * n].max()
             nodes = new
-            if not np.all(np.isfinite(new)):
+            if not ok or not np.isfinite(change):
                 break
             if change < self.tol:
                 converged = True

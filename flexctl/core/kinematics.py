@@ -34,7 +34,7 @@ __all__ = [
 
 
 @lru_cache(maxsize=32)
-def _dh_basis(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dh_basis(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Constant matrices with ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i``, each (n, 4, 4).
 
     Every entry of a DH transform is affine in (cos theta, sin theta), in both conventions.
@@ -60,7 +60,7 @@ def _dh_basis(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _dh_matrices(model: RobotModel, q: np.ndarray) -> np.ndarray:
     """Per-joint homogeneous transforms A_i, shape (..., n, 4, 4)."""
     th = q + model.offset
-    C0, C1, C2 = _dh_basis(model)
+    C0, C1, C2 = dh_basis(model)
     return C0 + np.cos(th)[..., None, None] * C1 + np.sin(th)[..., None, None] * C2
 
 

@@ -13,6 +13,14 @@ Clarabel facts this module guards against:
 * Its Rust panics derive from ``BaseException``, not ``Exception``.
 * Solver statuses other than ``Solved`` are reported in :class:`QPResult`, never
   hidden; the caller decides between an error and a documented fallback.
+
+Shortcut (``unconstrained_first=True``): when ``P`` is positive definite and the
+unconstrained minimiser ``x = -P^-1 q`` satisfies every bound, it *is* the
+solution of the constrained problem (convexity: no bound is active), so it is
+returned without calling Clarabel (``method == "unconstrained"``). A Cholesky
+factorisation decides definiteness; any doubt (not definite, a bound violated,
+a non-finite value) goes to Clarabel. Exact, not an approximation: it agrees
+with Clarabel to Clarabel's own tolerance.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ from functools import lru_cache
 import clarabel
 import numpy as np
 from scipy import sparse
+
+from flexctl.core.kernels import cholesky_solve
 
 __all__ = ["QPResult", "solve_qp"]
 
@@ -54,6 +64,10 @@ class QPResult:
         Wall time of setup plus solve in this wrapper.
     reason : str
         Human-readable explanation when ``ok`` is False.
+    method : str
+        ``"clarabel"`` (interior point) or ``"unconstrained"`` (the shortcut of the
+        module doc: no bound active; ``iterations`` is 0 and ``solve_time_s`` the time
+        of the Cholesky solve).
     """
 
     x: np.ndarray | None
@@ -65,6 +79,7 @@ class QPResult:
     wall_time_s: float
     reason: str = ""
     extra: dict = field(default_factory=dict)
+    method: str = "clarabel"
 
     def to_dict(self) -> dict:
         return {
@@ -76,6 +91,7 @@ class QPResult:
             "solve_time_s": self.solve_time_s,
             "wall_time_s": self.wall_time_s,
             "reason": self.reason,
+            "method": self.method,
         }
 
 
@@ -114,6 +130,27 @@ def _box_matrix(n: int) -> sparse.csc_matrix:
     return sparse.csc_matrix((data, indices, np.arange(0, 2 * n + 1, 2)), shape=(2 * n, n))
 
 
+def _within(x: np.ndarray, low: np.ndarray | None, high: np.ndarray | None) -> bool:
+    """``low <= x <= high`` everywhere (None = unbounded; NaN bounds fail)."""
+    if low is not None and not np.all(np.asarray(low, dtype=float).ravel() <= x):
+        return False
+    return high is None or bool(np.all(x <= np.asarray(high, dtype=float).ravel()))
+
+
+def _unconstrained(P: np.ndarray, q: np.ndarray, G, lo, hi, lb, ub, t0: float) -> QPResult | None:
+    """The minimiser ``-P^-1 q`` as the solution if ``P`` is definite and no bound is violated, else None."""
+    n = q.size
+    t1 = time.perf_counter()
+    x = -q
+    if not cholesky_solve(0.5 * (P + P.T), x, np.empty((n, n))) or not np.all(np.isfinite(x)):
+        return None
+    t2 = time.perf_counter()
+    if not (_within(x, lb, ub) and (G is None or _within(np.asarray(G, dtype=float).reshape(-1, n) @ x, lo, hi))):
+        return None
+    return QPResult(x, "Solved", True, float(0.5 * x @ P @ x + q @ x), 0, t2 - t1, time.perf_counter() - t0,
+                    method="unconstrained")
+
+
 def solve_qp(
     P: np.ndarray,
     q: np.ndarray,
@@ -126,6 +163,7 @@ def solve_qp(
     tol: float = 1e-9,
     max_iter: int = 100,
     accept_almost: bool = True,
+    unconstrained_first: bool = False,
 ) -> QPResult:
     """Solve a convex QP with two-sided linear and simple bounds using Clarabel.
 
@@ -147,6 +185,8 @@ def solve_qp(
         Iteration cap.
     accept_almost : bool
         Treat ``AlmostSolved`` (reduced accuracy) as usable.
+    unconstrained_first : bool
+        Try the exact shortcut of the module doc before Clarabel.
 
     Returns
     -------
@@ -162,6 +202,10 @@ def solve_qp(
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
         return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0,
                         time.perf_counter() - t0, "non-finite P or q")
+    if unconstrained_first:
+        res = _unconstrained(P, q, G, lo, hi, lb, ub, t0)
+        if res is not None:
+            return res
     Ps = _upper_csc(P)
     box_only = (G is None and lb is not None and ub is not None
                 and np.all(np.isfinite(lb)) and np.all(np.isfinite(ub)))

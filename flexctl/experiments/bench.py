@@ -2,7 +2,9 @@
 
 Speed is measured here, never asserted in unit tests. Each figure is the best
 (minimum) of ``repeats`` runs unless stated, which is the usual way to factor out
-other load on the machine.
+other load on the machine; the note gives the median too. Every row carries its
+target (issue 14: :data:`TARGETS`) and whether it is met; :func:`compare_rows`
+sets a new measurement beside an earlier one as ratios.
 """
 
 from __future__ import annotations
@@ -22,9 +24,58 @@ from flexctl.planning.exact import exact_optimum
 from flexctl.planning.planner import PlanSettings, plan
 from flexctl.planning.search import GA_PRESETS
 
-__all__ = ["bench_simulation", "bench_planning", "BenchRow"]
+__all__ = ["bench_simulation", "bench_planning", "BenchRow", "TARGETS", "bench_row", "compare_rows",
+           "simulated_time_s"]
 
 BenchRow = dict
+
+TARGETS: dict[str, tuple[str, float]] = {
+    # figure key: (">=" or "<=", bound) on the row's value in its unit
+    "pd_run": (">=", 30.0),  # x real time, in-process
+    "hierarchical_run": (">=", 15.0),
+    "mpc_median": ("<=", 0.6),  # ms
+    "mpc_p99": ("<=", 2.0),
+    "pd_process": (">=", 12.0),  # x real time, whole `flexctl simulate -q` process
+    "hierarchical_process": (">=", 8.0),
+    "startup": ("<=", 0.5),  # s, `flexctl --version`
+    "exact_optimum": ("<=", 50.0),  # ms
+    "ga_paper": ("<=", 0.5),  # s
+}
+
+
+def bench_row(name: str, value: float, unit: str, note: str, target: str | None = None) -> BenchRow:
+    """One figure; ``target`` a key of :data:`TARGETS` (its bound is shown and checked) or None."""
+    if target is None:
+        return {"name": name, "value": value, "unit": unit, "target": None, "met": None, "note": note}
+    op, bound = TARGETS[target]
+    met = value >= bound if op == ">=" else value <= bound
+    shown = f"{op} {bound:g}x" if unit == "x real time" else f"{op} {bound:g} {unit}"
+    return {"name": name, "value": value, "unit": unit, "target": shown, "met": bool(met), "note": note}
+
+
+def compare_rows(before: list[BenchRow], now: list[BenchRow]) -> list[dict]:
+    """Each row of ``now`` beside the row of the same name in ``before``.
+
+    Returns dicts with ``name``, ``unit``, ``before``, ``now``, ``ratio`` (now / before, None
+    when the figure is new or zero before) and ``better`` (True when the change is an
+    improvement: higher for "x real time", lower for times; None without a ratio).
+    """
+    old = {r["name"]: r for r in before}
+    out = []
+    for r in now:
+        b = old.get(r["name"])
+        bv = None if b is None else b.get("value")
+        ratio = None if not isinstance(bv, (int, float)) or bv == 0 else r["value"] / bv
+        better = None if ratio is None else (ratio > 1.0 if r["unit"] == "x real time" else ratio < 1.0)
+        out.append({"name": r["name"], "unit": r["unit"], "before": bv, "now": r["value"], "ratio": ratio,
+                    "better": better, "target": r.get("target"), "met": r.get("met")})
+    return out
+
+
+def simulated_time_s(cfg: FlexctlConfig) -> float:
+    """Simulated duration (s) of the config's paper run, ``k_max T``."""
+    st = build_scenario(cfg).settings
+    return st.k_max * st.dt_s
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -33,7 +84,7 @@ def _best(fn: Callable[[], float], repeats: int) -> float:
 
 def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
                      progress: Callable[[str], None] | None = None) -> list[BenchRow]:
-    """Rows ``{name, value, unit, target, note}`` for the simulation side."""
+    """Rows (:func:`bench_row`) for the simulation side."""
     say = progress or (lambda _msg: None)
     sc = build_scenario(cfg)
     rows: list[BenchRow] = []
@@ -52,8 +103,8 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
         return (time.perf_counter() - t0) / 50
 
     say("rigid-body terms")
-    rows.append({"name": f"rigid-body H and C q' + G for {m + 1} states (batched)", "value": _best(rb, repeats) * 1e6,
-                 "unit": "us", "target": None, "note": "one vectorised RNEA/CRB pass"})
+    rows.append(bench_row(f"rigid-body H and C q' + G for {m + 1} states (batched)", _best(rb, repeats) * 1e6, "us",
+                          "one compiled Newton-Euler + composite-inertia pass"))
 
     integ = TrapezoidWindowIntegrator(plant, T / m, m)
     s0 = plant.equilibrium(np.zeros(n))
@@ -70,30 +121,31 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
 
     say("plant window")
     w = _best(window, repeats)
-    rows.append({"name": f"plant step: one sample T = {T * 1e3:g} ms ({m} PD sub-steps)", "value": w * 1e3,
-                 "unit": "ms", "target": None, "note": f"{w / m * 1e6:.1f} us per PD sub-step, incl. PD"})
+    rows.append(bench_row(f"plant step: one sample T = {T * 1e3:g} ms ({m} PD sub-steps)", w * 1e3, "ms",
+                          f"{w / m * 1e6:.1f} us per PD sub-step, incl. PD"))
 
     sim_time = sc.settings.k_max * T
-    for name, target in (("pd", 5.0), ("hierarchical", 4.0)):
+    for name in ("pd", "hierarchical"):
         say(f"{name} run")
         walls, stats = [], {}
         for _ in range(repeats if name == "pd" else max(1, repeats - 1)):
             res = run_strategy(sc, make_strategy(name, sc))
             walls.append(res.wall_time_s)
-            stats = res.strategy_stats
+            if res.wall_time_s <= min(walls):
+                stats = res.strategy_stats
         wall = min(walls)
-        rows.append({"name": f"{name} paper run ({sim_time:.1f} s simulated)", "value": sim_time / wall,
-                     "unit": "x real time", "target": f">= {target:g}x",
-                     "note": f"wall {wall:.2f} s (best of {len(walls)})"})
+        rows.append(bench_row(f"{name} paper run ({sim_time:.1f} s simulated)", sim_time / wall, "x real time",
+                              f"wall {wall:.3f} s (best of {len(walls)}, median {np.median(walls):.3f} s)",
+                              f"{name}_run"))
         if name == "hierarchical":
             mpc = stats["mpc"]
-            rows.append({"name": "MPC step (estimate, model, QP), median", "value": mpc["step_time_median_ms"],
-                         "unit": "ms", "target": "< 1.5 ms",
-                         "note": f"estimate+model {mpc['estimate_and_model_time_median_ms']:.2f} ms, "
-                                 f"Clarabel {mpc['clarabel_solve_time_median_ms']:.2f} ms "
-                                 f"({100 * mpc['clarabel_share_of_step']:.0f} % of the step)"})
-            rows.append({"name": "MPC step (estimate, model, QP), p99", "value": mpc["step_time_p99_ms"], "unit": "ms",
-                         "target": "< 4 ms", "note": f"max {mpc['step_time_max_ms']:.2f} ms"})
+            qp = mpc.get("qp_method_counts", {})
+            rows.append(bench_row("MPC step (estimate, model, QP), median", mpc["step_time_median_ms"], "ms",
+                                  f"estimate+model {mpc['estimate_and_model_time_median_ms']:.3f} ms; "
+                                  f"QP by Clarabel on {qp.get('clarabel', 0)} of {mpc['steps']} steps "
+                                  f"(else the unconstrained optimum: no bound active)", "mpc_median"))
+            rows.append(bench_row("MPC step (estimate, model, QP), p99", mpc["step_time_p99_ms"], "ms",
+                                  f"max {mpc['step_time_max_ms']:.2f} ms", "mpc_p99"))
     return rows
 
 
@@ -111,16 +163,16 @@ def bench_planning(cfg: FlexctlConfig, repeats: int = 3,
 
     say("exact optimum")
     t = _best(lambda: timed(lambda: exact_optimum(problem)), repeats)
-    rows.append({"name": "exact optimum (paper problem)", "value": t * 1e3, "unit": "ms", "target": "< 50 ms",
-                 "note": f"{exact_optimum(problem).total_time_s:.6f} s"})
+    rows.append(bench_row("exact optimum (paper problem)", t * 1e3, "ms", f"{exact_optimum(problem).total_time_s:.6f} s",
+                          "exact_optimum"))
     opt = exact_optimum(problem)
-    for label, method, mode, preset, target in (("GA, paper preset, per joint + Step 8", "ga", "paper", "paper", "< 0.5 s"),
+    for label, method, mode, preset, target in (("GA, paper preset, per joint + Step 8", "ga", "paper", "paper", "ga_paper"),
                                                 ("GA, default preset, synchronised", "ga", "sync", "default", None),
                                                 ("PSO, paper settings, synchronised", "pso", "sync", "paper", None)):
         say(label)
         s = PlanSettings(method, mode, 0, GA_PRESETS[preset], ga_preset=preset)
         t = _best(lambda s=s: timed(lambda: plan(problem, s, optimum=opt)), repeats)
         res = plan(problem, s, optimum=opt)
-        rows.append({"name": f"one {label} run", "value": t, "unit": "s", "target": target,
-                     "note": f"{res.evaluations:,} time triples, gap {res.gap_to_optimum_pct:.3g} %"})
+        rows.append(bench_row(f"one {label} run", t, "s",
+                              f"{res.evaluations:,} time triples, gap {res.gap_to_optimum_pct:.3g} %", target))
     return rows

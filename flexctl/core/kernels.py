@@ -1,0 +1,355 @@
+"""Compiled inner loops (numba): rigid-body terms of a DH arm and the trapezoidal sub-step sweep.
+
+Why compiled
+------------
+A 6-joint arm's rigid-body terms are a few hundred flops and one trapezoidal
+sub-step about a thousand; in numpy each of those operations costs a call of
+about a microsecond on arrays of 3 to 24 numbers, so a run spent most of its
+time in call overhead (issue 14: 55-83 us per PD sub-step). These loops do the
+same arithmetic once per number. They are compiled on first use and cached on
+disk (``cache=True``: later processes load the machine code, they do not
+recompile); no ``fastmath``, so every operation is IEEE double precision as in
+numpy and results differ from the earlier numpy formulation by rounding only.
+
+This is the only module that imports numba. The callers (:mod:`flexctl.core.dynamics`,
+:mod:`flexctl.core.integrator`) keep the documented interfaces; the formulas are
+explained there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "block_toeplitz", "toeplitz_apply"]
+
+
+@njit(cache=True)
+def _cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True)
+def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, modified, mass, com, inertia):
+    """Inverse dynamics ``H qdd + C qd + G`` and (if ``want_h``) ``H`` for a batch of states.
+
+    Parameters
+    ----------
+    q, qd, qdd : ndarray, shape (B, n)
+        Joint angles (rad), rates (rad/s), accelerations (rad/s^2).
+    g : ndarray, shape (3,)
+        Gravity in the base frame (m/s^2); zeros to leave gravity out.
+    want_h : bool
+        Also compute the inertia matrix (else ``H`` is left at zero).
+    C0, C1, C2 : ndarray, shape (n, 4, 4)
+        DH basis: ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i`` (see kinematics).
+    offset : ndarray, shape (n,)
+        DH angle offsets (rad).
+    modified : bool
+        Modified (Craig) DH: joint i turns about z of frame i, else of frame i-1.
+    mass, com, inertia : ndarray, shapes (n,), (n, 3), (n, 3, 3)
+        Link masses (kg), COM in the link frame (m), COM inertia in the link frame (kg m^2).
+
+    Returns
+    -------
+    H : ndarray, shape (B, n, n)
+    tau : ndarray, shape (B, n)
+        ``H qdd + C qd + G`` (N m).
+    """
+    B, n = q.shape
+    H = np.zeros((B, n, n))
+    tau = np.empty((B, n))
+    R = np.empty((n + 1, 3, 3))
+    o = np.empty((n + 1, 3))
+    z = np.empty((n, 3))
+    p = np.empty((n, 3))
+    c = np.empty((n, 3))
+    Ib = np.empty((n, 3, 3))
+    f = np.empty((n, 3))
+    mom = np.empty((n, 3))
+    Jv = np.empty((n, n, 3))
+    cumI = np.empty((n, 3, 3))
+    A = np.empty((3, 4))
+    RI = np.empty((3, 3))
+    for bi in range(B):
+        # forward kinematics: T_{i+1} = T_i A_i (rotation R and origin o of frames 0..n)
+        for r in range(3):
+            o[0, r] = 0.0
+            for k in range(3):
+                R[0, r, k] = 1.0 if r == k else 0.0
+        for i in range(n):
+            th = q[bi, i] + offset[i]
+            ct, st = np.cos(th), np.sin(th)
+            for r in range(3):
+                for k in range(4):
+                    A[r, k] = C0[i, r, k] + ct * C1[i, r, k] + st * C2[i, r, k]
+            for r in range(3):
+                for k in range(3):
+                    R[i + 1, r, k] = R[i, r, 0] * A[0, k] + R[i, r, 1] * A[1, k] + R[i, r, 2] * A[2, k]
+                o[i + 1, r] = R[i, r, 0] * A[0, 3] + R[i, r, 1] * A[1, 3] + R[i, r, 2] * A[2, 3] + o[i, r]
+        # joint axes and points on them, COM positions and COM inertia in the base frame
+        for i in range(n):
+            fr = i + 1 if modified else i
+            for r in range(3):
+                z[i, r] = R[fr, r, 2]
+                p[i, r] = o[fr, r]
+                c[i, r] = o[i + 1, r] + R[i + 1, r, 0] * com[i, 0] + R[i + 1, r, 1] * com[i, 1] \
+                    + R[i + 1, r, 2] * com[i, 2]
+            for r in range(3):
+                for k in range(3):
+                    RI[r, k] = R[i + 1, r, 0] * inertia[i, 0, k] + R[i + 1, r, 1] * inertia[i, 1, k] \
+                        + R[i + 1, r, 2] * inertia[i, 2, k]
+            for r in range(3):
+                for k in range(3):
+                    Ib[i, r, k] = RI[r, 0] * R[i + 1, k, 0] + RI[r, 1] * R[i + 1, k, 1] + RI[r, 2] * R[i + 1, k, 2]
+        # Newton-Euler, base frame: outward velocities/accelerations, link forces and moments
+        w0 = w1 = w2 = 0.0
+        wd0 = wd1 = wd2 = 0.0
+        ap0, ap1, ap2 = -g[0], -g[1], -g[2]  # gravity as a base acceleration: a(p_1) = -g
+        for i in range(n):
+            zq0, zq1, zq2 = z[i, 0] * qd[bi, i], z[i, 1] * qd[bi, i], z[i, 2] * qd[bi, i]
+            w0, w1, w2 = w0 + zq0, w1 + zq1, w2 + zq2
+            x0, x1, x2 = _cross(w0, w1, w2, zq0, zq1, zq2)
+            wd0 += z[i, 0] * qdd[bi, i] + x0
+            wd1 += z[i, 1] * qdd[bi, i] + x1
+            wd2 += z[i, 2] * qdd[bi, i] + x2
+            # COM acceleration: a(p_i) + wd x rc + w x (w x rc), rc = c_i - p_i
+            r0, r1, r2 = c[i, 0] - p[i, 0], c[i, 1] - p[i, 1], c[i, 2] - p[i, 2]
+            t0, t1, t2 = _cross(wd0, wd1, wd2, r0, r1, r2)
+            u0, u1, u2 = _cross(w0, w1, w2, r0, r1, r2)
+            v0, v1, v2 = _cross(w0, w1, w2, u0, u1, u2)
+            mi = mass[i]
+            f[i, 0] = mi * (ap0 + (t0 + v0))
+            f[i, 1] = mi * (ap1 + (t1 + v1))
+            f[i, 2] = mi * (ap2 + (t2 + v2))
+            # moment about the base origin: I wd + w x (I w) + c x f
+            Iw0 = Ib[i, 0, 0] * w0 + Ib[i, 0, 1] * w1 + Ib[i, 0, 2] * w2
+            Iw1 = Ib[i, 1, 0] * w0 + Ib[i, 1, 1] * w1 + Ib[i, 1, 2] * w2
+            Iw2 = Ib[i, 2, 0] * w0 + Ib[i, 2, 1] * w1 + Ib[i, 2, 2] * w2
+            y0, y1, y2 = _cross(w0, w1, w2, Iw0, Iw1, Iw2)
+            e0, e1, e2 = _cross(c[i, 0], c[i, 1], c[i, 2], f[i, 0], f[i, 1], f[i, 2])
+            mom[i, 0] = (Ib[i, 0, 0] * wd0 + Ib[i, 0, 1] * wd1 + Ib[i, 0, 2] * wd2) + y0 + e0
+            mom[i, 1] = (Ib[i, 1, 0] * wd0 + Ib[i, 1, 1] * wd1 + Ib[i, 1, 2] * wd2) + y1 + e1
+            mom[i, 2] = (Ib[i, 2, 0] * wd0 + Ib[i, 2, 1] * wd1 + Ib[i, 2, 2] * wd2) + y2 + e2
+            if i + 1 < n:  # a(p_{i+1}) = a(p_i) + wd x r + w x (w x r), r = p_{i+1} - p_i on link i
+                r0, r1, r2 = p[i + 1, 0] - p[i, 0], p[i + 1, 1] - p[i, 1], p[i + 1, 2] - p[i, 2]
+                t0, t1, t2 = _cross(wd0, wd1, wd2, r0, r1, r2)
+                u0, u1, u2 = _cross(w0, w1, w2, r0, r1, r2)
+                v0, v1, v2 = _cross(w0, w1, w2, u0, u1, u2)
+                ap0 += t0 + v0
+                ap1 += t1 + v1
+                ap2 += t2 + v2
+        # inward: force F and moment N of links j..n; tau_j = z_j . (N - p_j x F)
+        F0 = F1 = F2 = 0.0
+        N0 = N1 = N2 = 0.0
+        for j in range(n - 1, -1, -1):
+            F0, F1, F2 = F0 + f[j, 0], F1 + f[j, 1], F2 + f[j, 2]
+            N0, N1, N2 = N0 + mom[j, 0], N1 + mom[j, 1], N2 + mom[j, 2]
+            x0, x1, x2 = _cross(p[j, 0], p[j, 1], p[j, 2], F0, F1, F2)
+            tau[bi, j] = z[j, 0] * (N0 - x0) + z[j, 1] * (N1 - x1) + z[j, 2] * (N2 - x2)
+        if not want_h:
+            continue
+        # H_jk = sum_{i >= max(j,k)} m_i Jv_ij . Jv_ik + z_j' (sum_{i >= max(j,k)} I_i) z_k,
+        # Jv_ij = z_j x (c_i - p_j)
+        for i in range(n):
+            for j in range(i + 1):
+                Jv[i, j, 0], Jv[i, j, 1], Jv[i, j, 2] = _cross(z[j, 0], z[j, 1], z[j, 2], c[i, 0] - p[j, 0],
+                                                               c[i, 1] - p[j, 1], c[i, 2] - p[j, 2])
+        for r in range(3):
+            for k in range(3):
+                cumI[n - 1, r, k] = Ib[n - 1, r, k]
+        for i in range(n - 2, -1, -1):
+            for r in range(3):
+                for k in range(3):
+                    cumI[i, r, k] = cumI[i + 1, r, k] + Ib[i, r, k]
+        for j in range(n):
+            for k in range(j + 1):
+                acc = 0.0
+                for i in range(j, n):
+                    acc += mass[i] * (Jv[i, j, 0] * Jv[i, k, 0] + Jv[i, j, 1] * Jv[i, k, 1] + Jv[i, j, 2] * Jv[i, k, 2])
+                for r in range(3):
+                    acc += z[j, r] * (cumI[j, r, 0] * z[k, 0] + cumI[j, r, 1] * z[k, 1] + cumI[j, r, 2] * z[k, 2])
+                H[bi, j, k] = acc
+                H[bi, k, j] = acc
+    return H, tau
+
+
+@njit(cache=True)
+def cholesky_solve(M, x, L):
+    """Solve ``M y = x`` in place (x becomes y) for SPD ``M``, ``L`` a scratch (d, d) array.
+
+    Returns False when ``M`` is not positive definite (x then undefined).
+    """
+    d = M.shape[0]
+    for j in range(d):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        ljj = np.sqrt(s)
+        L[j, j] = ljj
+        for i in range(j + 1, d):
+            t = M[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / ljj
+    for i in range(d):
+        t = x[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(d - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, d):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def trapezoid_sweep(s0, H, b, Kx, u, tau_max, S, Dm, J, h, states, torques):
+    """Trapezoidal sub-steps with rigid-body terms fixed at the nodes (see :mod:`flexctl.core.integrator`).
+
+    Sub-step k, ``x = [q, theta]``, ``v = [q', theta']``, ``M_k = blkdiag(H_k, J)``,
+    ``F = [-b, tau_k]`` with ``tau_k = clip(u_k - Kx s_k, -tau_max, tau_max)``::
+
+        W v1 = M1 v0 + h/2 M1 M0^-1 (F0 - S x0 - Dm v0) + h/2 (F1 - S x0 - h/2 S v0),
+        W = M1 + h/2 Dm + h^2/4 S,      x1 = x0 + h/2 (v0 + v1)
+
+    Parameters
+    ----------
+    s0 : ndarray, shape (4n,)
+    H, b : ndarray, shapes (m+1, n, n), (m+1, n)
+        Rigid-body terms at the nodes (node 0 belongs to ``s0``).
+    Kx, u : ndarray, shapes (n, 4n), (m, n)
+    tau_max : ndarray, shape (n,)
+        Torque bound (N m); ``inf`` for none.
+    S, Dm : ndarray, shape (2n, 2n)
+        Spring and damping coupling; ``J`` (n,) rotor inertia; ``h`` the sub-step (s).
+    states, torques : ndarray, shapes (m+1, 4n), (m, n)
+        Filled with the node states and the torque of each sub-step.
+
+    Returns
+    -------
+    bool
+        False if a matrix lost positive definiteness (states are then not valid).
+    """
+    m, n = u.shape
+    n2 = 2 * n
+    N = 4 * n
+    c1 = 0.5 * h
+    c2 = 0.25 * h * h
+    W = np.empty((n2, n2))
+    L = np.empty((n2, n2))
+    L6 = np.empty((n, n))
+    f0 = np.empty(n2)
+    y = np.empty(n)
+    rhs = np.empty(n2)
+    s = np.empty(N)
+    for i in range(N):
+        s[i] = s0[i]
+        states[0, i] = s0[i]
+    for k in range(m):
+        # held torque of the sub-step
+        for j in range(n):
+            t = u[k, j]
+            for i in range(N):
+                t -= Kx[j, i] * s[i]
+            if t > tau_max[j]:
+                t = tau_max[j]
+            elif t < -tau_max[j]:
+                t = -tau_max[j]
+            torques[k, j] = t
+        # f0 = F0 - S x0 - Dm v0
+        for r in range(n2):
+            t = 0.0
+            for i in range(n2):
+                t += S[r, i] * s[i] + Dm[r, i] * s[n2 + i]
+            f0[r] = (-b[k, r] if r < n else torques[k, r - n]) - t
+        # link part of M0^-1 f0 (motor part: M1 M0^-1 = I on the motor rows)
+        for r in range(n):
+            y[r] = f0[r]
+        if not cholesky_solve(H[k], y, L6):
+            return False
+        # rhs = M1 (v0 + h/2 a0) + h/2 (F1 - S x0 - h/2 S v0)
+        for r in range(n2):
+            t = 0.0
+            for i in range(n2):
+                t += S[r, i] * (s[i] + c1 * s[n2 + i])
+            F1 = -b[k + 1, r] if r < n else torques[k, r - n]
+            if r < n:
+                mv = 0.0
+                for i in range(n):
+                    mv += H[k + 1, r, i] * (s[n2 + i] + c1 * y[i])
+            else:
+                mv = J[r - n] * s[n2 + r] + c1 * f0[r]
+            rhs[r] = mv + c1 * (F1 - t)
+        for r in range(n2):
+            for i in range(n2):
+                W[r, i] = c1 * Dm[r, i] + c2 * S[r, i]
+        for r in range(n):
+            for i in range(n):
+                W[r, i] += H[k + 1, r, i]
+            W[n + r, n + r] += J[r]
+        if not cholesky_solve(W, rhs, L):
+            return False
+        for i in range(n2):
+            s[i] = s[i] + c1 * (s[n2 + i] + rhs[i])
+            s[n2 + i] = rhs[i]
+        for i in range(N):
+            states[k + 1, i] = s[i]
+    return True
+
+
+@njit(cache=True)
+def block_toeplitz(G, nc):
+    """Response matrix of move-blocked inputs, from a sequence of impulse-response blocks.
+
+    Parameters
+    ----------
+    G : ndarray, shape (np_, ny, nu)
+        ``G[i]`` the response of the output ``i + 1`` steps after an input.
+    nc : int
+        Free moves: inputs from ``nc - 1`` on are one (the last free move), 1 <= nc <= np_.
+
+    Returns
+    -------
+    ndarray, shape (np_ * ny, nc * nu)
+        Block (m, j) = ``G[m - j]`` for ``j <= m < np_``, ``j < nc - 1`` (zero above the
+        diagonal); the last block column sums the blocks of the held inputs,
+        ``sum_{i <= m - nc + 1} G[i]``.
+    """
+    np_, ny, nu = G.shape
+    out = np.zeros((np_ * ny, nc * nu))
+    for m in range(np_):
+        for j in range(min(m + 1, nc - 1)):
+            for r in range(ny):
+                for k in range(nu):
+                    out[m * ny + r, j * nu + k] = G[m - j, r, k]
+    j0 = (nc - 1) * nu
+    for r in range(ny):
+        for k in range(nu):
+            acc = 0.0
+            for m in range(nc - 1, np_):
+                acc += G[m - nc + 1, r, k]
+                out[m * ny + r, j0 + k] = acc
+    return out
+
+
+@njit(cache=True)
+def toeplitz_apply(G, u):
+    """Outputs of an input sequence through impulse-response blocks: ``y[m] = sum_{j <= m} G[m - j] u[j]``.
+
+    ``G`` (np_, ny, nu), ``u`` (np_, nu); returns ``y`` flattened, shape (np_ * ny,).
+    """
+    np_, ny, nu = G.shape
+    y = np.zeros(np_ * ny)
+    for m in range(np_):
+        for j in range(m + 1):
+            for r in range(ny):
+                t = 0.0
+                for k in range(nu):
+                    t += G[m - j, r, k] * u[j, k]
+                y[m * ny + r] += t
+    return y
