@@ -33,6 +33,7 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel
 from flexctl.control.pd import PDGains
+from flexctl.core.kernels import spd_solve
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["EstimatorSettings", "PassThrough", "BiasKalman", "make_estimator"]
@@ -134,7 +135,10 @@ class BiasKalman:
             self._predict()
             S = self.Hm @ self.P @ self.Hm.T + self.R
             PHt = self.P @ self.Hm.T
-            Kg = np.linalg.solve(S, PHt.T).T
+            X, ok = spd_solve(S, np.ascontiguousarray(PHt.T))
+            if not ok:
+                raise np.linalg.LinAlgError("the innovation covariance is not positive definite")
+            Kg = X.T
             self.x = self.x + Kg @ (y - self.Hm @ self.x)
             IKH = np.eye(self.N) - Kg @ self.Hm
             self.P = IKH @ self.P @ IKH.T + Kg @ self.R @ Kg.T  # Joseph form: stays symmetric PSD

@@ -33,6 +33,7 @@ from scipy.linalg import expm
 
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, MPCSolution, condense, solve_condensed
 from flexctl.control.pd import PDGains, pd_feedback_matrix
+from flexctl.core.kernels import cholesky_factor
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.errors import SolverError
 
@@ -113,24 +114,34 @@ class ClosedLoopModel:
             E = expm(aug * h)
             return E[:N, :N], E[:N, N:N + n], E[:N, -1]
         n2 = 2 * n
+        Lh, Lhi, ok = cholesky_factor(np.ascontiguousarray(H0, dtype=float))
+        if not ok:
+            raise np.linalg.LinAlgError("the link inertia H(q) is not positive definite")
         L = np.zeros((n2, n2))
-        L[:n, :n] = np.linalg.cholesky(H0)
+        Li = np.zeros((n2, n2))
+        L[:n, :n] = Lh
+        Li[:n, :n] = Lhi
         L[n:, n:] = np.diag(self._sqrt_J)
-        Li = np.linalg.inv(L)
+        Li[n:, n:] = np.diag(1.0 / self._sqrt_J)
         w2, U = np.linalg.eigh(Li @ p.lin.S @ Li.T)
         w = np.sqrt(np.clip(w2, 0.0, None))
         Phi = Li.T @ U  # x = Phi eta, Phi' M Phi = I, Phi' S Phi = diag(w^2)
         Phi_inv = U.T @ L.T  # eta = Phi_inv x
         c = np.cos(w * h)
-        s_over_w = h * np.sinc(w * h / np.pi)  # sin(w h) / w, exact at w -> 0
-        one_minus_c = 0.5 * h * h * np.sinc(w * h / (2 * np.pi)) ** 2  # (1 - cos(w h)) / w^2
+        sinc = np.sinc(np.stack([w * h / np.pi, w * h / (2 * np.pi)]))
+        s_over_w = h * sinc[0]  # sin(w h) / w, exact at w -> 0
+        one_minus_c = 0.5 * h * h * sinc[1] ** 2  # (1 - cos(w h)) / w^2
+        # modal weights of the blocks: [[c, s/w], [-w s, c]] on the state, [(1-c)/w^2, s/w] on the force
+        gains = np.stack([c, s_over_w, -w * w * s_over_w, one_minus_c])
+        scaled = Phi[None, :, :] * gains[:, None, :]  # (4, 2n, 2n): Phi with scaled columns
+        blocks = scaled[:3].reshape(3 * n2, n2) @ Phi_inv
         Ad = np.empty((N, N))
-        Ad[:n2, :n2] = (Phi * c) @ Phi_inv
-        Ad[:n2, n2:] = (Phi * s_over_w) @ Phi_inv
-        Ad[n2:, :n2] = (Phi * (-w * w * s_over_w)) @ Phi_inv
-        Ad[n2:, n2:] = Ad[:n2, :n2]
+        Ad[:n2, :n2] = blocks[:n2]
+        Ad[:n2, n2:] = blocks[n2:2 * n2]
+        Ad[n2:, :n2] = blocks[2 * n2:]
+        Ad[n2:, n2:] = blocks[:n2]
         # constant force f = [-b0, tau] enters through g = Phi' f
-        Fx = np.vstack([(Phi * one_minus_c) @ Phi.T, (Phi * s_over_w) @ Phi.T])  # (N, 2n): response to f
+        Fx = scaled[[3, 1]].reshape(2 * n2, n2) @ Phi.T  # (N, 2n): response to f
         Bd = Fx[:, n:]
         cd = -Fx[:, :n] @ b0
         return Ad, Bd, cd

@@ -71,7 +71,10 @@ class Dynamics:
                 if zero is None:
                     zero = np.zeros_like(q2)
                 return zero
-            return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), q.shape).reshape(-1, n))
+            x = np.asarray(x, dtype=float)
+            if x.shape != q.shape:
+                x = np.broadcast_to(x, q.shape)
+            return np.ascontiguousarray(x.reshape(-1, n))  # one array layout: one compiled signature
 
         C0, C1, C2 = self._dh
         H, tau = rigid_body_terms(q2, flat(qd), flat(qdd), g, want_h, C0, C1, C2, self._offset,

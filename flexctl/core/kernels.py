@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "block_toeplitz", "toeplitz_apply"]
+__all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "cholesky_resolve", "cholesky_factor", "spd_solve", "block_toeplitz",
+           "toeplitz_apply"]
 
 
 @njit(cache=True)
@@ -175,6 +176,22 @@ def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, modified, mass, 
 
 
 @njit(cache=True)
+def cholesky_resolve(L, x):
+    """Solve ``L L' y = x`` in place (x becomes y) with a lower Cholesky factor ``L`` (d, d)."""
+    d = L.shape[0]
+    for i in range(d):
+        t = x[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(d - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, d):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+
+
+@njit(cache=True)
 def cholesky_solve(M, x, L):
     """Solve ``M y = x`` in place (x becomes y) for SPD ``M``, ``L`` a scratch (d, d) array.
 
@@ -194,17 +211,62 @@ def cholesky_solve(M, x, L):
             for k in range(j):
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / ljj
-    for i in range(d):
-        t = x[i]
-        for k in range(i):
-            t -= L[i, k] * x[k]
-        x[i] = t / L[i, i]
-    for i in range(d - 1, -1, -1):
-        t = x[i]
-        for k in range(i + 1, d):
-            t -= L[k, i] * x[k]
-        x[i] = t / L[i, i]
+    cholesky_resolve(L, x)
     return True
+
+
+@njit(cache=True)
+def cholesky_factor(M):
+    """Lower Cholesky factor ``L`` of SPD ``M`` (d, d) and its inverse; ``ok`` False if not definite.
+
+    Returns ``(L, L^-1, ok)``.
+    """
+    d = M.shape[0]
+    L = np.zeros((d, d))
+    Li = np.zeros((d, d))
+    for j in range(d):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, Li, False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, d):
+            t = M[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    for j in range(d):  # forward substitution on the columns of I
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, d):
+            t = 0.0
+            for k in range(j, i):
+                t -= L[i, k] * Li[k, j]
+            Li[i, j] = t / L[i, i]
+    return L, Li, True
+
+
+@njit(cache=True)
+def spd_solve(M, B):
+    """``X = M^-1 B`` for SPD ``M`` (d, d) and ``B`` (d, k) by Cholesky; ``ok`` False if not definite.
+
+    Returns ``(X, ok)``.
+    """
+    d, k = B.shape
+    X = B.copy()
+    L = np.empty((d, d))
+    x = np.empty(d)
+    for c in range(k):
+        for i in range(d):
+            x[i] = X[i, c]
+        if c == 0:
+            if not cholesky_solve(M, x, L):
+                return X, False
+        else:
+            cholesky_resolve(L, x)
+        for i in range(d):
+            X[i, c] = x[i]
+    return X, True
 
 
 @njit(cache=True)
