@@ -100,6 +100,10 @@ class BiasKalman:
         self.Hm[:n, 4 * n:5 * n] = np.eye(n)  # measured q = q + d_q
         self.Hm[n:2 * n, 5 * n:] = np.eye(n)  # measured theta = theta + d_theta
         self.R = np.diag(np.r_[np.full(2 * n, self.noise.angle_var), np.full(2 * n, self.noise.vel_var)])
+        self._R_diag = np.diag(self.R).copy()
+        self._HmT = np.ascontiguousarray(self.Hm.T)
+        self._F = np.eye(N)  # transition; its top rows are refilled from the model every sample
+        self._I = np.eye(N)
         self.Qd = np.diag(np.r_[np.full(2 * n, self.noise.q_pos), np.full(2 * n, self.noise.q_vel),
                                 np.full(2 * n, self.noise.bias_var)])
         self.x: np.ndarray | None = None
@@ -111,12 +115,12 @@ class BiasKalman:
     def _predict(self) -> None:
         n, N = self.n, self.N
         A, B, c = self._model.A, self._model.B, self._model.c
-        F = np.eye(N)
+        F = self._F
         F[:4 * n, :4 * n] = A
         F[:4 * n, 5 * n:] = -B
-        s, d = self.x[:4 * n], self.x[4 * n:]
-        s_new = A @ s + B @ (self._u - d[n:]) + c
-        self.x = np.concatenate([s_new, d])
+        x = self.x.copy()
+        x[:4 * n] = A @ x[:4 * n] + B @ (self._u - x[5 * n:]) + c
+        self.x = x
         self.P = F @ self.P @ F.T + self.Qd
 
     def update(self, obs, u_prev: np.ndarray, model) -> tuple[np.ndarray, AffineModel]:
@@ -133,15 +137,15 @@ class BiasKalman:
                                    np.full(2 * n, self.noise.angle_var)])
         else:
             self._predict()
-            S = self.Hm @ self.P @ self.Hm.T + self.R
-            PHt = self.P @ self.Hm.T
+            PHt = self.P @ self._HmT
+            S = self.Hm @ PHt + self.R
             X, ok = spd_solve(S, np.ascontiguousarray(PHt.T))
             if not ok:
                 raise np.linalg.LinAlgError("the innovation covariance is not positive definite")
             Kg = X.T
             self.x = self.x + Kg @ (y - self.Hm @ self.x)
-            IKH = np.eye(self.N) - Kg @ self.Hm
-            self.P = IKH @ self.P @ IKH.T + Kg @ self.R @ Kg.T  # Joseph form: stays symmetric PSD
+            IKH = self._I - Kg @ self.Hm
+            self.P = IKH @ self.P @ IKH.T + (Kg * self._R_diag) @ Kg.T  # Joseph form: stays symmetric PSD
             self.innovations += 1
         s_hat = self.x[:4 * n].copy()
         aff = model.at(s_hat)

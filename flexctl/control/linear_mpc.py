@@ -136,6 +136,17 @@ def _moves(nc: int, nu: int) -> np.ndarray:
     return D
 
 
+@lru_cache(maxsize=16)
+def _weights(np_: int, nc: int, nu: int, q_weight: bytes, r_weight: bytes) -> tuple[np.ndarray, ...]:
+    """Stacked output weights ``Qd`` (np_ ny,), ``D' R`` and ``D' R D`` (nc nu, nc nu); read-only."""
+    Qd = np.tile(np.frombuffer(q_weight), np_)
+    DR = _moves(nc, nu).T * np.tile(np.frombuffer(r_weight), nc)
+    DRD = DR @ _moves(nc, nu)
+    for a in (Qd, DR, DRD):
+        a.setflags(write=False)
+    return Qd, DR, DRD
+
+
 def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
             prob: MPCProblem, *, u_ff: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Hessian ``P`` and gradient ``q`` of the condensed cost (with the 1/2 convention).
@@ -146,10 +157,9 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
     holds the *offset*, not the input (see :func:`solve_condensed`).
     """
     nc, nu = pred.nc, pred.nu
-    Qd = np.tile(np.asarray(prob.q_weight, dtype=float), pred.np_)
-    Rd = np.tile(np.asarray(prob.r_weight, dtype=float), nc)
+    qw, rw = np.asarray(prob.q_weight, dtype=float), np.asarray(prob.r_weight, dtype=float)
+    Qd, DR, DRD = _weights(pred.np_, nc, nu, qw.tobytes(), rw.tobytes())
     D = _moves(nc, nu)
-    DR = D.T * Rd
     e = np.zeros(nc * nu)
     e[:nu] = u_prev
     resid0 = pred.Fx @ x0 + pred.f - np.asarray(ref, dtype=float).reshape(-1)
@@ -160,7 +170,7 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
         resid0 = resid0 + toeplitz_apply(pred.impulse, uff)
         e = e - D @ uff[:nc].reshape(-1)
     FuQ = pred.Fu.T * Qd
-    P = 2.0 * (FuQ @ pred.Fu + DR @ D)
+    P = 2.0 * (FuQ @ pred.Fu + DRD)
     q = 2.0 * (FuQ @ resid0 - DR @ e)
     return P, q
 
