@@ -26,6 +26,7 @@ from flexctl.experiments.bench import TARGETS, bench_row, compare_rows
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import build_scenario
 from tests.conftest import PAPER_CFG, run_cli
+from tests.test_architecture import MODULES, _imports
 
 RNG = np.random.default_rng(14)
 
@@ -115,6 +116,11 @@ def test_qp_shortcut_declines_when_a_bound_binds_or_p_is_singular():
 
 
 # -- compiled kernels ---------------------------------------------------------------------------
+
+def test_numba_is_confined_to_the_kernels_module():
+    users = [m for m, path in MODULES if any(i.split(".")[0] == "numba" for i in _imports(path, m))]
+    assert users == ["flexctl.core.kernels"], users
+
 
 def test_cholesky_kernels_match_numpy():
     M = _spd(12)

@@ -22,6 +22,11 @@ from flexctl.core.robot import RobotModel
 __all__ = ["Dynamics"]
 
 
+def _plain(x: np.ndarray) -> np.ndarray:
+    """``x`` as a C-contiguous writeable float array (one array type: one compiled kernel signature)."""
+    return x if x.flags.c_contiguous and x.flags.writeable else x.copy()
+
+
 class Dynamics:
     """Link-side rigid-body terms of a :class:`RobotModel`.
 
@@ -62,7 +67,7 @@ class Dynamics:
         if q.shape[-1] != n:
             raise ValueError(f"q has {q.shape[-1]} joints, model {self.model.name} has {n}")
         lead = q.shape[:-1]
-        q2 = np.ascontiguousarray(q.reshape(-1, n))
+        q2 = _plain(q.reshape(-1, n))
         zero = None
 
         def flat(x):
@@ -74,7 +79,7 @@ class Dynamics:
             x = np.asarray(x, dtype=float)
             if x.shape != q.shape:
                 x = np.broadcast_to(x, q.shape)
-            return np.ascontiguousarray(x.reshape(-1, n))  # one array layout: one compiled signature
+            return _plain(x.reshape(-1, n))
 
         C0, C1, C2 = self._dh
         H, tau = rigid_body_terms(q2, flat(qd), flat(qdd), g, want_h, C0, C1, C2, self._offset,
