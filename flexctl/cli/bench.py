@@ -20,8 +20,14 @@ from flexctl.errors import InputError
 
 def machine_info() -> dict:
     """What the figures were measured on."""
+    from importlib.metadata import PackageNotFoundError, version
+
     import numpy as np
 
+    try:
+        numba_version = version("numba")
+    except PackageNotFoundError:
+        numba_version = None
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -33,7 +39,7 @@ def machine_info() -> dict:
         pass
     return {"platform": platform.platform(), "machine": platform.machine(), "cpu": cpu,
             "cpu_count": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-            "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
+            "numba": numba_version, "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
 
 
 def _timed_process(args: list[str]) -> float:
@@ -124,7 +130,7 @@ def bench(
     console.print(table("flexctl bench", ["figure", "value", "unit", "target", "met", "note"],
                         [[r["name"], fmt(r["value"]), r["unit"], r["target"] or "", _met(r), r["note"]] for r in rows],
                         caption=f"{info['cpu']} ({info['cpu_count']} cores), Python {info['python']}, "
-                                f"numpy {info['numpy']}, load {load_avg}"))
+                                f"numpy {info['numpy']}, numba {info['numba']}, load {load_avg}"))
     if cmp_rows is not None:
         console.print(table(f"now vs {compare}", ["figure", "unit", "before", "now", "now / before", "better"],
                             [[r["name"], r["unit"], "" if r["before"] is None else fmt(r["before"]), fmt(r["now"]),
