@@ -86,14 +86,17 @@ class TrackingConfig(StrictModel):
     Horizons, weights and bounds come from ``control.mpc``; this section sets its filter.
     """
 
-    disturbance: Literal["link_torque", "measurement_offset"] = Field(
-        "link_torque", description="What the filter assumes a persistent mismatch is: a torque on the links "
-                                   "(default: model error, loads, a real displacement) or offsets on the "
-                                   "measured angles (a miscalibrated sensor, the paper's assumption)")
-    angle_noise_std_rad: PositiveFinite = 5.8e-4
+    disturbance: Literal["torque", "measurement_offset"] = Field(
+        "torque", description="What the filter assumes a persistent mismatch is: torques on the links and "
+                              "motors (default: model error, loads, a real displacement) or offsets on the "
+                              "measured angles (a miscalibrated sensor, the paper's assumption)")
+    angle_noise_std_rad: PositiveFinite = Field(
+        3.0e-3, description="Angle noise the filter assumes (rad). Larger than the sensor's 5.8e-4 on purpose: "
+                            "it is the knob that trades noise rejection against response to model error "
+                            "(docs/control.md, measured both ways)")
     velocity_noise_std_rad_s: PositiveFinite = 1.0e-3
     process_accel_std_rad_s2: PositiveFinite = 0.05
-    torque_walk_std_nm: PositiveFinite = 0.5
+    torque_walk_std_nm: PositiveFinite = 0.01
     offset_walk_std_rad: PositiveFinite = 1.0e-3
     gate_sigma: Annotated[float, Field(gt=1.0, le=1e6, allow_inf_nan=False)] = 6.0
 

@@ -22,16 +22,24 @@ changes what it optimises:
    exact by construction, so with a perfect model and a perfect measurement
    ``delta = 0`` and the strategy *is* the feed-forward; it only acts on what
    the measurement says differs.
-3. **Disturbance model (the prior).** ``d`` is either a constant torque on the
-   links (``link_torque``, default: covers gravity/mass/stiffness/friction error,
-   external torques and a real displacement of the arm, and makes the loop
-   offset-free at rest) or offsets on the measured angles (``measurement_offset``:
+3. **Disturbance model (the prior).** ``d`` is either a slowly varying torque on
+   the links and on the motors (``torque``, default: 2n states; with every state
+   measured both are detectable, the link part enters the link equation and the
+   motor part the motor equation; together they absorb gravity/mass/stiffness/
+   friction/rotor-inertia error, external torques and a real displacement of the
+   arm, and make the loop offset-free at rest) or offsets on the measured angles
+   (``measurement_offset``:
    the paper's assumption, right for a miscalibrated sensor, wrong for a real
    step). Where gravity does not couple the two give identical measurements, so
    this is a choice, not something an estimator can learn.
-4. **Filter tuned from the stated sensor noise** with an innovation gate: a
-   measurement whose normalised innovation exceeds ``gate_sigma`` standard
-   deviations has its noise inflated for that update (counted in the stats).
+4. **Filter tuning is a trade-off, measured** (docs/control.md): the assumed angle
+   noise and the disturbance random walk set how fast the filter believes a
+   mismatch. Fast (walk 0.05 N m, the sensor's own 5.8e-4 rad) corrects model
+   error best but lets the MPC react to noise (3x the feed-forward's SSE under
+   Case 1); the default (walk 0.01 N m, 3e-3 rad) matches the feed-forward under
+   noise and still removes most of the model error. An innovation gate inflates
+   the noise of a measurement whose normalised innovation exceeds ``gate_sigma``
+   for that update (counted in the stats).
 """
 
 from __future__ import annotations
@@ -50,19 +58,19 @@ __all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC"]
 class TrackingSettings:
     """Settings of the MPC around the feed-forward (SI; standard deviations per sample).
 
-    ``disturbance``: ``"link_torque"`` or ``"measurement_offset"`` (the prior, see module doc).
+    ``disturbance``: ``"torque"`` or ``"measurement_offset"`` (the prior, see module doc).
     ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes.
     ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
-    ``torque_walk_std_nm``: random-walk step of the link-torque disturbance per sample.
+    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample.
     ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
     ``gate_sigma``: innovation gate (normalised, per measured component).
     """
 
-    disturbance: str = "link_torque"
-    angle_noise_std_rad: float = 5.8e-4
+    disturbance: str = "torque"
+    angle_noise_std_rad: float = 3.0e-3
     velocity_noise_std_rad_s: float = 1.0e-3
     process_accel_std_rad_s2: float = 0.05
-    torque_walk_std_nm: float = 0.5
+    torque_walk_std_nm: float = 0.01
     offset_walk_std_rad: float = 1.0e-3
     gate_sigma: float = 6.0
 
@@ -70,36 +78,37 @@ class TrackingSettings:
         return dict(self.__dict__)
 
 
-def link_torque_map(model: ClosedLoopModel, H0: np.ndarray, b0: np.ndarray) -> np.ndarray:
-    """``E`` (4n, n): the change of the sample map's offset per N m of constant link torque.
+def torque_map(model: ClosedLoopModel, H0: np.ndarray, b0: np.ndarray) -> np.ndarray:
+    """``E`` (4n, 2n): the change of the next state per N m of constant link torque, then motor torque.
 
     The offset ``c`` of the affine sample model is linear in the link-side bias
-    ``b0``; a disturbance torque ``d`` on the links enters as ``b0 - d``, so
-    ``E = -dc/db0``, taken column by column (exact up to rounding: ``c`` is linear).
+    ``b0``; a torque ``d`` on the links enters as ``b0 - d``, so its columns are
+    ``-dc/db0`` (exact up to rounding: ``c`` is linear). A motor torque enters like
+    ``Kp`` times a set-point change, so its columns are ``B / Kp``.
     """
     n = model.n
-    c0 = model.from_terms(H0, b0).c
-    scale = 1.0
-    E = np.empty((4 * n, n))
+    aff = model.from_terms(H0, b0)
+    E = np.empty((4 * n, 2 * n))
     for i in range(n):
         b = b0.copy()
-        b[i] -= scale
-        E[:, i] = (model.from_terms(H0, b).c - c0) / scale
+        b[i] -= 1.0
+        E[:, i] = model.from_terms(H0, b).c - aff.c
+    E[:, n:] = aff.B / model.gains.kp
     return E
 
 
 class DeviationKalman:
     """Kalman filter on ``z = [e (4n), d]`` with ``e`` the deviation from the planned state.
 
-    ``d`` is a link torque (n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
+    ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
     """
 
     def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray) -> None:
-        if cfg.disturbance not in ("link_torque", "measurement_offset"):
-            raise ValueError(f"disturbance must be 'link_torque' or 'measurement_offset', got {cfg.disturbance!r}")
+        if cfg.disturbance not in ("torque", "measurement_offset"):
+            raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
         self.cfg, self.n = cfg, n
         self.offsets = cfg.disturbance == "measurement_offset"
-        nd = 2 * n if self.offsets else n
+        nd = 2 * n
         self.nd, self.N = nd, 4 * n + nd
         sa, T = cfg.process_accel_std_rad_s2, dt_s
         walk = cfg.offset_walk_std_rad if self.offsets else cfg.torque_walk_std_nm
@@ -111,7 +120,7 @@ class DeviationKalman:
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
             self.Hm[:2 * n, 4 * n:] = np.eye(2 * n)  # measured angles = true + offset
-        self.E = E  # link torque -> state, per sample
+        self.E = E  # [link, motor] torque -> state, per sample
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = 0
@@ -157,7 +166,7 @@ class DeviationKalman:
     def describe(self) -> dict:
         return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
                 "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:].tolist(),
-                "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link torque)"}
+                "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
 class DeviationMPC:
