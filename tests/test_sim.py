@@ -111,7 +111,7 @@ def test_sse_recomputed_from_timeseries(cli_runs):
     assert np.isclose(np.sum(d ** 2), summary["terminal_sse_mm2"], rtol=1e-12)
 
 
-STRATEGIES = ["pd", "pd-gravity", "feedforward", "hierarchical"]  # configs/paper.yaml's compare section
+STRATEGIES = ["pd", "pd-gravity", "feedforward", "hierarchical", "hierarchical-ff"]  # configs/paper.yaml's compare section
 
 
 def _check_compare_shape(d: dict) -> dict:

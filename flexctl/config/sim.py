@@ -83,5 +83,5 @@ class CompareConfig(StrictModel):
     """
 
     strategies: Annotated[list[StrategyName], Field(min_length=1, max_length=32)] = [
-        "pd", "pd-gravity", "feedforward", "hierarchical"]
+        "pd", "pd-gravity", "feedforward", "hierarchical", "hierarchical-ff"]
     baseline: StrategyName = "pd"

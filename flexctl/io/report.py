@@ -134,19 +134,22 @@ def strategy_table(d: dict, spread: dict | None = None) -> str:
 
 
 def _ranking(d: dict) -> str:
-    """One sentence: who leads on terminal SSE, and where the hierarchy stands against the best baseline."""
+    """Who leads on terminal SSE, and where each hierarchy stands against the best baseline."""
     terms = {k: v["terminal_sse_mm2"] for k, v in d["strategies"].items()}
     order = sorted(terms, key=terms.get)
     text = "Terminal SSE, best first: " + ", ".join(f"`{k}` {_f(terms[k])}" for k in order) + " mm^2."
-    if "hierarchical" in terms and len(terms) > 1:
-        others = {k: v for k, v in terms.items() if k != "hierarchical"}
-        best = min(others, key=others.get)
-        h, b = terms["hierarchical"], others[best]
-        if h <= b:
-            text += f" The hierarchy leads; the best other strategy, `{best}`, has {_f(b / h if h > 0 else np.inf)}x its SSE."
+    hiers = [k for k in terms if k.startswith("hierarchical")]
+    others = {k: v for k, v in terms.items() if k not in hiers}
+    if not others:
+        return text
+    best = min(others, key=others.get)
+    b = others[best]
+    for h in hiers:
+        ratio = terms[h] / b if b > 0 else np.inf
+        if terms[h] <= b:
+            text += f" `{h}` is at least as good as the best baseline, `{best}` ({_f(ratio)}x its SSE)."
         else:
-            text += (f" **The hierarchy does not lead**: `{best}` reaches {_f(b)} mm^2, "
-                     f"{_f(h / b if b > 0 else np.inf)}x lower than the hierarchy's {_f(h)} mm^2.")
+            text += f" **`{h}` does not lead**: {_f(ratio)}x the SSE of the best baseline, `{best}`."
     return text
 
 
