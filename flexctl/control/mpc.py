@@ -33,6 +33,7 @@ from scipy.linalg import expm
 
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, MPCSolution, condense, solve_condensed
 from flexctl.control.pd import PDGains, pd_feedback_matrix
+from flexctl.core.kernels import cholesky_factor
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.errors import SolverError
 
@@ -61,6 +62,8 @@ class ClosedLoopModel:
         self._Kx = pd_feedback_matrix(gains)
         self._C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
         self._steps = [int(b) for b in bin(pd_substeps)[2:]]  # binary powering of the sub-step map
+        self._damped = bool(np.any(plant.Dsp) or np.any(plant.Fr))
+        self._sqrt_J = np.sqrt(plant.J)
 
     def continuous(self, H0: np.ndarray, b0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``ds/dt = Ac s + Bc tau + cc`` with H and bias frozen: shapes (4n,4n), (4n,n), (4n,)."""
@@ -102,7 +105,7 @@ class ClosedLoopModel:
         """
         n, N, h = self.n, 4 * self.n, self.h
         p = self.plant
-        if np.any(p.Dsp) or np.any(p.Fr):
+        if self._damped:
             Ac, Bc, cc = self.continuous(H0, b0)
             aug = np.zeros((N + n + 1, N + n + 1))
             aug[:N, :N] = Ac
@@ -111,24 +114,34 @@ class ClosedLoopModel:
             E = expm(aug * h)
             return E[:N, :N], E[:N, N:N + n], E[:N, -1]
         n2 = 2 * n
+        Lh, Lhi, ok = cholesky_factor(np.ascontiguousarray(H0, dtype=float))
+        if not ok:
+            raise np.linalg.LinAlgError("the link inertia H(q) is not positive definite")
         L = np.zeros((n2, n2))
-        L[:n, :n] = np.linalg.cholesky(H0)
-        L[n:, n:] = np.diag(np.sqrt(p.J))
-        Li = np.linalg.inv(L)
+        Li = np.zeros((n2, n2))
+        L[:n, :n] = Lh
+        Li[:n, :n] = Lhi
+        L[n:, n:] = np.diag(self._sqrt_J)
+        Li[n:, n:] = np.diag(1.0 / self._sqrt_J)
         w2, U = np.linalg.eigh(Li @ p.lin.S @ Li.T)
         w = np.sqrt(np.clip(w2, 0.0, None))
         Phi = Li.T @ U  # x = Phi eta, Phi' M Phi = I, Phi' S Phi = diag(w^2)
         Phi_inv = U.T @ L.T  # eta = Phi_inv x
         c = np.cos(w * h)
-        s_over_w = h * np.sinc(w * h / np.pi)  # sin(w h) / w, exact at w -> 0
-        one_minus_c = 0.5 * h * h * np.sinc(w * h / (2 * np.pi)) ** 2  # (1 - cos(w h)) / w^2
+        sinc = np.sinc(np.stack([w * h / np.pi, w * h / (2 * np.pi)]))
+        s_over_w = h * sinc[0]  # sin(w h) / w, exact at w -> 0
+        one_minus_c = 0.5 * h * h * sinc[1] ** 2  # (1 - cos(w h)) / w^2
+        # modal weights of the blocks: [[c, s/w], [-w s, c]] on the state, [(1-c)/w^2, s/w] on the force
+        gains = np.stack([c, s_over_w, -w * w * s_over_w, one_minus_c])
+        scaled = Phi[None, :, :] * gains[:, None, :]  # (4, 2n, 2n): Phi with scaled columns
+        blocks = scaled[:3].reshape(3 * n2, n2) @ Phi_inv
         Ad = np.empty((N, N))
-        Ad[:n2, :n2] = (Phi * c) @ Phi_inv
-        Ad[:n2, n2:] = (Phi * s_over_w) @ Phi_inv
-        Ad[n2:, :n2] = (Phi * (-w * w * s_over_w)) @ Phi_inv
-        Ad[n2:, n2:] = Ad[:n2, :n2]
+        Ad[:n2, :n2] = blocks[:n2]
+        Ad[:n2, n2:] = blocks[n2:2 * n2]
+        Ad[n2:, :n2] = blocks[2 * n2:]
+        Ad[n2:, n2:] = blocks[:n2]
         # constant force f = [-b0, tau] enters through g = Phi' f
-        Fx = np.vstack([(Phi * one_minus_c) @ Phi.T, (Phi * s_over_w) @ Phi.T])  # (N, 2n): response to f
+        Fx = scaled[[3, 1]].reshape(2 * n2, n2) @ Phi.T  # (N, 2n): response to f
         Bd = Fx[:, n:]
         cd = -Fx[:, :n] @ b0
         return Ad, Bd, cd
@@ -143,12 +156,14 @@ class ClosedLoopModel:
         step[:N, N:N + n] = Bd * self.gains.kp
         step[:N, -1] = cd
         step[N:, N:] = np.eye(n + 1)
-        total = np.eye(N + n + 1)
+        total = None
         power = step
-        for bit in reversed(self._steps):  # step ** m by binary powering
+        bits = self._steps[::-1]
+        for i, bit in enumerate(bits):  # step ** m by binary powering
             if bit:
-                total = power @ total
-            power = power @ power
+                total = power if total is None else power @ total
+            if i + 1 < len(bits):
+                power = power @ power
         return AffineModel(total[:N, :N], total[:N, N:N + n], total[:N, -1], self._C)
 
 
@@ -163,7 +178,9 @@ class MPCSettings:
     failure; ``"error"`` raises. ``blocking``: what move blocking holds from ``nc``
     on: ``"setpoint"`` the set point itself (paper eq. 13d, literally), or
     ``"offset"`` the set point's offset from the target (the set point keeps
-    following the target's preview beyond ``nc``).
+    following the target's preview beyond ``nc``). ``qp_shortcut``: take the
+    unconstrained optimum without calling Clarabel when it violates no bound (exact,
+    :mod:`flexctl.core.qp`); False always runs Clarabel.
     """
 
     np_: int = 30
@@ -175,6 +192,7 @@ class MPCSettings:
     du_max: np.ndarray | None = None
     on_failure: str = "hold"
     blocking: str = "offset"
+    qp_shortcut: bool = True
 
 
 @dataclass(frozen=True)
@@ -198,6 +216,7 @@ class SetpointMPC:
                                   np.asarray(settings.u_lo, float), np.asarray(settings.u_hi, float),
                                   None if settings.du_max is None else np.asarray(settings.du_max, float))
         self.status = Counter()
+        self.methods = Counter()
         self.times: list[float] = []
         self.model_times: list[float] = []
         self.solver_times: list[float] = []
@@ -216,8 +235,10 @@ class SetpointMPC:
         pred = condense(aff, self.s.np_, self.s.nc)
         t1 = time.perf_counter()
         ff = u_ff if self.s.blocking == "offset" else None
-        sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff)
+        sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff,
+                              unconstrained_first=self.s.qp_shortcut)
         self.status[sol.qp.status] += 1
+        self.methods[sol.qp.method] += 1
         fallback = not sol.ok
         if fallback:
             self.fallbacks += 1
@@ -251,5 +272,6 @@ class SetpointMPC:
             "clarabel_solve_time_median_ms": float(np.median(self.solver_times) * 1e3),
             "clarabel_share_of_step": float(np.sum(self.solver_times) / np.sum(t)),
             "status_counts": dict(self.status),
+            "qp_method_counts": dict(self.methods),
             "fallbacks": self.fallbacks,
         }
