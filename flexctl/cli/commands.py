@@ -34,7 +34,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("plot", "flexctl.cli.sim",
      "Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."),
     ("bench", "flexctl.cli.bench",
-     "Measure speed: planning, plant step, PD and hierarchical runs, MPC step times."),
+     "Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."),
     ("check", "flexctl.cli.basic",
      "Validate CONFIG with every check a run makes, and print the resolved config (robot inline, defaults filled)."),
     ("schema", "flexctl.cli.basic",
