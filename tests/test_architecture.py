@@ -30,6 +30,7 @@ CONFINED = {
     "serial": lambda mod: mod.startswith("flexctl.hw"),
     "clarabel": lambda mod: mod == "flexctl.core.qp",
     "matplotlib": lambda mod: mod.startswith("flexctl.io"),
+    "numba": lambda mod: mod == "flexctl.core.kernels",
 }
 # experiments/core/planning/control/sim do no file I/O or printing
 PURE_LAYERS = {"core", "planning", "control", "sim", "experiments"}

@@ -191,7 +191,7 @@ class DeviationMPC:
         C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
         pred = condense(AffineModel(A, B, offset, C), self.np_, self.nc)
         prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
-        sol = solve_condensed(pred, e_hat, np.zeros((self.np_, n)), delta_prev, prob)
+        sol = solve_condensed(pred, e_hat, np.zeros((self.np_, n)), delta_prev, prob, unconstrained_first=True)
         self.status[sol.qp.status] = self.status.get(sol.qp.status, 0) + 1
         if not sol.ok:
             self.fallbacks += 1
