@@ -59,7 +59,7 @@ def simulate(
     check_strategy_names([strategy], "--strategy")
     cfg = load(config, sets)
     folder = resolve_out(out, "simulate")
-    man = Manifest("simulate", cfg.resolved(), str(config), extra={"strategy": strategy, "overrides": sets or []})
+    man = Manifest.for_config("simulate", cfg, extra={"strategy": strategy})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         sc = scenario_from_config(cfg)
         strat = make_strategy(strategy, sc)
@@ -130,8 +130,7 @@ def compare(
     cfg = load(config, sets)
     names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "compare")
-    man = Manifest("compare", cfg.resolved(), str(config),
-                   extra={"strategies": names, "baseline": base, "overrides": sets or []})
+    man = Manifest.for_config("compare", cfg, extra={"strategies": names, "baseline": base})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
@@ -175,8 +174,8 @@ def noise(
     names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "noise")
     n = seeds or cfg.cases.noise.seeds
-    man = Manifest("noise", cfg.resolved(), str(config), seed=cfg.cases.noise.seed,
-                   extra={"seeds": n, "strategies": names, "baseline": base, "overrides": sets or []})
+    man = Manifest.for_config("noise", cfg, seed=cfg.cases.noise.seed,
+                              extra={"seeds": n, "strategies": names, "baseline": base})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
@@ -212,8 +211,7 @@ def disturb(
     cfg = load(config, sets)
     names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "disturb")
-    man = Manifest("disturb", cfg.resolved(), str(config),
-                   extra={"strategies": names, "baseline": base, "overrides": sets or []})
+    man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         sc = scenario_from_config(cfg)
         cmp, runs = _run_all("disturb", names, sc.settings.k_max, quiet,
