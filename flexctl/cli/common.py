@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from flexctl.cli.app import console
@@ -70,13 +70,16 @@ def print_json(obj: Any) -> None:
 
 
 @contextmanager
-def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator[Callable[[int, int], None]]:
-    """A rich progress bar; yields ``update(done, total)``."""
+def progress_bar(description: str, total: int, enabled: bool = True,
+                 eta: bool = False) -> Iterator[Callable[[int, int], None]]:
+    """A rich progress bar (with the estimated time left when ``eta``); yields ``update(done, total)``."""
     if not enabled:
         yield lambda done, tot: None
         return
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+    if eta:
+        columns += [TextColumn("eta"), TimeRemainingColumn()]
+    with Progress(*columns, console=console, transient=True) as prog:
         task = prog.add_task(description, total=total)
 
         def update(done: int, tot: int) -> None:

@@ -24,7 +24,7 @@ from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
-__all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require"]
+__all__ = ["FlexctlConfig", "load_config", "config_mapping", "config_from_mapping", "load_robot", "json_schema", "require"]
 
 
 class FlexctlConfig(StrictModel):
@@ -73,13 +73,35 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
     ConfigError
         With the file, the field path, the value and what was expected.
     """
-    file = str(path)
+    return config_from_mapping(read_yaml(path), overrides, source_file=str(path))
+
+
+def config_mapping(path: str | Path) -> dict[str, Any]:
+    """The raw mapping of a config file with a robot name or path replaced by the robot's mapping.
+
+    The result is self-contained as far as the robot goes (it can be sent to another
+    machine), and ``robot.joints.0.stiffness_nm_rad``-style overrides reach into it.
+    """
     data = read_yaml(path)
+    robot = data.get("robot")
+    if isinstance(robot, str):
+        data = {**data, "robot": load_robot(robot, base=Path(path).parent, file=str(path)).model_dump()}
+    return data
+
+
+def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str] = (), *,
+                        source_file: str | None = None) -> FlexctlConfig:
+    """Validate a raw config mapping (as read from YAML) with ``overrides`` applied first.
+
+    ``source_file`` names the file in errors and anchors relative paths (the robot
+    file, ``sim.target.path``); without it they resolve against the working folder.
+    """
+    file = source_file or "<config>"
     if overrides:
         overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
         data = apply_overrides(data, overrides)
         file = f"{file} (with --set {', '.join(o.key for o in overrides)})"
-    base = Path(path).parent
+    base = Path(source_file).parent if source_file else Path.cwd()
     robot = data.get("robot")
     if robot is None:
         raise ConfigError(file, ["robot: missing required field (a robot name such as "
@@ -91,7 +113,7 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
     if "source_file" in data:
         raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
     cfg = validate(data, FlexctlConfig, file)
-    return cfg.model_copy(update={"source_file": str(path)})
+    return cfg.model_copy(update={"source_file": source_file})
 
 
 def require(cfg: FlexctlConfig, section: str, command: str) -> Any:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
 
-__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig"]
+__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig", "SweepConfig"]
 
 
 class TargetConfig(StrictModel):
@@ -66,7 +66,12 @@ class CasesConfig(StrictModel):
 
 
 class SweepConfig(StrictModel):
-    """PD-bandwidth sweep of ``flexctl compare``."""
+    """Studies: the PD-bandwidth sweep of ``flexctl compare`` and the grid of ``flexctl sweep``."""
 
     w_rad_s: Annotated[list[PositiveFinite], Field(min_length=1)] = [15.0, 30.0, 60.0, 120.0]
     kind: Literal["pd_bandwidth"] = "pd_bandwidth"
+    grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(
+        default_factory=dict,
+        description="`flexctl sweep`: dotted config path -> the values it takes, e.g. "
+                    "{control.pd.w_rad_s: [15, 30, 60], control.mpc.np: [10, 30]}; every combination "
+                    "runs (--grid adds keys or replaces them)")

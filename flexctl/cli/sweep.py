@@ -1,0 +1,109 @@
+"""``flexctl sweep``: every strategy over a grid of config values, locally or on a Dask cluster."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from flexctl.cli.app import app, console, err_console
+from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, SetOpt, progress_bar, resolve_out, table
+from flexctl.errors import InputError
+
+
+@app.command()
+def sweep(
+    config: Path = ConfigArg,
+    grid: list[str] = typer.Option(
+        None, "--grid", "-g", show_default=False,
+        help="A swept config value: KEY=V1,V2,... with a dotted KEY (as --set) and comma-separated YAML "
+             "values (repeatable; every combination runs), e.g. --grid control.pd.w_rad_s=15,30,60. "
+             "Added to the config's sweep.grid."),
+    sets: list[str] = SetOpt,
+    strategies: str = typer.Option(None, "--strategies",
+                                   help="Comma-separated strategies (default: all, e.g. pd,hierarchical)."),
+    seeds: int = typer.Option(1, "--seeds", min=1,
+                              help="1: the nominal case; N > 1: Case 1 noise on seeds cases.noise.seed .. +N-1."),
+    executor: str = typer.Option("local", "--executor", "-e",
+                                 help="local: processes on this machine; dask: a Dask cluster "
+                                      "(pip install 'flexctl[dask]')."),
+    scheduler: str = typer.Option(None, "--scheduler",
+                                  help="Dask scheduler address (tcp://host:8786); without it --executor dask "
+                                       "starts a LocalCluster for the run."),
+    workers: int = typer.Option(None, "--workers", "-j", min=1,
+                                help="Processes (local) or LocalCluster workers (default: the CPU count)."),
+    resume: bool = typer.Option(False, "--resume",
+                                help="Continue the sweep in --out: skip the runs already in its sweep.csv."),
+    out: Path = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
+) -> None:
+    """Sweep config values: every grid point x strategy (x seed) -> sweep.csv, sweep.json, figures.
+
+    Rows are appended to sweep.csv as runs finish; after an interruption, the same
+    command with --resume runs only what is missing. A diverged or failed run is a
+    row with that status and the reason.
+    """
+    from flexctl.config.schema import config_mapping  # noqa: PLC0415 - keep `flexctl --help` fast
+    from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
+    from flexctl.experiments.sweep import plan_sweep, row_key, run_sweep, summarize  # noqa: PLC0415
+    from flexctl.io.results import Manifest  # noqa: PLC0415
+    from flexctl.io.sweep import (SWEEP_CSV, SweepTable, done_keys, open_sweep_dir, plot_sweep_study,  # noqa: PLC0415
+                                  read_sweep_csv, write_sweep_json)
+
+    if resume and out is None:
+        raise InputError("--resume needs --out: the folder of the sweep to continue")
+    spec = ExecutorSpec(executor, workers, scheduler)
+    names = [s.strip() for s in strategies.split(",")] if strategies else None
+    plan = plan_sweep(config_mapping(config), grid or (), sets or (), strategies=names, seeds=seeds,
+                      source_file=str(config))
+    check_executor(spec)
+    folder = resolve_out(out, "sweep")
+    folder, old_rows = open_sweep_dir(folder, plan.header, resume=resume, overwrite=overwrite,
+                                      config=plan.base)
+    skip = done_keys(old_rows, plan.keys) & {t.row_key for t in plan.tasks}
+    man = Manifest("sweep", plan.base, str(config),
+                   extra={"sweep": plan.to_dict(), **spec.describe(), "set": list(sets or ()),
+                          "status": "running", "resumed": resume})
+    man.write(folder)
+    n_todo = len(plan.tasks) - len(skip)
+    if not quiet:
+        console.print(f"{plan.n_points} points x {len(plan.strategies)} strategies x {len(plan.seeds)} seeds: "
+                      f"{len(plan.tasks)} runs, {len(skip)} already done, {n_todo} to run on {spec.kind}")
+    new = not resume
+    try:
+        with SweepTable(folder / SWEEP_CSV, plan.header, new=new) as tab, \
+                progress_bar("sweep", n_todo, enabled=not quiet, eta=True) as upd:
+            run_sweep(plan, spec, skip=skip, on_row=lambda r: tab.append(plan.row_cells(r)), progress=upd)
+    except KeyboardInterrupt:
+        man.extra["status"] = "interrupted"
+        man.finish().write(folder)
+        err_console.print(f"sweep interrupted; the finished runs are in {folder / SWEEP_CSV}; "
+                          "rerun with --resume to complete it")
+        raise
+    wanted = {t.row_key for t in plan.tasks}
+    rows = [r for r in read_sweep_csv(folder / SWEEP_CSV)[1] if row_key(r, plan.keys) in wanted]
+    summary = summarize(rows, plan.keys, plan.strategies, plan.grid)
+    write_sweep_json(folder, {**plan.to_dict(), "summary": summary})
+    plot_sweep_study(folder, rows, plan.value_texts(), plan.strategies)
+    man.extra["status"] = "complete"
+    man.finish().write(folder)
+    if not quiet:
+        _render(summary)
+    errors = sum(e["status"]["error"] for e in summary["strategies"].values())
+    if errors:
+        err_console.print(f"warning: {errors} runs raised an unexpected error (status 'error' in {SWEEP_CSV}); "
+                          "this is a bug in flexctl, please report it with the reason column")
+    console.print(f"results in {folder}")
+
+
+def _render(summary: dict) -> None:
+    rows = []
+    for s, e in summary["strategies"].items():
+        st = e["status"]
+        best = e.get("best")
+        point = "\n".join(f"{k}={v}" for k, v in best["point"].items()) if best else "-"
+        rows.append([s, str(e["runs"]), str(st["ok"]), str(st["diverged"]), str(st["failed"] + st["error"]),
+                     best["terminal_sse_mm2"] if best else None, point])
+    console.print(table("sweep: terminal SSE (mm^2)", ["strategy", "runs", "ok", "diverged", "failed",
+                                                        "best SSE", "best point"], rows))

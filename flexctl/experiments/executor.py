@@ -1,0 +1,247 @@
+"""Where independent tasks run: in this process, a local process pool, or a Dask cluster.
+
+One abstraction serves every study that repeats a pure function over many inputs
+(``sweep``, the noise seeds, the PD-bandwidth sweep of ``compare``):
+
+* ``local`` (default): a pool of ``workers`` processes on this machine
+  (``workers=1`` runs the tasks one after the other in this process);
+* ``dask``: Dask distributed, on the cluster whose scheduler is at ``scheduler``
+  (``tcp://host:8786``) or, without it, on a ``LocalCluster`` of ``workers``
+  single-threaded processes started for the call. Dask is an optional extra
+  (``pip install 'flexctl[dask]'``) and is imported only here, only when chosen.
+
+A task function must be a module-level (picklable) function of one picklable
+argument whose result depends on that argument alone; then the results are the
+same for every executor, worker count and completion order. :func:`iter_tasks`
+yields ``(index, result)`` as tasks finish (to write them as they come);
+:func:`run_tasks` returns the results in task order.
+
+Local pool workers die with the process that started them, even when it is
+killed with SIGKILL: on Linux each worker asks the kernel for SIGKILL at its
+parent's death (``prctl(PR_SET_PDEATHSIG)``), and on every platform a watchdog
+thread exits the worker once its parent is gone. Workers ignore SIGINT; on
+Ctrl-C (or any exception, or when the caller stops iterating) the parent
+cancels what has not started and terminates the workers.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+import uuid
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator, Sequence, TypeVar
+
+from flexctl.errors import InputError
+
+__all__ = ["EXECUTORS", "ExecutorSpec", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
+
+EXECUTORS = ("local", "dask")
+
+DASK_MISSING = ("--executor dask needs Dask distributed, which is not installed; "
+                "install it with: pip install 'flexctl[dask]'")
+
+WATCHDOG_PERIOD_S = 0.5
+"""How often a pool worker checks that its parent is still alive."""
+
+_PR_SET_PDEATHSIG = 1
+
+T = TypeVar("T")
+R = TypeVar("R")
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class ExecutorSpec:
+    """Where to run: ``kind`` in :data:`EXECUTORS`, pool/LocalCluster size, Dask scheduler address."""
+
+    kind: str = "local"
+    workers: int | None = None
+    scheduler: str | None = None
+
+    def describe(self) -> dict:
+        return {"executor": self.kind, "workers": self.workers, "scheduler": self.scheduler}
+
+
+def check_executor(spec: ExecutorSpec) -> None:
+    """Check ``spec`` before any task runs (Dask importable, options that fit the kind).
+
+    Raises
+    ------
+    InputError
+        Unknown kind, ``workers < 1``, ``scheduler`` with ``local``, or Dask missing.
+    """
+    if spec.kind not in EXECUTORS:
+        raise InputError(f"--executor: got {spec.kind!r}; expected one of {', '.join(EXECUTORS)}")
+    if spec.workers is not None and spec.workers < 1:
+        raise InputError(f"--workers: got {spec.workers}; expected a whole number >= 1")
+    if spec.kind == "local" and spec.scheduler:
+        raise InputError("--scheduler: only used with --executor dask")
+    if spec.kind == "dask":
+        _import_dask()
+
+
+def _import_dask():
+    try:
+        import distributed  # noqa: PLC0415 - optional dependency, loaded only when chosen
+    except ImportError:
+        raise InputError(DASK_MISSING) from None
+    return distributed
+
+
+# -- local process pool -----------------------------------------------------------------------
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this process exit when ``parent_pid`` (its parent) dies, however it dies."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: the watchdog below still applies
+            pass
+    if os.getppid() != parent_pid:  # the parent died before we asked
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_PERIOD_S)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="flexctl-parent-watchdog", daemon=True).start()
+
+
+def _worker_init(parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    _die_with_parent(parent_pid)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(5.0)
+        if p.is_alive():
+            p.kill()
+
+
+def _iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[tuple[int, R]]:
+    if workers == 1:
+        for i, t in enumerate(tasks):
+            yield i, fn(t)
+        return
+    # spawn: fresh interpreters (no inherited threads or locks), the same on every platform
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        pending: dict[Future, int] = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=pending.__getitem__):
+                yield pending.pop(fut), fut.result()
+    except BaseException:  # Ctrl-C, a task's exception, or the caller closed the generator
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+# -- Dask ---------------------------------------------------------------------------------------
+def _iter_dask(fn: Callable[[T], R], tasks: Sequence[T], workers: int | None,
+               scheduler: str | None) -> Iterator[tuple[int, R]]:
+    distributed = _import_dask()
+    import logging  # noqa: PLC0415
+
+    cluster = None
+    try:
+        if scheduler:
+            client = distributed.Client(scheduler, timeout="10s")
+        else:
+            cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                               processes=True, host="127.0.0.1", dashboard_address=None,
+                                               silence_logs=logging.ERROR)
+            client = distributed.Client(cluster)
+    except (OSError, TimeoutError) as exc:
+        if cluster is not None:
+            cluster.close()
+        where = f"the Dask scheduler at {scheduler}" if scheduler else "a Dask LocalCluster"
+        raise InputError(f"--scheduler: cannot reach {where}: {exc}") from None
+    run = uuid.uuid4().hex[:12]
+    futures = [client.submit(fn, t, key=f"flexctl-{run}-{i}", pure=False) for i, t in enumerate(tasks)]
+    index = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for fut in distributed.as_completed(futures):
+            yield index[fut.key], fut.result()
+    except BaseException:
+        client.cancel(futures)
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# -- the one entry point --------------------------------------------------------------------
+def iter_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | ExecutorSpec = "local",
+               workers: int | None = None, scheduler: str | None = None,
+               progress: Progress | None = None) -> Iterator[tuple[int, R]]:
+    """Run ``fn`` on every task; yield ``(task index, result)`` in completion order.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function of one argument (pickled by reference to the workers).
+    tasks : sequence
+        Picklable arguments, one per task.
+    executor : {"local", "dask"} or ExecutorSpec
+        Where to run (an :class:`ExecutorSpec` carries ``workers`` and ``scheduler`` too).
+    workers : int, optional
+        Local pool size or LocalCluster worker count (default: the CPU count, at most
+        the number of tasks). Ignored with a ``scheduler``: the cluster has its workers.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``dask`` only).
+    progress : callable, optional
+        ``progress(done, total)`` after every finished task (and ``(0, total)`` first).
+
+    Raises
+    ------
+    InputError
+        A bad executor choice, Dask missing, or the scheduler unreachable.
+    Exception
+        Whatever a task raised (the remaining tasks are cancelled).
+    """
+    spec = executor if isinstance(executor, ExecutorSpec) else ExecutorSpec(executor, workers, scheduler)
+    check_executor(spec)
+    tasks = list(tasks)
+    total = len(tasks)
+    if progress:
+        progress(0, total)
+    if not tasks:
+        return
+    n = max(1, min(spec.workers or os.cpu_count() or 1, total))
+    it = _iter_local(fn, tasks, n) if spec.kind == "local" else _iter_dask(fn, tasks, n, spec.scheduler)
+    try:
+        for done, (i, res) in enumerate(it, start=1):
+            yield i, res
+            if progress:
+                progress(done, total)
+    finally:
+        it.close()  # stops the pool or the cluster when the caller stops early
+
+
+def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | ExecutorSpec = "local",
+              workers: int | None = None, scheduler: str | None = None,
+              progress: Progress | None = None) -> list[R]:
+    """:func:`iter_tasks`, collected: the results in task order (whatever order they finished in)."""
+    out: list[Any] = [None] * len(tasks)
+    for i, res in iter_tasks(fn, tasks, executor=executor, workers=workers, scheduler=scheduler,
+                             progress=progress):
+        out[i] = res
+    return out
