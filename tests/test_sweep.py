@@ -174,7 +174,7 @@ def test_other_bad_options_exit_2(tmp_path: Path) -> None:
     out = ["--out", str(tmp_path / "o")]
     grid = ["--grid", "sim.dt_s=0.02"]
     for args, needle in ((["--strategies", "pd,mpc", *grid, *out], "'mpc'"),
-                         (["--executor", "slurm", *grid, *out], "--executor"),
+                         (["--executor", "slurm", *grid, *out], "slurm"),
                          (["--scheduler", "tcp://127.0.0.1:1", *grid, *out], "--scheduler"),
                          (["--resume", *grid], "--resume needs --out"),
                          (out, "nothing to sweep")):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
@@ -15,7 +16,7 @@ from flexctl.cli.app import console
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.io.results import default_out_dir, to_jsonable
 
-__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
+__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt", "WorkersOpt", "load", "resolve_out", "table", "print_json",
            "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
@@ -28,6 +29,24 @@ SetOpt = typer.Option(None, "--set",
                       help="Override a config value: KEY=VALUE with a dotted KEY and a YAML VALUE "
                            "(repeatable), e.g. --set sim.dt_s=0.01 --set control.mpc.np=20.",
                       show_default=False)
+
+
+class ExecutorName(str, Enum):
+    """Where independent runs go (see :mod:`flexctl.experiments.executor`)."""
+
+    local = "local"
+    dask = "dask"
+
+
+ExecutorOpt = typer.Option(ExecutorName.local, "--executor", "-e",
+                           help="local: processes on this machine; dask: a Dask cluster "
+                                "(pip install 'flexctl\\[dask]').")
+SchedulerOpt = typer.Option(None, "--scheduler",
+                            help="Dask scheduler address (tcp://host:8786); without it --executor dask "
+                                 "starts a LocalCluster for the run.")
+WorkersOpt = typer.Option(None, "--workers", "-j", min=1,
+                          help="Processes (local) or LocalCluster workers (default: the CPU count; with "
+                               "--scheduler the cluster's own workers run the tasks).")
 
 
 def load(path: Path, sets: list[str] | None = None) -> FlexctlConfig:

@@ -7,7 +7,8 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console, err_console
-from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, SetOpt, progress_bar, resolve_out, table
+from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
+                                WorkersOpt, progress_bar, resolve_out, table)
 from flexctl.errors import InputError
 
 
@@ -24,14 +25,9 @@ def sweep(
                                    help="Comma-separated strategies (default: all, e.g. pd,hierarchical)."),
     seeds: int = typer.Option(1, "--seeds", min=1,
                               help="1: the nominal case; N > 1: Case 1 noise on seeds cases.noise.seed .. +N-1."),
-    executor: str = typer.Option("local", "--executor", "-e",
-                                 help="local: processes on this machine; dask: a Dask cluster "
-                                      "(pip install 'flexctl[dask]')."),
-    scheduler: str = typer.Option(None, "--scheduler",
-                                  help="Dask scheduler address (tcp://host:8786); without it --executor dask "
-                                       "starts a LocalCluster for the run."),
-    workers: int = typer.Option(None, "--workers", "-j", min=1,
-                                help="Processes (local) or LocalCluster workers (default: the CPU count)."),
+    executor: ExecutorName = ExecutorOpt,
+    scheduler: str = SchedulerOpt,
+    workers: int = WorkersOpt,
     resume: bool = typer.Option(False, "--resume",
                                 help="Continue the sweep in --out: skip the runs already in its sweep.csv."),
     out: Path = OutOpt,
@@ -53,7 +49,7 @@ def sweep(
 
     if resume and out is None:
         raise InputError("--resume needs --out: the folder of the sweep to continue")
-    spec = ExecutorSpec(executor, workers, scheduler)
+    spec = ExecutorSpec(executor.value, workers, scheduler)
     names = [s.strip() for s in strategies.split(",")] if strategies else None
     plan = plan_sweep(config_mapping(config), grid or (), sets or (), strategies=names, seeds=seeds,
                       source_file=str(config))

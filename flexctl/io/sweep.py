@@ -220,8 +220,9 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
         if not numeric:
             ax.set_xticks(xs, list(grid[key]))
         ax.set_xlabel(key)
-        ax.set_ylabel("terminal SSE (mm^2)" + (", median and range over the other keys" if len(keys) > 1 else ""))
-        ax.set_title(f"sweep: terminal SSE against {key}")
+        ax.set_ylabel("terminal SSE (mm^2)")
+        ax.set_title(f"terminal SSE against {key}" + ("\n(median; band: range over the other keys)"
+                                                       if len(keys) > 1 else ""))
         ax.grid(alpha=0.3, which="both")
         if ax.lines:
             ax.legend(fontsize=8)
