@@ -219,8 +219,8 @@ def test_noise_seeds_match_the_noise_study() -> None:
     study, _ = noise_study(load_config(PAPER_CFG, ["sim.k_max=20", "control.pd.w_rad_s=30"]), seeds=2,
                            workers=1, keep_first=False)
     for seed, table in zip(study.seeds, study.tables):
-        assert rows["pd", str(seed)]["terminal_sse_mm2"] == table.pd["terminal_sse_mm2"]
-        assert rows["hierarchical", str(seed)]["joint_sse_deg2"] == table.hierarchical["joint_sse_deg2"]
+        assert rows["pd", str(seed)]["terminal_sse_mm2"] == table.scores["pd"].terminal_sse_mm2
+        assert rows["hierarchical", str(seed)]["joint_sse_deg2"] == table.scores["hierarchical"].joint_sse_deg2
     assert rows["pd", "0"]["terminal_sse_mm2"] != rows["pd", "1"]["terminal_sse_mm2"]
     nominal = run_sweep_task(SweepTask(data, ("sim.k_max=20", "control.pd.w_rad_s=30"),
                                        (("control.pd.w_rad_s", "30"),), "pd", None, str(PAPER_CFG)))

@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
 
-__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig", "SweepConfig"]
+__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig", "SweepConfig", "CompareConfig"]
 
 
 class TargetConfig(StrictModel):
@@ -75,3 +75,18 @@ class SweepConfig(StrictModel):
         description="`flexctl sweep`: dotted config path -> the values it takes, e.g. "
                     "{control.pd.w_rad_s: [15, 30, 60], control.mpc.np: [10, 30]}; every combination "
                     "runs (--grid adds keys or replaces them)")
+
+
+StrategyName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+
+
+class CompareConfig(StrictModel):
+    """Which strategies ``compare``, ``noise`` and ``disturb`` run, and the baseline of the improvements.
+
+    Names are checked against the strategy registry when a command runs (``flexctl
+    simulate --help`` lists them); the baseline is added when it is not in the list.
+    """
+
+    strategies: Annotated[list[StrategyName], Field(min_length=1, max_length=32)] = [
+        "pd", "pd-gravity", "feedforward", "hierarchical"]
+    baseline: StrategyName = "pd"

@@ -31,14 +31,14 @@ import yaml
 from flexctl.config.overrides import Override, parse_override
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.errors import ConfigError, FlexctlError, InputError, SimulationError
-from flexctl.experiments import runs
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
+from flexctl.experiments.strategies import check_strategy_names, strategy_names
 from flexctl.experiments.scenario import scenario_from_config
 from flexctl.sim.feedback import UniformNoise
 
 __all__ = ["SweepTask", "SweepPlan", "parse_grid", "merge_grid", "plan_sweep", "run_sweep_task", "run_sweep",
-           "summarize", "point_means", "row_key", "strategy_names", "value_text", "MAX_RUNS", "STATUSES"]
+           "summarize", "point_means", "row_key", "value_text", "MAX_RUNS", "STATUSES"]
 
 MAX_RUNS = 100_000
 """Upper bound on points x strategies x seeds of one sweep (refused before anything runs)."""
@@ -48,12 +48,6 @@ STATUSES = ("ok", "diverged", "failed", "error")
 unbuildable scenario, with the reason); ``error`` (an unexpected exception: a bug to report)."""
 
 _GRID = "--grid"
-
-
-def strategy_names() -> tuple[str, ...]:
-    """The strategies a sweep can run (those of :func:`flexctl.experiments.runs.make_strategy`)."""
-    names = getattr(runs, "strategy_names", None)
-    return tuple(names()) if callable(names) else tuple(runs.STRATEGIES)
 
 
 def value_text(key: str, value: Any) -> str:
@@ -236,7 +230,7 @@ def plan_sweep(data: dict[str, Any], grid_texts: Sequence[str] = (), sets: Seque
     sets : sequence of str
         ``--set KEY=VALUE`` texts applied to every point first.
     strategies : sequence of str, optional
-        Default: every strategy of :func:`strategy_names`.
+        Default: every registered strategy (:func:`flexctl.experiments.strategies.strategy_names`).
     seeds : int
         1: the nominal case; N > 1: the noise case on N seeds (see the module text).
 
@@ -250,14 +244,7 @@ def plan_sweep(data: dict[str, Any], grid_texts: Sequence[str] = (), sets: Seque
     base = _validated(data, sets, source_file, "--set")
     if base.sim is None:
         raise ConfigError(source_file or "<config>", ["sim: missing section; `flexctl sweep` needs it"])
-    known = strategy_names()
-    strategies = list(strategies or known)
-    bad = [s for s in strategies if s not in known]
-    if bad or not strategies:
-        raise InputError(f"--strategies: got {bad[0] if bad else 'nothing'!r}; expected one or more of "
-                         f"{', '.join(known)}")
-    if len(set(strategies)) != len(strategies):
-        raise InputError(f"--strategies: {', '.join(strategies)} names a strategy more than once")
+    strategies = check_strategy_names(list(strategies or strategy_names()), "--strategies")
     if seeds < 1:
         raise InputError(f"--seeds: got {seeds}; expected a whole number >= 1")
     grid = merge_grid(base.sweep.grid, grid_texts)
