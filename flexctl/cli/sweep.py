@@ -71,11 +71,12 @@ def sweep(
         with SweepTable(folder / SWEEP_CSV, plan.header, new=new) as tab, \
                 progress_bar("sweep", n_todo, enabled=not quiet, eta=True) as upd:
             run_sweep(plan, spec, skip=skip, on_row=lambda r: tab.append(plan.row_cells(r)), progress=upd)
-    except KeyboardInterrupt:
-        man.extra["status"] = "interrupted"
+    except BaseException as exc:  # Ctrl-C, an unreachable cluster, ...: the table so far stays valid
+        stopped = isinstance(exc, KeyboardInterrupt)
+        man.extra["status"] = "interrupted" if stopped else "failed"
         man.finish().write(folder)
-        err_console.print(f"sweep interrupted; the finished runs are in {folder / SWEEP_CSV}; "
-                          "rerun with --resume to complete it")
+        err_console.print(f"sweep {'interrupted' if stopped else 'stopped'}; the finished runs are in "
+                          f"{folder / SWEEP_CSV}; the same command with --resume completes it")
         raise
     wanted = {t.row_key for t in plan.tasks}
     rows = [r for r in read_sweep_csv(folder / SWEEP_CSV)[1] if row_key(r, plan.keys) in wanted]
