@@ -12,8 +12,8 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console
-from flexctl.cli.common import (ConfigArg, OutOpt, OverwriteOpt, SetOpt, fmt, load, progress_bar, resolve_out,
-                                table)
+from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
+                                WorkersOpt, fmt, load, progress_bar, resolve_out, table)
 from flexctl.errors import InputError
 from flexctl.experiments.strategies import strategy_specs
 
@@ -28,6 +28,15 @@ QuietOpt = typer.Option(False, "--quiet", "-q", help="No progress bar or table."
 
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _executor(kind: ExecutorName, workers: int | None, scheduler: str | None):
+    """The checked executor choice (a missing Dask or a bad scheduler exits 2 before any run)."""
+    from flexctl.experiments.executor import ExecutorSpec, check_executor
+
+    spec = ExecutorSpec(kind.value, workers, scheduler)
+    check_executor(spec)
+    return spec
 
 
 def _render_summary(res) -> None:
@@ -118,7 +127,9 @@ def compare(
     overwrite: bool = OverwriteOpt,
     sweep: bool = typer.Option(True, "--sweep/--no-sweep",
                                help="Also repeat the comparison over the PD bandwidths of `sweep.w_rad_s`."),
-    workers: int = typer.Option(None, "--workers", min=1, help="Parallel processes for the sweep (default: CPUs)."),
+    executor: ExecutorName = ExecutorOpt,
+    scheduler: str = SchedulerOpt,
+    workers: int = WorkersOpt,
     quiet: bool = QuietOpt,
 ) -> None:
     """Strategies on the same scenario: SSE table against a baseline (paper Table 6) and a PD-gain sweep."""
@@ -129,6 +140,7 @@ def compare(
 
     cfg = load(config, sets)
     names, base = select_strategies(cfg, _split(strategies), baseline)
+    spec = _executor(executor, workers, scheduler)
     folder = resolve_out(out, "compare")
     man = Manifest.for_config("compare", cfg, extra={"strategies": names, "baseline": base})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
@@ -140,7 +152,7 @@ def compare(
         if sweep:
             with progress_bar("PD-gain sweep", len(cfg.sweep.w_rad_s), enabled=not quiet) as upd:
                 sw = pd_sweep(cfg, tgt.get("target"), tgt.get("target_source"), workers=workers,
-                              strategies=names, baseline=base, progress=upd)
+                              strategies=names, baseline=base, executor=spec, progress=upd)
             write_json(stage / "sweep" / "sweep.json", sw.to_dict())
             write_csv(stage / "sweep" / "sweep.csv", *sw.rows())
         man.finish().write(stage)
@@ -161,7 +173,9 @@ def noise(
     sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
-    workers: int = typer.Option(None, "--workers", min=1, help="Parallel processes (default: CPU count)."),
+    executor: ExecutorName = ExecutorOpt,
+    scheduler: str = SchedulerOpt,
+    workers: int = WorkersOpt,
     quiet: bool = QuietOpt,
 ) -> None:
     """Case 1: uniform noise on every measured angle, every strategy over several seeds."""
@@ -172,6 +186,7 @@ def noise(
 
     cfg = load(config, sets)
     names, base = select_strategies(cfg, _split(strategies), baseline)
+    spec = _executor(executor, workers, scheduler)
     folder = resolve_out(out, "noise")
     n = seeds or cfg.cases.noise.seeds
     man = Manifest.for_config("noise", cfg, seed=cfg.cases.noise.seed,
@@ -181,7 +196,8 @@ def noise(
         sc = build_scenario(cfg, **tgt)
         with progress_bar("noise seeds", n, enabled=not quiet) as upd:
             study, first = noise_study(cfg, tgt.get("target"), tgt.get("target_source"), seeds=n,
-                                       workers=workers, strategies=names, baseline=base, progress=upd)
+                                       workers=workers, strategies=names, baseline=base, executor=spec,
+                                       progress=upd)
         write_json(stage / "compare.json", {**study.to_dict(), "scenario": sc.describe()})
         write_csv(stage / "compare.csv", *study.mean_table().rows())
         write_csv(stage / "seeds.csv", *study.rows())

@@ -10,8 +10,6 @@ improvement is reported.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 from typing import Callable, Sequence
 
@@ -22,6 +20,7 @@ from flexctl.config.control import PDConfig
 from flexctl.config.schema import FlexctlConfig
 from flexctl.config.sim import DisturbanceCase, NoiseCase
 from flexctl.core.poly353 import Trajectory353
+from flexctl.experiments.executor import ExecutorSpec, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, build_scenario
 from flexctl.experiments.strategies import check_strategy_names
@@ -191,24 +190,6 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
     return table, results
 
 
-def _map(fn: Callable, jobs: list, workers: int | None, progress: Callable[[int, int], None] | None) -> list:
-    """``[fn(j) for j in jobs]`` in job order, on ``workers`` processes."""
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    outs = []
-    if workers == 1:
-        for j in jobs:
-            outs.append(fn(j))
-            if progress:
-                progress(len(outs), len(jobs))
-        return outs
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        for o in ex.map(fn, jobs):
-            outs.append(o)
-            if progress:
-                progress(len(outs), len(jobs))
-    return outs
-
-
 # -- Case 1: noise over seeds ---------------------------------------------------------------
 @dataclass
 class NoiseStudy:
@@ -268,12 +249,12 @@ def _noise_seed(args: tuple) -> tuple[Comparison, dict[str, SimResult] | None]:
 def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_source: dict | None = None,
                 case: NoiseCase | None = None, seeds: int | None = None, workers: int | None = None,
                 keep_first: bool = True, strategies: Sequence[str] = ("pd", "hierarchical"),
-                baseline: str | None = None,
+                baseline: str | None = None, executor: str | ExecutorSpec = "local",
                 progress: Callable[[int, int], None] | None = None) -> tuple[NoiseStudy, dict[str, SimResult] | None]:
-    """Case 1 on ``seeds`` consecutive seeds from ``case.seed``, in parallel processes.
+    """Case 1 on ``seeds`` consecutive seeds from ``case.seed``, on the executor (local processes or Dask).
 
     Returns the study and the runs of the first seed (for figures) when ``keep_first``.
-    Every seed's result is independent of the number of workers.
+    Every seed's result is independent of the executor and the number of workers.
     """
     case = case or cfg.cases.noise
     n = seeds or case.seeds
@@ -281,7 +262,7 @@ def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_
     names = list(strategies)
     jobs = [(cfg, target, target_source, case, s, keep_first and i == 0, names, baseline or names[0])
             for i, s in enumerate(seed_list)]
-    outs = _map(_noise_seed, jobs, workers, progress)
+    outs = run_tasks(_noise_seed, jobs, executor=executor, workers=workers, progress=progress)
     study = NoiseStudy(seed_list, [o[0] for o in outs],
                        {"kind": "noise", "amplitude_rad": case.amplitude_rad, "distribution": "uniform",
                         "first_seed": case.seed, "seeds": n})
@@ -333,9 +314,10 @@ def _sweep_one(args: tuple) -> Comparison:
 def pd_sweep(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_source: dict | None = None,
              w_list: list[float] | None = None, workers: int | None = None,
              strategies: Sequence[str] = ("pd", "hierarchical"), baseline: str | None = None,
+             executor: str | ExecutorSpec = "local",
              progress: Callable[[int, int], None] | None = None) -> SweepResult:
     """The comparison for each PD bandwidth in ``w_list`` (default ``cfg.sweep.w_rad_s``)."""
     ws = list(w_list or cfg.sweep.w_rad_s)
     names = list(strategies)
     jobs = [(cfg, target, target_source, w, names, baseline or names[0]) for w in ws]
-    return SweepResult(ws, _map(_sweep_one, jobs, workers, progress))
+    return SweepResult(ws, run_tasks(_sweep_one, jobs, executor=executor, workers=workers, progress=progress))
