@@ -1,8 +1,8 @@
 """The root config (one YAML file per run) and :func:`load_config`.
 
 A config file has the sections ``robot`` (a name such as ``paper-arm`` or a path
-to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``cases``,
-``sweep`` and ``hw``; every section but ``robot`` is optional where the command
+to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``plant`` (how
+the simulated arm differs from ``robot``), ``cases``, ``robust``, ``sweep`` and ``hw``; every section but ``robot`` is optional where the command
 does not need it. Unknown keys anywhere are errors.
 """
 
@@ -20,6 +20,7 @@ from flexctl.config.hw import HwConfig
 from flexctl.config.overrides import Override, apply_overrides, parse_override
 from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
+from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
@@ -34,7 +35,9 @@ class FlexctlConfig(StrictModel):
     plan: PlanConfig | None = None
     control: ControlConfig = ControlConfig()
     sim: SimConfig | None = None
+    plant: PlantConfig = PlantConfig()
     cases: CasesConfig = CasesConfig()
+    robust: RobustConfig = RobustConfig()
     sweep: SweepConfig = SweepConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")

@@ -8,7 +8,8 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
 
-__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "CasesConfig"]
+__all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "ExternalTorqueCase", "StateStepCase",
+           "PayloadCase", "EncoderCase", "ComputeDelayCase", "CasesConfig", "CaseName", "CASE_NAMES"]
 
 
 class TargetConfig(StrictModel):
@@ -60,9 +61,93 @@ class DisturbanceCase(StrictModel):
     joints: Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)] = [1, 2, 3, 4, 5, 6]
 
 
+Joints = Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)]
+PerJoint = Annotated[float, Field(allow_inf_nan=False)] | Annotated[
+    list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=6, max_length=6)]
+
+
+class ExternalTorqueCase(StrictModel):
+    """A physical torque on the links (not a measurement error) during [start, start + duration).
+
+    ``torque_nm`` (one value for each of ``joints``, or 6 values of which those of
+    ``joints`` act) enters the link equation ``H q'' + C q' + G = K (theta - q) + tau_ext``:
+    a positive value pushes the link towards positive angles. Start and end are
+    rounded to PD updates.
+    """
+
+    torque_nm: PerJoint = 10.0
+    start_s: NonNegativeFinite = 5.0
+    duration_s: PositiveFinite = 1.0
+    joints: Joints = [1, 2, 3, 4, 5, 6]
+
+
+class StateStepCase(StrictModel):
+    """A step of the true arm state: link and motor angles of ``joints`` jump by ``amplitude_rad`` at ``t_s``.
+
+    Velocities are unchanged. ``move`` selects what jumps: ``both`` (the whole joint,
+    spring deflection unchanged), ``link`` or ``motor`` only. ``t_s`` is rounded to a PD update.
+    """
+
+    amplitude_rad: PerJoint = 0.005
+    t_s: NonNegativeFinite = 5.0
+    joints: Joints = [1, 2, 3, 4, 5, 6]
+    move: Literal["both", "link", "motor"] = "both"
+
+
+class PayloadCase(StrictModel):
+    """The point mass at the terminal point changes by ``delta_kg`` at ``t_s`` (> 0 picked up, < 0 dropped).
+
+    The plant's payload after the change (``plant.payload_kg + delta_kg``) must be >= 0.
+    """
+
+    delta_kg: float = Field(1.0, allow_inf_nan=False)
+    t_s: NonNegativeFinite = 5.0
+
+
+class EncoderCase(StrictModel):
+    """Encoder quantisation of every measured angle (link and motor).
+
+    Measured angle ``round(angle / c) * c`` with ``c = 2 pi / counts_per_rev``
+    (after any noise or offset); measured velocities are backward differences of the
+    quantised angles over one PD update (instead of exact velocities).
+    """
+
+    counts_per_rev: Annotated[int, Field(ge=2, le=2 ** 40)] = 4096
+
+
+class ComputeDelayCase(StrictModel):
+    """The set point computed from the measurement at t_k takes effect at t_k + ``delay_s``.
+
+    Rounded to whole PD updates; the previous command holds until then (the first
+    command holds from t = 0).
+    """
+
+    delay_s: NonNegativeFinite = 0.01
+
+
+CaseName = Literal["noise", "disturbance", "external_torque", "state_step", "payload", "encoder",
+                   "compute_delay"]
+CASE_NAMES: tuple[str, ...] = CaseName.__args__
+
+
 class CasesConfig(StrictModel):
+    """Disturbances and sensing conditions (docs/control.md). ``apply`` lists what ``flexctl disturb`` runs.
+
+    ``noise`` and ``disturbance`` are the paper's Case 1 and Case 2 (measurement
+    noise and a measurement offset). The others are physical disturbances of the
+    simulated arm (``external_torque``, ``state_step``, ``payload``) and realistic
+    sensing and computing (``encoder``, ``compute_delay``); each takes effect only
+    when named in ``apply`` (or by a command option), never merely by being configured.
+    """
+
     noise: NoiseCase = NoiseCase()
     disturbance: DisturbanceCase = DisturbanceCase()
+    external_torque: ExternalTorqueCase = ExternalTorqueCase()
+    state_step: StateStepCase = StateStepCase()
+    payload: PayloadCase = PayloadCase()
+    encoder: EncoderCase = EncoderCase()
+    compute_delay: ComputeDelayCase = ComputeDelayCase()
+    apply: Annotated[list[CaseName], Field(min_length=1)] = ["disturbance"]
 
 
 class SweepConfig(StrictModel):

@@ -1,17 +1,21 @@
 """The flexible-joint plant (paper eq. 1-2, docs/model.md)::
 
-    H(q) q'' + C(q, q') q' + G(q) + F q' = K (theta - q) + D (theta' - q')     link side
-    J theta''                            = tau - K (theta - q) - D (theta' - q')  motor side
+    H(q) q'' + C(q, q') q' + G(q) + F q' + Fc tanh(q'/v_c) = K (theta - q) + D (theta' - q') + tau_ext
+    J theta''                                              = tau - K (theta - q) - D (theta' - q')
 
 ``q`` link angles, ``theta`` motor angles (link side of the gears), ``tau`` motor
 torque, ``K`` joint stiffness, ``J`` reflected rotor inertia, ``D`` optional spring
 damping and ``F`` optional viscous link friction (both zero in the paper's model).
+``Fc`` is an optional smoothed Coulomb link friction and ``tau_ext`` an external
+torque on the links (both zero unless a simulated plant sets them; the controllers'
+models never do).
 
 The state vector is ``s = [q, theta, q', theta']`` (4n,), SI units.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,9 +51,20 @@ class FlexibleJointPlant:
     ----------
     model : RobotModel
         Must carry inertial data, ``motor_inertia`` (J, > 0) and ``stiffness`` (K).
+    coulomb_nm : ndarray, shape (n,), optional
+        Coulomb link friction ``Fc`` (N m), default none.
+    coulomb_velocity_rad_s : float
+        Smoothing velocity ``v_c`` of ``Fc tanh(q' / v_c)`` (rad/s).
+
+    Attributes
+    ----------
+    tau_ext : ndarray, shape (n,)
+        External link torque (N m) acting now; zero. A run that applies one works on
+        its own :meth:`copy` (see :mod:`flexctl.sim.disturbances`).
     """
 
-    def __init__(self, model: RobotModel) -> None:
+    def __init__(self, model: RobotModel, *, coulomb_nm: np.ndarray | None = None,
+                 coulomb_velocity_rad_s: float = 1.0e-3) -> None:
         if not model.has_dynamics:
             raise ValueError(f"robot {model.name!r} has no flexible-joint dynamics "
                              "(needs stiffness and motor inertia on every joint)")
@@ -63,6 +78,17 @@ class FlexibleJointPlant:
         K, Dsp, Fr = np.diag(self.K), np.diag(self.Dsp), np.diag(self.Fr)
         self.lin = _Linear(S=np.block([[K, -K], [-K, K]]),
                            Dm=np.block([[Dsp + Fr, -Dsp], [-Dsp, Dsp]]))
+        self.coulomb = np.zeros(self.n) if coulomb_nm is None else np.asarray(coulomb_nm, float).reshape(self.n)
+        if coulomb_velocity_rad_s <= 0:
+            raise ValueError(f"coulomb_velocity_rad_s must be > 0, got {coulomb_velocity_rad_s}")
+        self.coulomb_velocity_rad_s = float(coulomb_velocity_rad_s)
+        self.tau_ext = np.zeros(self.n)
+
+    def copy(self) -> "FlexibleJointPlant":
+        """A copy whose ``tau_ext`` and ``dyn`` can be changed without touching this plant."""
+        other = copy.copy(self)
+        other.tau_ext = self.tau_ext.copy()
+        return other
 
     # -- pointwise dynamics (reference right-hand side) --------------------------------
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,10 +96,16 @@ class FlexibleJointPlant:
 
         ``b = C(q, q') q' + G(q)`` for the model arm; this is the one place where a
         plant adds further nonlinear link-side torques (so that the integrator, the
-        reference right-hand side and any plant variant agree). Linear terms (springs,
+        reference right-hand side and any plant variant agree): the smoothed Coulomb
+        friction ``Fc tanh(q' / v_c)`` and ``-tau_ext``. Linear terms (springs,
         viscous friction, spring damping) are in :attr:`lin`.
         """
-        return self.dyn.mass_and_bias(q, qd)
+        H, b = self.dyn.mass_and_bias(q, qd)
+        if self.coulomb.any():
+            b = b + self.coulomb * np.tanh(np.asarray(qd, dtype=float) / self.coulomb_velocity_rad_s)
+        if self.tau_ext.any():
+            b = b - self.tau_ext
+        return H, b
 
     def accelerations(self, s: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link and motor accelerations ``(q'', theta'')`` at state ``s`` (4n,) under ``tau`` (n,)."""

@@ -10,6 +10,7 @@ from flexctl.config.control import MPCConfig
 from flexctl.control.estimator import EstimatorSettings
 from flexctl.control.mpc import MPCSettings
 from flexctl.experiments.scenario import Scenario
+from flexctl.sim.disturbances import RunConditions
 from flexctl.sim.feedback import FeedbackCorruption
 from flexctl.sim.runner import PDStrategy, SimResult, Strategy, simulate
 from flexctl.sim.strategies import HierarchicalStrategy
@@ -53,7 +54,13 @@ def make_strategy(name: str, sc: Scenario) -> Strategy:
 
 
 def run_strategy(sc: Scenario, strategy: Strategy, corruption: FeedbackCorruption | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> SimResult:
-    """One closed-loop run of ``strategy`` on ``sc``."""
-    return simulate(sc.plant, sc.gains, sc.target.evaluate, strategy, sc.settings, corruption,
-                    progress=progress)
+                 progress: Callable[[int, int], None] | None = None,
+                 conditions: RunConditions | None = None) -> SimResult:
+    """One closed-loop run of ``strategy`` on ``sc``.
+
+    The simulated arm is ``sc.true_plant`` (the ``plant:`` section); the strategy
+    sees the nominal ``sc.plant``. ``conditions`` adds physical disturbances,
+    encoder sensing or a compute delay (see :func:`flexctl.experiments.cases.run_case`).
+    """
+    return simulate(sc.true_plant, sc.gains, sc.target.evaluate, strategy, sc.settings, corruption,
+                    progress=progress, model=sc.plant, conditions=conditions)

@@ -3,6 +3,7 @@
 :func:`scenario_from_config` is the one place a config becomes a scenario: it
 resolves ``sim.target`` (given times, a ``plan.json`` read through the config
 layer, or a plan made now) and assembles the rest with :func:`build_scenario`.
+:func:`simulated_plant` is the one place ``plant:`` becomes the simulated arm.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ import numpy as np
 
 from flexctl.config.control import PDConfig
 from flexctl.config.planfile import read_plan_file
+from flexctl.config.plant import PlantConfig
 from flexctl.config.schema import FlexctlConfig
 from flexctl.control.pd import PDGains, bandwidth_gains
+from flexctl.core.perturb import per_joint, perturbed_model
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.core.poly353 import Trajectory353
 from flexctl.core.robot import RobotModel
@@ -24,12 +27,18 @@ from flexctl.errors import ConfigError
 from flexctl.experiments.planning import plan_from_config, target_from_plan
 from flexctl.sim.runner import SimSettings
 
-__all__ = ["Scenario", "scenario_from_config", "resolve_target", "build_scenario", "pd_gains", "joint_waypoints"]
+__all__ = ["Scenario", "scenario_from_config", "resolve_target", "build_scenario", "pd_gains", "joint_waypoints",
+           "simulated_plant"]
 
 
 @dataclass
 class Scenario:
-    """Everything a closed-loop run needs, independent of the strategy."""
+    """Everything a closed-loop run needs, independent of the strategy.
+
+    ``model`` and ``plant`` are the nominal robot: what the controllers know (PD
+    gains, MPC model, estimator, feed-forward). ``true_plant`` is the simulated arm
+    (``plant:`` section); it is ``plant`` itself unless the config changes it.
+    """
 
     cfg: FlexctlConfig
     model: RobotModel
@@ -38,10 +47,16 @@ class Scenario:
     target: Trajectory353
     settings: SimSettings
     target_source: dict = field(default_factory=dict)
+    true_plant: FlexibleJointPlant | None = None
+
+    def __post_init__(self) -> None:
+        if self.true_plant is None:
+            self.true_plant = self.plant
 
     def describe(self) -> dict:
         return {
             "robot": self.model.name,
+            "plant": self.cfg.plant.model_dump(),
             "pd_gains": self.gains.to_dict(),
             "target": {**self.target_source, "times_s": self.target.times_s.tolist(),
                        "duration_s": self.target.duration_s},
@@ -62,6 +77,33 @@ def pd_gains(pd: PDConfig, plant: FlexibleJointPlant, q0: np.ndarray) -> PDGains
         return PDGains(np.asarray(pd.kp, dtype=float), np.asarray(pd.kd, dtype=float), "explicit", limit)
     H0 = plant.dyn.mass_matrix(q0)
     return bandwidth_gains(plant.J, np.diag(H0), pd.w_rad_s, pd.zeta, limit)
+
+
+def simulated_plant(plant_cfg: PlantConfig, model: RobotModel, nominal: FlexibleJointPlant | None = None,
+                    *, file: str = "<config>", prefix: str = "plant") -> FlexibleJointPlant:
+    """The simulated arm: ``model`` changed as ``plant_cfg`` says (docs/model.md).
+
+    Returns ``nominal`` (or a new plant of ``model``) when ``plant_cfg`` is all defaults.
+
+    Raises
+    ------
+    ConfigError
+        A per-joint list whose length is not the robot's joint count, or a payload on
+        an arm whose last link cannot carry it; names ``prefix.<field>``.
+    """
+    if plant_cfg.is_nominal:
+        return nominal if nominal is not None else FlexibleJointPlant(model)
+    p = plant_cfg
+    try:
+        true_model = perturbed_model(model, stiffness_scale=p.stiffness_scale, link_mass_scale=p.link_mass_scale,
+                                     motor_inertia_scale=p.motor_inertia_scale,
+                                     viscous_friction_nm_s_rad=p.viscous_friction_nm_s_rad,
+                                     spring_damping_nm_s_rad=p.spring_damping_nm_s_rad,
+                                     payload_kg=p.payload_kg)
+        coulomb = per_joint(p.coulomb_friction_nm, model.n, "coulomb_friction_nm")
+    except ValueError as exc:
+        raise ConfigError(file, [f"{prefix}: {exc} (robot {model.name!r} has {model.n} joints)"]) from None
+    return FlexibleJointPlant(true_model, coulomb_nm=coulomb, coulomb_velocity_rad_s=p.coulomb_velocity_rad_s)
 
 
 def joint_waypoints(cfg: FlexctlConfig, model: RobotModel,
@@ -118,7 +160,8 @@ def build_scenario(cfg: FlexctlConfig, target: Trajectory353 | None = None, *,
                            horizon_pad=max(cfg.control.mpc.np_ + 2, 2))
     q0 = target.evaluate(np.zeros(1))[0][0]
     gains = pd_gains(pd_override or cfg.control.pd, plant, q0)
-    return Scenario(cfg, model, plant, gains, target, settings, source)
+    true_plant = simulated_plant(cfg.plant, model, plant, file=cfg.source_file or "<config>")
+    return Scenario(cfg, model, plant, gains, target, settings, source, true_plant)
 
 
 def resolve_target(cfg: FlexctlConfig) -> dict:

@@ -1,9 +1,11 @@
-"""Corruption of the feedback path: measurement noise and disturbances (docs/control.md).
+"""The feedback path: measurement noise and disturbances, and how angles are sensed (docs/control.md).
 
 Both controllers see corrupted *measured angles* (theta and q); the true state
 is never touched. A corruption produces additive offsets for every PD update of
 a sampling window; the MPC sees the offsets of the first update (its sample
-instant), the PD sees each update's own.
+instant), the PD sees each update's own. A *sensing* turns the true state plus
+offsets into the measurement: exact (default) or encoder-quantised angles with
+differentiated velocities.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["FeedbackCorruption", "NoCorruption", "UniformNoise", "StepDisturbance", "Combined"]
+__all__ = ["FeedbackCorruption", "NoCorruption", "UniformNoise", "StepDisturbance", "Combined", "ExactSensing",
+           "EncoderSensing"]
 
 
 class FeedbackCorruption(Protocol):
@@ -92,3 +95,62 @@ class Combined:
 
     def describe(self) -> dict:
         return {"kind": "combined", "parts": [p.describe() for p in self.parts]}
+
+
+# -- what the controllers measure --------------------------------------------------------------
+class ExactSensing:
+    """Measured angles = true angles + corruption offsets; velocities exact (the paper's assumption)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def measure(self, j: int, s: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(q, q', theta, theta')`` measured at PD update ``j`` from state ``s`` (4n,), offsets ``off`` (2, n)."""
+        n = self.n
+        return s[:n] + off[1], s[2 * n:3 * n].copy(), s[n:2 * n] + off[0], s[3 * n:].copy()
+
+    def describe(self) -> dict:
+        return {"kind": "exact"}
+
+
+class EncoderSensing:
+    """Encoder quantisation of the measured angles, velocities by backward differences (docs/control.md).
+
+    The measured angle is ``round((angle + offset) / c) * c`` with ``c = 2 pi /
+    counts_per_rev``; the measured velocity is ``(a_j - a_{j-1}) / h`` of the
+    quantised angles of consecutive PD updates (zero at the first update). Call
+    :meth:`measure` once per PD update in order (a repeated call for the same update
+    returns the same measurement).
+    """
+
+    def __init__(self, n: int, counts_per_rev: int, h: float) -> None:
+        self.n = n
+        self.counts_per_rev = int(counts_per_rev)
+        self.count_rad = 2 * np.pi / self.counts_per_rev
+        self.h = float(h)
+        self._j: int | None = None  # last committed update
+        self._meas: tuple[np.ndarray, ...] | None = None  # its (q, qd, theta, thetad)
+
+    def quantise(self, angle: np.ndarray) -> np.ndarray:
+        """``round(angle / c) * c`` (rad)."""
+        return np.round(np.asarray(angle, dtype=float) / self.count_rad) * self.count_rad
+
+    def _angles(self, s: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        return self.quantise(s[..., :n] + off[..., 1, :]), self.quantise(s[..., n:2 * n] + off[..., 0, :])
+
+    def measure(self, j: int, s: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(q, q', theta, theta')`` at update j from state ``s`` (4n,) and offsets ``off`` (2, n); commits j."""
+        if self._j == j:
+            return self._meas
+        q, th = self._angles(s, off)
+        if self._meas is None or self._j != j - 1:
+            qd, thd = np.zeros(self.n), np.zeros(self.n)
+        else:
+            qd, thd = (q - self._meas[0]) / self.h, (th - self._meas[2]) / self.h
+        self._j, self._meas = j, (q, qd, th, thd)
+        return self._meas
+
+    def describe(self) -> dict:
+        return {"kind": "encoder", "counts_per_rev": self.counts_per_rev, "count_rad": self.count_rad,
+                "velocity": "backward difference over one PD update"}

@@ -23,6 +23,7 @@ from flexctl.core.integrator import TrapezoidWindowIntegrator
 from flexctl.core.kinematics import fk
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.errors import SimulationError
+from flexctl.sim.disturbances import RunConditions
 from flexctl.sim.feedback import FeedbackCorruption, NoCorruption
 from flexctl.sim.metrics import sse_metrics
 
@@ -218,6 +219,7 @@ def simulate(
     s0: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
     model: FlexibleJointPlant | None = None,
+    conditions: RunConditions | None = None,
 ) -> SimResult:
     """Run the closed loop for ``settings.k_max`` samples.
 
@@ -238,6 +240,9 @@ def simulate(
         Called as ``progress(k, k_max)`` after each sample.
     model : FlexibleJointPlant, optional
         The strategy's model of the arm (default: ``plant`` itself, a perfect model).
+    conditions : RunConditions, optional
+        Physical disturbances of the plant, encoder sensing and compute delay
+        (:mod:`flexctl.sim.disturbances`); default none.
 
     Raises
     ------
@@ -254,6 +259,7 @@ def simulate(
     strategy.reset(ctx)
     Kx = pd_feedback_matrix(gains)
     integ = TrapezoidWindowIntegrator(plant, h, m)
+    hooks = (conditions or RunConditions()).start(plant, gains, h, m)
     s = plant.equilibrium(q_d[0]) if s0 is None else np.asarray(s0, dtype=float).copy()
 
     states = np.empty((K + 1, 4 * n))
@@ -265,9 +271,9 @@ def simulate(
     start = time.perf_counter()
     for k in range(K + 1):
         t = k * T
+        s = hooks.enter(k * m, s)  # plant events due at the sample instant
         offs = corruption.offsets(t + t_sub, n)  # (m, 2, n): (theta, q) offsets at each PD update
-        qm, thm, qdm, thdm = split_state(s, n)
-        obs = Observation(k, t, qm + offs[0, 1], qdm.copy(), thm + offs[0, 0], thdm.copy())
+        obs = Observation(k, t, *hooks.measure(k * m, s, offs[0]))
         cmd = strategy.command(obs)
         sp = np.asarray(cmd.theta_set, dtype=float)
         ff = np.zeros(n) if cmd.tau_ff is None else np.asarray(cmd.tau_ff, dtype=float)
@@ -275,14 +281,17 @@ def simulate(
             raise SimulationError(f"strategy {strategy.name!r} returned an invalid command at sample {k}: "
                                   f"theta_set {sp}, tau_ff {ff}")
         states[k], sets[k] = s, sp
-        taus[k] = pd_torque(gains, thm + offs[0, 0], thdm, sp, ff)
+        sp_m, ff_m = hooks.hold.push(k, sp, ff)  # (m, n) acting at each PD update (compute delay)
+        taus[k] = pd_torque(gains, obs.theta, obs.thetad, sp_m[0], ff_m[0])
         if k == K:
             break
-        u = gains.kp * (sp - offs[:, 0, :]) + ff  # feed-forward of tau = u - Kx s
-        res = integ.step(s, Kx, u, gains.torque_limit)
-        passes[k] = res.passes
-        unconverged += int(not res.converged)
-        s = res.states[-1]
+        if hooks.plain:
+            u = gains.kp * (sp_m - offs[:, 0, :]) + ff_m  # feed-forward of tau = u - Kx s
+            res = integ.step(s, Kx, u, gains.torque_limit)
+            s, passes[k], ok = res.states[-1], res.passes, res.converged
+        else:  # sub-windows at plant events, or PD update by PD update with encoder sensing
+            s, passes[k], ok = hooks.advance(k, s, sp_m, ff_m, offs)
+        unconverged += int(not ok)
         _check_state(s, n, k + 1, (k + 1) * T, settings.angle_bound_rad)
         if progress is not None:
             progress(k + 1, K)
@@ -304,5 +313,6 @@ def simulate(
                     "substep_s": h, "passes_mean": float(passes.mean()) if K else 0.0,
                     "passes_max": int(passes.max()) if K else 0, "unconverged_windows": unconverged},
         strategy_stats=strategy.stats(),
-        corruption=corruption.describe(),
+        corruption=corruption.describe() if conditions is None else
+        {**corruption.describe(), "conditions": conditions.describe()},
     )
