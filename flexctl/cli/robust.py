@@ -1,0 +1,65 @@
+"""``flexctl robust``: Monte-Carlo over the plant parameters of the ``robust:`` section."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from flexctl.cli.app import app, console
+from flexctl.cli.common import ConfigArg, OutOpt, OverwriteOpt, SetOpt, fmt, load, progress_bar, resolve_out, table
+
+
+@app.command()
+def robust(
+    config: Path = ConfigArg,
+    samples: int = typer.Option(None, "--samples", "-n", min=1, help="Number of draws (default robust.samples)."),
+    seed: int = typer.Option(None, "--seed", min=0, help="Root seed (default robust.seed)."),
+    strategies: list[str] = typer.Option(None, "--strategies", "-s",
+                                         help="Strategy to run (repeatable; default pd and hierarchical)."),
+    workers: int = typer.Option(None, "--workers", "-w", min=1, help="Parallel processes (default: CPU count)."),
+    sets: list[str] = SetOpt,
+    out: Path = OutOpt,
+    overwrite: bool = OverwriteOpt,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
+) -> None:
+    """Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws."""
+    from flexctl.errors import InputError  # noqa: PLC0415
+    from flexctl.experiments.robust import robust_study  # noqa: PLC0415
+    from flexctl.experiments.runs import make_strategy  # noqa: PLC0415
+    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
+    from flexctl.io.results import Manifest, staged_run_dir  # noqa: PLC0415
+    from flexctl.io.robust import write_robust  # noqa: PLC0415
+
+    cfg = load(config, sets)
+    names = list(strategies or ("pd", "hierarchical"))
+    sc = scenario_from_config(cfg)
+    for s in names:
+        try:
+            make_strategy(s, sc)
+        except ValueError as exc:
+            raise InputError(f"--strategies: {exc}") from None
+    if not cfg.robust.parameters.items():
+        console.print("note: robust.parameters is empty; every draw is the configured plant")
+    n = samples or cfg.robust.samples
+    used_seed = cfg.robust.seed if seed is None else seed
+    folder = resolve_out(out, "robust")
+    man = Manifest("robust", cfg.resolved(), str(config), seed=used_seed,
+                   extra={"samples": n, "strategies": names, "workers": workers, "overrides": list(sets or [])})
+    with staged_run_dir(folder, overwrite=overwrite) as stage:
+        with progress_bar("robust", n * len(names), enabled=not quiet) as upd:
+            study = robust_study(str(config), tuple(sets or ()), samples=n, seed=used_seed, strategies=names,
+                                 workers=workers, progress=upd)
+        write_robust(stage, study)
+        man.finish().write(stage)
+    if not quiet:
+        summ = study.summary()
+        rows = []
+        for s in names:
+            t = summ[s]["terminal_sse_mm2"] or {}
+            rows.append([s, summ[s]["finished"], summ[s]["diverged"] + summ[s]["solver_failed"],
+                         fmt(t.get("median")), fmt(t.get("p90")), fmt(t.get("max"))])
+        console.print(table(f"terminal SSE (mm^2) over {n} draws, seed {used_seed}",
+                            ["strategy", "finished", "diverged", "median", "p90", "max"], rows,
+                            caption=f"most influential parameter: {study.most_influential() or '-'}"))
+    console.print(f"results in {folder}")

@@ -1,0 +1,340 @@
+"""Monte-Carlo robustness of the strategies over plant uncertainty (``flexctl robust``, docs/control.md).
+
+Draw i of the ``robust:`` distributions comes from
+``numpy.random.SeedSequence(seed, spawn_key=(i,))`` alone, so every strategy sees the
+same simulated arms whatever the number of workers or the order of completion.
+The unit of work, :func:`robust_task`, is a pure top-level function of (config,
+overrides, draw, strategy, seed) that any process-pool executor can run. A run that
+diverges is a result (status ``diverged``, its parameters recorded), not an error.
+
+:func:`robustness_study` is the fixed set of cases of the report's "Robustness
+beyond the paper" (stiffness 0.5x and 2x, link masses 1.2x, motor inertia 1.5x,
+viscous friction 1 N m s/rad, a torque pulse, a true-state step, and a Monte-Carlo).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy.stats import rankdata
+
+from flexctl.config.plant import SCALE_PARAMETERS, Distribution, PlantConfig, RobustConfig
+from flexctl.config.schema import FlexctlConfig, load_config
+from flexctl.errors import SimulationError, SolverError
+from flexctl.experiments.cases import case_setup
+from flexctl.experiments.runs import make_strategy, run_strategy
+from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
+
+__all__ = ["draw_parameters", "robust_task", "RobustStudy", "robust_study", "parameter_columns",
+           "run_tasks", "RobustnessStudy", "robustness_study", "REPORT_CASES"]
+
+ConfigRef = str | FlexctlConfig
+
+
+# -- draws -----------------------------------------------------------------------------------
+def _draw(d: Distribution, rng: np.random.Generator, size: int | None, name: str) -> float | list[float]:
+    if d.uniform is not None:
+        v = rng.uniform(d.uniform[0], d.uniform[1], size=size)
+    else:
+        lo, hi = d.support()  # normal draws truncated at mean -+ 5 std
+        v = np.clip(rng.normal(d.normal.mean, d.normal.std, size=size), lo, hi)
+    if name not in SCALE_PARAMETERS:
+        v = np.maximum(v, 0.0)
+    return v.tolist() if size else float(v)
+
+
+def draw_parameters(robust: RobustConfig, draw: int, seed: int | None = None, n: int = 6) -> dict[str, Any]:
+    """The ``plant:`` values of draw ``draw``: name -> float, or a list of ``n`` for per-joint draws."""
+    rng = np.random.default_rng(np.random.SeedSequence(robust.seed if seed is None else seed, spawn_key=(draw,)))
+    return {name: _draw(d, rng, n if d.per_joint else None, name) for name, d in robust.parameters.items()}
+
+
+def parameter_columns(robust: RobustConfig, n: int = 6) -> list[str]:
+    """Column names of the drawn parameters (``name`` or ``name_j1`` .. ``name_jn``)."""
+    cols = []
+    for name, d in robust.parameters.items():
+        cols += [f"{name}_j{i + 1}" for i in range(n)] if d.per_joint else [name]
+    return cols
+
+
+def _flatten(params: dict[str, Any]) -> list[float]:
+    out: list[float] = []
+    for v in params.values():
+        out += list(v) if isinstance(v, list) else [v]
+    return out
+
+
+# -- one unit of work ------------------------------------------------------------------------
+def _load(config: ConfigRef, overrides: Sequence[str]) -> FlexctlConfig:
+    return config if isinstance(config, FlexctlConfig) else load_config(config, list(overrides))
+
+
+def _run(sc: Scenario, plant_update: dict[str, Any], strategy: str, cases: Sequence[str]) -> dict:
+    """One run of ``strategy`` on ``sc`` with the simulated arm's ``plant:`` values updated."""
+    cfg = sc.cfg
+    plant_cfg = PlantConfig.model_validate({**cfg.plant.model_dump(), **plant_update})
+    true_plant = simulated_plant(plant_cfg, sc.model, sc.plant, file=cfg.source_file or "<config>")
+    run_sc = dataclasses.replace(sc, cfg=cfg.model_copy(update={"plant": plant_cfg}), true_plant=true_plant)
+    setup = case_setup(cfg, list(cases), sc.model.n)
+    row: dict[str, Any] = {"status": "ok", "reason": ""}
+    try:
+        res = run_strategy(run_sc, make_strategy(strategy, run_sc), setup.corruption(), None, setup.conditions)
+    except SimulationError as exc:
+        row.update(status="diverged", reason=str(exc))
+    except SolverError as exc:
+        row.update(status="solver_failed", reason=str(exc))
+    else:
+        m = res.metrics
+        row.update(terminal_sse_mm2=float(m["terminal_sse_mm2"]), joint_sse_deg2=[float(x) for x in m["joint_sse_deg2"]],
+                   terminal_max_mm=float(m["terminal_max_mm"]))
+    return row
+
+
+def robust_task(config: ConfigRef, overrides: Sequence[str], draw: int, strategy: str, seed: int) -> dict:
+    """Draw ``draw`` of ``config``'s ``robust:`` distributions, run by ``strategy``.
+
+    Parameters
+    ----------
+    config : str or FlexctlConfig
+        Config file path (loaded with ``overrides``) or an already validated config.
+    overrides : sequence of str
+        ``KEY=VALUE`` overrides (ignored for a config object).
+    draw : int
+        Draw index (its own seed stream).
+    strategy : str
+        A name of :func:`flexctl.experiments.runs.make_strategy`.
+    seed : int
+        Root seed.
+
+    Returns
+    -------
+    dict
+        ``draw``, ``strategy``, ``params`` (name -> value), ``status`` (``ok``,
+        ``diverged``, ``solver_failed``), ``reason`` and, when ok, ``terminal_sse_mm2``,
+        ``joint_sse_deg2`` (list), ``terminal_max_mm``.
+    """
+    cfg = _load(config, overrides)
+    sc = scenario_from_config(cfg)
+    params = draw_parameters(cfg.robust, draw, seed, sc.model.n)
+    return {"draw": draw, "strategy": strategy, "params": params,
+            **_run(sc, params, strategy, cfg.robust.cases)}
+
+
+def _case_task(config: ConfigRef, overrides: Sequence[str], plant_update: dict, cases: tuple[str, ...],
+               strategy: str) -> dict:
+    """A fixed (not drawn) case of :func:`robustness_study`."""
+    cfg = _load(config, overrides)
+    return _run(scenario_from_config(cfg), plant_update, strategy, cases)
+
+
+def _call(job: tuple) -> Any:
+    fn, args = job
+    return fn(*args)
+
+
+def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], workers: int | None = None,
+              progress: Callable[[int, int], None] | None = None) -> list:
+    """``[fn(*t) for t in tasks]`` on a process pool of ``workers`` (1: in this process), in task order."""
+    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    out = []
+    if workers == 1:
+        it = (fn(*t) for t in tasks)
+        for i, r in enumerate(it):
+            out.append(r)
+            if progress:
+                progress(i + 1, len(tasks))
+        return out
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        for i, r in enumerate(ex.map(_call, [(fn, t) for t in tasks])):
+            out.append(r)
+            if progress:
+                progress(i + 1, len(tasks))
+    return out
+
+
+# -- the study -------------------------------------------------------------------------------
+def _stats(x: np.ndarray) -> dict | None:
+    if x.size == 0:
+        return None
+    return {"median": float(np.median(x, axis=0)) if x.ndim == 1 else np.median(x, axis=0).tolist(),
+            "p90": float(np.percentile(x, 90, axis=0)) if x.ndim == 1 else np.percentile(x, 90, axis=0).tolist(),
+            "max": float(np.max(x, axis=0)) if x.ndim == 1 else np.max(x, axis=0).tolist()}
+
+
+@dataclass
+class RobustStudy:
+    """The Monte-Carlo result: one row per draw and strategy."""
+
+    strategies: list[str]
+    columns: list[str]
+    rows: list[dict]
+    seed: int
+    samples: int
+    distributions: dict
+    cases: list[str] = field(default_factory=list)
+
+    def _of(self, strategy: str) -> list[dict]:
+        return [r for r in self.rows if r["strategy"] == strategy]
+
+    def influence(self) -> dict[str, dict[str, float | None]]:
+        """Spearman rank correlation of each drawn parameter with the terminal SSE, per strategy.
+
+        Diverged or failed runs rank above every finished one (infinite SSE).
+        """
+        out: dict[str, dict[str, float | None]] = {}
+        for s in self.strategies:
+            rows = self._of(s)
+            y = rankdata([r.get("terminal_sse_mm2", np.inf) for r in rows])
+            P = np.array([_flatten(r["params"]) for r in rows]).reshape(len(rows), -1)
+            out[s] = {}
+            for c, col in enumerate(self.columns):
+                x = rankdata(P[:, c])
+                ok = len(rows) > 2 and np.ptp(x) > 0 and np.ptp(y) > 0
+                out[s][col] = float(np.corrcoef(x, y)[0, 1]) if ok else None
+        return out
+
+    def most_influential(self) -> str | None:
+        """The parameter column with the largest mean |rank correlation| over strategies."""
+        inf = self.influence()
+        best, score = None, -1.0
+        for col in self.columns:
+            vals = [abs(inf[s][col]) for s in self.strategies if inf[s][col] is not None]
+            if vals and float(np.mean(vals)) > score:
+                best, score = col, float(np.mean(vals))
+        return best
+
+    def summary(self) -> dict:
+        """Per strategy: counts and the median / p90 / max of the SSE over finished runs."""
+        out = {}
+        for s in self.strategies:
+            rows = self._of(s)
+            ok = [r for r in rows if r["status"] == "ok"]
+            out[s] = {"samples": len(rows), "finished": len(ok),
+                      "diverged": sum(r["status"] == "diverged" for r in rows),
+                      "solver_failed": sum(r["status"] == "solver_failed" for r in rows),
+                      "terminal_sse_mm2": _stats(np.array([r["terminal_sse_mm2"] for r in ok])),
+                      "joint_sse_deg2": _stats(np.array([r["joint_sse_deg2"] for r in ok]).reshape(len(ok), -1)),
+                      "diverged_draws": [{"draw": r["draw"], "params": r["params"], "reason": r["reason"]}
+                                         for r in rows if r["status"] != "ok"]}
+        return out
+
+    def to_dict(self) -> dict:
+        return {"samples": self.samples, "seed": self.seed, "seed_rule": "SeedSequence(seed, spawn_key=(draw,))",
+                "distributions": self.distributions, "cases": self.cases, "strategies": self.summary(),
+                "influence_spearman": self.influence(), "most_influential": self.most_influential(),
+                "units": {"terminal_sse_mm2": "mm^2 (terminal point, FK of link angles q)",
+                          "joint_sse_deg2": "deg^2 (link angles q)"}}
+
+    def table(self) -> tuple[list[str], list[list]]:
+        """``samples.csv``: one row per draw and strategy."""
+        n = max((len(r["joint_sse_deg2"]) for r in self.rows if "joint_sse_deg2" in r), default=6)
+        header = ["draw", "strategy", "status", *self.columns, "terminal_sse_mm2",
+                  *[f"joint{i + 1}_sse_deg2" for i in range(n)], "terminal_max_mm"]
+        out = []
+        for r in self.rows:
+            js = r.get("joint_sse_deg2", [""] * n)
+            out.append([r["draw"], r["strategy"], r["status"], *_flatten(r["params"]),
+                        r.get("terminal_sse_mm2", ""), *js, r.get("terminal_max_mm", "")])
+        return header, out
+
+
+def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: int | None = None,
+                 seed: int | None = None, strategies: Sequence[str] | None = None, workers: int | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> RobustStudy:
+    """The Monte-Carlo of ``config``'s ``robust:`` section (``samples``, ``seed`` default from it).
+
+    Parameters
+    ----------
+    config : str or FlexctlConfig
+        Path (tasks reload it with ``overrides`` in each worker) or a validated config.
+    strategies : sequence of str, optional
+        Default: ``pd`` and ``hierarchical``.
+    workers : int, optional
+        Processes (default: CPU count); the result does not depend on it.
+    """
+    cfg = _load(config, overrides)
+    rob = cfg.robust
+    samples = rob.samples if samples is None else samples
+    seed = rob.seed if seed is None else seed
+    names = list(strategies or ("pd", "hierarchical"))
+    sc = scenario_from_config(cfg)
+    for s in names:
+        make_strategy(s, sc)  # unknown names fail before any work
+    tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
+    rows = run_tasks(robust_task, tasks, workers, progress)
+    dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
+    return RobustStudy(names, parameter_columns(rob, sc.model.n), rows, seed, samples, dists, list(rob.cases))
+
+
+# -- the report's robustness section ---------------------------------------------------------
+REPORT_CASES: tuple[tuple[str, dict, tuple[str, ...]], ...] = (
+    ("nominal", {}, ()),
+    ("stiffness 0.5x", {"stiffness_scale": 0.5}, ()),
+    ("stiffness 2x", {"stiffness_scale": 2.0}, ()),
+    ("link masses 1.2x", {"link_mass_scale": 1.2}, ()),
+    ("motor inertia 1.5x", {"motor_inertia_scale": 1.5}, ()),
+    ("viscous friction 1 N m s/rad", {"viscous_friction_nm_s_rad": 1.0}, ()),
+    ("external torque pulse (cases.external_torque)", {}, ("external_torque",)),
+    ("true-state step (cases.state_step)", {}, ("state_step",)),
+)
+"""(label, ``plant:`` values, ``cases:`` names) of :func:`robustness_study`."""
+
+DEFAULT_MC = {"stiffness_scale": {"uniform": [0.8, 1.25]}, "link_mass_scale": {"uniform": [0.9, 1.2]},
+              "motor_inertia_scale": {"uniform": [0.8, 1.5]}, "viscous_friction_nm_s_rad": {"uniform": [0.0, 1.0]}}
+"""Monte-Carlo of :func:`robustness_study` when the config's ``robust.parameters`` is empty."""
+
+
+@dataclass
+class RobustnessStudy:
+    """Fixed mismatch and disturbance cases, each strategy's terminal SSE, plus a Monte-Carlo."""
+
+    strategies: list[str]
+    cases: list[dict]
+    monte_carlo: RobustStudy
+
+    def to_dict(self) -> dict:
+        return {"strategies": self.strategies, "cases": self.cases, "monte_carlo": self.monte_carlo.to_dict()}
+
+    def rows(self) -> tuple[list[str], list[list]]:
+        """One row per case: label, then each strategy's terminal SSE (mm^2) or ``diverged``."""
+        header = ["case", *[f"{s}_terminal_sse_mm2" for s in self.strategies]]
+        out = [[c["case"], *[c["results"][s].get("terminal_sse_mm2", c["results"][s]["status"])
+                             for s in self.strategies]] for c in self.cases]
+        mc = self.monte_carlo.summary()
+        for stat in ("median", "p90", "max"):
+            out.append([f"Monte-Carlo {self.monte_carlo.samples} draws: {stat}",
+                        *[(mc[s]["terminal_sse_mm2"] or {}).get(stat, "-") for s in self.strategies]])
+        out.append([f"Monte-Carlo {self.monte_carlo.samples} draws: diverged",
+                    *[mc[s]["diverged"] + mc[s]["solver_failed"] for s in self.strategies]])
+        return header, out
+
+
+def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = None, samples: int = 50,
+                     seed: int | None = None, workers: int | None = None,
+                     progress: Callable[[int, int], None] | None = None) -> RobustnessStudy:
+    """The report's "Robustness beyond the paper": :data:`REPORT_CASES` and a Monte-Carlo of ``samples`` draws.
+
+    The Monte-Carlo uses ``cfg.robust.parameters`` or, when none is given,
+    :data:`DEFAULT_MC`. The fixed cases keep the rest of ``cfg.plant``.
+    """
+    names = list(strategies or ("pd", "hierarchical"))
+    if not cfg.robust.parameters.items():
+        cfg = cfg.model_copy(update={"robust": RobustConfig.model_validate(
+            {**cfg.robust.model_dump(), "parameters": DEFAULT_MC})})
+    jobs = [(cfg, (), upd, cases, s) for _, upd, cases in REPORT_CASES for s in names]
+    mc_total = samples * len(names)
+    total = len(jobs) + mc_total
+    fixed = run_tasks(_case_task, jobs, workers,
+                      None if progress is None else (lambda i, _: progress(i, total)))
+    mc = robust_study(cfg, samples=samples, seed=seed, strategies=names, workers=workers,
+                      progress=None if progress is None else (lambda i, _: progress(len(jobs) + i, total)))
+    cases = []
+    for c, (label, upd, case_names) in enumerate(REPORT_CASES):
+        cases.append({"case": label, "plant": upd, "cases": list(case_names),
+                      "results": {s: fixed[c * len(names) + k] for k, s in enumerate(names)}})
+    return RobustnessStudy(names, cases, mc)
