@@ -218,7 +218,7 @@ class RobustStudy:
                       "diverged": sum(r["status"] == "diverged" for r in rows),
                       "solver_failed": sum(r["status"] == "solver_failed" for r in rows),
                       "terminal_sse_mm2": _stats(np.array([r["terminal_sse_mm2"] for r in ok])),
-                      "joint_sse_deg2": _stats(np.array([r["joint_sse_deg2"] for r in ok]).reshape(len(ok), -1)),
+                      "joint_sse_deg2": _stats(np.array([r["joint_sse_deg2"] for r in ok])),
                       "diverged_draws": [{"draw": r["draw"], "params": r["params"], "reason": r["reason"]}
                                          for r in rows if r["status"] != "ok"]}
         return out
@@ -264,7 +264,8 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     names = list(strategies or ("pd", "hierarchical"))
     sc = scenario_from_config(cfg)
     for s in names:
-        make_strategy(s, sc)  # unknown names fail before any work
+        make_strategy(s, sc)  # unknown names and bad cases fail before any work
+    case_setup(cfg, list(rob.cases), sc.model.n)
     tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
     rows = run_tasks(robust_task, tasks, workers, progress)
     dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
