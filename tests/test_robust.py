@@ -51,7 +51,7 @@ def test_robust_files_identical_for_one_and_two_workers(tmp_path, cli):
     outs = []
     for w in (1, 2):
         out = tmp_path / f"w{w}"
-        r = cli("robust", str(cfg), "--samples", "3", "--seed", "5", "-s", "pd", "-s", "hierarchical",
+        r = cli("robust", str(cfg), "--samples", "3", "--seed", "5", "--strategies", "pd,hierarchical",
                 "--workers", str(w), "--out", str(out), "-q")
         assert r.returncode == 0, r.stderr
         outs.append(out)
@@ -89,7 +89,7 @@ def test_divergence_is_a_result(tmp_path, cli):
     p = tmp_path / "div.yaml"
     p.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "div"
-    r = cli("robust", str(p), "--samples", "2", "-s", "pd", "--workers", "1", "--out", str(out), "-q")
+    r = cli("robust", str(p), "--samples", "2", "--strategies", "pd", "--workers", "1", "--out", str(out), "-q")
     assert r.returncode == 0, r.stderr
     js = json.loads((out / "robust.json").read_text())
     st = js["strategies"]["pd"]
@@ -130,8 +130,8 @@ def test_bad_values_exit_2_naming_the_field(tmp_path, cli, override, needles):
 def test_payload_drop_beyond_the_carried_mass_and_unknown_strategy_exit_2(tmp_path, cli):
     cfg = _cfg(tmp_path)
     r = cli("robust", str(cfg), "--set", "robust.cases=[payload]", "--set", "cases.payload.delta_kg=-1",
-            "--samples", "1", "-s", "pd", "--out", str(tmp_path / "o1"), "-q")
+            "--samples", "1", "--strategies", "pd", "--out", str(tmp_path / "o1"), "-q")
     assert r.returncode == 2 and "cases.payload.delta_kg" in r.stderr and "Traceback" not in r.stderr
-    r = cli("robust", str(cfg), "-s", "nonsense", "--out", str(tmp_path / "o2"), "-q")
+    r = cli("robust", str(cfg), "--strategies", "nonsense", "--out", str(tmp_path / "o2"), "-q")
     assert r.returncode == 2 and "--strategies" in r.stderr and "nonsense" in r.stderr
     assert not (tmp_path / "o1").exists() and not (tmp_path / "o2").exists()

@@ -15,8 +15,8 @@ def robust(
     config: Path = ConfigArg,
     samples: int = typer.Option(None, "--samples", "-n", min=1, help="Number of draws (default robust.samples)."),
     seed: int = typer.Option(None, "--seed", min=0, help="Root seed (default robust.seed)."),
-    strategies: list[str] = typer.Option(None, "--strategies", "-s",
-                                         help="Strategy to run (repeatable; default pd and hierarchical)."),
+    strategies: str = typer.Option(None, "--strategies", show_default=False,
+                                   help="Comma-separated strategies (default: the config's compare.strategies)."),
     workers: int = typer.Option(None, "--workers", "-w", min=1, help="Parallel processes (default: CPU count)."),
     sets: list[str] = SetOpt,
     out: Path = OutOpt,
@@ -24,21 +24,15 @@ def robust(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ) -> None:
     """Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws."""
-    from flexctl.errors import InputError  # noqa: PLC0415
     from flexctl.experiments.robust import robust_study  # noqa: PLC0415
-    from flexctl.experiments.runs import make_strategy  # noqa: PLC0415
-    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
+    from flexctl.experiments.strategies import check_strategy_names  # noqa: PLC0415
     from flexctl.io.results import Manifest, staged_run_dir  # noqa: PLC0415
     from flexctl.io.robust import write_robust  # noqa: PLC0415
 
     cfg = load(config, sets)
-    names = list(strategies or ("pd", "hierarchical"))
-    sc = scenario_from_config(cfg)
-    for s in names:
-        try:
-            make_strategy(s, sc)
-        except ValueError as exc:
-            raise InputError(f"--strategies: {exc}") from None
+    given = None if strategies is None else [t.strip() for t in strategies.split(",") if t.strip()]
+    names = check_strategy_names(given if given is not None else list(cfg.compare.strategies),
+                                 "--strategies" if given is not None else "compare.strategies")
     if not cfg.robust.parameters.items():
         console.print("note: robust.parameters is empty; every draw is the configured plant")
     n = samples or cfg.robust.samples

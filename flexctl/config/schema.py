@@ -22,7 +22,7 @@ from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_di
 from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
-from flexctl.config.sim import CasesConfig, SimConfig, SweepConfig
+from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
 __all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require"]
@@ -39,6 +39,7 @@ class FlexctlConfig(StrictModel):
     cases: CasesConfig = CasesConfig()
     robust: RobustConfig = RobustConfig()
     sweep: SweepConfig = SweepConfig()
+    compare: CompareConfig = CompareConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
 

@@ -29,6 +29,7 @@ from flexctl.errors import SimulationError, SolverError
 from flexctl.experiments.cases import case_setup
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
+from flexctl.experiments.strategies import check_strategy_names
 
 __all__ = ["draw_parameters", "robust_task", "RobustStudy", "robust_study", "parameter_columns",
            "run_tasks", "RobustnessStudy", "robustness_study", "REPORT_CASES"]
@@ -253,7 +254,7 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     config : str or FlexctlConfig
         Path (tasks reload it with ``overrides`` in each worker) or a validated config.
     strategies : sequence of str, optional
-        Default: ``pd`` and ``hierarchical``.
+        Default: the config's ``compare.strategies``.
     workers : int, optional
         Processes (default: CPU count); the result does not depend on it.
     """
@@ -261,11 +262,9 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     rob = cfg.robust
     samples = rob.samples if samples is None else samples
     seed = rob.seed if seed is None else seed
-    names = list(strategies or ("pd", "hierarchical"))
+    names = check_strategy_names(list(strategies or cfg.compare.strategies), "strategies")
     sc = scenario_from_config(cfg)
-    for s in names:
-        make_strategy(s, sc)  # unknown names and bad cases fail before any work
-    case_setup(cfg, list(rob.cases), sc.model.n)
+    case_setup(cfg, list(rob.cases), sc.model.n)  # bad cases fail before any work
     tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
     rows = run_tasks(robust_task, tasks, workers, progress)
     dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
@@ -323,7 +322,7 @@ def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = N
     The Monte-Carlo uses ``cfg.robust.parameters`` or, when none is given,
     :data:`DEFAULT_MC`. The fixed cases keep the rest of ``cfg.plant``.
     """
-    names = list(strategies or ("pd", "hierarchical"))
+    names = check_strategy_names(list(strategies or cfg.compare.strategies), "strategies")
     if not cfg.robust.parameters.items():
         cfg = cfg.model_copy(update={"robust": RobustConfig.model_validate(
             {**cfg.robust.model_dump(), "parameters": DEFAULT_MC})})
