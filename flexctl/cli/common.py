@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import json
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from flexctl.cli.app import console
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.io.results import default_out_dir, to_jsonable
 
-__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "load", "resolve_out", "table", "print_json",
+__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt", "WorkersOpt", "load", "resolve_out", "table", "print_json",
            "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
@@ -28,6 +29,24 @@ SetOpt = typer.Option(None, "--set",
                       help="Override a config value: KEY=VALUE with a dotted KEY and a YAML VALUE "
                            "(repeatable), e.g. --set sim.dt_s=0.01 --set control.mpc.np=20.",
                       show_default=False)
+
+
+class ExecutorName(str, Enum):
+    """Where independent runs go (see :mod:`flexctl.experiments.executor`)."""
+
+    local = "local"
+    dask = "dask"
+
+
+ExecutorOpt = typer.Option(ExecutorName.local, "--executor", "-e",
+                           help="local: processes on this machine; dask: a Dask cluster "
+                                "(pip install 'flexctl\\[dask]').")
+SchedulerOpt = typer.Option(None, "--scheduler",
+                            help="Dask scheduler address (tcp://host:8786); without it --executor dask "
+                                 "starts a LocalCluster for the run.")
+WorkersOpt = typer.Option(None, "--workers", "-j", min=1,
+                          help="Processes (local) or LocalCluster workers (default: the CPU count; with "
+                               "--scheduler the cluster's own workers run the tasks).")
 
 
 def load(path: Path, sets: list[str] | None = None) -> FlexctlConfig:
@@ -70,13 +89,16 @@ def print_json(obj: Any) -> None:
 
 
 @contextmanager
-def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator[Callable[[int, int], None]]:
-    """A rich progress bar; yields ``update(done, total)``."""
+def progress_bar(description: str, total: int, enabled: bool = True,
+                 eta: bool = False) -> Iterator[Callable[[int, int], None]]:
+    """A rich progress bar (with the estimated time left when ``eta``); yields ``update(done, total)``."""
     if not enabled:
         yield lambda done, tot: None
         return
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=console, transient=True) as prog:
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+    if eta:
+        columns += [TextColumn("eta"), TimeRemainingColumn()]
+    with Progress(*columns, console=console, transient=True) as prog:
         task = prog.add_task(description, total=total)
 
         def update(done: int, tot: int) -> None:

@@ -4,7 +4,8 @@ Draw i of the ``robust:`` distributions comes from
 ``numpy.random.SeedSequence(seed, spawn_key=(i,))`` alone, so every strategy sees the
 same simulated arms whatever the number of workers or the order of completion.
 The unit of work, :func:`robust_task`, is a pure top-level function of (config,
-overrides, draw, strategy, seed) that any process-pool executor can run. A run that
+overrides, draw, strategy, seed), run through :mod:`flexctl.experiments.executor`
+(a local process pool or Dask). A run that
 diverges is a result (status ``diverged``, its parameters recorded), not an error.
 
 :func:`robustness_study` is the fixed set of cases of the report's "Robustness
@@ -15,8 +16,6 @@ viscous friction 1 N m s/rad, a torque pulse, a true-state step, and a Monte-Car
 from __future__ import annotations
 
 import dataclasses
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -27,12 +26,13 @@ from flexctl.config.plant import SCALE_PARAMETERS, Distribution, PlantConfig, Ro
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.errors import SimulationError, SolverError
 from flexctl.experiments.cases import case_setup
+from flexctl.experiments.executor import ExecutorSpec, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
 from flexctl.experiments.strategies import check_strategy_names
 
-__all__ = ["draw_parameters", "robust_task", "RobustStudy", "robust_study", "parameter_columns",
-           "run_tasks", "RobustnessStudy", "robustness_study", "REPORT_CASES"]
+__all__ = ["draw_parameters", "robust_task", "robust_job", "RobustStudy", "robust_study", "parameter_columns",
+           "RobustnessStudy", "robustness_study", "REPORT_CASES", "DEFAULT_MC"]
 
 ConfigRef = str | FlexctlConfig
 
@@ -133,29 +133,13 @@ def _case_task(config: ConfigRef, overrides: Sequence[str], plant_update: dict, 
     return _run(scenario_from_config(cfg), plant_update, strategy, cases)
 
 
-def _call(job: tuple) -> Any:
-    fn, args = job
-    return fn(*args)
+def robust_job(task: tuple) -> dict:
+    """:func:`robust_task` of one argument tuple (the executor's task form)."""
+    return robust_task(*task)
 
 
-def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], workers: int | None = None,
-              progress: Callable[[int, int], None] | None = None) -> list:
-    """``[fn(*t) for t in tasks]`` on a process pool of ``workers`` (1: in this process), in task order."""
-    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
-    out = []
-    if workers == 1:
-        it = (fn(*t) for t in tasks)
-        for i, r in enumerate(it):
-            out.append(r)
-            if progress:
-                progress(i + 1, len(tasks))
-        return out
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        for i, r in enumerate(ex.map(_call, [(fn, t) for t in tasks])):
-            out.append(r)
-            if progress:
-                progress(i + 1, len(tasks))
-    return out
+def _case_job(task: tuple) -> dict:
+    return _case_task(*task)
 
 
 # -- the study -------------------------------------------------------------------------------
@@ -245,7 +229,8 @@ class RobustStudy:
 
 
 def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: int | None = None,
-                 seed: int | None = None, strategies: Sequence[str] | None = None, workers: int | None = None,
+                 seed: int | None = None, strategies: Sequence[str] | None = None,
+                 executor: ExecutorSpec | str = "local", workers: int | None = None,
                  progress: Callable[[int, int], None] | None = None) -> RobustStudy:
     """The Monte-Carlo of ``config``'s ``robust:`` section (``samples``, ``seed`` default from it).
 
@@ -255,8 +240,9 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
         Path (tasks reload it with ``overrides`` in each worker) or a validated config.
     strategies : sequence of str, optional
         Default: the config's ``compare.strategies``.
-    workers : int, optional
-        Processes (default: CPU count); the result does not depend on it.
+    executor, workers : ExecutorSpec or str, int, optional
+        Where the runs go (:mod:`flexctl.experiments.executor`; default a local pool
+        of CPU-count processes); the result does not depend on it.
     """
     cfg = _load(config, overrides)
     rob = cfg.robust
@@ -266,7 +252,7 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     sc = scenario_from_config(cfg)
     case_setup(cfg, list(rob.cases), sc.model.n)  # bad cases fail before any work
     tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
-    rows = run_tasks(robust_task, tasks, workers, progress)
+    rows = run_tasks(robust_job, tasks, executor=executor, workers=workers, progress=progress)
     dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
     return RobustStudy(names, parameter_columns(rob, sc.model.n), rows, seed, samples, dists, list(rob.cases))
 
@@ -315,7 +301,7 @@ class RobustnessStudy:
 
 
 def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = None, samples: int = 50,
-                     seed: int | None = None, workers: int | None = None,
+                     seed: int | None = None, executor: ExecutorSpec | str = "local", workers: int | None = None,
                      progress: Callable[[int, int], None] | None = None) -> RobustnessStudy:
     """The report's "Robustness beyond the paper": :data:`REPORT_CASES` and a Monte-Carlo of ``samples`` draws.
 
@@ -329,9 +315,9 @@ def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = N
     jobs = [(cfg, (), upd, cases, s) for _, upd, cases in REPORT_CASES for s in names]
     mc_total = samples * len(names)
     total = len(jobs) + mc_total
-    fixed = run_tasks(_case_task, jobs, workers,
-                      None if progress is None else (lambda i, _: progress(i, total)))
-    mc = robust_study(cfg, samples=samples, seed=seed, strategies=names, workers=workers,
+    fixed = run_tasks(_case_job, jobs, executor=executor, workers=workers,
+                      progress=None if progress is None else (lambda i, _: progress(i, total)))
+    mc = robust_study(cfg, samples=samples, seed=seed, strategies=names, executor=executor, workers=workers,
                       progress=None if progress is None else (lambda i, _: progress(len(jobs) + i, total)))
     cases = []
     for c, (label, upd, case_names) in enumerate(REPORT_CASES):
