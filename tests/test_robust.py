@@ -99,6 +99,17 @@ def test_divergence_is_a_result(tmp_path, cli):
     assert [row["status"] for row in _rows(out / "samples.csv")] == ["diverged", "diverged"]
 
 
+def test_a_run_straying_beyond_the_limit_counts_as_diverged(tmp_path):
+    from flexctl.experiments.robust import robust_study
+
+    study = robust_study(str(_cfg(tmp_path)), ["robust.diverged_above_mm=0.001"], samples=2, strategies=["pd"],
+                         workers=1)
+    st = study.to_dict()["strategies"]["pd"]
+    assert st["diverged"] == 2 and st["finished"] == 0 and st["terminal_sse_mm2"] is None
+    assert "robust.diverged_above_mm" in st["diverged_draws"][0]["reason"]
+    assert all(r["terminal_sse_mm2"] > 0 for r in study.rows)  # still recorded
+
+
 BAD = [
     ("plant.stiffness_scale=-1", ["plant.stiffness_scale", "greater than 0"]),
     ("plant.link_mass_scale=[1, 2]", ["plant.link_mass_scale", "6 items"]),

@@ -163,9 +163,14 @@ class RobustConfig(StrictModel):
         The distributions.
     cases : list of str
         ``cases:`` entries applied in every run as well (default none: the nominal run).
+    diverged_above_mm : float
+        A run that finishes but whose terminal point strays further than this from
+        the target at some sample counts as diverged (as does one stopped by
+        ``sim.angle_bound_deg``); its SSE is still recorded but left out of the statistics.
     """
 
     samples: Annotated[int, Field(ge=1, le=100000)] = 50
     seed: Annotated[int, Field(ge=0)] = 0
     parameters: RobustParameters = RobustParameters()
     cases: list[CaseName] = []
+    diverged_above_mm: PositiveFinite = 50.0

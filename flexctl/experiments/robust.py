@@ -93,6 +93,10 @@ def _run(sc: Scenario, plant_update: dict[str, Any], strategy: str, cases: Seque
         m = res.metrics
         row.update(terminal_sse_mm2=float(m["terminal_sse_mm2"]), joint_sse_deg2=[float(x) for x in m["joint_sse_deg2"]],
                    terminal_max_mm=float(m["terminal_max_mm"]))
+        limit = cfg.robust.diverged_above_mm
+        if row["terminal_max_mm"] > limit:
+            row.update(status="diverged", reason=f"terminal error reached {row['terminal_max_mm']:.1f} mm "
+                                                 f"(> robust.diverged_above_mm = {limit:g} mm)")
     return row
 
 
@@ -162,6 +166,7 @@ class RobustStudy:
     samples: int
     distributions: dict
     cases: list[str] = field(default_factory=list)
+    diverged_above_mm: float | None = None
 
     def _of(self, strategy: str) -> list[dict]:
         return [r for r in self.rows if r["strategy"] == strategy]
@@ -210,7 +215,8 @@ class RobustStudy:
 
     def to_dict(self) -> dict:
         return {"samples": self.samples, "seed": self.seed, "seed_rule": "SeedSequence(seed, spawn_key=(draw,))",
-                "distributions": self.distributions, "cases": self.cases, "strategies": self.summary(),
+                "distributions": self.distributions, "cases": self.cases,
+                "diverged_above_mm": self.diverged_above_mm, "strategies": self.summary(),
                 "influence_spearman": self.influence(), "most_influential": self.most_influential(),
                 "units": {"terminal_sse_mm2": "mm^2 (terminal point, FK of link angles q)",
                           "joint_sse_deg2": "deg^2 (link angles q)"}}
@@ -254,7 +260,8 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
     rows = run_tasks(robust_job, tasks, executor=executor, workers=workers, progress=progress)
     dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
-    return RobustStudy(names, parameter_columns(rob, sc.model.n), rows, seed, samples, dists, list(rob.cases))
+    return RobustStudy(names, parameter_columns(rob, sc.model.n), rows, seed, samples, dists, list(rob.cases),
+                       rob.diverged_above_mm)
 
 
 # -- the report's robustness section ---------------------------------------------------------
@@ -289,8 +296,12 @@ class RobustnessStudy:
     def rows(self) -> tuple[list[str], list[list]]:
         """One row per case: label, then each strategy's terminal SSE (mm^2) or ``diverged``."""
         header = ["case", *[f"{s}_terminal_sse_mm2" for s in self.strategies]]
-        out = [[c["case"], *[c["results"][s].get("terminal_sse_mm2", c["results"][s]["status"])
-                             for s in self.strategies]] for c in self.cases]
+        def cell(r: dict):
+            if r["status"] == "ok":
+                return r["terminal_sse_mm2"]
+            return r["status"] + (f" (SSE {r['terminal_sse_mm2']:.3g})" if "terminal_sse_mm2" in r else "")
+
+        out = [[c["case"], *[cell(c["results"][s]) for s in self.strategies]] for c in self.cases]
         mc = self.monte_carlo.summary()
         for stat in ("median", "p90", "max"):
             out.append([f"Monte-Carlo {self.monte_carlo.samples} draws: {stat}",

@@ -83,7 +83,7 @@ def plot_robust(study, out_dir: Path) -> list[Path]:
         for s in study.strategies:
             mine = [r for r in rows if r["strategy"] == s]
             x = np.array([_param(r["params"], c) for r in mine])
-            y = np.array([r.get("terminal_sse_mm2", np.nan) for r in mine])
+            y = np.array([r["terminal_sse_mm2"] if r["status"] == "ok" else np.nan for r in mine])
             ok = np.isfinite(y)
             line, = ax.plot(x[ok], y[ok], "o", ms=4, label=s)
             if (~ok).any():
