@@ -317,7 +317,9 @@ def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = N
     """The report's "Robustness beyond the paper": :data:`REPORT_CASES` and a Monte-Carlo of ``samples`` draws.
 
     The Monte-Carlo uses ``cfg.robust.parameters`` or, when none is given,
-    :data:`DEFAULT_MC`. The fixed cases keep the rest of ``cfg.plant``.
+    :data:`DEFAULT_MC`. The fixed cases keep the rest of ``cfg.plant``. Strategies
+    default to ``cfg.compare.strategies``. (The local pool starts fresh interpreters:
+    a script calling this with more than one worker needs ``if __name__ == "__main__":``.)
     """
     names = check_strategy_names(list(strategies or cfg.compare.strategies), "strategies")
     if not cfg.robust.parameters.items():
