@@ -10,7 +10,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "flexctl"
 
 # flexctl sub-packages each layer may import (besides itself and the shared leaf modules)
-SHARED = {"errors", "paper", "__init__"}
+SHARED = {"errors", "paper", "resources", "__init__"}
 ALLOWED = {
     "core": set(),
     "planning": {"core"},
@@ -30,6 +30,7 @@ CONFINED = {
     "serial": lambda mod: mod.startswith("flexctl.hw"),
     "clarabel": lambda mod: mod == "flexctl.core.qp",
     "matplotlib": lambda mod: mod.startswith("flexctl.io"),
+    "numba": lambda mod: mod == "flexctl.core.kernels",
 }
 # experiments/core/planning/control/sim do no file I/O or printing
 PURE_LAYERS = {"core", "planning", "control", "sim", "experiments"}

@@ -1,8 +1,9 @@
 """The root config (one YAML file per run) and :func:`load_config`.
 
 A config file has the sections ``robot`` (a name such as ``paper-arm`` or a path
-to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``plant`` (how
-the simulated arm differs from ``robot``), ``cases``, ``robust``, ``sweep`` and ``hw``; every section but ``robot`` is optional where the command
+to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``plant`` (how the simulated arm
+differs from ``robot``), ``cases``, ``robust``,
+``sweep`` and ``hw``; every section but ``robot`` is optional where the command
 does not need it. Unknown keys anywhere are errors.
 """
 
@@ -12,20 +13,24 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from pydantic import Field
+import math
+
+from pydantic import Field, model_validator
 
 from flexctl.config.base import StrictModel
 from flexctl.config.control import ControlConfig
 from flexctl.config.hw import HwConfig
 from flexctl.config.overrides import Override, apply_overrides, parse_override
-from flexctl.config.loader import read_yaml, resolve_named_file, robot_search_dirs, validate
+from flexctl.config.limits import run_size_problem, short
+from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
-__all__ = ["FlexctlConfig", "load_config", "config_mapping", "config_from_mapping", "load_robot", "json_schema", "require"]
+__all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require", "config_mapping",
+           "config_from_mapping"]
 
 
 class FlexctlConfig(StrictModel):
@@ -42,6 +47,44 @@ class FlexctlConfig(StrictModel):
     compare: CompareConfig = CompareConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
+    overrides: tuple[str, ...] = Field((), exclude=True,
+                                       description="The --set overrides applied (KEY=VALUE), set by the loader.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "FlexctlConfig":
+        # checks that need two sections (the robot and what is asked of it)
+        n = len(self.robot.joints)
+        limits = [j.limits_deg for j in self.robot.joints]
+        plan = self.plan
+        if plan is not None and plan.waypoints_deg is not None:
+            for k, point in enumerate(plan.waypoints_deg):
+                if len(point) != n:
+                    raise ValueError(f"plan.waypoints_deg[{k}] has {len(point)} joints; the robot "
+                                     f"{self.robot.name!r} has {n}")
+                for j, (v, (lo, hi)) in enumerate(zip(point, limits), start=1):
+                    if not lo <= v <= hi:
+                        raise ValueError(f"plan.waypoints_deg[{k}] joint {j} = {v} deg is outside the "
+                                         f"robot's limits_deg [{lo}, {hi}]")
+        for j in self.cases.disturbance.joints:
+            if j > n:
+                raise ValueError(f"cases.disturbance.joints: joint {j} does not exist; the robot has {n}")
+        if self.hw is not None:
+            if n != 6:
+                raise ValueError(f"hw: the LeArm bench drives 6 joints; the robot {self.robot.name!r} has {n}")
+            for k, t in enumerate(self.hw.targets):
+                for j, (v, (lo, hi)) in enumerate(zip(t.pose_deg, limits), start=1):
+                    if not lo <= v <= hi:
+                        raise ValueError(f"hw.targets[{k}].pose_deg joint {j} = {v} deg is outside the "
+                                         f"robot's limits_deg [{lo}, {hi}]")
+        sim = self.sim
+        if sim is not None:
+            k_max = sim.k_max
+            if k_max is None and sim.target.kind == "times":
+                k_max = int(math.ceil(sum(sim.target.times_s) / sim.dt_s - 1e-9))
+            problem = None if k_max is None else run_size_problem(k_max, sim.dt_s, sim.pd_substeps, n)
+            if problem:
+                raise ValueError(f"sim.k_max: {problem}")
+        return self
 
     @property
     def base_dir(self) -> Path:
@@ -49,8 +92,13 @@ class FlexctlConfig(StrictModel):
         return Path(self.source_file).parent if self.source_file else Path.cwd()
 
     def resolved(self) -> dict[str, Any]:
-        """The resolved config as a JSON-ready dict (robot inline, defaults filled)."""
+        """The resolved config as a JSON-ready dict (robot inline, defaults filled; keys as
+        written in a file, e.g. ``control.mpc.np``)."""
         return json.loads(self.model_dump_json(by_alias=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Same as :meth:`resolved`."""
+        return self.resolved()
 
 
 def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line>",
@@ -58,6 +106,9 @@ def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line
     """Load a robot model by name (``paper-arm``) or path."""
     path = resolve_named_file(ref, robot_search_dirs(base), base, file, field)
     data = read_yaml(path)
+    if is_config_mapping(data):
+        raise ConfigError(file, [f"{field}: got {short(ref)}, but {path} is a flexctl config, not a robot "
+                                 "model (a robot file has name, dh_convention and joints)"])
     return validate(data, RobotConfig, str(path))
 
 
@@ -77,7 +128,27 @@ def load_config(path: str | Path, overrides: Sequence[Override | str] = ()) -> F
     ConfigError
         With the file, the field path, the value and what was expected.
     """
-    return config_from_mapping(read_yaml(path), overrides, source_file=str(path))
+    file = str(path)
+    data = read_yaml(path)
+    for key in ("source_file", "overrides"):
+        if key in data:
+            raise ConfigError(file, [f"{key}: unknown key; it is set by flexctl"])
+    if overrides:
+        overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
+        data = apply_overrides(data, overrides)
+        file = f"{file} (with --set {', '.join(o.key for o in overrides)})"
+    base = Path(path).parent
+    robot = data.get("robot")
+    if robot is None:
+        raise ConfigError(file, ["robot: missing required field (a robot name such as "
+                                 "'paper-arm' or a path to a robot YAML)"])
+    if isinstance(robot, str):
+        data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
+    elif not isinstance(robot, dict):
+        raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
+    cfg = validate(data, FlexctlConfig, file)
+    return cfg.model_copy(update={"source_file": str(path),
+                                  "overrides": tuple(o.to_text() for o in overrides)})
 
 
 def config_mapping(path: str | Path) -> dict[str, Any]:
@@ -101,8 +172,11 @@ def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str
     file, ``sim.target.path``); without it they resolve against the working folder.
     """
     file = source_file or "<config>"
+    for key in ("source_file", "overrides"):
+        if key in data:
+            raise ConfigError(file, [f"{key}: unknown key; it is set by flexctl"])
+    overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
     if overrides:
-        overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
         data = apply_overrides(data, overrides)
         file = f"{file} (with --set {', '.join(o.key for o in overrides)})"
     base = Path(source_file).parent if source_file else Path.cwd()
@@ -113,11 +187,10 @@ def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
     elif not isinstance(robot, dict):
-        raise ConfigError(file, [f"robot: got {robot!r}; expected a robot name, a path or a mapping"])
-    if "source_file" in data:
-        raise ConfigError(file, ["source_file: unknown key; it is set by flexctl"])
+        raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
     cfg = validate(data, FlexctlConfig, file)
-    return cfg.model_copy(update={"source_file": source_file})
+    return cfg.model_copy(update={"source_file": source_file,
+                                  "overrides": tuple(o.to_text() for o in overrides)})
 
 
 def require(cfg: FlexctlConfig, section: str, command: str) -> Any:
@@ -134,6 +207,7 @@ def json_schema() -> dict[str, Any]:
     schema = FlexctlConfig.model_json_schema(by_alias=True)
     props = schema.get("properties", {})
     props.pop("source_file", None)
+    props.pop("overrides", None)
     if "robot" in props:
         props["robot"] = {"anyOf": [{"type": "string", "description": "robot name or YAML path"},
                                     props["robot"]]}
