@@ -29,6 +29,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
      "LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md)."),
     ("sweep", "flexctl.cli.sweep",
      "Sweep config values: every grid point x strategy (x seed) -> sweep.csv, sweep.json, figures."),
+    ("robust", "flexctl.cli.robust",
+     "Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws."),
     ("reproduce", "flexctl.cli.reproduce",
      "Reproduce the paper's tables and figures from the packaged configs and write REPORT.md beside them."),
     ("plot", "flexctl.cli.sim",

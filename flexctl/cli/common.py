@@ -7,8 +7,8 @@ them are imported inside the helpers, so a command module stays cheap to import.
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 from enum import Enum
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
@@ -20,8 +20,8 @@ from flexctl.cli.app import console
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from flexctl.config.schema import FlexctlConfig
 
-__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt", "WorkersOpt", "load", "resolve_out", "table", "print_json",
-           "progress_bar", "fmt"]
+__all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt",
+           "WorkersOpt", "load", "resolve_out", "table", "print_json", "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
 OutOpt = typer.Option(None, "--out", "-o",

@@ -1,7 +1,8 @@
 """The root config (one YAML file per run) and :func:`load_config`.
 
 A config file has the sections ``robot`` (a name such as ``paper-arm`` or a path
-to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``cases``,
+to a robot YAML), ``plan``, ``control`` (``pd``, ``mpc``), ``sim``, ``plant`` (how the simulated arm
+differs from ``robot``), ``cases``, ``robust``,
 ``sweep`` and ``hw``; every section but ``robot`` is optional where the command
 does not need it. Unknown keys anywhere are errors.
 """
@@ -23,11 +24,13 @@ from flexctl.config.overrides import Override, apply_overrides, parse_override
 from flexctl.config.limits import run_size_problem, short
 from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_file, robot_search_dirs, validate
 from flexctl.config.plan import PlanConfig
+from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
-__all__ = ["FlexctlConfig", "load_config", "config_mapping", "config_from_mapping", "load_robot", "json_schema", "require"]
+__all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require", "config_mapping",
+           "config_from_mapping"]
 
 
 class FlexctlConfig(StrictModel):
@@ -37,7 +40,9 @@ class FlexctlConfig(StrictModel):
     plan: PlanConfig | None = None
     control: ControlConfig = ControlConfig()
     sim: SimConfig | None = None
+    plant: PlantConfig = PlantConfig()
     cases: CasesConfig = CasesConfig()
+    robust: RobustConfig = RobustConfig()
     sweep: SweepConfig = SweepConfig()
     compare: CompareConfig = CompareConfig()
     hw: HwConfig | None = None
@@ -150,8 +155,8 @@ def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str
     for key in ("source_file", "overrides"):
         if key in data:
             raise ConfigError(file, [f"{key}: unknown key; it is set by flexctl"])
+    overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
     if overrides:
-        overrides = [parse_override(o) if isinstance(o, str) else o for o in overrides]
         data = apply_overrides(data, overrides)
         file = f"{file} (with --set {', '.join(o.key for o in overrides)})"
     base = Path(source_file).parent if source_file else Path.cwd()
