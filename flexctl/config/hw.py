@@ -8,11 +8,14 @@ BWT901CL sensors on links 2-4, so ``HwConfig()`` is a valid bench description.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
 from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec6
+from flexctl.config.loader import read_yaml, validate
+from flexctl.errors import ConfigError
 
 __all__ = [
     "ServoCalibrationConfig",
@@ -22,7 +25,11 @@ __all__ = [
     "BenchMPCConfig",
     "MetricsConfig",
     "EmulatorConfig",
+    "CalibrateConfig",
+    "IdentifyConfig",
+    "CalibrationFile",
     "HwConfig",
+    "apply_bringup_files",
     "SENSOR_RATES_HZ",
 ]
 
@@ -48,6 +55,9 @@ class ServoCalibrationConfig(StrictModel):
     min_us: Annotated[int, Field(ge=500, le=2500)] = 500
     max_us: Annotated[int, Field(ge=500, le=2500)] = 2500
     limits_deg: Limits = [-90.0, 90.0]
+    gravity_sag_deg: Annotated[float, Field(ge=-10.0, le=10.0, allow_inf_nan=False)] = Field(
+        0.0, description="The joint sits gravity_sag_deg * cos(link pitch) below its command; "
+                         "the command adds it back (fitted by `flexctl hw calibrate`)")
 
     @model_validator(mode="after")
     def _check(self) -> "ServoCalibrationConfig":
@@ -66,14 +76,25 @@ def _default_servos() -> list[ServoCalibrationConfig]:
     return [ServoCalibrationConfig(joint=j, servo_id=7 - j) for j in range(1, 7)]
 
 
+NonNegOrVec6 = NonNegativeFinite | Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
+
+
 class ServoModelConfig(StrictModel):
     """The controller's servo model (docs/hardware.md): first-order lag plus a rate limit, per joint.
 
     ``x(k+1) = x + clip((1 - a) (u - x), +-rate T)`` with ``a = exp(-T / time_constant)``.
+    ``flexctl hw identify`` also reports what the first-order model leaves out, when the data
+    show it: ``motor_lag_s`` (a velocity lag: the servo's unmodelled inertia), ``deadband_deg``
+    (the servo does not move for smaller errors) and ``dead_time_s`` (wire, board ramp, PWM
+    frame and sensor latency together). The bench MPC uses ``deadband_deg`` (see
+    ``flexctl.hw.strategies``); the other two are informational.
     """
 
     time_constant_s: ScalarOrVec6 = 0.08
     rate_limit_deg_s: ScalarOrVec6 = 200.0
+    motor_lag_s: NonNegOrVec6 = 0.0
+    deadband_deg: NonNegOrVec6 = 0.0
+    dead_time_s: NonNegOrVec6 = 0.0
 
 
 class SensorConfig(StrictModel):
@@ -175,6 +196,68 @@ class EmulatorConfig(StrictModel):
     seed: Annotated[int, Field(ge=0)] = 0
 
 
+class CalibrateConfig(StrictModel):
+    """``flexctl hw calibrate``: rest poses around the start pose (see ``flexctl.hw.script``).
+
+    Each sensed joint visits ``poses`` rest poses within ``+-span_deg`` of its start angle
+    (all sensed joints at once, in a fixed design that also varies the link pitches), each
+    approached once from below and once from above (``approach_deg``), so the servo's
+    deadband averages out. Every move is a ramp at ``speed_deg_s``; a pose is held
+    ``settle_s`` before ``average_s`` of sensor data are averaged. Poses are clamped to the
+    joint limits.
+    """
+
+    span_deg: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 30.0
+    poses: Annotated[int, Field(ge=3, le=25)] = 7
+    approach_deg: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 3.0
+    speed_deg_s: Annotated[float, Field(gt=0.0, le=200.0, allow_inf_nan=False)] = 60.0
+    settle_s: Annotated[float, Field(ge=0.05, le=5.0, allow_inf_nan=False)] = 0.35
+    average_s: Annotated[float, Field(ge=0.02, le=5.0, allow_inf_nan=False)] = 0.2
+    fit_sag: bool = Field(True, description="Fit gravity_sag_deg (needs link pitches that vary "
+                                            "by tens of degrees; otherwise it is kept at 0)")
+
+
+class IdentifyConfig(StrictModel):
+    """``flexctl hw identify``: step and ramp experiments per sensed joint (``flexctl.hw.script``).
+
+    Per joint, from its start angle: a small step ``+small_step_deg`` and back (the linear
+    response: time constant, motor lag), a large step ``large_step_deg`` (the rate limit),
+    a ramp back at ``ramp_speed_deg_s`` and a hold; each level is held ``hold_s``. The large
+    step goes the way the joint limits leave room for, and shrinks to fit them.
+    """
+
+    small_step_deg: Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False)] = 6.0
+    large_step_deg: Annotated[float, Field(gt=0.0, le=90.0, allow_inf_nan=False)] = 35.0
+    ramp_speed_deg_s: Annotated[float, Field(gt=0.0, le=500.0, allow_inf_nan=False)] = 100.0
+    hold_s: Annotated[float, Field(ge=0.2, le=5.0, allow_inf_nan=False)] = 0.6
+
+
+class _CalibratedServo(StrictModel):
+    joint: Annotated[int, Field(ge=1, le=6)]
+    servo_id: Annotated[int, Field(ge=1, le=6)]
+    centre_us: Annotated[float, Field(ge=500, le=2500, allow_inf_nan=False)]
+    sign: Literal[1, -1]
+    us_per_deg: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)]
+    gravity_sag_deg: Annotated[float, Field(ge=-10.0, le=10.0, allow_inf_nan=False)] = 0.0
+
+
+class _CalibratedSensor(StrictModel):
+    zero_deg: Finite
+
+
+class CalibrationFile(StrictModel):
+    """``calibration.yaml`` written by ``flexctl hw calibrate``.
+
+    ``servos``: per calibrated joint an entry shaped like ``hw.servos[]`` (joint, servo_id,
+    centre_us, sign, us_per_deg, gravity_sag_deg); ``sensors``: per sensor its ``zero_deg``.
+    Applied over the config by :func:`apply_bringup_files`; joints and sensors not listed
+    keep the config's values.
+    """
+
+    servos: list[_CalibratedServo] = []
+    sensors: dict[str, _CalibratedSensor] = {}
+
+
 class HwConfig(StrictModel):
     """The bench: LeArm board and servos, BWT901CL sensors, the loop, targets, emulator."""
 
@@ -205,6 +288,14 @@ class HwConfig(StrictModel):
     mpc: BenchMPCConfig = BenchMPCConfig()
     metrics: MetricsConfig = MetricsConfig()
     emulator: EmulatorConfig = EmulatorConfig()
+    calibrate: CalibrateConfig = CalibrateConfig()
+    identify: IdentifyConfig = IdentifyConfig()
+    calibration_file: str | None = Field(
+        None, description="calibration.yaml from `flexctl hw calibrate` (relative to this "
+                          "config); applied over servos[] and sensors (--calibration overrides)")
+    servo_model_file: str | None = Field(
+        None, description="servo_model.yaml from `flexctl hw identify` (relative to this "
+                          "config); replaces servo_model (--servo-model overrides)")
 
     @model_validator(mode="after")
     def _check(self) -> "HwConfig":
@@ -247,3 +338,58 @@ class HwConfig(StrictModel):
             if s.joint == joint:
                 return s
         raise KeyError(joint)
+
+
+def apply_bringup_files(hw: HwConfig, base_dir: Path, calibration: str | Path | None = None,
+                        servo_model: str | Path | None = None) -> HwConfig:
+    """``hw`` with a calibration and an identified servo model applied (validated again).
+
+    Parameters
+    ----------
+    hw : HwConfig
+    base_dir : Path
+        Folder the config's ``calibration_file`` / ``servo_model_file`` are relative to.
+    calibration, servo_model : path, optional
+        Files given on the command line; they win over the config's references.
+
+    Raises
+    ------
+    ConfigError
+        A missing or invalid file, a servo entry whose ``servo_id`` differs from the
+        config's for that joint, an unknown sensor name, or a result that violates the
+        config's limits (e.g. a centre outside ``[min_us, max_us]``).
+    """
+    def path(given, ref) -> Path | None:
+        if given is not None:
+            return Path(given)
+        return None if ref is None else (Path(ref) if Path(ref).is_absolute() else base_dir / ref)
+
+    data = hw.model_dump(by_alias=True)
+    cal_path = path(calibration, hw.calibration_file)
+    sm_path = path(servo_model, hw.servo_model_file)
+    where = []
+    if cal_path is not None:
+        cal = validate(read_yaml(cal_path), CalibrationFile, str(cal_path))
+        by_joint = {s["joint"]: s for s in data["servos"]}
+        problems = []
+        for k, entry in enumerate(cal.servos):
+            cur = by_joint[entry.joint]
+            if entry.servo_id != cur["servo_id"]:
+                problems.append(f"servos[{k}].servo_id: got {entry.servo_id}; expected "
+                                f"{cur['servo_id']} (the config's servo of joint {entry.joint})")
+            cur.update(entry.model_dump())
+        for name, sens in cal.sensors.items():
+            if name not in data["sensors"]:
+                problems.append(f"sensors.{name}: unknown sensor; the config names "
+                                f"{', '.join(data['sensors'])}")
+            else:
+                data["sensors"][name]["zero_deg"] = sens.zero_deg
+        if problems:
+            raise ConfigError(str(cal_path), problems)
+        where.append(str(cal_path))
+    if sm_path is not None:
+        data["servo_model"] = validate(read_yaml(sm_path), ServoModelConfig, str(sm_path)).model_dump()
+        where.append(str(sm_path))
+    if not where:
+        return hw
+    return validate(data, HwConfig, " + ".join(where) + " applied to the config", prefix="hw")

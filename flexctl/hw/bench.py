@@ -37,7 +37,7 @@ from flexctl.hw.metrics import JointSummary, summarise
 from flexctl.hw.servo import ServoModel
 from flexctl.hw.strategies import make_strategy
 
-__all__ = ["Port", "LogSink", "BenchResult", "Bench", "max_servos_per_move"]
+__all__ = ["Port", "LogSink", "BenchResult", "Bench", "BoardLink", "max_servos_per_move"]
 
 STATUS_EXIT = {"completed": 0, "sensor_timeout": 7, "interrupted": 7, "hardware_error": 6}
 
@@ -67,6 +67,63 @@ def max_servos_per_move(period_s: float, baud: int) -> int:
     """How many servos one move may carry so that it fits in one period on the wire."""
     budget_bytes = period_s * baud / 10.0
     return max(1, min(6, int((budget_bytes - 7) // 3)))
+
+
+class BoardLink:
+    """Requests to the LeArm board and its replies (the handshake of a run, ``hw probe``).
+
+    Parameters
+    ----------
+    arm : Port
+    hw : HwConfig
+        Baud rate and reply timeout (for the messages).
+    parser : learm.FrameParser, optional
+        Reply parser (kept by the caller to count dropped bytes).
+    clock, sleep : callables
+    """
+
+    def __init__(self, arm: Port, hw: HwConfig, parser: learm.FrameParser | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.arm = arm
+        self.hw = hw
+        self.parser = parser if parser is not None else learm.FrameParser("to_host")
+        self.clock = clock
+        self.sleep = sleep
+
+    def request(self, frame: bytes, reply_type: type, what: str, board: str | None = None):
+        """Send ``frame`` and wait for a ``reply_type`` frame; :class:`HardwareError` on timeout."""
+        board = board or self.hw.board
+        self.arm.write(frame)
+        end = self.clock() + self.hw.reply_timeout_s
+        while True:
+            for f in self.parser.feed(self.arm.read_available()):
+                if isinstance(f, reply_type):
+                    return f
+            if self.clock() >= end:
+                hint = ("is it the ESP32 board switched to PC mode (press KEY1 once, two beeps)? "
+                        "For the older LSC-6 board set hw.board: lsc6"
+                        if board == "esp32" else
+                        "is the LSC-6 board powered? For the ESP32 board set hw.board: esp32")
+                raise HardwareError(f"no reply from the LeArm board on {self.arm.path} to the {what} "
+                                    f"within {self.hw.reply_timeout_s} s ({self.hw.arm_baud} baud); "
+                                    f"{hint}")
+            self.sleep(0.002)
+
+    def handshake(self, board: str, servo_id: np.ndarray) -> tuple[dict, np.ndarray | None]:
+        """Query a ``board`` generation: (info dict, commanded pulses in joint order or None).
+
+        ESP32: version (``servo_type``, ``version``) and read-back (``read_back_us``);
+        LSC-6: battery (``battery_mv``).
+        """
+        if board == "esp32":
+            v = self.request(learm.encode_version_query(), learm.VersionReply, "version query", board)
+            rb = self.request(learm.encode_read_back(), learm.ReadBackReply, "read-back", board)
+            pulses = np.array([rb.pulses_us.get(int(sid), 0) for sid in servo_id], float)
+            return ({"generation": "esp32", "servo_type": v.servo_type, "version": v.version,
+                     "read_back_us": pulses.astype(int).tolist()}, pulses)
+        b = self.request(learm.encode_battery_query(), learm.BatteryReply, "battery query", board)
+        return {"generation": "lsc6", "battery_mv": b.millivolts}, None
 
 
 @dataclass
@@ -126,7 +183,11 @@ class Bench:
     Parameters
     ----------
     hw : HwConfig
-    strategy : {"pd", "hierarchical"}
+    strategy : {"pd", "hierarchical"} or strategy object
+        A name, or an object with the strategy interface of :mod:`flexctl.hw.strategies`
+        (``reset``, ``update``, ``applied``, ``extras``, ``extra_columns``, ``failures``,
+        ``name``); one with a true ``finished`` attribute ends the run early (the bring-up
+        programs of :mod:`flexctl.hw.script`).
     arm : Port or None
         The LeArm board; None only with ``dry_run``.
     sensors : dict of name -> Port
@@ -146,7 +207,7 @@ class Bench:
         session sets it from SIGINT/SIGTERM so a period is never cut in half).
     """
 
-    def __init__(self, hw: HwConfig, strategy: str, arm: Port | None, sensors: dict[str, Port], *,
+    def __init__(self, hw: HwConfig, strategy, arm: Port | None, sensors: dict[str, Port], *,
                  robot_limits_deg: np.ndarray | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None, dry_run: bool = False,
                  clock: Callable[[], float] = time.monotonic,
@@ -163,11 +224,11 @@ class Bench:
         self.dry_run = dry_run
         self.sensors = {n: _Sensor(n, sensors[n]) for n in hw.sensors}
         self.calib = Calibration.from_config(hw, robot_limits_deg)
-        self.model = ServoModel.from_params(hw.servo_model.time_constant_s,
-                                            hw.servo_model.rate_limit_deg_s, hw.period_s)
+        self.model = ServoModel.from_config(hw.servo_model, hw.period_s)
         self.estimator = JointEstimator(hw)
         self.measured = self.estimator.measured
-        self.strategy = make_strategy(strategy, self.model, hw.mpc, self.calib.lower, self.calib.upper)
+        self.strategy = (make_strategy(strategy, self.model, hw.mpc, self.calib.lower, self.calib.upper)
+                         if isinstance(strategy, str) else strategy)
         self.fk = fk
         self.clock = clock
         self.sleep = sleep
@@ -199,7 +260,7 @@ class Bench:
         return cols
 
     # --- startup ---------------------------------------------------------------------
-    def _configure_sensors(self) -> None:
+    def configure_sensors(self) -> None:
         if not self.hw.configure_sensors:
             return
         for s in self.sensors.values():
@@ -211,48 +272,26 @@ class Bench:
         self.sleep(0.1)
         self.on_event(f"sensors: output rate set to {self.hw.sensor_rate_hz} Hz (not saved)")
 
-    def _request(self, frame: bytes, reply_type: type, what: str):
-        if self.arm is None:
-            raise HardwareError(f"no arm port for the {what}")
-        self.arm.write(frame)
-        end = self.clock() + self.hw.reply_timeout_s
-        while True:
-            for f in self.arm_parser.feed(self.arm.read_available()):
-                if isinstance(f, reply_type):
-                    return f
-            if self.clock() >= end:
-                hint = ("is it the ESP32 board switched to PC mode (press KEY1 once, two beeps)? "
-                        "For the older LSC-6 board set hw.board: lsc6"
-                        if self.hw.board == "esp32" else
-                        "is the LSC-6 board powered? For the ESP32 board set hw.board: esp32")
-                raise HardwareError(f"no reply from the LeArm board on {self.arm.path} to the {what} "
-                                    f"within {self.hw.reply_timeout_s} s ({self.hw.arm_baud} baud); "
-                                    f"{hint}")
-            self.sleep(0.002)
-
-    def _handshake(self) -> np.ndarray | None:
+    def handshake(self) -> np.ndarray | None:
         """Talk to the board; return the six commanded pulses (joint order) if it can tell."""
         if self.dry_run or self.arm is None:
             self.board_info["handshake"] = "skipped (dry run)"
             return None
+        link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep)
+        info, pulses = link.handshake(self.hw.board, self.calib.servo_id)
+        self.board_info.update(info)
         if self.hw.board == "esp32":
-            v = self._request(learm.encode_version_query(), learm.VersionReply, "version query")
-            self.board_info.update(servo_type=v.servo_type, version=v.version)
-            if v.servo_type != 1:
-                self.on_event(f"warning: board reports servo type {v.servo_type}, not 1 (PWM)")
-            rb = self._request(learm.encode_read_back(), learm.ReadBackReply, "read-back")
-            pulses = np.array([rb.pulses_us.get(int(sid), 0) for sid in self.calib.servo_id], float)
-            self.board_info["read_back_us"] = pulses.astype(int).tolist()
-            self.on_event(f"board: ESP32 generation, servo type {v.servo_type}, firmware {v.version}")
+            if info["servo_type"] != 1:
+                self.on_event(f"warning: board reports servo type {info['servo_type']}, not 1 (PWM)")
+            self.on_event(f"board: ESP32 generation, servo type {info['servo_type']}, "
+                          f"firmware {info['version']}")
             return pulses
-        b = self._request(learm.encode_battery_query(), learm.BatteryReply, "battery query")
-        self.board_info["battery_mv"] = b.millivolts
-        self.on_event(f"board: LSC-6 generation, battery {b.millivolts / 1000:.2f} V")
-        if b.millivolts < 6000:
+        self.on_event(f"board: LSC-6 generation, battery {info['battery_mv'] / 1000:.2f} V")
+        if info["battery_mv"] < 6000:
             self.on_event("warning: battery below 6.0 V; servos may brown out")
         return None
 
-    def _poll_sensors(self, now: float) -> None:
+    def poll_sensors(self, now: float) -> None:
         for s in self.sensors.values():
             for pkt in s.parser.feed(s.port.read_available()):
                 if isinstance(pkt, witmotion.Angle):
@@ -262,11 +301,11 @@ class Bench:
                                                                 pkt.yaw_deg)
                     s.pitch = self.estimator.link_pitch(s.name, s.axis_deg)
 
-    def _wait_first_packets(self) -> None:
+    def wait_first_packets(self) -> None:
         start = self.clock()
         while True:
             now = self.clock()
-            self._poll_sensors(now)
+            self.poll_sensors(now)
             waiting = [s for s in self.sensors.values() if s.last_time is None]
             if not waiting:
                 return
@@ -301,7 +340,7 @@ class Bench:
                 [(int(self.calib.servo_id[j]), int(want[j])) for j in sorted(order)], self.time_ms))
         return sent
 
-    def _send_stop(self) -> bool:
+    def send_stop(self) -> bool:
         if self.dry_run or self.arm is None:
             return False
         try:
@@ -326,9 +365,9 @@ class Bench:
         except HardwareError as exc:
             status, reason = "hardware_error", str(exc)
         except BaseException:
-            self._send_stop()
+            self.send_stop()
             raise
-        stop_sent = self._send_stop() if status != "completed" else False
+        stop_sent = self.send_stop() if status != "completed" else False
         if status != "completed" and not self.dry_run:
             reason += "; Stop (Cmd 7) sent to the arm" if stop_sent else "; Stop could NOT be sent"
         joints = self._joint_summaries(series, status == "completed")
@@ -354,9 +393,9 @@ class Bench:
 
     def _loop(self, log: LogSink, series: dict, state: dict) -> None:
         hw, T = self.hw, self.hw.period_s
-        self._configure_sensors()
-        read_back = self._handshake()
-        self._wait_first_packets()
+        self.configure_sensors()
+        read_back = self.handshake()
+        self.wait_first_packets()
         if read_back is not None:
             q_model = self.calib.to_angle(read_back)
             last_sent = read_back.astype(int)
@@ -377,9 +416,9 @@ class Bench:
                 raise KeyboardInterrupt
             tick = self.clock()
             t = tick - t0
-            if t >= total - 1e-6:
+            if t >= total - 1e-6 or getattr(self.strategy, "finished", False):
                 break
-            self._poll_sensors(tick)
+            self.poll_sensors(tick)
             for s in self.sensors.values():
                 if tick - s.last_time > hw.sensor_timeout_s:
                     raise _SensorTimeout(

@@ -1,6 +1,8 @@
 """Joint angle <-> servo pulse per servo, with joint-space and pulse-space limits (docs/hardware.md).
 
-``pulse_us = centre_us + sign * us_per_deg * angle_deg`` per joint. Every command goes
+``pulse_us = centre_us + sign * us_per_deg * (angle_deg + gravity_sag_deg * cos(link pitch))``
+per joint (the sag term only on the planar chain, where a link's pitch is the sum of the
+chain angles up to it; it is 0 unless ``flexctl hw calibrate`` fitted it). Every command goes
 through :meth:`Calibration.command`, which clamps the joint angles to the joint limits
 (the servo's ``limits_deg`` intersected with the robot model's), converts them, rounds
 to whole microseconds and clamps to ``[min_us, max_us]``, and reports what was clamped.
@@ -8,7 +10,7 @@ to whole microseconds and clamps to ``[min_us, max_us]``, and reports what was c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +52,10 @@ class Calibration:
         Pulse limits.
     lower, upper : ndarray
         Joint limits (rad).
+    sag : ndarray
+        Gravity sag per joint (rad), 0 off the planar chain.
+    chain : tuple of int
+        Joint indices (0-based) of the planar chain, in order.
     """
 
     servo_id: np.ndarray
@@ -60,6 +66,8 @@ class Calibration:
     max_us: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    sag: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    chain: tuple[int, ...] = ()
 
     @classmethod
     def from_config(cls, hw: HwConfig, robot_limits_deg: np.ndarray | None = None) -> "Calibration":
@@ -78,15 +86,33 @@ class Calibration:
             max_us=np.array([s.max_us for s in servos], dtype=int),
             lower=np.radians(lim[:, 0]),
             upper=np.radians(lim[:, 1]),
+            sag=np.array([np.radians(s.gravity_sag_deg) if s.joint in hw.planar_chain else 0.0
+                          for s in servos]),
+            chain=tuple(j - 1 for j in hw.planar_chain),
         )
+
+    def _sag_term(self, angle: np.ndarray) -> np.ndarray:
+        out = np.zeros(6)
+        pitch = 0.0
+        for i in self.chain:
+            pitch += angle[i]
+            out[i] = self.sag[i] * np.cos(pitch)
+        return out
 
     def to_pulse(self, angle: np.ndarray) -> np.ndarray:
         """Pulses (float us) for joint angles (rad), no limits."""
-        return self.centre_us + self.sign * self.us_per_rad * np.asarray(angle, dtype=float)
+        a = np.asarray(angle, dtype=float)
+        return self.centre_us + self.sign * self.us_per_rad * (a + self._sag_term(a))
 
     def to_angle(self, pulse_us: np.ndarray) -> np.ndarray:
-        """Joint angles (rad) for pulses (us)."""
-        return (np.asarray(pulse_us, dtype=float) - self.centre_us) / (self.sign * self.us_per_rad)
+        """Joint angles (rad) for pulses (us) (the sag term solved by fixed-point iteration)."""
+        x = (np.asarray(pulse_us, dtype=float) - self.centre_us) / (self.sign * self.us_per_rad)
+        if not self.sag.any():
+            return x
+        a = x.copy()
+        for _ in range(8):  # contraction: |d sag / d angle| <= |sag| << 1
+            a = x - self._sag_term(a)
+        return a
 
     def command(self, angle: np.ndarray) -> Command:
         """Clamp ``angle`` (rad, joints 1..6) to the joint limits, then the pulse limits.

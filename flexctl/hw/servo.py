@@ -42,6 +42,11 @@ class ServoModel:
     period_s: float
 
     @classmethod
+    def from_config(cls, cfg, period_s: float) -> "ServoModel":
+        """From a :class:`flexctl.config.hw.ServoModelConfig`."""
+        return cls.from_params(cfg.time_constant_s, cfg.rate_limit_deg_s, period_s)
+
+    @classmethod
     def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float) -> "ServoModel":
         tau = _vec(time_constant_s)
         return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s)), float(period_s))

@@ -52,15 +52,18 @@ def sensor_ports(cfg: FlexctlConfig, given: dict[str, str]) -> dict[str, str]:
 
 def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwrite: bool = False,
                 config_file: str | None = None,
-                on_event: Callable[[str], None] | None = None) -> tuple[BenchResult, Path]:
+                on_event: Callable[[str], None] | None = None, program=None,
+                command: str = "hw") -> tuple[BenchResult, Path]:
     """Run the bench and write ``log.csv`` (incrementally), ``summary.json`` and ``manifest.json``.
 
     A bad port raises :class:`~flexctl.errors.HardwareError` before any folder is made. A stop
     for safety is a result (``status`` not ``completed``), written like any other: the caller
-    turns it into an exit code.
+    turns it into an exit code. ``program`` (a strategy object, e.g. a
+    :class:`flexctl.hw.script.ProgramStrategy`) replaces the named strategy; ``command``
+    names the run in the manifest.
     """
     hw = require(cfg, "hw", "hw")
-    if session.strategy not in ("pd", "hierarchical"):
+    if program is None and session.strategy not in ("pd", "hierarchical"):
         raise InputError(f"--strategy: got {session.strategy!r}; expected 'pd' or 'hierarchical'")
     if session.arm_port is None and not session.dry_run:
         raise InputError("--port: the LeArm board's serial port is required (or set hw.arm_port, "
@@ -76,13 +79,13 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
             sensors[n] = open_port(session.sensor_ports[n], hw.sensors[n].baud, label=f"sensor {n!r}")
             opened.append(sensors[n])
         folder = prepare_run_dir(folder, overwrite=overwrite)
-        manifest = Manifest(command="hw", config=cfg.resolved(), config_file=config_file,
-                            extra={"strategy": session.strategy, "dry_run": session.dry_run,
+        manifest = Manifest(command=command, config=cfg.resolved(), config_file=config_file,
+                            extra={"strategy": session.strategy if program is None else program.name, "dry_run": session.dry_run,
                                    "arm_port": session.arm_port, "sensor_ports": session.sensor_ports})
         model = cfg.robot.to_model()
         limits = np.degrees(model.limits)
         stop = threading.Event()
-        bench = Bench(hw, session.strategy, arm, sensors,
+        bench = Bench(hw, session.strategy if program is None else program, arm, sensors,
                       robot_limits_deg=limits if limits.shape == (6, 2) else None,
                       fk=(lambda q: fk(model, np.asarray(q, dtype=float))[0]) if model.n == 6 else None,
                       dry_run=session.dry_run, on_event=on_event, stop_requested=stop.is_set)

@@ -1,0 +1,295 @@
+"""Fits of the bring-up runs: servo calibration from rest poses, servo model from steps and ramps.
+
+Both read the bench log of a :mod:`flexctl.hw.script` program (as columns by name, see
+:meth:`flexctl.hw.bench.Bench.columns`), angles in rad inside.
+
+Calibration (:func:`fit_calibration`)
+    The sensors are the angle reference (a BWT901CL measures its pitch against gravity;
+    its ``zero_deg`` and ``sign`` are taken from the config). For each sensed joint and
+    each labelled rest window ``w`` with pulse ``p_w``, mean measured joint angle ``y_w``
+    and link pitch ``P_w``::
+
+        y_w = (p_w - centre) / (sign * us_per_rad) - sag * cos(P_w)
+
+    is linear in ``(1 / (sign us_per_rad), -centre / (sign us_per_rad), -sag)``: one
+    least-squares solve. Every pose is visited from both sides, so the servo's deadband
+    (which leaves the joint short of its command in the direction it came from) cancels
+    in the fit. ``sag`` is fitted only when the link pitch varied enough
+    (``std cos P >= 0.02``) and ``fit_sag`` is set; otherwise it is 0.
+
+Servo model (:func:`fit_servo_model`)
+    Per sensed joint, the logged pulses are turned into the servo's command with the
+    config's calibration, delayed by a dead time ``d`` and ramped over one period (the
+    board's move time), plus a constant offset ``b``; the response is simulated with the
+    grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a deadband), a
+    velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps), and compared with
+    the measured joint angle. Two fits by :func:`scipy.optimize.least_squares`: the
+    first-order model (``lag = 0``: the bench MPC's model) and the one with the lag; the
+    lag is reported only if it lowers the RMS residual by at least 20 %. The MPC's
+    ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from flexctl.hw.calibration import Calibration
+
+__all__ = ["JointCalibrationFit", "fit_calibration", "JointModelFit", "fit_servo_model",
+           "simulate_servo", "LAG_GAIN_MIN"]
+
+#: The lag is kept only if it lowers the RMS residual by at least this fraction.
+LAG_GAIN_MIN = 0.2
+_DT = 0.002
+
+
+def _chain_pitch(q: np.ndarray, chain: list[int]) -> np.ndarray:
+    """Link pitch (n, 6) from joint angles (n, 6): cumulative sum along the chain, 0 elsewhere."""
+    out = np.zeros_like(q)
+    acc = np.zeros(q.shape[0])
+    for j in chain:
+        acc = acc + q[:, j - 1]
+        out[:, j - 1] = acc
+    return out
+
+
+@dataclass(frozen=True)
+class JointCalibrationFit:
+    """One joint's calibration fit (units in the names).
+
+    ``residual_deg`` per rest window is measured minus fitted angle; ``rms_deg`` their RMS.
+    """
+
+    joint: int
+    centre_us: float
+    sign: int
+    us_per_deg: float
+    gravity_sag_deg: float
+    sag_fitted: bool
+    windows: int
+    pulse_span_us: float
+    pitch_span_deg: float
+    rms_deg: float
+    max_abs_residual_deg: float
+    residual_deg: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[int],
+                    fit_sag: bool = True) -> list[JointCalibrationFit]:
+    """Fit ``centre_us``, ``sign``, ``us_per_deg`` (and the sag) of each sensed joint.
+
+    Parameters
+    ----------
+    cols : dict of column name -> (n,) array
+        The calibration run's log (``program_label``, ``pulse_us_jN``, ``q_est_deg_jN``).
+    joints : list of int
+        Sensed joints (1-based).
+    chain : list of int
+        The planar chain (link pitch = sum of chain joints up to the link).
+    fit_sag : bool
+
+    Raises
+    ------
+    ValueError
+        Fewer than three rest windows, or pulses that did not vary (nothing to fit).
+    """
+    label = cols["program_label"].astype(int)
+    visits = sorted(v for v in set(label.tolist()) if v > 0)
+    if len(visits) < 3:
+        raise ValueError(f"only {len(visits)} rest windows in the log; the fit needs at least 3")
+    q = np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)])
+    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
+    y = np.radians(np.array([q[label == v].mean(axis=0) for v in visits]))
+    p = np.array([pulses[label == v][-1] for v in visits])
+    pitch = _chain_pitch(y, chain)
+    out = []
+    for j in joints:
+        i = j - 1
+        if np.ptp(p[:, i]) <= 0.0:
+            raise ValueError(f"joint {j}: the pulse did not change over the rest windows")
+        cosp = np.cos(pitch[:, i])
+        use_sag = fit_sag and float(np.std(cosp)) >= 0.02
+        A = np.column_stack([p[:, i], np.ones(len(visits))] + ([cosp] if use_sag else []))
+        theta, *_ = np.linalg.lstsq(A, y[:, i], rcond=None)
+        alpha, beta = theta[0], theta[1]
+        sag = -theta[2] if use_sag else 0.0
+        res = np.degrees(y[:, i] - A @ theta)
+        out.append(JointCalibrationFit(
+            joint=j, centre_us=float(-beta / alpha), sign=1 if alpha > 0 else -1,
+            us_per_deg=float(math.radians(1.0) / abs(alpha)), gravity_sag_deg=float(np.degrees(sag)),
+            sag_fitted=use_sag, windows=len(visits), pulse_span_us=float(np.ptp(p[:, i])),
+            pitch_span_deg=float(np.degrees(np.ptp(pitch[:, i]))),
+            rms_deg=float(np.sqrt(np.mean(res ** 2))), max_abs_residual_deg=float(np.max(np.abs(res))),
+            residual_deg=res.tolist()))
+    return out
+
+
+def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndarray, lag: np.ndarray,
+                   deadband: np.ndarray, p0: float) -> np.ndarray:
+    """The grey-box servo (module docstring), batched over parameter sets.
+
+    Parameters
+    ----------
+    t : (n,) s, uniform with step ``_DT``
+    c : (b, n) command (rad) per parameter set
+    gain (1/s), vmax (rad/s), lag (s), deadband (rad) : (b,)
+    p0 : float
+        Initial angle (rad), at rest.
+
+    Returns
+    -------
+    (b, n) angle (rad)
+    """
+    b, n = c.shape
+    p = np.full(b, float(p0))
+    v = np.zeros(b)
+    k = np.minimum(1.0, _DT / np.maximum(lag, 1e-12))
+    k = np.where(lag > 0.0, k, 1.0)
+    out = np.empty((b, n))
+    for m in range(n):
+        out[:, m] = p
+        e = c[:, m] - p
+        v_cmd = np.where(np.abs(e) < deadband, 0.0, np.clip(gain * e, -vmax, vmax))
+        v = v + (v_cmd - v) * k
+        p = p + v * _DT
+    return out
+
+
+@dataclass(frozen=True)
+class JointModelFit:
+    """One joint's servo-model fit (units in the names; ``*_first_order`` = the MPC's model)."""
+
+    joint: int
+    time_constant_s: float
+    rate_limit_deg_s: float
+    motor_lag_s: float
+    deadband_deg: float
+    dead_time_s: float
+    offset_deg: float
+    rms_deg: float
+    rms_first_order_deg: float
+    time_constant_first_order_s: float
+    rate_limit_first_order_deg_s: float
+    lag_kept: bool
+    samples: int
+    step_deg: float
+    time_s: list[float] = field(default_factory=list, repr=False)
+    measured_deg: list[float] = field(default_factory=list, repr=False)
+    predicted_deg: list[float] = field(default_factory=list, repr=False)
+    command_deg: list[float] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("time_s", "measured_deg", "predicted_deg", "command_deg")}
+
+
+class _Problem:
+    """The data of one joint's experiments and the residual of a parameter vector."""
+
+    # parameter vector: gain 1/s, vmax rad/s, lag s, deadband rad, dead time s, offset rad
+    def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, period_s: float) -> None:
+        self.t_log = t_log - t_log[0]
+        self.cmd = cmd_log
+        self.y = y
+        self.T = period_s
+        self.t = np.arange(0.0, self.t_log[-1] + _DT, _DT)
+        self.p0 = float(np.mean(y[: max(1, min(5, y.size))]))
+
+    def simulate(self, X: np.ndarray) -> np.ndarray:
+        """Predicted angles at the log times, (b, n_log), for parameter rows ``X`` (b, 6)."""
+        X = np.atleast_2d(X)
+        c = np.stack([np.interp(self.t, self.t_log + x[4] + self.T, self.cmd) + x[5] for x in X])
+        p = simulate_servo(self.t, c, X[:, 0], X[:, 1], X[:, 2], X[:, 3], self.p0)
+        return np.stack([np.interp(self.t_log, self.t, row) for row in p])
+
+
+def _fit(prob: _Problem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, free: np.ndarray):
+    """least_squares over the ``free`` parameters with a batched finite-difference Jacobian."""
+    base = x0.copy()
+    scale = np.array([1.0, 0.5, 0.01, 0.002, 0.005, 0.005])[free]
+
+    def full(z):
+        x = base.copy()
+        x[free] = z
+        return x
+
+    def fun(z):
+        return prob.simulate(full(z))[0] - prob.y
+
+    def jac(z):
+        h = 1e-3 * scale
+        X = np.stack([full(z)] + [full(z + h[i] * np.eye(z.size)[i]) for i in range(z.size)])
+        r = prob.simulate(X) - prob.y
+        return ((r[1:] - r[0]) / h[:, None]).T
+
+    res = least_squares(fun, x0[free], jac=jac, bounds=(lo[free], hi[free]), x_scale=scale,
+                        max_nfev=60)
+    x = full(res.x)
+    r = fun(res.x)
+    return x, float(np.sqrt(np.mean(r ** 2)))
+
+
+def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calibration,
+                    period_s: float, guess_time_constant_s: np.ndarray,
+                    guess_rate_deg_s: np.ndarray) -> list[JointModelFit]:
+    """Fit the servo model of each sensed joint from an identification run's log.
+
+    Parameters
+    ----------
+    cols : dict of column name -> (n,) array
+        ``time_s``, ``program_label``, ``pulse_us_jN``, ``q_est_deg_jN``.
+    joints : list of int
+        Sensed joints (1-based).
+    calib : Calibration
+        Pulse -> command angle (the config's, with any calibration file applied).
+    period_s : float
+    guess_time_constant_s, guess_rate_deg_s : (6,)
+        Starting values (the config's servo model).
+
+    Raises
+    ------
+    ValueError
+        A joint with fewer than 20 labelled rows (the run stopped early).
+    """
+    label = cols["program_label"].astype(int)
+    t_all = cols["time_s"]
+    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
+    q = np.radians(np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)]))
+    out = []
+    for j in joints:
+        rows = np.flatnonzero(label // 10 == j)
+        if rows.size < 20:
+            raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
+        i = j - 1
+        cmd = np.array([calib.to_angle(p)[i] for p in pulses[rows]])
+        prob = _Problem(t_all[rows], cmd, q[rows, i], period_s)
+        x0 = np.array([1.0 / guess_time_constant_s[i], math.radians(guess_rate_deg_s[i]), 0.03,
+                       math.radians(0.1), 0.03, prob.p0 - cmd[0]])
+        lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0, -math.radians(10.0)])
+        hi = np.array([200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2, math.radians(10.0)])
+        free1 = np.array([True, True, False, True, True, True])
+        x0_1 = x0.copy()
+        x0_1[2] = 0.0
+        x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
+        x2, rms2 = _fit(prob, x0, lo, hi, np.ones(6, dtype=bool))
+        keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
+        x = x2 if keep else x1
+        pred = prob.simulate(x)[0]
+        out.append(JointModelFit(
+            joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
+            motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
+            dead_time_s=float(x[4]), offset_deg=float(math.degrees(x[5])),
+            rms_deg=float(math.degrees(rms2 if keep else rms1)), rms_first_order_deg=float(math.degrees(rms1)),
+            time_constant_first_order_s=float(1.0 / x1[0]),
+            rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
+            samples=int(rows.size), step_deg=float(math.degrees(np.ptp(cmd))),
+            time_s=prob.t_log.tolist(), measured_deg=np.degrees(prob.y).tolist(),
+            predicted_deg=np.degrees(pred).tolist(), command_deg=np.degrees(cmd).tolist()))
+    return out

@@ -1,0 +1,190 @@
+"""Bring-up programs: the set-point sequences ``flexctl hw calibrate`` and ``hw identify`` play.
+
+A program is a set point per bench period for every joint, as offsets (rad) from the
+pose the arm is in when the run starts, plus an integer label per period that tells the
+fit which rows belong to what (0: nothing to fit). :class:`ProgramStrategy` plays it
+through the ordinary bench loop (:class:`flexctl.hw.bench.Bench`), so the joint and
+pulse limits, the Stop on any fault and the incremental log are those of ``hw run``.
+
+Calibration program (``hw.calibrate``)
+    ``poses`` rest poses of all sensed joints at once, each joint within
+    ``+-span_deg`` of its start angle in a fixed design (joint ``i`` visits the fractions
+    ``linspace(-1, 1, poses)`` in a different order, so the link pitches vary too). Every
+    pose is reached twice, once ramping up from ``approach_deg`` below and once down from
+    ``approach_deg`` above, and held ``settle_s``; the following ``average_s`` are
+    labelled with the visit number (1, 2, ...).
+
+Identification program (``hw.identify``)
+    One sensed joint after the other (the others hold): a baseline hold, a small step and
+    back, a large step (towards the side the joint limits leave more room on, shrunk to fit
+    them with a 2 deg margin), a ramp back at ``ramp_speed_deg_s``, each level held
+    ``hold_s``. Rows of joint ``j`` are labelled ``10 j + phase`` (phase 0..4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from flexctl.config.hw import CalibrateConfig, IdentifyConfig
+
+__all__ = ["Program", "ProgramStrategy", "calibration_program", "identification_program",
+           "visit_table", "LIMIT_MARGIN_DEG"]
+
+LIMIT_MARGIN_DEG = 2.0
+
+
+class Program:
+    """Builder of a set-point program on the period grid (offsets in rad, joints 1..6)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.cur = np.zeros(6)
+        self._rows: list[np.ndarray] = []
+        self._labels: list[int] = []
+
+    def hold(self, seconds: float, label: int = 0) -> "Program":
+        """Keep the current set point for ``seconds``."""
+        for _ in range(max(1, int(round(seconds / self.period_s)))):
+            self._rows.append(self.cur.copy())
+            self._labels.append(label)
+        return self
+
+    def step(self, offset: np.ndarray) -> "Program":
+        """Jump to ``offset`` (takes effect in the next row)."""
+        self.cur = np.asarray(offset, dtype=float).copy()
+        return self
+
+    def ramp(self, offset: np.ndarray, speed_rad_s: float, label: int = 0) -> "Program":
+        """Move to ``offset`` at ``speed_rad_s`` (the fastest joint sets the duration)."""
+        goal = np.asarray(offset, dtype=float)
+        dist = float(np.max(np.abs(goal - self.cur)))
+        n = max(1, int(math.ceil(dist / (speed_rad_s * self.period_s))))
+        start = self.cur.copy()
+        for i in range(1, n + 1):
+            self._rows.append(start + (goal - start) * i / n)
+            self._labels.append(label)
+        self.cur = goal.copy()
+        return self
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(offsets (n, 6) rad, labels (n,) int)``."""
+        return np.array(self._rows, dtype=float).reshape(-1, 6), np.array(self._labels, dtype=int)
+
+
+def _room(q0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = math.radians(LIMIT_MARGIN_DEG)
+    return np.maximum(upper - m - q0, 0.0), np.maximum(q0 - (lower + m), 0.0)
+
+
+def _orders(n: int, k: int) -> list[list[int]]:
+    """``k`` permutations of range(n): multiplication by distinct units modulo ``n``."""
+    units = [a for a in range(1, max(n, 2)) if math.gcd(a, n) == 1]
+    picks = [units[min(i * 2, len(units) - 1)] if i else 1 for i in range(k)]
+    return [[(m * a + i) % n for m in range(n)] for i, a in enumerate(picks)]
+
+
+def visit_table(cfg: CalibrateConfig, joints: list[int]) -> np.ndarray:
+    """Pose fractions per visit: (2 * poses, len(joints)) in [-1, 1] (visits in order)."""
+    f = np.linspace(-1.0, 1.0, cfg.poses)
+    orders = _orders(cfg.poses, len(joints))
+    poses = np.array([[f[orders[i][m]] for i in range(len(joints))] for m in range(cfg.poses)])
+    return np.repeat(poses, 2, axis=0)
+
+
+def calibration_program(cfg: CalibrateConfig, period_s: float, joints: list[int], q0: np.ndarray,
+                        lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The calibration program (module docstring) for the sensed ``joints`` (1-based)."""
+    up, down = _room(q0, lower, upper)
+    idx = [j - 1 for j in joints]
+    span = math.radians(cfg.span_deg)
+    appr = math.radians(cfg.approach_deg)
+    speed = math.radians(cfg.speed_deg_s)
+    prog = Program(period_s).hold(0.2)
+    for v, frac in enumerate(visit_table(cfg, joints), start=1):
+        pose = np.zeros(6)
+        pose[idx] = np.clip(frac * span, -(down[idx] - appr).clip(0.0), (up[idx] - appr).clip(0.0))
+        side = -1.0 if v % 2 else 1.0  # odd visits from below, even ones from above
+        before = pose.copy()
+        before[idx] += side * appr
+        prog.ramp(before, speed).ramp(pose, speed).hold(cfg.settle_s).hold(cfg.average_s, label=v)
+    prog.ramp(np.zeros(6), speed).hold(0.2)
+    return prog.arrays()
+
+
+def identification_program(cfg: IdentifyConfig, period_s: float, joints: list[int], q0: np.ndarray,
+                           lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The identification program (module docstring) for the sensed ``joints`` (1-based)."""
+    up, down = _room(q0, lower, upper)
+    prog = Program(period_s)
+    for j in joints:
+        i = j - 1
+        direction = 1.0 if up[i] >= down[i] else -1.0
+        room = max(up[i], down[i])
+        small = min(math.radians(cfg.small_step_deg), room)
+        large = min(math.radians(cfg.large_step_deg), room)
+        e = np.zeros(6)
+        e[i] = direction
+        prog.step(np.zeros(6)).hold(0.3, 10 * j)
+        prog.step(small * e).hold(cfg.hold_s, 10 * j + 1)
+        prog.step(np.zeros(6)).hold(cfg.hold_s, 10 * j + 2)
+        prog.step(large * e).hold(cfg.hold_s, 10 * j + 3)
+        prog.ramp(np.zeros(6), math.radians(cfg.ramp_speed_deg_s), 10 * j + 4).hold(cfg.hold_s, 10 * j + 4)
+    return prog.arrays()
+
+
+Builder = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class ProgramStrategy:
+    """Plays a program through the bench loop (the strategy interface of :mod:`flexctl.hw.strategies`).
+
+    Parameters
+    ----------
+    name : str
+        Shown in the summary (``calibrate``, ``identify``, ``probe``).
+    build : callable
+        ``build(q0) -> (offsets (n, 6), labels (n,))``, called at :meth:`reset` with the
+        start pose (rad), so the program is laid around where the arm really is.
+    """
+
+    name: str
+    build: Builder
+    q0: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    labels: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    k: int = 0
+    label: int = 0
+    failures: int = 0
+    extra_columns: tuple[str, ...] = ("program_label",)
+
+    def reset(self, q0: np.ndarray) -> None:
+        """Lay the program around the start pose ``q0`` (rad)."""
+        self.q0 = np.array(q0, dtype=float)
+        self.offsets, self.labels = self.build(self.q0)
+        self.k = 0
+
+    @property
+    def finished(self) -> bool:
+        """True once every row has been played (the bench then ends the run)."""
+        return self.k >= len(self.labels)
+
+    def _row(self) -> int:
+        return min(self.k, len(self.labels) - 1)
+
+    def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """This period's set points (rad); ``target`` is ignored."""
+        return self.q0 + self.offsets[self._row()]
+
+    def applied(self, u: np.ndarray) -> None:
+        """Advance to the next row (called once per period)."""
+        self.label = int(self.labels[self._row()])
+        self.k += 1
+
+    def extras(self) -> list[float]:
+        """The label of the row just played (logged as ``program_label``)."""
+        return [self.label]
