@@ -1,0 +1,407 @@
+"""Bench bring-up (docs/hardware.md): ``hw probe``, ``hw calibrate``, ``hw identify``.
+
+:func:`probe` finds out what is connected: which board generation answers, what each
+sensor port streams, and (with ``move``) which link each sensor sits on. :func:`calibrate`
+and :func:`identify` play a :mod:`flexctl.hw.script` program through the ordinary bench
+session (:func:`flexctl.hw.session.run_session`: limits, Stop on any fault, incremental
+``log.csv``), then fit the log (:mod:`flexctl.hw.fit`) and write ``calibration.yaml`` /
+``servo_model.yaml`` that ``hw run`` takes. A run that stopped for safety writes its log
+and summary but no fit and no result file.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import yaml
+
+from flexctl.config.hw import HwConfig, TargetConfig
+from flexctl.config.schema import FlexctlConfig, require
+from flexctl.errors import HardwareError
+from flexctl.hw import witmotion
+from flexctl.hw.bench import Bench, BenchResult, BoardLink
+from flexctl.hw.calibration import Calibration
+from flexctl.hw.estimator import JointEstimator
+from flexctl.hw.fit import fit_calibration, fit_servo_model
+from flexctl.hw.script import Program, ProgramStrategy, calibration_program, identification_program
+from flexctl.hw.session import BenchSession, run_session
+from flexctl.hw.transport import open_port
+from flexctl.io.results import atomic_write_text, read_csv_columns, write_csv, write_json
+
+__all__ = ["sensed_joints", "ProbeResult", "probe", "BringupResult", "calibrate", "identify"]
+
+
+def sensed_joints(hw: HwConfig) -> list[int]:
+    """Joints (1-based, increasing) whose link carries a sensor."""
+    return sorted(s.link for s in hw.sensors.values())
+
+
+# --- probe -----------------------------------------------------------------------------
+
+
+@dataclass
+class ProbeResult:
+    """What ``hw probe`` found (``to_dict`` is the ``--json`` output).
+
+    ``ready`` is True when the board answered as ``hw.board``, every configured sensor
+    streams angle packets at no less than half of ``hw.sensor_rate_hz`` (or 5 Hz without
+    sensor configuration), and, with ``move``, every sensor sits on its configured link.
+    """
+
+    board: dict
+    sensors: dict
+    links: dict | None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ready(self) -> bool:
+        return not self.problems
+
+    def to_dict(self) -> dict:
+        return {"ready": self.ready, "problems": self.problems, "board": self.board,
+                "sensors": self.sensors, "links": self.links}
+
+
+def _probe_board(arm, hw: HwConfig) -> dict:
+    link = BoardLink(arm, hw)
+    servo_id = Calibration.from_config(hw).servo_id
+    errors = []
+    for board in (hw.board, "lsc6" if hw.board == "esp32" else "esp32"):
+        try:
+            info, _ = link.handshake(board, servo_id)
+        except HardwareError as exc:
+            errors.append(str(exc))
+            continue
+        return {**info, "answers": True, "matches_config": board == hw.board,
+                "dropped_bytes": link.parser.dropped_bytes}
+    return {"answers": False, "error": errors[0], "dropped_bytes": link.parser.dropped_bytes}
+
+
+def _probe_sensors(ports: dict, hw: HwConfig, listen_s: float) -> dict:
+    est = JointEstimator(hw)
+    parsers = {n: witmotion.StreamParser() for n in ports}
+    if hw.configure_sensors:
+        for p in ports.values():
+            p.write(witmotion.UNLOCK_FRAME)
+        time.sleep(0.1)
+        for p in ports.values():
+            p.write(witmotion.rate_frame(hw.sensor_rate_hz))
+        time.sleep(0.2)  # let the new rate take over before counting
+        for p in ports.values():
+            p.read_available()
+    last: dict[str, witmotion.Angle | None] = {n: None for n in ports}
+    angles = {n: 0 for n in ports}
+    start = time.monotonic()
+    while time.monotonic() - start < listen_s:
+        for n, p in ports.items():
+            for pkt in parsers[n].feed(p.read_available()):
+                if isinstance(pkt, witmotion.Angle):
+                    angles[n] += 1
+                    last[n] = pkt
+        time.sleep(0.005)
+    elapsed = time.monotonic() - start
+    out = {}
+    for n, p in ports.items():
+        a = last[n]
+        entry = {"port": p.path, "configured_link": hw.sensors[n].link,
+                 "angle_packets_per_s": angles[n] / elapsed, "packets": parsers[n].packets,
+                 "bad_checksums": parsers[n].bad_checksums, "dropped_bytes": parsers[n].dropped_bytes}
+        if a is not None:
+            axis = est.sensor_axis_deg(n, a.roll_deg, a.pitch_deg, a.yaw_deg)
+            entry.update(roll_deg=a.roll_deg, pitch_deg=a.pitch_deg, yaw_deg=a.yaw_deg,
+                         axis=hw.sensors[n].axis, axis_deg=axis,
+                         link_pitch_deg=math.degrees(est.link_pitch(n, axis)))
+        out[n] = entry
+    return out
+
+
+class _ListLog:
+    """An in-memory log sink (``hw probe --move`` keeps no files)."""
+
+    def __init__(self, columns: list[str]) -> None:
+        self.columns = columns
+        self.rows: list[list] = []
+
+    def write(self, values) -> None:
+        self.rows.append(list(values))
+
+    def as_columns(self) -> dict[str, np.ndarray]:
+        data = np.array(self.rows, dtype=float).reshape(-1, len(self.columns))
+        return {c: data[:, i] for i, c in enumerate(self.columns)}
+
+
+def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
+                 on_event: Callable[[str], None]) -> tuple[dict, BenchResult]:
+    """Move each chain joint by ``move_deg`` and back; see which sensors follow."""
+    chain = list(hw.planar_chain)
+    calib = Calibration.from_config(hw)
+    step = math.radians(move_deg)
+
+    def build(q0):
+        prog = Program(hw.period_s).hold(0.3)
+        for j in chain:
+            e = np.zeros(6)
+            room_up = calib.upper[j - 1] - q0[j - 1]
+            e[j - 1] = step if room_up > step + math.radians(2.0) else -step
+            prog.step(e).hold(0.25).hold(0.25, 10 * j + 1).step(np.zeros(6)).hold(0.25).hold(0.25, 10 * j)
+        return prog.arrays()
+
+    strat = ProgramStrategy("probe", build)
+    short = hw.model_copy(update={"lead_in_s": 0.0,
+                                  "targets": [TargetConfig(pose_deg=hw.start_pose_deg, hold_s=60.0)]})
+    bench = Bench(short, strat, arm, sensors, on_event=on_event)
+    log = _ListLog(bench.columns())
+    result = bench.run(log)
+    links: dict = {}
+    if result.status != "completed":
+        return links, result
+    cols = log.as_columns()
+    label = cols["program_label"].astype(int)
+    for n in hw.sensors:
+        r = cols[f"sensor_deg_{n}"]
+        moves, commanded = {}, {}
+        for j in chain:
+            moved, back = label == 10 * j + 1, label == 10 * j
+            if moved.any() and back.any():
+                moves[j] = float(np.mean(r[moved]) - np.mean(r[back]))
+                sp = cols[f"setpoint_deg_j{j}"]
+                commanded[j] = float(np.mean(sp[moved]) - np.mean(sp[back]))
+        follows = [j for j, d in moves.items() if abs(d) >= 0.5 * move_deg]
+        detected = max(follows) if follows else None
+        sign = None if detected is None else int(np.sign(moves[detected] * commanded[detected]))
+        links[n] = {"configured": hw.sensors[n].link, "detected": detected,
+                    "reading_change_deg": moves, "suggested_sign": sign}
+    return links, result
+
+
+def probe(hw: HwConfig, arm_port: str | None, sensor_ports: dict[str, str], *, listen_s: float = 1.0,
+          move: bool = False, move_deg: float = 5.0,
+          on_event: Callable[[str], None] | None = None) -> ProbeResult:
+    """Probe the bench (see :class:`ProbeResult`); ports that do not open are reported, not raised."""
+    on_event = on_event or (lambda msg: None)
+    problems: list[str] = []
+    opened = []
+    try:
+        arm = None
+        board: dict = {"answers": False, "error": "no --port given"}
+        if arm_port is not None:
+            try:
+                arm = open_port(arm_port, hw.arm_baud, label="arm")
+                opened.append(arm)
+                board = _probe_board(arm, hw)
+            except HardwareError as exc:
+                board = {"answers": False, "error": str(exc)}
+        board["port"] = arm_port
+        if not board.get("answers"):
+            problems.append(f"board: {board['error']}")
+        elif not board["matches_config"]:
+            problems.append(f"board: answers as the {board['generation']} generation, the config says "
+                            f"hw.board: {hw.board}")
+        ports, failed = {}, {}
+        for n in hw.sensors:
+            path = sensor_ports.get(n)
+            if path is None:
+                failed[n] = {"port": None, "error": f"no port (give --sensor-port {n}=PORT)"}
+                continue
+            try:
+                ports[n] = open_port(path, hw.sensors[n].baud, label=f"sensor {n!r}")
+                opened.append(ports[n])
+            except HardwareError as exc:
+                failed[n] = {"port": path, "error": str(exc)}
+        sensors = _probe_sensors(ports, hw, listen_s) if ports else {}
+        sensors.update(failed)
+        need = 0.5 * hw.sensor_rate_hz if hw.configure_sensors else 5.0
+        for n in hw.sensors:
+            s = sensors[n]
+            if "error" in s:
+                problems.append(f"sensor {n!r}: {s['error']}")
+            elif s["angle_packets_per_s"] < need:
+                problems.append(f"sensor {n!r} on {s['port']}: {s['angle_packets_per_s']:.1f} angle "
+                                f"packets/s, expected at least {need:g}")
+        links = None
+        if move:
+            if problems:
+                problems.append("--move skipped: the board and every sensor must answer first")
+            else:
+                links, run = _probe_links(hw, arm, ports, move_deg, on_event)
+                if run.status != "completed":
+                    problems.append(f"--move stopped: {run.reason}")
+                for n, lk in links.items():
+                    if lk["detected"] != lk["configured"]:
+                        problems.append(f"sensor {n!r}: follows link {lk['detected']}, the config says "
+                                        f"link {lk['configured']}")
+                    elif lk["suggested_sign"] is not None and lk["suggested_sign"] != hw.sensors[n].sign:
+                        problems.append(f"sensor {n!r}: reads the wrong way for sign "
+                                        f"{hw.sensors[n].sign}; set sign: {lk['suggested_sign']}")
+        return ProbeResult(board, sensors, links, problems)
+    finally:
+        for p in opened:
+            p.close()
+
+
+# --- calibrate / identify ---------------------------------------------------------------
+
+
+@dataclass
+class BringupResult:
+    """Outcome of ``hw calibrate`` / ``hw identify`` (also ``report.json``).
+
+    ``status`` is the bench run's (``completed``, ``sensor_timeout``, ...) or ``fit_failed``;
+    ``fits`` the per-joint fits (empty unless completed); ``written`` the result file, if any.
+    """
+
+    command: str
+    run: BenchResult
+    folder: Path
+    fits: list = field(default_factory=list)
+    written: Path | None = None
+    status: str = ""
+    reason: str = ""
+    result: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"command": self.command, "status": self.status, "reason": self.reason,
+                "written": str(self.written) if self.written else None, "result": self.result,
+                "fits": [f.to_dict() for f in self.fits],
+                "run": {k: v for k, v in self.run.to_dict().items() if k != "joints"}}
+
+
+def _program_config(cfg: FlexctlConfig, strat: ProgramStrategy) -> FlexctlConfig:
+    """``cfg`` with the bench schedule long enough for the program (the program ends the run)."""
+    hw = require(cfg, "hw", "hw")
+    offsets, _ = strat.build(np.radians(hw.start_pose_deg))
+    bound = 1.5 * len(offsets) * hw.period_s + 5.0
+    short = hw.model_copy(update={"lead_in_s": 0.0,
+                                  "targets": [TargetConfig(pose_deg=hw.start_pose_deg, hold_s=bound)]})
+    return cfg.model_copy(update={"hw": short})
+
+
+def _run_program(cfg: FlexctlConfig, session: BenchSession, folder: Path, command: str,
+                 strat: ProgramStrategy, **kw) -> tuple[BenchResult, Path, dict | None]:
+    result, folder = run_session(_program_config(cfg, strat), session, folder, program=strat,
+                                 command=command, **kw)
+    cols = read_csv_columns(folder / "log.csv") if result.status == "completed" else None
+    return result, folder, cols
+
+
+def _limits(hw: HwConfig, cfg: FlexctlConfig) -> Calibration:
+    model = cfg.robot.to_model()
+    lim = np.degrees(model.limits)
+    return Calibration.from_config(hw, lim if lim.shape == (6, 2) else None)
+
+
+def _finish(res: BringupResult) -> BringupResult:
+    if not res.status:
+        res.status, res.reason = res.run.status, res.run.reason
+    write_json(res.folder / "report.json", res)
+    return res
+
+
+def calibrate(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwrite: bool = False,
+              config_file: str | None = None,
+              on_event: Callable[[str], None] | None = None) -> BringupResult:
+    """Play the calibration program, fit each sensed joint, write ``calibration.yaml``.
+
+    Writes ``log.csv``, ``summary.json``, ``manifest.json`` (the bench run), ``report.json``
+    (the fits and residuals) and, if the run completed and the fit succeeded,
+    ``calibration.yaml`` (per joint an entry shaped like ``hw.servos[]``; per sensor its
+    ``zero_deg``, the reference the fit measured against).
+    """
+    hw = require(cfg, "hw", "hw calibrate")
+    joints = sensed_joints(hw)
+    cal = _limits(hw, cfg)
+    strat = ProgramStrategy("calibrate", lambda q0: calibration_program(
+        hw.calibrate, hw.period_s, joints, q0, cal.lower, cal.upper))
+    run, folder, cols = _run_program(cfg, session, folder, "hw calibrate", strat, overwrite=overwrite,
+                                     config_file=config_file, on_event=on_event)
+    res = BringupResult("hw calibrate", run, folder)
+    if cols is None:
+        return _finish(res)
+    try:
+        res.fits = fit_calibration(cols, joints, list(hw.planar_chain), hw.calibrate.fit_sag)
+    except ValueError as exc:
+        res.status, res.reason = "fit_failed", str(exc)
+        return _finish(res)
+    servos = []
+    for f in res.fits:
+        s = hw.servo_for_joint(f.joint)
+        servos.append({"joint": f.joint, "servo_id": s.servo_id, "centre_us": round(f.centre_us, 2),
+                       "sign": f.sign, "us_per_deg": round(f.us_per_deg, 5),
+                       "gravity_sag_deg": round(f.gravity_sag_deg, 4)})
+    content = {"servos": servos,
+               "sensors": {n: {"zero_deg": s.zero_deg} for n, s in hw.sensors.items()}}
+    res.result = content
+    header = ("# flexctl hw calibrate: servo calibration of the sensed joints, measured against the\n"
+              "# sensors (their zero_deg is the reference). Use it with `flexctl hw run CONFIG\n"
+              "# --calibration calibration.yaml` or `hw.calibration_file` in the config.\n")
+    res.written = atomic_write_text(folder / "calibration.yaml",
+                                    header + yaml.safe_dump(content, sort_keys=False))
+    return _finish(res)
+
+
+def identify(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwrite: bool = False,
+             config_file: str | None = None,
+             on_event: Callable[[str], None] | None = None) -> BringupResult:
+    """Play the identification program, fit the servo model, write ``servo_model.yaml``.
+
+    Writes the bench run's files, ``report.json`` (fits, residuals, both model orders),
+    ``fit.csv`` (time, command, measured and predicted angle per joint) and, if the run
+    completed, ``servo_model.yaml`` in the shape of ``hw.servo_model`` (per joint; joints
+    without a sensor keep the config's values).
+    """
+    hw = require(cfg, "hw", "hw identify")
+    joints = sensed_joints(hw)
+    cal = _limits(hw, cfg)
+    strat = ProgramStrategy("identify", lambda q0: identification_program(
+        hw.identify, hw.period_s, joints, q0, cal.lower, cal.upper))
+    run, folder, cols = _run_program(cfg, session, folder, "hw identify", strat, overwrite=overwrite,
+                                     config_file=config_file, on_event=on_event)
+    res = BringupResult("hw identify", run, folder)
+    if cols is None:
+        return _finish(res)
+    sm = hw.servo_model
+
+    def vec(x):
+        v = np.asarray(x, dtype=float)
+        return np.full(6, float(v)) if v.ndim == 0 else v.copy()
+
+    tau, rate = vec(sm.time_constant_s), vec(sm.rate_limit_deg_s)
+    try:
+        res.fits = fit_servo_model(cols, joints, Calibration.from_config(hw), hw.period_s, tau, rate)
+    except ValueError as exc:
+        res.status, res.reason = "fit_failed", str(exc)
+        return _finish(res)
+    lag, db, dead = vec(sm.motor_lag_s), vec(sm.deadband_deg), vec(sm.dead_time_s)
+    for f in res.fits:
+        i = f.joint - 1
+        tau[i], rate[i], lag[i] = f.time_constant_s, f.rate_limit_deg_s, f.motor_lag_s
+        db[i], dead[i] = f.deadband_deg, f.dead_time_s
+
+    def r(v, nd):
+        return [round(float(x), nd) for x in v]
+
+    content = {"time_constant_s": r(tau, 5), "rate_limit_deg_s": r(rate, 2), "motor_lag_s": r(lag, 5),
+               "deadband_deg": r(db, 4), "dead_time_s": r(dead, 4)}
+    res.result = content
+    n = max(len(f.time_s) for f in res.fits)
+    rows = []
+    for k in range(n):
+        row = []
+        for f in res.fits:
+            row += ([f.time_s[k], f.command_deg[k], f.measured_deg[k], f.predicted_deg[k]]
+                    if k < len(f.time_s) else [math.nan] * 4)
+        rows.append(row)
+    write_csv(folder / "fit.csv", [f"{c}_j{f.joint}" for f in res.fits
+                                   for c in ("time_s", "command_deg", "measured_deg", "predicted_deg")], rows)
+    header = ("# flexctl hw identify: the bench MPC's servo model fitted on this arm (per joint 1..6).\n"
+              "# Use it with `flexctl hw run CONFIG --servo-model servo_model.yaml` or\n"
+              "# `hw.servo_model_file` in the config.\n")
+    res.written = atomic_write_text(folder / "servo_model.yaml",
+                                    header + yaml.safe_dump(content, sort_keys=False,
+                                                            default_flow_style=None))
+    return _finish(res)
