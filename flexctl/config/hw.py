@@ -207,7 +207,7 @@ class CalibrateConfig(StrictModel):
     joint limits.
     """
 
-    span_deg: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 30.0
+    span_deg: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 40.0
     poses: Annotated[int, Field(ge=3, le=25)] = 7
     approach_deg: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 3.0
     speed_deg_s: Annotated[float, Field(gt=0.0, le=200.0, allow_inf_nan=False)] = 60.0

@@ -11,16 +11,19 @@ Calibration (:func:`fit_calibration`)
 
         y_w = (p_w - centre) / (sign * us_per_rad) - sag * cos(P_w)
 
-    is linear in ``(1 / (sign us_per_rad), -centre / (sign us_per_rad), -sag)``: one
-    least-squares solve. Every pose is visited from both sides, so the servo's deadband
-    (which leaves the joint short of its command in the direction it came from) cancels
-    in the fit. ``sag`` is fitted only when the link pitch varied enough
+    plus ``delta * side_w`` is linear in ``(1 / (sign us_per_rad), -centre / (sign
+    us_per_rad), delta, -sag)``: one least-squares solve. ``side_w`` is -1 for a pose
+    reached from below, +1 from above: the servo's deadband leaves the joint off its
+    command by an amount that depends on the way it came (``approach_offset_deg`` =
+    ``delta``); every pose is visited from both sides, so this term separates cleanly. ``sag`` is fitted only when the link pitch varied enough
     (``std cos P >= 0.02``) and ``fit_sag`` is set; otherwise it is 0.
 
 Servo model (:func:`fit_servo_model`)
     Per sensed joint, the logged pulses are turned into the servo's command with the
     config's calibration, delayed by a dead time ``d`` and ramped over one period (the
-    board's move time), plus a constant offset ``b``; the response is simulated with the
+    board's move time); each segment (step, ramp) is simulated from rest at the angle
+    measured before it (the command offset set so that the previous command sits there),
+    with the
     grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a deadband), a
     velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps), and compared with
     the measured joint angle. Two fits by :func:`scipy.optimize.least_squares`: the
@@ -70,6 +73,7 @@ class JointCalibrationFit:
     us_per_deg: float
     gravity_sag_deg: float
     sag_fitted: bool
+    approach_offset_deg: float
     windows: int
     pulse_span_us: float
     pitch_span_deg: float
@@ -109,6 +113,7 @@ def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[
     y = np.radians(np.array([q[label == v].mean(axis=0) for v in visits]))
     p = np.array([pulses[label == v][-1] for v in visits])
     pitch = _chain_pitch(y, chain)
+    side = np.where(np.array(visits) % 2 == 1, -1.0, 1.0)  # odd visits come from below
     out = []
     for j in joints:
         i = j - 1
@@ -116,15 +121,15 @@ def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[
             raise ValueError(f"joint {j}: the pulse did not change over the rest windows")
         cosp = np.cos(pitch[:, i])
         use_sag = fit_sag and float(np.std(cosp)) >= 0.02
-        A = np.column_stack([p[:, i], np.ones(len(visits))] + ([cosp] if use_sag else []))
+        A = np.column_stack([p[:, i], np.ones(len(visits)), side] + ([cosp] if use_sag else []))
         theta, *_ = np.linalg.lstsq(A, y[:, i], rcond=None)
         alpha, beta = theta[0], theta[1]
-        sag = -theta[2] if use_sag else 0.0
+        sag = -theta[3] if use_sag else 0.0
         res = np.degrees(y[:, i] - A @ theta)
         out.append(JointCalibrationFit(
             joint=j, centre_us=float(-beta / alpha), sign=1 if alpha > 0 else -1,
             us_per_deg=float(math.radians(1.0) / abs(alpha)), gravity_sag_deg=float(np.degrees(sag)),
-            sag_fitted=use_sag, windows=len(visits), pulse_span_us=float(np.ptp(p[:, i])),
+            sag_fitted=use_sag, approach_offset_deg=float(np.degrees(theta[2])), windows=len(visits), pulse_span_us=float(np.ptp(p[:, i])),
             pitch_span_deg=float(np.degrees(np.ptp(pitch[:, i]))),
             rms_deg=float(np.sqrt(np.mean(res ** 2))), max_abs_residual_deg=float(np.max(np.abs(res))),
             residual_deg=res.tolist()))
@@ -140,7 +145,7 @@ def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndar
     t : (n,) s, uniform with step ``_DT``
     c : (b, n) command (rad) per parameter set
     gain (1/s), vmax (rad/s), lag (s), deadband (rad) : (b,)
-    p0 : float
+    p0 : float or (b,)
         Initial angle (rad), at rest.
 
     Returns
@@ -148,7 +153,7 @@ def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndar
     (b, n) angle (rad)
     """
     b, n = c.shape
-    p = np.full(b, float(p0))
+    p = np.broadcast_to(np.asarray(p0, dtype=float), (b,)).copy()
     v = np.zeros(b)
     k = np.minimum(1.0, _DT / np.maximum(lag, 1e-12))
     k = np.where(lag > 0.0, k, 1.0)
@@ -172,7 +177,6 @@ class JointModelFit:
     motor_lag_s: float
     deadband_deg: float
     dead_time_s: float
-    offset_deg: float
     rms_deg: float
     rms_first_order_deg: float
     time_constant_first_order_s: float
@@ -191,42 +195,70 @@ class JointModelFit:
 
 
 class _Problem:
-    """The data of one joint's experiments and the residual of a parameter vector."""
+    """The data of one joint's experiments and the residual of a parameter vector.
 
-    # parameter vector: gain 1/s, vmax rad/s, lag s, deadband rad, dead time s, offset rad
-    def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, period_s: float) -> None:
+    Parameter vector: gain (1/s), vmax (rad/s), lag (s), deadband (rad), dead time (s).
+    Every experiment segment (a step or the ramp, until the next one) is simulated from
+    rest at the angle measured just before it, with the command offset that puts the
+    previous command there: so a rest position the deadband left off the command does
+    not leak into the next segment's fit.
+    """
+
+    def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, seg: np.ndarray,
+                 period_s: float) -> None:
         self.t_log = t_log - t_log[0]
         self.cmd = cmd_log
         self.y = y
         self.T = period_s
-        self.t = np.arange(0.0, self.t_log[-1] + _DT, _DT)
-        self.p0 = float(np.mean(y[: max(1, min(5, y.size))]))
+        starts = [int(k) for k in np.flatnonzero(np.diff(seg) != 0) + 1]
+        self.segs = [(a, b) for a, b in zip(starts, starts[1:] + [len(seg)]) if b - a >= 5]
+        self.p0 = np.array([np.mean(y[max(0, a - 3):a]) for a, _ in self.segs])
+        self.off = np.array([self.p0[k] - cmd_log[a - 1] for k, (a, _) in enumerate(self.segs)])
+        self.n = max(b - a for a, b in self.segs)
+        self.t = np.arange(0.0, (self.n + 2) * period_s, _DT)
+        self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
 
     def simulate(self, X: np.ndarray) -> np.ndarray:
-        """Predicted angles at the log times, (b, n_log), for parameter rows ``X`` (b, 6)."""
+        """Predicted angles at the fitted log rows, (b, n_rows), for parameter rows ``X`` (b, 5)."""
         X = np.atleast_2d(X)
-        c = np.stack([np.interp(self.t, self.t_log + x[4] + self.T, self.cmd) + x[5] for x in X])
-        p = simulate_servo(self.t, c, X[:, 0], X[:, 1], X[:, 2], X[:, 3], self.p0)
-        return np.stack([np.interp(self.t_log, self.t, row) for row in p])
+        nb, ns = X.shape[0], len(self.segs)
+        c = np.empty((nb * ns, self.t.size))
+        for i, x in enumerate(X):
+            for k, (a, _) in enumerate(self.segs):
+                t0 = self.t_log[a - 1]
+                c[i * ns + k] = np.interp(t0 + self.t, self.t_log + x[4] + self.T, self.cmd) + self.off[k]
+        rep = np.repeat
+        p = simulate_servo(self.t, c, rep(X[:, 0], ns), rep(X[:, 1], ns), rep(X[:, 2], ns),
+                           rep(X[:, 3], ns), np.tile(self.p0, nb))
+        out = np.empty((nb, self.rows.size))
+        for i in range(nb):
+            parts = []
+            for k, (a, b) in enumerate(self.segs):
+                t0 = self.t_log[a - 1]
+                parts.append(np.interp(self.t_log[a:b] - t0, self.t, p[i * ns + k]))
+            out[i] = np.concatenate(parts)
+        return out
 
 
 def _fit(prob: _Problem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, free: np.ndarray):
     """least_squares over the ``free`` parameters with a batched finite-difference Jacobian."""
     base = x0.copy()
-    scale = np.array([1.0, 0.5, 0.01, 0.002, 0.005, 0.005])[free]
+    scale = np.array([1.0, 0.5, 0.01, 0.002, 0.005])[free]
 
     def full(z):
         x = base.copy()
         x[free] = z
         return x
 
+    y = prob.y[prob.rows]
+
     def fun(z):
-        return prob.simulate(full(z))[0] - prob.y
+        return prob.simulate(full(z))[0] - y
 
     def jac(z):
         h = 1e-3 * scale
         X = np.stack([full(z)] + [full(z + h[i] * np.eye(z.size)[i]) for i in range(z.size)])
-        r = prob.simulate(X) - prob.y
+        r = prob.simulate(X) - y
         return ((r[1:] - r[0]) / h[:, None]).T
 
     res = least_squares(fun, x0[free], jac=jac, bounds=(lo[free], hi[free]), x_scale=scale,
@@ -269,23 +301,24 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
             raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
         i = j - 1
         cmd = np.array([calib.to_angle(p)[i] for p in pulses[rows]])
-        prob = _Problem(t_all[rows], cmd, q[rows, i], period_s)
+        prob = _Problem(t_all[rows], cmd, q[rows, i], label[rows], period_s)
         x0 = np.array([1.0 / guess_time_constant_s[i], math.radians(guess_rate_deg_s[i]), 0.03,
-                       math.radians(0.1), 0.03, prob.p0 - cmd[0]])
-        lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0, -math.radians(10.0)])
-        hi = np.array([200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2, math.radians(10.0)])
-        free1 = np.array([True, True, False, True, True, True])
+                       math.radians(0.1), 0.03])
+        lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0])
+        hi = np.array([200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2])
+        free1 = np.array([True, True, False, True, True])
         x0_1 = x0.copy()
         x0_1[2] = 0.0
         x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
-        x2, rms2 = _fit(prob, x0, lo, hi, np.ones(6, dtype=bool))
+        x2, rms2 = _fit(prob, x0, lo, hi, np.ones(5, dtype=bool))
         keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
         x = x2 if keep else x1
-        pred = prob.simulate(x)[0]
+        pred = np.full(rows.size, math.nan)
+        pred[prob.rows] = prob.simulate(x)[0]
         out.append(JointModelFit(
             joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
             motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
-            dead_time_s=float(x[4]), offset_deg=float(math.degrees(x[5])),
+            dead_time_s=float(x[4]),
             rms_deg=float(math.degrees(rms2 if keep else rms1)), rms_first_order_deg=float(math.degrees(rms1)),
             time_constant_first_order_s=float(1.0 / x1[0]),
             rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),

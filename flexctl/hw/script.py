@@ -10,8 +10,9 @@ Calibration program (``hw.calibrate``)
     ``poses`` rest poses of all sensed joints at once, each joint within
     ``+-span_deg`` of its start angle in a fixed design (joint ``i`` visits the fractions
     ``linspace(-1, 1, poses)`` in a different order, so the link pitches vary too). Every
-    pose is reached twice, once ramping up from ``approach_deg`` below and once down from
-    ``approach_deg`` above, and held ``settle_s``; the following ``average_s`` are
+    pose is reached twice, once ramping up from rest ``approach_deg`` below and once down
+    from rest ``approach_deg`` above (so every arrival is the same short move whatever
+    came before), and held ``settle_s``; the following ``average_s`` are
     labelled with the visit number (1, 2, ...).
 
 Identification program (``hw.identify``)
@@ -110,7 +111,7 @@ def calibration_program(cfg: CalibrateConfig, period_s: float, joints: list[int]
         side = -1.0 if v % 2 else 1.0  # odd visits from below, even ones from above
         before = pose.copy()
         before[idx] += side * appr
-        prog.ramp(before, speed).ramp(pose, speed).hold(cfg.settle_s).hold(cfg.average_s, label=v)
+        prog.ramp(before, speed).hold(0.2).ramp(pose, speed).hold(cfg.settle_s).hold(cfg.average_s, label=v)
     prog.ramp(np.zeros(6), speed).hold(0.2)
     return prog.arrays()
 
