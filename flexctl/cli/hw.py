@@ -96,6 +96,10 @@ def run(
                                                           "open or write the arm port."),
     out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/runs/hw-<strategy>-<time>)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the contents of a non-empty --out."),
+    calibration: Optional[Path] = typer.Option(
+        None, "--calibration", help="calibration.yaml from `hw calibrate` (default: hw.calibration_file)."),
+    servo_model: Optional[Path] = typer.Option(
+        None, "--servo-model", help="servo_model.yaml from `hw identify` (default: hw.servo_model_file)."),
 ) -> None:
     """Drive the LeArm through the configured target poses and log every period.
 
@@ -112,7 +116,8 @@ def run(
     hw = require(cfg, "hw", "hw")
     strat = strategy or hw.strategy
     session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
-                           dry_run)
+                           dry_run, str(calibration) if calibration else None,
+                           str(servo_model) if servo_model else None)
     folder = out or DEFAULT_RESULTS_DIR / f"hw-{strat}-{datetime.now():%Y%m%d-%H%M%S}"
     err_console.print(f"[dim]bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
                       + (" (dry run: the arm port is not used)" if dry_run else "") + "[/]", markup=True)
@@ -176,3 +181,6 @@ def emulate(
         em.stop()
         signal.signal(signal.SIGTERM, previous)
     emit({"event": "exit", "counts": em.counts})
+
+
+from flexctl.cli import hw_bringup  # noqa: E402,F401  (registers probe, calibrate, identify on hw_app)

@@ -29,7 +29,7 @@ from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.fit import fit_calibration, fit_servo_model
 from flexctl.hw.script import Program, ProgramStrategy, calibration_program, identification_program
-from flexctl.hw.session import BenchSession, run_session
+from flexctl.hw.session import BenchSession, resolved_config, run_session
 from flexctl.hw.transport import open_port
 from flexctl.io.results import atomic_write_text, read_csv_columns, write_csv, write_json
 
@@ -312,6 +312,7 @@ def calibrate(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwr
     ``calibration.yaml`` (per joint an entry shaped like ``hw.servos[]``; per sensor its
     ``zero_deg``, the reference the fit measured against).
     """
+    cfg = resolved_config(cfg, session)
     hw = require(cfg, "hw", "hw calibrate")
     joints = sensed_joints(hw)
     cal = _limits(hw, cfg)
@@ -354,6 +355,7 @@ def identify(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwri
     completed, ``servo_model.yaml`` in the shape of ``hw.servo_model`` (per joint; joints
     without a sensor keep the config's values).
     """
+    cfg = resolved_config(cfg, session)
     hw = require(cfg, "hw", "hw identify")
     joints = sensed_joints(hw)
     cal = _limits(hw, cfg)

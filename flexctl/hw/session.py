@@ -13,6 +13,7 @@ from typing import Callable
 
 import numpy as np
 
+from flexctl.config.hw import apply_bringup_files
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.core.kinematics import fk
 from flexctl.errors import InputError
@@ -21,7 +22,7 @@ from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json
 from flexctl.io.runlog import RunLog
 
-__all__ = ["BenchSession", "sensor_ports", "run_session", "emulated_runs"]
+__all__ = ["BenchSession", "resolved_config", "sensor_ports", "run_session", "emulated_runs"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,15 @@ class BenchSession:
     arm_port: str | None
     sensor_ports: dict[str, str]
     dry_run: bool = False
+    calibration: str | None = None
+    servo_model: str | None = None
+
+
+def resolved_config(cfg: FlexctlConfig, session: BenchSession) -> FlexctlConfig:
+    """``cfg`` with the session's (or the config's) calibration and servo-model files applied."""
+    hw = require(cfg, "hw", "hw")
+    new = apply_bringup_files(hw, cfg.base_dir, session.calibration, session.servo_model)
+    return cfg if new is hw else cfg.model_copy(update={"hw": new})
 
 
 def sensor_ports(cfg: FlexctlConfig, given: dict[str, str]) -> dict[str, str]:
@@ -62,6 +72,7 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
     :class:`flexctl.hw.script.ProgramStrategy`) replaces the named strategy; ``command``
     names the run in the manifest.
     """
+    cfg = resolved_config(cfg, session)
     hw = require(cfg, "hw", "hw")
     if program is None and session.strategy not in ("pd", "hierarchical"):
         raise InputError(f"--strategy: got {session.strategy!r}; expected 'pd' or 'hierarchical'")
@@ -80,8 +91,11 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
             opened.append(sensors[n])
         folder = prepare_run_dir(folder, overwrite=overwrite)
         manifest = Manifest(command=command, config=cfg.resolved(), config_file=config_file,
-                            extra={"strategy": session.strategy if program is None else program.name, "dry_run": session.dry_run,
-                                   "arm_port": session.arm_port, "sensor_ports": session.sensor_ports})
+                            extra={"strategy": session.strategy if program is None else program.name,
+                                   "dry_run": session.dry_run, "arm_port": session.arm_port,
+                                   "sensor_ports": session.sensor_ports,
+                                   "calibration": session.calibration or hw.calibration_file,
+                                   "servo_model": session.servo_model or hw.servo_model_file})
         model = cfg.robot.to_model()
         limits = np.degrees(model.limits)
         stop = threading.Event()

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from flexctl.io.results import atomic_write_bytes, read_csv_columns  # noqa: E402
 
-__all__ = ["plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep", "plot_convergence",
+__all__ = ["plot_servo_fit", "plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep", "plot_convergence",
            "plot_bench_joints", "plot_run_dir", "STYLE"]
 
 STYLE = {"target": dict(color="k", lw=1.6, ls="--", label="target"),
@@ -198,6 +198,23 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
         ax.legend(fontsize=8)
         paths.append(_save(fig, out_dir / f"fig{num:02d}_bench_joint{j}.png"))
     return paths
+
+
+def plot_servo_fit(fit_csv: Path, out: Path) -> Path:
+    """``hw identify``: measured against predicted joint angle per joint, from its ``fit.csv``."""
+    cols = read_csv_columns(fit_csv)
+    joints = sorted({int(k.rsplit("_j", 1)[1]) for k in cols if k.startswith("time_s_j")})
+    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.6 * len(joints)), squeeze=False)
+    for ax, j in zip(axes[:, 0], joints):
+        t = cols[f"time_s_j{j}"]
+        ax.plot(t, cols[f"command_deg_j{j}"], color="0.6", lw=1, label="command")
+        ax.plot(t, cols[f"measured_deg_j{j}"], ".", ms=2, label="measured")
+        ax.plot(t, cols[f"predicted_deg_j{j}"], lw=1, label="predicted (fitted model)")
+        ax.set_ylabel(f"joint {j} (deg)")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    return _save(fig, out)
 
 
 def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
