@@ -1,0 +1,234 @@
+"""Bench bring-up: probe, calibrate, identify (fits on synthetic data, then end to end over ptys).
+
+The end-to-end runs use an emulator whose hidden parameters differ from the config's
+defaults (and from the emulator's own defaults); the truth the fits are checked against
+is that emulator section, never a number computed by the code under test.
+Tolerances are the targets of docs/hardware.md: centre within 2 us, scale within 0.5 %,
+time constant and rate limit within 10 %.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from flexctl.config.hw import HwConfig, apply_bringup_files
+from flexctl.config.loader import validate
+from flexctl.config.schema import load_config
+from flexctl.errors import ConfigError
+from flexctl.hw.calibration import Calibration
+from flexctl.hw.emulator import Faults
+from flexctl.hw.fit import fit_calibration
+
+from hw_bench_helpers import ROOT, SHORT_TARGETS, cli, port_args, read_log, start_emulator
+
+TRUTH = {"servo_gain_1_s": 10.0, "rate_limit_deg_s": 170.0, "motor_lag_s": 0.035, "deadband_deg": 0.2,
+         "centre_error_us": [0, -6, 5, -9, 0, 0], "scale_error": [0, 0.015, -0.02, 0.01, 0, 0],
+         "gravity_sag_deg": [0, 0.8, 0.5, 0.4, 0, 0], "seed": 7}
+
+
+def test_calibration_fit_recovers_a_synthetic_servo_exactly():
+    # rest windows generated from the model itself: y = (p - c)/(s k) - g cos P + delta * side
+    rng = np.random.default_rng(1)
+    n = 12
+    q = np.zeros((n, 6))
+    q[:, 1:4] = rng.uniform(-0.6, 0.6, (n, 3))
+    pitch = np.cumsum(q[:, 1:4], axis=1)
+    c, k, g, s = np.array([1491.0, 1507.0, 1503.0]), np.array([620.0, 650.0, 640.0]), \
+        np.radians([1.0, 0.5, 0.3]), np.array([1, -1, 1])
+    side = np.where(np.arange(1, n + 1) % 2 == 1, -1.0, 1.0)
+    p = c + s * k * (q[:, 1:4] + g * np.cos(pitch) - np.radians(0.1) * side[:, None])
+    cols = {"program_label": np.arange(1, n + 1, dtype=float)}
+    for j in range(1, 7):
+        cols[f"q_est_deg_j{j}"] = np.degrees(q[:, j - 1])
+        cols[f"pulse_us_j{j}"] = p[:, j - 2] if 2 <= j <= 4 else np.full(n, 1500.0)
+    fits = fit_calibration(cols, [2, 3, 4], [2, 3, 4])
+    for f, ci, ki, gi, si in zip(fits, c, k, g, s):
+        assert f.centre_us == pytest.approx(ci, abs=1e-6) and f.sign == si
+        assert f.us_per_deg == pytest.approx(math.radians(ki), rel=1e-9)
+        assert f.gravity_sag_deg == pytest.approx(math.degrees(gi), abs=1e-9)
+        assert f.approach_offset_deg == pytest.approx(0.1, abs=1e-9) and f.rms_deg < 1e-9
+
+
+def test_calibration_with_sag_round_trips_and_matches_the_formula():
+    hw = validate({"servos": [{"joint": j, "servo_id": 7 - j, "gravity_sag_deg": 1.0 if j == 3 else 0.0}
+                              for j in range(1, 7)]}, HwConfig, "x")
+    cal = Calibration.from_config(hw)
+    a = np.radians([10, 20, -30, 5, 0, 0])
+    p = cal.to_pulse(a)
+    k = 2000.0 / 180.0
+    assert p[2] == pytest.approx(1500 + k * (-30 + 1.0 * math.cos(math.radians(20 - 30))))
+    assert p[1] == pytest.approx(1500 + k * 20) and p[0] == pytest.approx(1500 + k * 10)
+    assert np.allclose(cal.to_angle(p), a, atol=1e-12)
+
+
+def test_bringup_files_apply_and_bad_ones_are_named(tmp_path):
+    cal = tmp_path / "calibration.yaml"
+    cal.write_text(yaml.safe_dump({"servos": [{"joint": 2, "servo_id": 5, "centre_us": 1511.5, "sign": -1,
+                                               "us_per_deg": 11.0}],
+                                   "sensors": {"hand": {"zero_deg": 1.25}}}))
+    sm = tmp_path / "servo_model.yaml"
+    sm.write_text(yaml.safe_dump({"time_constant_s": 0.07, "rate_limit_deg_s": 210, "deadband_deg": 0.3}))
+    hw = apply_bringup_files(HwConfig(), tmp_path, cal, sm)
+    s2 = hw.servo_for_joint(2)
+    assert (s2.centre_us, s2.sign, s2.us_per_deg, s2.servo_id) == (1511.5, -1, 11.0, 5)
+    assert hw.servo_for_joint(3).centre_us == 1500.0 and hw.sensors["hand"].zero_deg == 1.25
+    assert hw.servo_model.time_constant_s == 0.07 and hw.servo_model.deadband_deg == 0.3
+    # by reference in the config, relative to the config's folder
+    ref = HwConfig.model_validate({"calibration_file": "calibration.yaml"})
+    assert apply_bringup_files(ref, tmp_path).servo_for_joint(2).centre_us == 1511.5
+    cal.write_text(yaml.safe_dump({"servos": [{"joint": 2, "servo_id": 3, "centre_us": 1500, "sign": 1,
+                                               "us_per_deg": 11}], "sensors": {"elbow": {"zero_deg": 0}}}))
+    with pytest.raises(ConfigError) as exc:
+        apply_bringup_files(HwConfig(), tmp_path, cal)
+    msg = str(exc.value)
+    assert str(cal) in msg and "servos[0].servo_id: got 3; expected 5" in msg and "sensors.elbow" in msg
+    with pytest.raises(ConfigError, match="file not found"):
+        apply_bringup_files(HwConfig(), tmp_path, tmp_path / "nope.yaml")
+
+
+@pytest.fixture(scope="module")
+def truth_config(tmp_path_factory):
+    """configs/learm.yaml with a non-default emulator and fast bring-up settings."""
+    data = yaml.safe_load((ROOT / "configs" / "learm.yaml").read_text())
+    data["hw"]["targets"] = SHORT_TARGETS
+    data["hw"]["emulator"].update(TRUTH)
+    data["hw"]["calibrate"] = {"settle_s": 0.3, "average_s": 0.15, "speed_deg_s": 90.0}
+    data["hw"]["identify"] = {"hold_s": 0.5}
+    path = tmp_path_factory.mktemp("truth") / "bench.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture(scope="module")
+def pipeline(truth_config, tmp_path_factory):
+    """probe --move, calibrate, identify, run with both files: one emulator, the real CLI."""
+    out = tmp_path_factory.mktemp("pipeline")
+    em = start_emulator(truth_config)
+    try:
+        ports = port_args(em)
+        probe = cli(["hw", "probe", "--config", str(truth_config), *ports, "--move", "--json"])
+        cal = cli(["hw", "calibrate", str(truth_config), *ports, "-o", str(out / "cal")])
+        ident = cli(["hw", "identify", str(truth_config), *ports, "--calibration",
+                     str(out / "cal" / "calibration.yaml"), "-o", str(out / "id")], timeout=120)
+        run = cli(["hw", "run", str(truth_config), *ports, "--calibration", str(out / "cal" / "calibration.yaml"),
+                   "--servo-model", str(out / "id" / "servo_model.yaml"), "--out", str(out / "run")])
+    finally:
+        em.stop()
+    return {"probe": probe, "cal": cal, "id": ident, "run": run, "out": out, "em": em}
+
+
+def test_probe_finds_board_sensors_and_links(pipeline):
+    import json
+
+    res = pipeline["probe"]
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["ready"] and d["board"]["generation"] == "esp32" and d["board"]["version"] == 3
+    for name, link in (("upper_arm", 2), ("forearm", 3), ("hand", 4)):
+        assert d["sensors"][name]["angle_packets_per_s"] > 50
+        assert d["links"][name]["detected"] == link and d["links"][name]["suggested_sign"] == 1
+
+
+def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
+    res = pipeline["cal"]
+    assert res.returncode == 0, res.stderr
+    cal = yaml.safe_load((pipeline["out"] / "cal" / "calibration.yaml").read_text())
+    nominal = 2000.0 / 180.0
+    by_joint = {s["joint"]: s for s in cal["servos"]}
+    assert sorted(by_joint) == [2, 3, 4]
+    for j in (2, 3, 4):
+        s = by_joint[j]
+        assert s["centre_us"] - 1500.0 == pytest.approx(TRUTH["centre_error_us"][j - 1], abs=2.0), s
+        assert s["us_per_deg"] / (11.111 * (1 + TRUTH["scale_error"][j - 1])) == pytest.approx(1.0, abs=0.005)
+        assert s["sign"] == 1 and s["servo_id"] == 7 - j
+    assert nominal > 0 and set(cal["sensors"]) == {"upper_arm", "forearm", "hand"}
+    assert (pipeline["out"] / "cal" / "report.json").exists()
+    assert pipeline["em"].counts["stops"] == 0
+
+
+def test_identify_recovers_time_constant_and_rate_limit(pipeline):
+    res = pipeline["id"]
+    assert res.returncode == 0, res.stderr
+    sm = yaml.safe_load((pipeline["out"] / "id" / "servo_model.yaml").read_text())
+    for j in (2, 3, 4):
+        assert sm["time_constant_s"][j - 1] == pytest.approx(1.0 / TRUTH["servo_gain_1_s"], rel=0.10)
+        assert sm["rate_limit_deg_s"][j - 1] == pytest.approx(TRUTH["rate_limit_deg_s"], rel=0.10)
+    assert sm["time_constant_s"][0] == 0.08  # unsensed joints keep the config's model
+    assert (pipeline["out"] / "id" / "fit.png").stat().st_size > 1000
+    header, rows = read_log(pipeline["out"] / "id" / "fit.csv")
+    assert "predicted_deg_j3" in header and len(rows) > 50
+
+
+def test_run_uses_calibration_and_identified_model(pipeline):
+    import json
+
+    res = pipeline["run"]
+    assert res.returncode == 0, res.stderr
+    s = json.loads((pipeline["out"] / "run" / "summary.json").read_text())
+    assert s["status"] == "completed"
+    for j in s["joints"][1:4]:
+        assert j["steady_state_error_deg_max_abs"] <= 0.6
+    m = json.loads((pipeline["out"] / "run" / "manifest.json").read_text())
+    assert m["extra"]["calibration"].endswith("calibration.yaml")
+    cal = yaml.safe_load((pipeline["out"] / "cal" / "calibration.yaml").read_text())
+    assert m["config"]["hw"]["servos"][1]["centre_us"] == cal["servos"][0]["centre_us"]
+
+
+@pytest.mark.parametrize("command", ["calibrate", "identify"])
+def test_silent_sensor_stops_calibrate_and_identify(truth_config, tmp_path, command):
+    em = start_emulator(truth_config, Faults(silent_after_s=1.5, silent_sensor="hand"))
+    try:
+        res = cli(["hw", command, str(truth_config), *port_args(em), "-o", str(tmp_path / "x")])
+    finally:
+        em.stop()
+    assert res.returncode == 7, res.stderr
+    assert "sensor 'hand'" in res.stderr and "Stop (Cmd 7) sent" in res.stderr and "Traceback" not in res.stderr
+    assert em.counts["stops"] == 1
+    assert not (tmp_path / "x" / "calibration.yaml").exists() and not (tmp_path / "x" / "servo_model.yaml").exists()
+    header, rows = read_log(tmp_path / "x" / "log.csv")
+    assert len(rows) > 20 and all(None not in r.values() for r in rows)
+
+
+def test_vanished_port_stops_calibrate_safely(truth_config, tmp_path):
+    em = start_emulator(truth_config)
+    out = tmp_path / "x"
+    proc = subprocess.Popen([sys.executable, "-m", "flexctl", "hw", "calibrate", str(truth_config),
+                             *port_args(em), "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if (out / "log.csv").exists() and (out / "log.csv").read_text().count("\n") > 40:
+                break
+            time.sleep(0.05)
+        moves_before = em.counts["moves"]
+        em.stop()  # the ptys close: every port vanishes mid-run
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert moves_before > 0
+    assert proc.returncode in (6, 7), stderr
+    assert "Traceback" not in stderr and "Nothing fitted" in stderr
+    assert not (out / "calibration.yaml").exists()
+    header, rows = read_log(out / "log.csv")
+    assert len(rows) > 40 and all(None not in r.values() for r in rows)
+
+
+def test_bringup_command_lines_exit_2(truth_config, tmp_path):
+    res = cli(["hw", "calibrate", str(truth_config), "--port", "/dev/null", "--sensor-port", "elbow=/dev/null"])
+    assert res.returncode == 2 and "unknown sensor(s) elbow" in res.stderr
+    res = cli(["hw", "identify", str(truth_config), "--port", "/dev/null", "--sensor-port", "hand=/x",
+               "--sensor-port", "forearm=/y", "--sensor-port", "upper_arm=/z",
+               "--calibration", str(tmp_path / "none.yaml")])
+    assert res.returncode == 2 and "file not found" in res.stderr
+    res = cli(["hw", "probe", "--port", "/dev/flexctl-missing", "--sensor-port", "hand=/dev/flexctl-missing"])
+    assert res.returncode == 6 and "does not exist" in res.stdout + res.stderr and "NOT ready" in res.stdout
+    assert load_config(truth_config).hw.emulator.servo_gain_1_s == TRUTH["servo_gain_1_s"]
