@@ -176,7 +176,7 @@ def test_run_uses_calibration_and_identified_model(pipeline):
     for j in s["joints"][1:4]:
         assert j["steady_state_error_deg_max_abs"] <= 0.6
     m = json.loads((pipeline["out"] / "run" / "manifest.json").read_text())
-    assert m["extra"]["calibration"].endswith("calibration.yaml")
+    assert m["calibration"].endswith("calibration.yaml")
     cal = yaml.safe_load((pipeline["out"] / "cal" / "calibration.yaml").read_text())
     assert m["config"]["hw"]["servos"][1]["centre_us"] == cal["servos"][0]["centre_us"]
 
