@@ -22,6 +22,7 @@ from rich.table import Table
 from typer.core import TyperGroup
 
 from flexctl.cli.app import app, console, err_console
+from flexctl.cli.common import SetOpt
 from flexctl.config.schema import load_config, require
 from flexctl.errors import HardwareError, InputError, SafetyStop
 from flexctl.hw.emulator import FAULTS_HELP, BenchEmulator, parse_faults
@@ -100,6 +101,7 @@ def run(
         None, "--calibration", help="calibration.yaml from `hw calibrate` (default: hw.calibration_file)."),
     servo_model: Optional[Path] = typer.Option(
         None, "--servo-model", help="servo_model.yaml from `hw identify` (default: hw.servo_model_file)."),
+    sets: Optional[list[str]] = SetOpt,
 ) -> None:
     """Drive the LeArm through the configured target poses and log every period.
 
@@ -112,7 +114,7 @@ def run(
     longer than hw.sensor_timeout_s, or Ctrl-C, sends Stop (Cmd 7), keeps the
     log and exits with code 7. A missing, busy or forbidden port exits with 6.
     """
-    cfg = load_config(config)
+    cfg = load_config(config, sets or ())
     hw = require(cfg, "hw", "hw")
     strat = strategy or hw.strategy
     session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),

@@ -86,8 +86,8 @@ class ServoModelConfig(StrictModel):
     ``flexctl hw identify`` also reports what the first-order model leaves out, when the data
     show it: ``motor_lag_s`` (a velocity lag: the servo's unmodelled inertia), ``deadband_deg``
     (the servo does not move for smaller errors) and ``dead_time_s`` (wire, board ramp, PWM
-    frame and sensor latency together). The bench MPC uses ``deadband_deg`` (see
-    ``flexctl.hw.strategies``); the other two are informational.
+    frame and sensor latency together). The bench MPC predicts with the first two fields
+    only; the other three document the arm (and the fit) and are not used by the loop.
     """
 
     time_constant_s: ScalarOrVec6 = 0.08

@@ -12,7 +12,7 @@ controller's model with ``tau = 1 / gain``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,27 +35,21 @@ class ServoModel:
     rate : ndarray (6,)
         Rate limit (rad/s).
     period_s : float
-    deadband : ndarray (6,)
-        The servo's deadband (rad): it does not move for smaller errors. Not part of the
-        prediction; the hierarchical strategy compensates it on the set point it sends.
     """
 
     a: np.ndarray
     rate: np.ndarray
     period_s: float
-    deadband: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @classmethod
     def from_config(cls, cfg, period_s: float) -> "ServoModel":
-        """From a :class:`flexctl.config.hw.ServoModelConfig` (with its ``deadband_deg``)."""
-        return cls.from_params(cfg.time_constant_s, cfg.rate_limit_deg_s, period_s, cfg.deadband_deg)
+        """From a :class:`flexctl.config.hw.ServoModelConfig`."""
+        return cls.from_params(cfg.time_constant_s, cfg.rate_limit_deg_s, period_s)
 
     @classmethod
-    def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float,
-                    deadband_deg: float | list[float] = 0.0) -> "ServoModel":
+    def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float) -> "ServoModel":
         tau = _vec(time_constant_s)
-        return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s)), float(period_s),
-                   np.radians(_vec(deadband_deg)))
+        return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s)), float(period_s))
 
     def step(self, x: np.ndarray, u: np.ndarray, bias: np.ndarray | float = 0.0) -> np.ndarray:
         """One period of the model from ``x`` under set point ``u`` (rad)."""

@@ -21,10 +21,6 @@
     tracking); during motion the model runs open loop, because there the measurement
     differs from the first-order model mainly by the unmodelled lag, not by a bias.
     A failed solve holds the previous set point and is counted (never a silent guess).
-    When the servo model has a deadband (``hw.servo_model.deadband_deg``, identified by
-    ``flexctl hw identify``), the set point sent to a sensed joint is pushed past it in the
-    direction the joint still has to go: ``u + deadband * clip((u - q) / w, -1, 1)`` with
-    ``w`` = :data:`DEADBAND_WIDTH_DEG`; the model is advanced without that push.
 """
 
 from __future__ import annotations
@@ -38,10 +34,7 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, qp_dat
 from flexctl.core.qp import solve_qp
 from flexctl.hw.servo import ServoModel
 
-__all__ = ["PDStrategy", "HierarchicalStrategy", "make_strategy", "DEADBAND_WIDTH_DEG"]
-
-#: The deadband inverse ramps in over this error (deg): no chatter on sensor noise.
-DEADBAND_WIDTH_DEG = 0.2
+__all__ = ["PDStrategy", "HierarchicalStrategy", "make_strategy"]
 
 
 class PDStrategy:
@@ -110,11 +103,9 @@ class HierarchicalStrategy:
         self._ub = np.tile(self.upper, n_c)
         self._rate = np.tile(self.model.rate * self.model.period_s, n_p)
         self._x_prev = self.x.copy()
-        self._comp = np.zeros(6)
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0`` (rad) with no bias."""
-        self._comp = np.zeros(6)
         self.x = np.array(q0, dtype=float)
         self._x_prev = self.x.copy()
         self.bias = np.zeros(6)
@@ -147,18 +138,12 @@ class HierarchicalStrategy:
         self.last_ok = res.ok
         if not res.ok:
             self.failures += 1
-            u = self.u_prev.copy()
-        else:
-            u = res.x.reshape(n_c, 6)[0].copy()
-        # deadband inverse on the sensed joints: push the set point past the servo's deadband
-        # in the direction the joint still has to go (smoothly over DEADBAND_WIDTH_DEG)
-        need = (u - np.asarray(q_est, dtype=float)) / np.radians(DEADBAND_WIDTH_DEG)
-        self._comp = np.where(measured, self.model.deadband * np.clip(need, -1.0, 1.0), 0.0)
-        return u + self._comp
+            return self.u_prev.copy()
+        return res.x.reshape(n_c, 6)[0].copy()
 
     def applied(self, u: np.ndarray) -> None:
-        """Advance the model with the set points actually sent (less the deadband inverse)."""
-        self.u_prev = np.array(u, dtype=float) - self._comp
+        """Advance the model with the set points actually sent."""
+        self.u_prev = np.array(u, dtype=float)
         self._x_prev = self.x
         self.x = self.model.step(self.x, self.u_prev, self.bias)
 
