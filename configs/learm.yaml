@@ -1,6 +1,8 @@
 # Hiwonder LeArm bench (docs/hardware.md, paper 5.3): ESP32 board, three BWT901CL sensors on links 2-4.
 # `flexctl hw configs/learm.yaml --port /dev/ttyUSB0 --sensor-port upper_arm=/dev/rfcomm0 ...`
-# Calibrate centre_us / sign / zero_deg on your arm first (docs/hardware.md).
+# Bring a new arm up first (docs/hardware.md): hw probe, hw calibrate, hw identify, then run with
+# --calibration cal/calibration.yaml --servo-model id/servo_model.yaml (or calibration_file /
+# servo_model_file below).
 robot: learm
 
 hw:

@@ -232,3 +232,28 @@ def test_bringup_command_lines_exit_2(truth_config, tmp_path):
     res = cli(["hw", "probe", "--port", "/dev/flexctl-missing", "--sensor-port", "hand=/dev/flexctl-missing"])
     assert res.returncode == 6 and "does not exist" in res.stdout + res.stderr and "NOT ready" in res.stdout
     assert load_config(truth_config).hw.emulator.servo_gain_1_s == TRUTH["servo_gain_1_s"]
+
+
+def test_programs_stay_inside_the_limits_and_visit_each_pose_from_both_sides():
+    import math as m
+
+    from flexctl.hw.script import calibration_program, identification_program
+
+    hw = HwConfig()
+    lower, upper = np.full(6, m.radians(-80.0)), np.full(6, m.radians(80.0))
+    q0 = np.radians([0, 60, -10, 0, 0, 0])  # joint 2 near its upper limit
+    off, lab = calibration_program(hw.calibrate, hw.period_s, [2, 3, 4], q0, lower, upper)
+    pose = q0 + off
+    assert np.all(pose <= upper - m.radians(2.0) + 1e-12) and np.all(pose >= lower + m.radians(2.0) - 1e-12)
+    assert np.all(off[:, [0, 4, 5]] == 0.0)  # unsensed joints hold
+    visits = sorted(set(lab.tolist()) - {0})
+    assert visits == list(range(1, 2 * hw.calibrate.poses + 1))
+    for v in range(1, len(visits), 2):  # each pose twice: once from below, then from above
+        a, b = np.flatnonzero(lab == v), np.flatnonzero(lab == v + 1)
+        assert np.allclose(off[a[0]], off[b[0]])
+        before_a, before_b = off[a[0] - 20], off[b[0] - 20]
+        assert np.all(before_a[1:4] <= off[a[0]][1:4] + 1e-12) and np.all(before_b[1:4] >= off[b[0]][1:4] - 1e-12)
+    off, lab = identification_program(hw.identify, hw.period_s, [2, 3, 4], q0, lower, upper)
+    j2 = off[lab // 10 == 2, 1]
+    assert j2.min() < m.radians(-30.0) and j2.max() <= 0.0  # no room above: the large step goes down
+    assert np.all(q0[1] + j2 >= lower[1] + m.radians(2.0) - 1e-12)
