@@ -149,6 +149,12 @@ class BenchMPCConfig(StrictModel):
     bias_gain: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.1
     bias_rest_deg_s: PositiveFinite = 10.0
     bias_limit_deg: PositiveFinite = 10.0
+    bias_rest_measured_deg_s: PositiveFinite | None = Field(
+        None, description="Also require the measured joint slower than this before learning "
+                          "the bias (None: the model's speed only)")
+    bias_carry: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        1.0, description="At a new target the bias restarts from its persistent part, which "
+                         "moves this fraction of the way to the current bias (1: keep it all)")
 
     model_config = StrictModel.model_config | {"populate_by_name": True}
 

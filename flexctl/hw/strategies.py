@@ -20,6 +20,13 @@
     the model is at rest, which removes calibration error and gravity sag (offset-free
     tracking); during motion the model runs open loop, because there the measurement
     differs from the first-order model mainly by the unmodelled lag, not by a bias.
+    Two refinements for servos with a deadband (both off unless configured): with
+    ``bias_rest_measured_deg_s`` the bias also waits until the *measured* joint has stopped
+    (its speed over :data:`REST_WINDOW` periods), so it does not wind up while the servo,
+    late behind the model, is still creeping into place; and when the target changes the
+    bias restarts from its persistent part ``b_slow += bias_carry * (bias - b_slow)``
+    (``bias_carry`` 1 keeps it all): what the deadband left at the last rest depends on the
+    way the joint came, and the next move usually comes from the other side.
     A failed solve holds the previous set point and is counted (never a silent guess).
 """
 
@@ -34,7 +41,10 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, qp_dat
 from flexctl.core.qp import solve_qp
 from flexctl.hw.servo import ServoModel
 
-__all__ = ["PDStrategy", "HierarchicalStrategy", "make_strategy"]
+__all__ = ["PDStrategy", "HierarchicalStrategy", "make_strategy", "REST_WINDOW"]
+
+#: Periods over which the measured joint speed is taken for ``bias_rest_measured_deg_s``.
+REST_WINDOW = 5
 
 
 class PDStrategy:
@@ -103,6 +113,9 @@ class HierarchicalStrategy:
         self._ub = np.tile(self.upper, n_c)
         self._rate = np.tile(self.model.rate * self.model.period_s, n_p)
         self._x_prev = self.x.copy()
+        self._bias_slow = np.zeros(6)
+        self._target: np.ndarray | None = None
+        self._q_hist = [self.x.copy()] * (REST_WINDOW + 1)
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0`` (rad) with no bias."""
@@ -110,16 +123,29 @@ class HierarchicalStrategy:
         self._x_prev = self.x.copy()
         self.bias = np.zeros(6)
         self.u_prev = self.x.copy()
+        self._bias_slow = np.zeros(6)
+        self._target = None
+        self._q_hist = [self.x.copy()] * (REST_WINDOW + 1)
 
     def _learn_bias(self, q_est: np.ndarray, measured: np.ndarray) -> None:
         speed = np.abs(self.x - self._x_prev) / self.model.period_s
         rest = measured & (speed < np.radians(self.cfg.bias_rest_deg_s))
+        self._q_hist = self._q_hist[1:] + [q_est.copy()]
+        if self.cfg.bias_rest_measured_deg_s is not None:
+            moving = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * self.model.period_s)
+            rest &= moving < np.radians(self.cfg.bias_rest_measured_deg_s)
         innov = np.where(rest, q_est - self.x, 0.0)
         lim = np.radians(self.cfg.bias_limit_deg)
         self.bias = np.clip(self.bias + self.cfg.bias_gain * innov, -lim, lim)
 
     def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
         """Set points (rad): the first move of the MPC plan."""
+        target = np.asarray(target, dtype=float)
+        if self._target is not None and np.any(target != self._target):
+            # a new target: keep only the persistent part of the bias (see module docstring)
+            self._bias_slow += self.cfg.bias_carry * (self.bias - self._bias_slow)
+            self.bias = self._bias_slow.copy()
+        self._target = target.copy()
         self._learn_bias(np.asarray(q_est, dtype=float), np.asarray(measured, dtype=bool))
         n_p, n_c = self.cfg.np_, self.cfg.nc
         x0 = self.x
