@@ -42,6 +42,8 @@ hw:
     r_weight: 0.001
     speed_weight: 30.0      # penalises predicted speed: the plan decelerates before the target
     bias_gain: 0.1          # per period, learned while the model is at rest
+    # after hw calibrate + hw identify (docs/hardware.md): speed_weight 50, bias_gain 0.2,
+    # bias_rest_measured_deg_s 4, bias_carry 0.3
   emulator:                 # `flexctl hw emulate`: deliberately not the controller's model
     servo_gain_1_s: 13.0    # model says 1 / 0.08 s = 12.5
     motor_lag_s: 0.045      # unmodelled inertia: a loaded hobby servo overshoots a step

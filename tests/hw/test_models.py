@@ -171,3 +171,45 @@ def test_overshoot_reduction_needs_the_unmodelled_inertia():
                   [[0, 0, 0], [30, 30, 30]])
     ov = lambda q, off: (q[50:, 1].max() - (30 + off)) / 30 * 100
     assert ov(h, 0.0) < ov(pd_real, 1.0)
+
+
+def test_bias_waits_for_the_measured_joint_and_restarts_from_its_persistent_part():
+    hw = HwConfig()
+    model = ServoModel.from_params(0.08, 200.0, hw.period_s)
+    lim = np.full(6, np.radians(80.0))
+    measured = np.array([False, True, True, True, False, False])
+
+    def strategy(**mpc):
+        h = HierarchicalStrategy(model, hw.mpc.model_copy(update=mpc), -lim, lim)
+        h.reset(np.zeros(6))
+        return h
+
+    # a servo that is the model plus a 1 deg offset, at rest: the bias learns the offset ...
+    off = np.zeros(6)
+    off[1:4] = np.radians(1.0)
+
+    def settle(h, n=150):
+        q = np.zeros(6)
+        for _ in range(n):
+            u = h.update(np.zeros(6), q, measured)
+            h.applied(u)
+            q = model.step(q, u, off)
+        return q
+
+    h = strategy(bias_carry=0.0)
+    q = settle(h)
+    assert np.allclose(np.degrees(h.bias[1:4]), 1.0, atol=0.05) and np.allclose(q[1:4], 0.0, atol=1e-3)
+    # ... and a new target with bias_carry 0 restarts it from the persistent part (still 0)
+    h.update(np.radians([0, 5, 0, 0, 0, 0]), q, measured)
+    assert np.degrees(np.abs(h.bias[1:4])).max() < 0.11  # at most one learning step
+    keep = strategy()
+    q = settle(keep)
+    keep.update(np.radians([0, 5, 0, 0, 0, 0]), q, measured)
+    assert np.allclose(np.degrees(keep.bias[1:4]), 1.0, atol=0.05)  # default: kept
+    # a joint measured moving (20 deg/s) does not feed the bias when the gate is set
+    g = strategy(bias_rest_measured_deg_s=4.0)
+    q = np.zeros(6)
+    for k in range(40):
+        q[1:4] = np.radians(20.0 * hw.period_s * k)
+        g.applied(g.update(np.zeros(6), q.copy(), measured))
+    assert np.all(g.bias == 0.0)
