@@ -36,7 +36,7 @@ from flexctl.hw import learm, witmotion
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.servo import EmulatedServos
 
-__all__ = ["Faults", "parse_faults", "BenchPhysics", "BenchEmulator", "FAULTS_HELP"]
+__all__ = ["Faults", "parse_faults", "BenchPhysics", "BenchEmulator", "SimulatedBench", "FAULTS_HELP"]
 
 FAULTS_HELP = (
     "Comma-separated faults: 'boot-text' (ASCII banner on the arm port before its first "
@@ -509,3 +509,105 @@ class BenchEmulator:
         if len(sp.out) > 4096:  # no reader: drop the oldest, like a full UART FIFO
             sp.overflow_bytes += len(sp.out) - 4096
             del sp.out[:len(sp.out) - 4096]
+
+
+class _SimArm:
+    label = "arm"
+    path = "simulated arm"
+
+    def __init__(self, sim: "SimulatedBench") -> None:
+        self.sim = sim
+
+    def write(self, data: bytes) -> None:
+        self.sim._arm_write(data)
+
+    def read_available(self) -> bytes:
+        out = bytes(self.sim._reply)
+        self.sim._reply.clear()
+        return out
+
+
+class _SimSensor:
+    def __init__(self, sim: "SimulatedBench", name: str) -> None:
+        self.sim = sim
+        self.name = name
+        self.label = f"sensor {name!r}"
+        self.path = f"simulated {name}"
+
+    def write(self, data: bytes) -> None:
+        """Configuration frames are accepted and ignored (the stream runs at ``hw.sensor_rate_hz``)."""
+
+    def read_available(self) -> bytes:
+        buf = self.sim._sensor_out[self.name]
+        out = bytes(buf)
+        buf.clear()
+        return out
+
+
+class SimulatedBench:
+    """The emulated bench in simulated time, without pseudo-terminals or threads.
+
+    For :class:`flexctl.hw.bench.Bench`: pass :attr:`arm`, :attr:`sensors`, :meth:`clock`
+    and :meth:`sleep`; time advances only in :meth:`sleep`, so a run is deterministic and
+    takes the CPU time of the loop, not the bench time. Host commands apply after their
+    wire time at ``hw.arm_baud``; sensors stream at ``hw.sensor_rate_hz`` from the start;
+    no faults. ``compute_s`` is charged as loop time on every clock read after a sleep
+    (a stand-in for the host's work in a period).
+
+    Parameters
+    ----------
+    hw : HwConfig
+        The emulated bench (its ``emulator`` section is the truth).
+    rng : numpy.random.Generator
+    compute_s : float
+    """
+
+    def __init__(self, hw: HwConfig, rng: np.random.Generator, compute_s: float = 0.004) -> None:
+        self.hw = hw
+        self.physics = BenchPhysics(hw, rng)
+        self.now = 0.0
+        self.compute_s = compute_s
+        self._charged = True
+        self._queue: deque[tuple[float, bytes]] = deque()
+        self._parser = learm.FrameParser("to_board")
+        self._wire_free = 0.0
+        self._reply = bytearray()
+        self._sensor_out = {n: bytearray() for n in hw.sensors}
+        self._next_sample = 0.0
+        self.arm = _SimArm(self)
+        self.sensors = {n: _SimSensor(self, n) for n in hw.sensors}
+
+    def _arm_write(self, data: bytes) -> None:
+        start = max(self.now, self._wire_free)
+        self._wire_free = start + len(data) * 10.0 / self.hw.arm_baud
+        self._queue.append((self._wire_free, bytes(data)))
+
+    def clock(self) -> float:
+        """Simulated time (s)."""
+        if not self._charged:
+            self._charged = True
+            self._advance(self.now + self.compute_s)
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        """Advance simulated time by ``seconds``."""
+        self._advance(self.now + max(float(seconds), 0.0))
+        self._charged = False
+
+    def _advance(self, end: float) -> None:
+        period = 1.0 / self.hw.sensor_rate_hz
+        while True:
+            t = min([end, self._next_sample] + ([self._queue[0][0]] if self._queue else []))
+            self.physics.advance(t)
+            self.now = t
+            while self._queue and self._queue[0][0] <= t + 1e-12:
+                for frame in self._parser.feed(self._queue.popleft()[1]):
+                    reply = self.physics.handle(frame, t)
+                    if reply is not None:
+                        self._reply += reply
+            if t >= self._next_sample - 1e-12:
+                for n, buf in self._sensor_out.items():
+                    buf += self.physics.sensor_packets(n)
+                self._next_sample += period
+            if t >= end - 1e-12:
+                return

@@ -257,3 +257,46 @@ def test_programs_stay_inside_the_limits_and_visit_each_pose_from_both_sides():
     j2 = off[lab // 10 == 2, 1]
     assert j2.min() < m.radians(-30.0) and j2.max() <= 0.0  # no room above: the large step goes down
     assert np.all(q0[1] + j2 >= lower[1] + m.radians(2.0) - 1e-12)
+
+
+TUNED = ["hw.mpc.speed_weight=50", "hw.mpc.bias_gain=0.2", "hw.mpc.bias_rest_measured_deg_s=4",
+         "hw.mpc.bias_carry=0.3"]
+
+
+def _simulated_run(run_hw, truth_hw, seed):
+    from flexctl.hw.bench import Bench
+    from flexctl.hw.emulator import SimulatedBench
+
+    class Sink:
+        def write(self, values):
+            pass
+
+    sim = SimulatedBench(truth_hw, np.random.default_rng(seed))
+    res = Bench(run_hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
+    assert res.status == "completed" and res.overruns == 0
+    return ([res.joints[j - 1].steady_state_error_deg_max_abs for j in (2, 3, 4)],
+            [res.joints[j - 1].overshoot_pct_max for j in (2, 3, 4)])
+
+
+def test_with_the_true_calibration_and_model_the_tuned_hierarchy_settles_closer_and_overshoots_less():
+    """Simulated time (deterministic): the emulator's own hidden parameters as calibration and model.
+
+    Measured: worst steady-state error 0.04-0.14 deg and overshoot 0.5-1.5 % on joints 2-4
+    (seeds 0, 1), against 0.22-0.30 deg and 1.7-5.0 % without bring-up and tuning.
+    """
+    from flexctl.config.hw import ServoModelConfig
+
+    cfg = load_config(ROOT / "configs" / "learm.yaml", TUNED)
+    truth = cfg.hw
+    em = truth.emulator
+    servos = [s.model_copy(update={"centre_us": s.centre_us + em.centre_error_us[s.joint - 1],
+                                   "us_per_deg": s.us_per_deg * (1 + em.scale_error[s.joint - 1]),
+                                   "gravity_sag_deg": em.gravity_sag_deg[s.joint - 1]}) for s in truth.servos]
+    run_hw = truth.model_copy(update={"servos": servos, "servo_model": ServoModelConfig(
+        time_constant_s=1.0 / em.servo_gain_1_s, rate_limit_deg_s=em.rate_limit_deg_s)})
+    nominal = load_config(ROOT / "configs" / "learm.yaml").hw
+    for seed in (0, 1):
+        sse, ov = _simulated_run(run_hw, truth, seed)
+        assert max(sse) <= 0.15 and max(ov) <= 1.6, (seed, sse, ov)
+        sse0, ov0 = _simulated_run(nominal, nominal, seed)  # no bring-up, default MPC
+        assert max(sse0) > 0.2 and max(ov0) > 2.0, (seed, sse0, ov0)
