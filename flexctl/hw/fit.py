@@ -15,7 +15,8 @@ Calibration (:func:`fit_calibration`)
     us_per_rad), delta, -sag)``: one least-squares solve. ``side_w`` is -1 for a pose
     reached from below, +1 from above: the servo's deadband leaves the joint off its
     command by an amount that depends on the way it came (``approach_offset_deg`` =
-    ``delta``); every pose is visited from both sides, so this term separates cleanly. ``sag`` is fitted only when the link pitch varied enough
+    ``delta``); every pose is visited from both sides, so this term separates cleanly.
+    ``sag`` is fitted only when the link pitch varied enough
     (``std cos P >= 0.02``) and ``fit_sag`` is set; otherwise it is 0.
 
 Servo model (:func:`fit_servo_model`)
@@ -129,7 +130,8 @@ def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[
         out.append(JointCalibrationFit(
             joint=j, centre_us=float(-beta / alpha), sign=1 if alpha > 0 else -1,
             us_per_deg=float(math.radians(1.0) / abs(alpha)), gravity_sag_deg=float(np.degrees(sag)),
-            sag_fitted=use_sag, approach_offset_deg=float(np.degrees(theta[2])), windows=len(visits), pulse_span_us=float(np.ptp(p[:, i])),
+            sag_fitted=use_sag, approach_offset_deg=float(np.degrees(theta[2])), windows=len(visits),
+            pulse_span_us=float(np.ptp(p[:, i])),
             pitch_span_deg=float(np.degrees(np.ptp(pitch[:, i]))),
             rms_deg=float(np.sqrt(np.mean(res ** 2))), max_abs_residual_deg=float(np.max(np.abs(res))),
             residual_deg=res.tolist()))
@@ -319,7 +321,8 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
             joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
             motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
             dead_time_s=float(x[4]),
-            rms_deg=float(math.degrees(rms2 if keep else rms1)), rms_first_order_deg=float(math.degrees(rms1)),
+            rms_deg=float(math.degrees(rms2 if keep else rms1)),
+            rms_first_order_deg=float(math.degrees(rms1)),
             time_constant_first_order_s=float(1.0 / x1[0]),
             rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
             samples=int(rows.size), step_deg=float(math.degrees(np.ptp(cmd))),

@@ -117,7 +117,8 @@ def pipeline(truth_config, tmp_path_factory):
         cal = cli(["hw", "calibrate", str(truth_config), *ports, "-o", str(out / "cal")])
         ident = cli(["hw", "identify", str(truth_config), *ports, "--calibration",
                      str(out / "cal" / "calibration.yaml"), "-o", str(out / "id")], timeout=120)
-        run = cli(["hw", "run", str(truth_config), *ports, "--calibration", str(out / "cal" / "calibration.yaml"),
+        run = cli(["hw", "run", str(truth_config), *ports,
+                   "--calibration", str(out / "cal" / "calibration.yaml"),
                    "--servo-model", str(out / "id" / "servo_model.yaml"), "--out", str(out / "run")])
     finally:
         em.stop()
@@ -140,7 +141,6 @@ def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
     res = pipeline["cal"]
     assert res.returncode == 0, res.stderr
     cal = yaml.safe_load((pipeline["out"] / "cal" / "calibration.yaml").read_text())
-    nominal = 2000.0 / 180.0
     by_joint = {s["joint"]: s for s in cal["servos"]}
     assert sorted(by_joint) == [2, 3, 4]
     for j in (2, 3, 4):
@@ -148,7 +148,7 @@ def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
         assert s["centre_us"] - 1500.0 == pytest.approx(TRUTH["centre_error_us"][j - 1], abs=2.0), s
         assert s["us_per_deg"] / (11.111 * (1 + TRUTH["scale_error"][j - 1])) == pytest.approx(1.0, abs=0.005)
         assert s["sign"] == 1 and s["servo_id"] == 7 - j
-    assert nominal > 0 and set(cal["sensors"]) == {"upper_arm", "forearm", "hand"}
+    assert set(cal["sensors"]) == {"upper_arm", "forearm", "hand"}
     assert (pipeline["out"] / "cal" / "report.json").exists()
     assert pipeline["em"].counts["stops"] == 0
 
@@ -189,9 +189,11 @@ def test_silent_sensor_stops_calibrate_and_identify(truth_config, tmp_path, comm
     finally:
         em.stop()
     assert res.returncode == 7, res.stderr
-    assert "sensor 'hand'" in res.stderr and "Stop (Cmd 7) sent" in res.stderr and "Traceback" not in res.stderr
+    assert "sensor 'hand'" in res.stderr and "Stop (Cmd 7) sent" in res.stderr
+    assert "Traceback" not in res.stderr
     assert em.counts["stops"] == 1
-    assert not (tmp_path / "x" / "calibration.yaml").exists() and not (tmp_path / "x" / "servo_model.yaml").exists()
+    assert not (tmp_path / "x" / "calibration.yaml").exists()
+    assert not (tmp_path / "x" / "servo_model.yaml").exists()
     header, rows = read_log(tmp_path / "x" / "log.csv")
     assert len(rows) > 20 and all(None not in r.values() for r in rows)
 
@@ -223,7 +225,8 @@ def test_vanished_port_stops_calibrate_safely(truth_config, tmp_path):
 
 
 def test_bringup_command_lines_exit_2(truth_config, tmp_path):
-    res = cli(["hw", "calibrate", str(truth_config), "--port", "/dev/null", "--sensor-port", "elbow=/dev/null"])
+    res = cli(["hw", "calibrate", str(truth_config), "--port", "/dev/null",
+               "--sensor-port", "elbow=/dev/null"])
     assert res.returncode == 2 and "unknown sensor(s) elbow" in res.stderr
     res = cli(["hw", "identify", str(truth_config), "--port", "/dev/null", "--sensor-port", "hand=/x",
                "--sensor-port", "forearm=/y", "--sensor-port", "upper_arm=/z",
@@ -252,7 +255,8 @@ def test_programs_stay_inside_the_limits_and_visit_each_pose_from_both_sides():
         a, b = np.flatnonzero(lab == v), np.flatnonzero(lab == v + 1)
         assert np.allclose(off[a[0]], off[b[0]])
         before_a, before_b = off[a[0] - 20], off[b[0] - 20]
-        assert np.all(before_a[1:4] <= off[a[0]][1:4] + 1e-12) and np.all(before_b[1:4] >= off[b[0]][1:4] - 1e-12)
+        assert np.all(before_a[1:4] <= off[a[0]][1:4] + 1e-12)
+        assert np.all(before_b[1:4] >= off[b[0]][1:4] - 1e-12)
     off, lab = identification_program(hw.identify, hw.period_s, [2, 3, 4], q0, lower, upper)
     j2 = off[lab // 10 == 2, 1]
     assert j2.min() < m.radians(-30.0) and j2.max() <= 0.0  # no room above: the large step goes down
