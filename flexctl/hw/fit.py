@@ -27,9 +27,12 @@ Servo model (:func:`fit_servo_model`)
     with the
     grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a deadband), a
     velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps), and compared with
-    the measured joint angle. Two fits by :func:`scipy.optimize.least_squares`: the
+    the measured joint angle. Two robust fits (soft-L1 loss beyond 0.5 deg, so a stalled
+    host period does not steer them) by :func:`scipy.optimize.least_squares`: the
     first-order model (``lag = 0``: the bench MPC's model) and the one with the lag; the
-    lag is reported only if it lowers the RMS residual by at least 20 %. The MPC's
+    lag is reported only if it lowers the RMS residual by at least 20 %. A segment whose
+    residual is more than 3 times the median segment's (and above 0.5 deg) is dropped and
+    the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
     ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
 """
 
@@ -48,6 +51,9 @@ __all__ = ["JointCalibrationFit", "fit_calibration", "JointModelFit", "fit_servo
 
 #: The lag is kept only if it lowers the RMS residual by at least this fraction.
 LAG_GAIN_MIN = 0.2
+#: Residuals beyond this weigh less than quadratically (soft-L1 loss): a stalled host period
+#: or a late sensor packet must not steer the fit.
+ROBUST_SCALE_RAD = math.radians(0.5)
 _DT = 0.002
 
 
@@ -185,6 +191,7 @@ class JointModelFit:
     rate_limit_first_order_deg_s: float
     lag_kept: bool
     samples: int
+    segments_dropped: int
     step_deg: float
     time_s: list[float] = field(default_factory=list, repr=False)
     measured_deg: list[float] = field(default_factory=list, repr=False)
@@ -207,7 +214,7 @@ class _Problem:
     """
 
     def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, seg: np.ndarray,
-                 period_s: float) -> None:
+                 period_s: float, valid: np.ndarray | None = None) -> None:
         self.t_log = t_log - t_log[0]
         self.cmd = cmd_log
         self.y = y
@@ -219,6 +226,7 @@ class _Problem:
         self.n = max(b - a for a, b in self.segs)
         self.t = np.arange(0.0, (self.n + 2) * period_s, _DT)
         self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
+        self.keep = np.ones(self.rows.size, dtype=bool) if valid is None else valid[self.rows]
 
     def simulate(self, X: np.ndarray) -> np.ndarray:
         """Predicted angles at the fitted log rows, (b, n_rows), for parameter rows ``X`` (b, 5)."""
@@ -253,21 +261,36 @@ def _fit(prob: _Problem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, free: n
         return x
 
     y = prob.y[prob.rows]
+    keep = prob.keep
 
     def fun(z):
-        return prob.simulate(full(z))[0] - y
+        return (prob.simulate(full(z))[0] - y)[keep]
 
     def jac(z):
         h = 1e-3 * scale
         X = np.stack([full(z)] + [full(z + h[i] * np.eye(z.size)[i]) for i in range(z.size)])
-        r = prob.simulate(X) - y
+        r = (prob.simulate(X) - y)[:, keep]
         return ((r[1:] - r[0]) / h[:, None]).T
 
     res = least_squares(fun, x0[free], jac=jac, bounds=(lo[free], hi[free]), x_scale=scale,
-                        max_nfev=60)
+                        loss="soft_l1", f_scale=ROBUST_SCALE_RAD, max_nfev=60)
     x = full(res.x)
     r = fun(res.x)
     return x, float(np.sqrt(np.mean(r ** 2)))
+
+
+def _drop_outlier_segments(prob: _Problem, x: np.ndarray) -> int:
+    """Leave out segments whose RMS residual exceeds 3x the median segment's and 0.5 deg."""
+    r = prob.simulate(x)[0] - prob.y[prob.rows]
+    bounds = np.cumsum([0] + [b - a for a, b in prob.segs])
+    rms = np.array([np.sqrt(np.mean(r[lo:hi][prob.keep[lo:hi]] ** 2)) if prob.keep[lo:hi].any() else 0.0
+                    for lo, hi in zip(bounds[:-1], bounds[1:])])
+    bad = (rms > 3.0 * np.median(rms)) & (rms > math.radians(0.5))
+    if bad.sum() == 0 or bad.sum() > len(rms) // 2:
+        return 0
+    for k in np.flatnonzero(bad):
+        prob.keep[bounds[k]:bounds[k + 1]] = False
+    return int(bad.sum())
 
 
 def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calibration,
@@ -278,7 +301,10 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
     Parameters
     ----------
     cols : dict of column name -> (n,) array
-        ``time_s``, ``program_label``, ``pulse_us_jN``, ``q_est_deg_jN``.
+        ``time_s``, ``program_label``, ``pulse_us_jN``, ``q_est_deg_jN`` and the
+        ``sensor_age_ms_*`` columns: rows after a stalled period (more than two periods
+        since the previous row) or with a sensor reading older than two periods are left
+        out of the residual (the simulation runs through them).
     joints : list of int
         Sensed joints (1-based).
     calib : Calibration
@@ -296,6 +322,10 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
     t_all = cols["time_s"]
     pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
     q = np.radians(np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)]))
+    ages = [v for k, v in cols.items() if k.startswith("sensor_age_ms_")]
+    fresh = np.all(np.column_stack(ages) <= 2000.0 * period_s, axis=1) if ages else np.ones(t_all.size, bool)
+    gap = np.diff(t_all, prepend=t_all[0]) <= 2.0 * period_s
+    valid_all = fresh & gap
     out = []
     for j in joints:
         rows = np.flatnonzero(label // 10 == j)
@@ -303,7 +333,7 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
             raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
         i = j - 1
         cmd = np.array([calib.to_angle(p)[i] for p in pulses[rows]])
-        prob = _Problem(t_all[rows], cmd, q[rows, i], label[rows], period_s)
+        prob = _Problem(t_all[rows], cmd, q[rows, i], label[rows], period_s, valid_all[rows])
         x0 = np.array([1.0 / guess_time_constant_s[i], math.radians(guess_rate_deg_s[i]), 0.03,
                        math.radians(0.1), 0.03])
         lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0])
@@ -313,6 +343,10 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
         x0_1[2] = 0.0
         x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
         x2, rms2 = _fit(prob, x0, lo, hi, np.ones(5, dtype=bool))
+        dropped = _drop_outlier_segments(prob, x2)
+        if dropped:  # a segment the model cannot follow (a stall at its step): fit without it
+            x1, rms1 = _fit(prob, x1, lo, hi, free1)
+            x2, rms2 = _fit(prob, x2, lo, hi, np.ones(5, dtype=bool))
         keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
         x = x2 if keep else x1
         pred = np.full(rows.size, math.nan)
@@ -325,7 +359,8 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
             rms_first_order_deg=float(math.degrees(rms1)),
             time_constant_first_order_s=float(1.0 / x1[0]),
             rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
-            samples=int(rows.size), step_deg=float(math.degrees(np.ptp(cmd))),
+            samples=int(prob.keep.sum()), segments_dropped=dropped,
+            step_deg=float(math.degrees(np.ptp(cmd))),
             time_s=prob.t_log.tolist(), measured_deg=np.degrees(prob.y).tolist(),
             predicted_deg=np.degrees(pred).tolist(), command_deg=np.degrees(cmd).tolist()))
     return out
