@@ -30,7 +30,7 @@ Servo model (:func:`fit_servo_model`)
     the measured joint angle. Two robust fits (soft-L1 loss beyond 0.5 deg, so a stalled
     host period does not steer them) by :func:`scipy.optimize.least_squares`: the
     first-order model (``lag = 0``: the bench MPC's model) and the one with the lag; the
-    lag is reported only if it lowers the RMS residual by at least 20 %. A segment whose
+    lag is reported only if it lowers the RMS residual by at least 5 %. A segment whose
     residual is more than 3 times the median segment's (and above 0.5 deg) is dropped and
     the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
     ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
@@ -50,7 +50,9 @@ __all__ = ["JointCalibrationFit", "fit_calibration", "JointModelFit", "fit_servo
            "simulate_servo", "LAG_GAIN_MIN"]
 
 #: The lag is kept only if it lowers the RMS residual by at least this fraction.
-LAG_GAIN_MIN = 0.2
+LAG_GAIN_MIN = 0.05
+#: Starting values of the lag fit (s); the best of the three is kept.
+LAG_STARTS_S = (0.02, 0.05, 0.1)
 #: Residuals beyond this weigh less than quadratically (soft-L1 loss): a stalled host period
 #: or a late sensor packet must not steer the fit.
 ROBUST_SCALE_RAD = math.radians(0.5)
@@ -341,12 +343,20 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
         free1 = np.array([True, True, False, True, True])
         x0_1 = x0.copy()
         x0_1[2] = 0.0
+        every = np.ones(5, dtype=bool)
+
+        def with_lag(start: np.ndarray) -> tuple[np.ndarray, float]:
+            # a dead time can mimic a short lag: start from several lags, keep the best
+            fits = [_fit(prob, np.concatenate([start[:2], [lag], start[3:]]), lo, hi, every)
+                    for lag in LAG_STARTS_S]
+            return min(fits, key=lambda f: f[1])
+
         x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
-        x2, rms2 = _fit(prob, x0, lo, hi, np.ones(5, dtype=bool))
+        x2, rms2 = with_lag(x0)
         dropped = _drop_outlier_segments(prob, x2)
         if dropped:  # a segment the model cannot follow (a stall at its step): fit without it
             x1, rms1 = _fit(prob, x1, lo, hi, free1)
-            x2, rms2 = _fit(prob, x2, lo, hi, np.ones(5, dtype=bool))
+            x2, rms2 = with_lag(x2)
         keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
         x = x2 if keep else x1
         pred = np.full(rows.size, math.nan)
