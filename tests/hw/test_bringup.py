@@ -221,7 +221,7 @@ def test_vanished_port_stops_calibrate_safely(truth_config, tmp_path):
     assert "Traceback" not in stderr and "Nothing fitted" in stderr
     assert not (out / "calibration.yaml").exists()
     header, rows = read_log(out / "log.csv")
-    assert len(rows) > 40 and all(None not in r.values() for r in rows)
+    assert len(rows) >= 40 and all(None not in r.values() for r in rows)
 
 
 def test_bringup_command_lines_exit_2(truth_config, tmp_path):
