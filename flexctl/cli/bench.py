@@ -10,11 +10,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
 
 import typer
 
-from flexctl.cli.app import app, console
-from flexctl.cli.common import OutOpt, OverwriteOpt, fmt, load, resolve_out, table
+from flexctl.cli.app import app, console, say
+from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, fmt, load, resolve_out, table
 from flexctl.errors import InputError
 
 
@@ -53,7 +54,7 @@ def _timed_process(args: list[str]) -> float:
     return wall
 
 
-def process_rows(config: Path, sim_time_s: float, repeats: int) -> list[dict]:
+def process_rows(config: Path, sim_time_s: float, repeats: int, sets: list[str] | None = None) -> list[dict]:
     """Whole-process figures: ``flexctl --version`` and ``flexctl simulate CONFIG -q`` per strategy."""
     import numpy as np
 
@@ -66,6 +67,7 @@ def process_rows(config: Path, sim_time_s: float, repeats: int) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="flexctl-bench-") as tmp:
         for strategy in ("pd", "hierarchical"):
             walls = [_timed_process(["simulate", str(config), "-q", "--strategy", strategy,
+                                     *[f"--set={s}" for s in sets or ()],
                                      "-o", str(Path(tmp) / f"{strategy}-{i}")]) for i in range(repeats)]
             rows.append(bench_row(f"whole process: flexctl simulate -q --strategy {strategy}",
                                   sim_time_s / min(walls), "x real time",
@@ -93,21 +95,26 @@ def _met(r: dict) -> str:
 
 @app.command()
 def bench(
-    config: Path = typer.Argument(Path("configs/paper.yaml"), help="Config whose scenario is timed."),
+    config: Optional[Path] = typer.Argument(None, help="Config whose scenario is timed (default: the "
+                                                      "packaged paper.yaml, as `flexctl init` writes it).",
+                                            show_default=False),
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
-    repeats: int = typer.Option(3, "--repeats", min=1, help="Repeats per figure (the best is kept)."),
+    repeats: int = typer.Option(3, "--repeats", min=1, max=100, help="Repeats per figure (the best is kept)."),
     compare: Path = typer.Option(None, "--compare", help="An earlier bench.json (or its folder): show each "
                                  "figure beside it as a ratio now / before.", show_default=False),
     processes: bool = typer.Option(True, "--processes/--no-processes",
                                    help="Also time whole processes (start-up, `simulate -q` per strategy)."),
+    sets: list[str] = SetOpt,
 ) -> None:
     """Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."""
     from flexctl.experiments.bench import bench_planning, bench_simulation, compare_rows, simulated_time_s
     from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+    from flexctl.resources import example_config
 
     before = None if compare is None else _read_bench(compare)
-    cfg = load(config)
+    config = config if config is not None else example_config("paper.yaml")
+    cfg = load(config, sets)
     folder = resolve_out(out, "bench")
     rows = []
     with console.status("benchmarking") as status:
@@ -115,7 +122,7 @@ def bench(
         rows += bench_simulation(cfg, repeats=repeats, progress=lambda m: status.update(f"bench: {m}"))
         if processes:
             status.update("bench: whole processes")
-            rows += process_rows(config, simulated_time_s(cfg), repeats)
+            rows += process_rows(config, simulated_time_s(cfg), repeats, sets)
     info = machine_info()
     cmp_rows = None if before is None else compare_rows(before, rows)
     with staged_run_dir(folder, overwrite=overwrite) as stage:
@@ -125,7 +132,7 @@ def bench(
         write_json(stage / "bench.json", doc)
         write_csv(stage / "bench.csv", ["name", "value", "unit", "target", "met", "note"],
                   [[r["name"], r["value"], r["unit"], r["target"] or "", _met(r), r["note"]] for r in rows])
-        Manifest("bench", cfg.resolved(), str(config)).finish().write(stage)
+        Manifest.for_config("bench", cfg, extra={"machine": info}).finish().write(stage)
     load_avg = fmt(info["load_average"][0]) if info["load_average"] else "?"
     console.print(table("flexctl bench", ["figure", "value", "unit", "target", "met", "note"],
                         [[r["name"], fmt(r["value"]), r["unit"], r["target"] or "", _met(r), r["note"]] for r in rows],
@@ -136,4 +143,4 @@ def bench(
                             [[r["name"], r["unit"], "" if r["before"] is None else fmt(r["before"]), fmt(r["now"]),
                               "" if r["ratio"] is None else f"{r['ratio']:.3g}",
                               "" if r["better"] is None else ("yes" if r["better"] else "no")] for r in cmp_rows]))
-    console.print(f"results in {folder}")
+    say(f"results in {folder}")

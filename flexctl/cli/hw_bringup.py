@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from flexctl.cli.app import console, err_console
+from flexctl.cli.app import console, say
 from flexctl.cli.common import OverwriteOpt, SetOpt, load, print_json, resolve_out, table
 from flexctl.cli.hw import _parse_sensor_ports, hw_app
 from flexctl.errors import HardwareError, SafetyStop
@@ -27,7 +27,7 @@ BringupOutOpt = typer.Option(None, "--out", "-o", help="Output folder (default: 
 
 
 def _event(msg: str) -> None:
-    err_console.print(f"[dim]{msg}[/]", markup=True)
+    say(msg, "dim", err=True)
 
 
 def _session(cfg, port, sensor_port, calibration=None):
@@ -131,7 +131,7 @@ def calibrate(
 
     cfg = load(config, sets)
     folder = resolve_out(out, "hw-calibrate")
-    err_console.print(f"[dim]calibrate: log {folder / 'log.csv'}[/]", markup=True)
+    say(f"calibrate: log {folder / 'log.csv'}", "dim", err=True)
     res = run_calibrate(cfg, _session(cfg, port, sensor_port), folder, overwrite=overwrite,
                         config_file=str(config), on_event=_event)
     _raise_for(res)
@@ -166,7 +166,7 @@ def identify(
 
     cfg = load(config, sets)
     folder = resolve_out(out, "hw-identify")
-    err_console.print(f"[dim]identify: log {folder / 'log.csv'}[/]", markup=True)
+    say(f"identify: log {folder / 'log.csv'}", "dim", err=True)
     res = run_identify(cfg, _session(cfg, port, sensor_port, str(calibration) if calibration else None),
                        folder, overwrite=overwrite, config_file=str(config), on_event=_event)
     _raise_for(res)

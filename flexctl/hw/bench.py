@@ -84,12 +84,14 @@ class BoardLink:
 
     def __init__(self, arm: Port, hw: HwConfig, parser: learm.FrameParser | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 stop_requested: Callable[[], bool] | None = None) -> None:
         self.arm = arm
         self.hw = hw
         self.parser = parser if parser is not None else learm.FrameParser("to_host")
         self.clock = clock
         self.sleep = sleep
+        self.stop_requested = stop_requested or (lambda: False)
 
     def request(self, frame: bytes, reply_type: type, what: str, board: str | None = None):
         """Send ``frame`` and wait for a ``reply_type`` frame; :class:`HardwareError` on timeout."""
@@ -108,6 +110,8 @@ class BoardLink:
                 raise HardwareError(f"no reply from the LeArm board on {self.arm.path} to the {what} "
                                     f"within {self.hw.reply_timeout_s} s ({self.hw.arm_baud} baud); "
                                     f"{hint}")
+            if self.stop_requested():  # Ctrl-C while waiting for the board: stop at once
+                raise KeyboardInterrupt
             self.sleep(0.002)
 
     def handshake(self, board: str, servo_id: np.ndarray) -> tuple[dict, np.ndarray | None]:
@@ -277,7 +281,7 @@ class Bench:
         if self.dry_run or self.arm is None:
             self.board_info["handshake"] = "skipped (dry run)"
             return None
-        link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep)
+        link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep, self.stop_requested)
         info, pulses = link.handshake(self.hw.board, self.calib.servo_id)
         self.board_info.update(info)
         if self.hw.board == "esp32":
@@ -316,6 +320,8 @@ class Bench:
                     f"{self.hw.startup_timeout_s} s ({s.parser.dropped_bytes} bytes dropped, "
                     f"{s.parser.bad_checksums} bad checksums): check the port, the baud rate "
                     f"({self.hw.sensors[s.name].baud}) and that the sensor is on and paired")
+            if self.stop_requested():  # Ctrl-C while waiting for the sensors: stop at once
+                raise KeyboardInterrupt
             self.sleep(0.005)
 
     # --- the run -----------------------------------------------------------------------
@@ -385,7 +391,7 @@ class Bench:
             log_rows=state["k"])
 
     def _joint_summaries(self, series: dict, completed: bool) -> list[JointSummary]:
-        if len(series["t"]) < 2:
+        if len(series["t"]) < 2 or self.dry_run:  # a dry run never moved the arm: no step metrics
             return [JointSummary(j, bool(self.measured[j - 1])) for j in range(1, 7)]
         return summarise(np.array(series["t"]), np.array(series["seg"]),
                          np.degrees(np.array(series["target"])), np.degrees(np.array(series["q"])),
