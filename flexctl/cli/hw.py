@@ -107,6 +107,10 @@ def run(
     out: Optional[Path] = OutOpt,
     overwrite: bool = OverwriteOpt,
     sets: list[str] = SetOpt,
+    calibration: Optional[Path] = typer.Option(
+        None, "--calibration", help="calibration.yaml from `hw calibrate` (default: hw.calibration_file)."),
+    servo_model: Optional[Path] = typer.Option(
+        None, "--servo-model", help="servo_model.yaml from `hw identify` (default: hw.servo_model_file)."),
 ) -> None:
     """Drive the LeArm through the configured target poses and log every period.
 
@@ -126,7 +130,8 @@ def run(
     hw = require(cfg, "hw", "hw")
     strat = strategy.value if strategy is not None else hw.strategy
     session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
-                           dry_run)
+                           dry_run, str(calibration) if calibration else None,
+                           str(servo_model) if servo_model else None)
     folder = resolve_out(out, "hw")
     say(f"bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
         + (" (dry run: the arm port is not used)" if dry_run else ""), "dim", err=True)
@@ -195,3 +200,6 @@ def emulate(
         em.stop()
         signal.signal(signal.SIGTERM, previous)
     emit({"event": "exit", "counts": em.counts})
+
+
+from flexctl.cli import hw_bringup  # noqa: E402,F401  (registers probe, calibrate, identify on hw_app)

@@ -1,0 +1,376 @@
+"""Fits of the bring-up runs: servo calibration from rest poses, servo model from steps and ramps.
+
+Both read the bench log of a :mod:`flexctl.hw.script` program (as columns by name, see
+:meth:`flexctl.hw.bench.Bench.columns`), angles in rad inside.
+
+Calibration (:func:`fit_calibration`)
+    The sensors are the angle reference (a BWT901CL measures its pitch against gravity;
+    its ``zero_deg`` and ``sign`` are taken from the config). For each sensed joint and
+    each labelled rest window ``w`` with pulse ``p_w``, mean measured joint angle ``y_w``
+    and link pitch ``P_w``::
+
+        y_w = (p_w - centre) / (sign * us_per_rad) - sag * cos(P_w)
+
+    plus ``delta * side_w`` is linear in ``(1 / (sign us_per_rad), -centre / (sign
+    us_per_rad), delta, -sag)``: one least-squares solve. ``side_w`` is -1 for a pose
+    reached from below, +1 from above: the servo's deadband leaves the joint off its
+    command by an amount that depends on the way it came (``approach_offset_deg`` =
+    ``delta``); every pose is visited from both sides, so this term separates cleanly.
+    ``sag`` is fitted only when the link pitch varied enough
+    (``std cos P >= 0.02``) and ``fit_sag`` is set; otherwise it is 0.
+
+Servo model (:func:`fit_servo_model`)
+    Per sensed joint, the logged pulses are turned into the servo's command with the
+    config's calibration, delayed by a dead time ``d`` and ramped over one period (the
+    board's move time); each segment (step, ramp) is simulated from rest at the angle
+    measured before it (the command offset set so that the previous command sits there),
+    with the
+    grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a deadband), a
+    velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps), and compared with
+    the measured joint angle. Two robust fits (soft-L1 loss beyond 0.5 deg, so a stalled
+    host period does not steer them) by :func:`scipy.optimize.least_squares`: the
+    first-order model (``lag = 0``: the bench MPC's model) and the one with the lag; the
+    lag is reported only if it lowers the RMS residual by at least 5 %. A segment whose
+    residual is more than 3 times the median segment's (and above 0.5 deg) is dropped and
+    the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
+    ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from flexctl.hw.calibration import Calibration
+
+__all__ = ["JointCalibrationFit", "fit_calibration", "JointModelFit", "fit_servo_model",
+           "simulate_servo", "LAG_GAIN_MIN"]
+
+#: The lag is kept only if it lowers the RMS residual by at least this fraction.
+LAG_GAIN_MIN = 0.05
+#: Starting values of the lag fit (s); the best of the three is kept.
+LAG_STARTS_S = (0.02, 0.05, 0.1)
+#: Residuals beyond this weigh less than quadratically (soft-L1 loss): a stalled host period
+#: or a late sensor packet must not steer the fit.
+ROBUST_SCALE_RAD = math.radians(0.5)
+_DT = 0.002
+
+
+def _chain_pitch(q: np.ndarray, chain: list[int]) -> np.ndarray:
+    """Link pitch (n, 6) from joint angles (n, 6): cumulative sum along the chain, 0 elsewhere."""
+    out = np.zeros_like(q)
+    acc = np.zeros(q.shape[0])
+    for j in chain:
+        acc = acc + q[:, j - 1]
+        out[:, j - 1] = acc
+    return out
+
+
+@dataclass(frozen=True)
+class JointCalibrationFit:
+    """One joint's calibration fit (units in the names).
+
+    ``residual_deg`` per rest window is measured minus fitted angle; ``rms_deg`` their RMS.
+    """
+
+    joint: int
+    centre_us: float
+    sign: int
+    us_per_deg: float
+    gravity_sag_deg: float
+    sag_fitted: bool
+    approach_offset_deg: float
+    windows: int
+    pulse_span_us: float
+    pitch_span_deg: float
+    rms_deg: float
+    max_abs_residual_deg: float
+    residual_deg: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[int],
+                    fit_sag: bool = True) -> list[JointCalibrationFit]:
+    """Fit ``centre_us``, ``sign``, ``us_per_deg`` (and the sag) of each sensed joint.
+
+    Parameters
+    ----------
+    cols : dict of column name -> (n,) array
+        The calibration run's log (``program_label``, ``pulse_us_jN``, ``q_est_deg_jN``).
+    joints : list of int
+        Sensed joints (1-based).
+    chain : list of int
+        The planar chain (link pitch = sum of chain joints up to the link).
+    fit_sag : bool
+
+    Raises
+    ------
+    ValueError
+        Fewer than three rest windows, or pulses that did not vary (nothing to fit).
+    """
+    label = cols["program_label"].astype(int)
+    visits = sorted(v for v in set(label.tolist()) if v > 0)
+    if len(visits) < 3:
+        raise ValueError(f"only {len(visits)} rest windows in the log; the fit needs at least 3")
+    q = np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)])
+    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
+    y = np.radians(np.array([q[label == v].mean(axis=0) for v in visits]))
+    p = np.array([pulses[label == v][-1] for v in visits])
+    pitch = _chain_pitch(y, chain)
+    side = np.where(np.array(visits) % 2 == 1, -1.0, 1.0)  # odd visits come from below
+    out = []
+    for j in joints:
+        i = j - 1
+        if np.ptp(p[:, i]) <= 0.0:
+            raise ValueError(f"joint {j}: the pulse did not change over the rest windows")
+        cosp = np.cos(pitch[:, i])
+        use_sag = fit_sag and float(np.std(cosp)) >= 0.02
+        A = np.column_stack([p[:, i], np.ones(len(visits)), side] + ([cosp] if use_sag else []))
+        theta, *_ = np.linalg.lstsq(A, y[:, i], rcond=None)
+        alpha, beta = theta[0], theta[1]
+        sag = -theta[3] if use_sag else 0.0
+        res = np.degrees(y[:, i] - A @ theta)
+        out.append(JointCalibrationFit(
+            joint=j, centre_us=float(-beta / alpha), sign=1 if alpha > 0 else -1,
+            us_per_deg=float(math.radians(1.0) / abs(alpha)), gravity_sag_deg=float(np.degrees(sag)),
+            sag_fitted=use_sag, approach_offset_deg=float(np.degrees(theta[2])), windows=len(visits),
+            pulse_span_us=float(np.ptp(p[:, i])),
+            pitch_span_deg=float(np.degrees(np.ptp(pitch[:, i]))),
+            rms_deg=float(np.sqrt(np.mean(res ** 2))), max_abs_residual_deg=float(np.max(np.abs(res))),
+            residual_deg=res.tolist()))
+    return out
+
+
+def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndarray, lag: np.ndarray,
+                   deadband: np.ndarray, p0: float) -> np.ndarray:
+    """The grey-box servo (module docstring), batched over parameter sets.
+
+    Parameters
+    ----------
+    t : (n,) s, uniform with step ``_DT``
+    c : (b, n) command (rad) per parameter set
+    gain (1/s), vmax (rad/s), lag (s), deadband (rad) : (b,)
+    p0 : float or (b,)
+        Initial angle (rad), at rest.
+
+    Returns
+    -------
+    (b, n) angle (rad)
+    """
+    b, n = c.shape
+    p = np.broadcast_to(np.asarray(p0, dtype=float), (b,)).copy()
+    v = np.zeros(b)
+    k = np.minimum(1.0, _DT / np.maximum(lag, 1e-12))
+    k = np.where(lag > 0.0, k, 1.0)
+    out = np.empty((b, n))
+    for m in range(n):
+        out[:, m] = p
+        e = c[:, m] - p
+        v_cmd = np.where(np.abs(e) < deadband, 0.0, np.clip(gain * e, -vmax, vmax))
+        v = v + (v_cmd - v) * k
+        p = p + v * _DT
+    return out
+
+
+@dataclass(frozen=True)
+class JointModelFit:
+    """One joint's servo-model fit (units in the names; ``*_first_order`` = the MPC's model)."""
+
+    joint: int
+    time_constant_s: float
+    rate_limit_deg_s: float
+    motor_lag_s: float
+    deadband_deg: float
+    dead_time_s: float
+    rms_deg: float
+    rms_first_order_deg: float
+    time_constant_first_order_s: float
+    rate_limit_first_order_deg_s: float
+    lag_kept: bool
+    samples: int
+    segments_dropped: int
+    step_deg: float
+    time_s: list[float] = field(default_factory=list, repr=False)
+    measured_deg: list[float] = field(default_factory=list, repr=False)
+    predicted_deg: list[float] = field(default_factory=list, repr=False)
+    command_deg: list[float] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("time_s", "measured_deg", "predicted_deg", "command_deg")}
+
+
+class _Problem:
+    """The data of one joint's experiments and the residual of a parameter vector.
+
+    Parameter vector: gain (1/s), vmax (rad/s), lag (s), deadband (rad), dead time (s).
+    Every experiment segment (a step or the ramp, until the next one) is simulated from
+    rest at the angle measured just before it, with the command offset that puts the
+    previous command there: so a rest position the deadband left off the command does
+    not leak into the next segment's fit.
+    """
+
+    def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, seg: np.ndarray,
+                 period_s: float, valid: np.ndarray | None = None) -> None:
+        self.t_log = t_log - t_log[0]
+        self.cmd = cmd_log
+        self.y = y
+        self.T = period_s
+        starts = [int(k) for k in np.flatnonzero(np.diff(seg) != 0) + 1]
+        self.segs = [(a, b) for a, b in zip(starts, starts[1:] + [len(seg)]) if b - a >= 5]
+        self.p0 = np.array([np.mean(y[max(0, a - 3):a]) for a, _ in self.segs])
+        self.off = np.array([self.p0[k] - cmd_log[a - 1] for k, (a, _) in enumerate(self.segs)])
+        self.n = max(b - a for a, b in self.segs)
+        self.t = np.arange(0.0, (self.n + 2) * period_s, _DT)
+        self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
+        self.keep = np.ones(self.rows.size, dtype=bool) if valid is None else valid[self.rows]
+
+    def simulate(self, X: np.ndarray) -> np.ndarray:
+        """Predicted angles at the fitted log rows, (b, n_rows), for parameter rows ``X`` (b, 5)."""
+        X = np.atleast_2d(X)
+        nb, ns = X.shape[0], len(self.segs)
+        c = np.empty((nb * ns, self.t.size))
+        for i, x in enumerate(X):
+            for k, (a, _) in enumerate(self.segs):
+                t0 = self.t_log[a - 1]
+                c[i * ns + k] = np.interp(t0 + self.t, self.t_log + x[4] + self.T, self.cmd) + self.off[k]
+        rep = np.repeat
+        p = simulate_servo(self.t, c, rep(X[:, 0], ns), rep(X[:, 1], ns), rep(X[:, 2], ns),
+                           rep(X[:, 3], ns), np.tile(self.p0, nb))
+        out = np.empty((nb, self.rows.size))
+        for i in range(nb):
+            parts = []
+            for k, (a, b) in enumerate(self.segs):
+                t0 = self.t_log[a - 1]
+                parts.append(np.interp(self.t_log[a:b] - t0, self.t, p[i * ns + k]))
+            out[i] = np.concatenate(parts)
+        return out
+
+
+def _fit(prob: _Problem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, free: np.ndarray):
+    """least_squares over the ``free`` parameters with a batched finite-difference Jacobian."""
+    base = x0.copy()
+    scale = np.array([1.0, 0.5, 0.01, 0.002, 0.005])[free]
+
+    def full(z):
+        x = base.copy()
+        x[free] = z
+        return x
+
+    y = prob.y[prob.rows]
+    keep = prob.keep
+
+    def fun(z):
+        return (prob.simulate(full(z))[0] - y)[keep]
+
+    def jac(z):
+        h = 1e-3 * scale
+        X = np.stack([full(z)] + [full(z + h[i] * np.eye(z.size)[i]) for i in range(z.size)])
+        r = (prob.simulate(X) - y)[:, keep]
+        return ((r[1:] - r[0]) / h[:, None]).T
+
+    res = least_squares(fun, x0[free], jac=jac, bounds=(lo[free], hi[free]), x_scale=scale,
+                        loss="soft_l1", f_scale=ROBUST_SCALE_RAD, max_nfev=60)
+    x = full(res.x)
+    r = fun(res.x)
+    return x, float(np.sqrt(np.mean(r ** 2)))
+
+
+def _drop_outlier_segments(prob: _Problem, x: np.ndarray) -> int:
+    """Leave out segments whose RMS residual exceeds 3x the median segment's and 0.5 deg."""
+    r = prob.simulate(x)[0] - prob.y[prob.rows]
+    bounds = np.cumsum([0] + [b - a for a, b in prob.segs])
+    rms = np.array([np.sqrt(np.mean(r[lo:hi][prob.keep[lo:hi]] ** 2)) if prob.keep[lo:hi].any() else 0.0
+                    for lo, hi in zip(bounds[:-1], bounds[1:])])
+    bad = (rms > 3.0 * np.median(rms)) & (rms > math.radians(0.5))
+    if bad.sum() == 0 or bad.sum() > len(rms) // 2:
+        return 0
+    for k in np.flatnonzero(bad):
+        prob.keep[bounds[k]:bounds[k + 1]] = False
+    return int(bad.sum())
+
+
+def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calibration,
+                    period_s: float, guess_time_constant_s: np.ndarray,
+                    guess_rate_deg_s: np.ndarray) -> list[JointModelFit]:
+    """Fit the servo model of each sensed joint from an identification run's log.
+
+    Parameters
+    ----------
+    cols : dict of column name -> (n,) array
+        ``time_s``, ``program_label``, ``pulse_us_jN``, ``q_est_deg_jN`` and the
+        ``sensor_age_ms_*`` columns: rows after a stalled period (more than two periods
+        since the previous row) or with a sensor reading older than two periods are left
+        out of the residual (the simulation runs through them).
+    joints : list of int
+        Sensed joints (1-based).
+    calib : Calibration
+        Pulse -> command angle (the config's, with any calibration file applied).
+    period_s : float
+    guess_time_constant_s, guess_rate_deg_s : (6,)
+        Starting values (the config's servo model).
+
+    Raises
+    ------
+    ValueError
+        A joint with fewer than 20 labelled rows (the run stopped early).
+    """
+    label = cols["program_label"].astype(int)
+    t_all = cols["time_s"]
+    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
+    q = np.radians(np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)]))
+    ages = [v for k, v in cols.items() if k.startswith("sensor_age_ms_")]
+    fresh = np.all(np.column_stack(ages) <= 2000.0 * period_s, axis=1) if ages else np.ones(t_all.size, bool)
+    gap = np.diff(t_all, prepend=t_all[0]) <= 2.0 * period_s
+    valid_all = fresh & gap
+    out = []
+    for j in joints:
+        rows = np.flatnonzero(label // 10 == j)
+        if rows.size < 20:
+            raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
+        i = j - 1
+        cmd = np.array([calib.to_angle(p)[i] for p in pulses[rows]])
+        prob = _Problem(t_all[rows], cmd, q[rows, i], label[rows], period_s, valid_all[rows])
+        x0 = np.array([1.0 / guess_time_constant_s[i], math.radians(guess_rate_deg_s[i]), 0.03,
+                       math.radians(0.1), 0.03])
+        lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0])
+        hi = np.array([200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2])
+        free1 = np.array([True, True, False, True, True])
+        x0_1 = x0.copy()
+        x0_1[2] = 0.0
+        every = np.ones(5, dtype=bool)
+
+        def with_lag(start: np.ndarray) -> tuple[np.ndarray, float]:
+            # a dead time can mimic a short lag: start from several lags, keep the best
+            fits = [_fit(prob, np.concatenate([start[:2], [lag], start[3:]]), lo, hi, every)
+                    for lag in LAG_STARTS_S]
+            return min(fits, key=lambda f: f[1])
+
+        x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
+        x2, rms2 = with_lag(x0)
+        dropped = _drop_outlier_segments(prob, x2)
+        if dropped:  # a segment the model cannot follow (a stall at its step): fit without it
+            x1, rms1 = _fit(prob, x1, lo, hi, free1)
+            x2, rms2 = with_lag(x2)
+        keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
+        x = x2 if keep else x1
+        pred = np.full(rows.size, math.nan)
+        pred[prob.rows] = prob.simulate(x)[0]
+        out.append(JointModelFit(
+            joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
+            motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
+            dead_time_s=float(x[4]),
+            rms_deg=float(math.degrees(rms2 if keep else rms1)),
+            rms_first_order_deg=float(math.degrees(rms1)),
+            time_constant_first_order_s=float(1.0 / x1[0]),
+            rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
+            samples=int(prob.keep.sum()), segments_dropped=dropped,
+            step_deg=float(math.degrees(np.ptp(cmd))),
+            time_s=prob.t_log.tolist(), measured_deg=np.degrees(prob.y).tolist(),
+            predicted_deg=np.degrees(pred).tolist(), command_deg=np.degrees(cmd).tolist()))
+    return out
