@@ -174,4 +174,5 @@ def test_disturbance_targets(cli_runs):
     imp = _check_compare_shape(d)
     assert imp["terminal"] >= 95.0
     assert min(imp["joints"]) > 0.0
-    assert d["case"]["kind"] == "step_disturbance"
+    assert d["case"]["cases"] == ["disturbance"]  # the default: the paper's Case 2
+    assert d["case"]["measurement"]["kind"] == "step_disturbance"

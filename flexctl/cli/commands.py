@@ -24,7 +24,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("noise", "flexctl.cli.sim",
      "Case 1: uniform noise on every measured angle, every strategy over several seeds."),
     ("disturb", "flexctl.cli.sim",
-     "Case 2: a constant offset on the measured angles for a window (cases.disturbance)."),
+     "Robustness cases: measurement offset (paper Case 2, default), physical torques, state steps, payload, sensing, delay."),
     ("hw", "flexctl.cli.hw,flexctl.cli.hw_bringup",
      "LeArm bench over serial with BWT901CL sensor feedback (docs/hardware.md)."),
     ("sweep", "flexctl.cli.sweep",

@@ -212,6 +212,10 @@ def noise(
 @app.command()
 def disturb(
     config: Path = ConfigArg,
+    case: str = typer.Option(None, "--case", show_default=False,
+                             help="Comma-separated cases to apply together (default: the config's cases.apply, "
+                                  "the paper's Case 2 'disturbance'): disturbance, noise, external_torque, "
+                                  "state_step, payload, encoder, compute_delay (docs/control.md)."),
     strategies: str = StrategiesOpt,
     baseline: str = BaselineOpt,
     sets: list[str] = SetOpt,
@@ -219,23 +223,28 @@ def disturb(
     overwrite: bool = OverwriteOpt,
     quiet: bool = QuietOpt,
 ) -> None:
-    """Case 2: a constant offset on the measured angles for a window (cases.disturbance)."""
-    from flexctl.experiments.compare import disturbance_case, select_strategies
+    """Robustness cases: measurement offset (paper Case 2, default), physical torques, state steps, payload, sensing, delay."""
+    from flexctl.experiments.cases import case_setup
+    from flexctl.experiments.compare import compare as compare_runs
+    from flexctl.experiments.compare import select_strategies
     from flexctl.experiments.scenario import scenario_from_config
     from flexctl.io.results import Manifest, staged_run_dir
 
     cfg = load(config, sets)
     names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "disturb")
-    man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         sc = scenario_from_config(cfg)
+        setup = case_setup(cfg, _split(case), sc.model.n)
+        man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base,
+                                                         "cases": list(setup.names)})
         cmp, runs = _run_all("disturb", names, sc.settings.k_max, quiet,
-                             lambda cb: disturbance_case(sc, cfg.cases.disturbance, names, base, progress=cb))
+                             lambda cb: compare_runs(sc, names, base, setup.corruption, setup.describe(), cb,
+                                                     conditions=setup.conditions))
         _write_comparison(stage, cmp, runs, sc)
         man.finish().write(stage)
     if not quiet:
-        _render_comparison("Case 2, disturbance", cmp)
+        _render_comparison(f"cases: {', '.join(setup.names)}", cmp)
     console.print(f"results in {folder}")
 
 

@@ -24,6 +24,7 @@ from flexctl.experiments.executor import ExecutorSpec, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, build_scenario
 from flexctl.experiments.strategies import check_strategy_names
+from flexctl.sim.disturbances import RunConditions
 from flexctl.sim.feedback import FeedbackCorruption, StepDisturbance, UniformNoise
 from flexctl.sim.metrics import improvement_pct
 from flexctl.sim.runner import SimResult
@@ -163,7 +164,8 @@ class Comparison:
 
 def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), baseline: str | None = None,
             corruption: CorruptionFactory | None = None, case: dict | None = None,
-            progress: Callable[[str, int, int], None] | None = None) -> tuple[Comparison, dict[str, SimResult]]:
+            progress: Callable[[str, int, int], None] | None = None,
+            conditions: RunConditions | None = None) -> tuple[Comparison, dict[str, SimResult]]:
     """Run every strategy on ``sc`` (same corruption draws for all) and score them against ``baseline``.
 
     Parameters
@@ -177,6 +179,8 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
         Builds a fresh feedback corruption per strategy (same seed -> same draws).
     progress : callable, optional
         ``progress(strategy, k, k_max)`` after every sample.
+    conditions : RunConditions, optional
+        Physical disturbances, sensing and compute delay (:func:`flexctl.experiments.cases.case_setup`).
     """
     names = check_strategy_names(list(strategies), "strategies")
     base = baseline or names[0]
@@ -185,7 +189,8 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
     results: dict[str, SimResult] = {}
     for name in names:
         cb = None if progress is None else (lambda k, K, name=name: progress(name, k, K))
-        results[name] = run_strategy(sc, make_strategy(name, sc), corruption() if corruption else None, cb)
+        results[name] = run_strategy(sc, make_strategy(name, sc), corruption() if corruption else None, cb,
+                                     conditions)
     table = Comparison(base, {n: StrategyScore.from_result(r) for n, r in results.items()}, case or {})
     return table, results
 
