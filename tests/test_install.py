@@ -210,3 +210,11 @@ def test_cli_modules_import_heavy_modules_inside_functions():
                 [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
             bad += [f"{m}: {n}" for n in names if any(n == h or n.startswith(h + ".") for h in heavy)]
     assert not bad, bad
+
+
+def test_readme_first_python_example_is_the_tested_file():
+    """The README's first ```python block is docs/api_example.py (what the test above and CI run)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    example = (ROOT / "docs" / "api_example.py").read_text(encoding="utf-8").split('"""', 2)[2]
+    assert block.strip() == example.strip()

@@ -208,13 +208,18 @@ def baselines_section(nominal: dict, noise: dict | None, dist: dict | None) -> s
     text += """
 **What this says.** With an exact model and clean measurements, the flatness feed-forward puts the
 arm on the trajectory up to the zero-order hold, so the PD has nothing left to correct: it is the
-strongest nominal baseline, and the hierarchy's MPC, which re-derives the motion from a model
-linearised once per sample, does not reach it. The hierarchy's margin over plain PD is real but is
-mostly what any model-based controller gains over a model-free PD. The measurement-offset case is
-different in kind: every PD-type strategy moves the arm by the offset (it cannot tell it from a real
-error), while the hierarchy's filter attributes it to the sensor. Whether that prior is right is a
-modelling choice (a real displacement of the arm looks the same on joints where gravity does not
-couple).
+strongest nominal baseline, and the paper's MPC (`hierarchical`), which re-derives the motion from a
+model linearised once per sample, does not reach it. Its margin over plain PD is mostly what any
+model-based controller gains over a model-free PD. `hierarchical-ff` (docs/control.md) lets the MPC
+correct the feed-forward instead: nominally it is the feed-forward exactly; under noise its default
+filter tuning keeps it within about 6 % of the feed-forward (a faster filter corrects model error
+better but reacts to noise: the trade-off is measured in docs/control.md); its advantage is under
+model error, measured in docs/robustness.md. The measurement-offset case is different in kind:
+every PD-type strategy moves the arm by the offset (it cannot tell it from a real error), the
+paper's hierarchy attributes it to the sensor, and `hierarchical-ff`'s default prior (a torque or a
+real displacement) treats most of it as real. Where gravity does not couple, a real displacement of
+the arm and a sensor offset look the same, so which one to assume is a prior
+(`control.mpc_ff.disturbance`), not something an estimator can learn.
 """
     return text
 
