@@ -38,7 +38,8 @@ def style(name: str) -> dict:
     return dict(color=_EXTRA_COLORS[sum(map(ord, name)) % len(_EXTRA_COLORS)], lw=1.3, label=name)
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path) -> Path:
+    """Write ``fig`` as a PNG atomically and close it."""
     buf = io.BytesIO()
     fig.tight_layout()
     fig.savefig(buf, format="png", dpi=110)
@@ -72,7 +73,7 @@ def plot_plan_curves(t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarr
         ax.set_title(f"Fig. {num}: joint {name}, {label}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=2, loc="best")
-        paths.append(_save(fig, out_dir / f"fig{num:02d}_{label.split()[0].lower()}_{name}.png"))
+        paths.append(save_png(fig, out_dir / f"fig{num:02d}_{label.split()[0].lower()}_{name}.png"))
     return paths
 
 
@@ -92,7 +93,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
     ax.set_zlabel("z (mm)")
     ax.set_title(f"Fig. {number_3d}: {title}")
     ax.legend(fontsize=7)
-    paths.append(_save(fig, out_dir / f"fig{number_3d:02d}_terminal_3d.png"))
+    paths.append(save_png(fig, out_dir / f"fig{number_3d:02d}_terminal_3d.png"))
     if number_xy is not None:
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
         ax1.plot(first["target_x_mm"], first["target_y_mm"], **STYLE["target"])
@@ -112,7 +113,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
         ax2.set_title("terminal tracking error (log scale)")
         ax2.grid(alpha=0.3, which="both")
         ax2.legend(fontsize=7)
-        paths.append(_save(fig, out_dir / f"fig{number_xy:02d}_terminal_xy.png"))
+        paths.append(save_png(fig, out_dir / f"fig{number_xy:02d}_terminal_xy.png"))
     return paths
 
 
@@ -137,7 +138,7 @@ def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 
         ax2.set_ylabel("error (deg)")
         ax2.axhline(0, color="k", lw=0.6)
         ax2.grid(alpha=0.3)
-        paths.append(_save(fig, out_dir / f"fig{first_number + j - 1:02d}_joint{j}.png"))
+        paths.append(save_png(fig, out_dir / f"fig{first_number + j - 1:02d}_joint{j}.png"))
     return paths
 
 
@@ -163,7 +164,7 @@ def plot_sweep(sweep: dict, out: Path) -> Path:
     ax1.set_title("PD-gain sweep: terminal SSE")
     ax2.set_ylabel(f"terminal improvement over {base} (%)")
     ax2.set_title(f"improvement over {base}")
-    return _save(fig, out)
+    return save_png(fig, out)
 
 
 def plot_convergence(histories: dict[str, list[list[float]]], optimum_s: float, out: Path) -> Path:
@@ -182,7 +183,7 @@ def plot_convergence(histories: dict[str, list[list[float]]], optimum_s: float, 
     ax.set_title(f"convergence (one line per seed), optimum {optimum_s:.4f} s")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    return _save(fig, out)
+    return save_png(fig, out)
 
 
 def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Path,
@@ -203,7 +204,7 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
         ax.set_title(f"Fig. {num}: joint {j} position on the bench")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        paths.append(_save(fig, out_dir / f"fig{num:02d}_bench_joint{j}.png"))
+        paths.append(save_png(fig, out_dir / f"fig{num:02d}_bench_joint{j}.png"))
     return paths
 
 
@@ -221,7 +222,7 @@ def plot_servo_fit(fit_csv: Path, out: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("time (s)")
-    return _save(fig, out)
+    return save_png(fig, out)
 
 
 def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:

@@ -19,7 +19,7 @@ from typing import Any, Mapping, Sequence
 
 from flexctl.errors import OutputError
 from flexctl.experiments.sweep import point_means, row_key
-from flexctl.io.results import atomic_write_bytes, prepare_run_dir, write_json
+from flexctl.io.results import prepare_run_dir, write_json
 
 __all__ = ["SWEEP_CSV", "SWEEP_JSON", "SweepTable", "open_sweep_dir", "done_keys", "read_sweep_csv", "write_sweep_json",
            "plot_sweep_study"]
@@ -164,16 +164,6 @@ def _axis(texts: Sequence[str]) -> tuple[list[float], bool]:
     return [float(i) for i in range(len(vals))], False
 
 
-def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
-
-
 def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapping[str, Sequence[str]],
                      strategies: Sequence[str]) -> list[Path]:
     """Terminal SSE against each swept key per strategy; a heat map per strategy for two keys.
@@ -188,7 +178,7 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
     import matplotlib.pyplot as plt  # noqa: PLC0415
     import numpy as np  # noqa: PLC0415
 
-    from flexctl.io.figures import STYLE  # noqa: PLC0415
+    from flexctl.io.figures import STYLE, save_png  # noqa: PLC0415
 
     keys = list(grid)
     out_dir = Path(folder) / "figures"
@@ -226,7 +216,7 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
         ax.grid(alpha=0.3, which="both")
         if ax.lines:
             ax.legend(fontsize=8)
-        paths.append(_save(fig, out_dir / f"sweep_{key.replace('.', '_')}.png"))
+        paths.append(save_png(fig, out_dir / f"sweep_{key.replace('.', '_')}.png"))
     if len(keys) == 2:
         kx, ky = keys
         fig, axes = plt.subplots(1, len(strategies), figsize=(5.2 * len(strategies), 4.4), squeeze=False)
@@ -247,5 +237,5 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
             ax.set_ylabel(ky)
             ax.set_title(f"{s}: terminal SSE (mm^2)")
             fig.colorbar(im, ax=ax, label="log10 terminal SSE (mm^2)")
-        paths.append(_save(fig, out_dir / "sweep_heatmap.png"))
+        paths.append(save_png(fig, out_dir / "sweep_heatmap.png"))
     return paths
