@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from flexctl.io.results import atomic_write_bytes, read_csv_columns  # noqa: E402
 
 __all__ = ["plot_servo_fit", "plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep",
-           "plot_convergence", "plot_bench_joints", "plot_run_dir", "STYLE", "style"]
+           "plot_convergence", "plot_bench_joints", "plot_run_dir", "plot_seed_spread", "case_window", "STYLE", "style"]
 
 STYLE = {"target": dict(color="k", lw=1.6, ls="--", label="target"),
          "pd": dict(color="tab:red", lw=1.3, label="PD"),
@@ -77,9 +77,32 @@ def plot_plan_curves(t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarr
     return paths
 
 
+def case_window(case: dict | None) -> tuple[float, float] | None:
+    """The time window ``(start_s, end_s)`` of a case description, if it has one (searched recursively)."""
+    if not isinstance(case, dict):
+        return None
+    if "start_s" in case and "duration_s" in case:
+        return float(case["start_s"]), float(case["start_s"]) + float(case["duration_s"])
+    for v in case.values():
+        found = case_window(v) if isinstance(v, dict) else None
+        if found is None and isinstance(v, list):
+            found = next((w for w in map(case_window, v) if w is not None), None)
+        if found is not None:
+            return found
+    return None
+
+
+def _shade(ax, window: tuple[float, float] | None) -> None:
+    if window is not None:
+        ax.axvspan(*window, color="0.85", alpha=0.6, lw=0, label="case window")
+
+
 def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_xy: int | None,
-                  title: str) -> list[Path]:
-    """Terminal (wrist-centre) trajectories, target vs strategies: 3-D and xy projection."""
+                  title: str, window: tuple[float, float] | None = None) -> list[Path]:
+    """Terminal (wrist-centre) trajectories, target vs strategies: 3-D and xy projection.
+
+    ``window`` (s) is shaded on the error-over-time axes (a disturbance's duration).
+    """
     data = {k: _ts(v) for k, v in runs.items()}
     first = next(iter(data.values()))
     paths = []
@@ -110,6 +133,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
             ax2.semilogy(ts["t_s"], np.maximum(err, 1e-6), **style(k))
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel("terminal error |p - p_d| (mm)")
+        _shade(ax2, window)
         ax2.set_title("terminal tracking error (log scale)")
         ax2.grid(alpha=0.3, which="both")
         ax2.legend(fontsize=7)
@@ -118,7 +142,7 @@ def plot_terminal(runs: dict[str, Path], out_dir: Path, number_3d: int, number_x
 
 
 def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 11,
-                      prefix: str = "") -> list[Path]:
+                      prefix: str = "", window: tuple[float, float] | None = None) -> list[Path]:
     """One figure per joint: target vs strategies, and the tracking error (paper Figures 11-16)."""
     data = {k: _ts(v) for k, v in runs.items()}
     first = next(iter(data.values()))
@@ -137,6 +161,7 @@ def plot_joint_angles(runs: dict[str, Path], out_dir: Path, first_number: int = 
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel("error (deg)")
         ax2.axhline(0, color="k", lw=0.6)
+        _shade(ax2, window)
         ax2.grid(alpha=0.3)
         paths.append(save_png(fig, out_dir / f"fig{first_number + j - 1:02d}_joint{j}.png"))
     return paths
@@ -225,6 +250,38 @@ def plot_servo_fit(fit_csv: Path, out: Path) -> Path:
     return save_png(fig, out)
 
 
+def plot_seed_spread(noise: dict, out: Path, title: str = "Case 1, noise") -> Path:
+    """Terminal SSE of every strategy on every seed (one dot per seed, the mean as a bar), log scale."""
+    names = list(noise["strategies"])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, name in enumerate(names):
+        vals = np.array([e["strategies"][name]["terminal_sse_mm2"] for e in noise["seeds"]])
+        st = style(name)
+        jitter = np.linspace(-0.15, 0.15, vals.size) if vals.size > 1 else np.zeros(1)
+        ax.scatter(i + jitter, np.maximum(vals, 1e-12), color=st["color"], s=18, zorder=3)
+        ax.hlines(np.mean(vals), i - 0.3, i + 0.3, color=st["color"], lw=2)
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(names)), names, rotation=15)
+    ax.set_ylabel("terminal SSE (mm^2)")
+    ax.set_title(f"{title}: spread over {len(noise['seeds'])} seeds (bar = mean)")
+    ax.grid(alpha=0.3, which="both", axis="y")
+    return save_png(fig, out)
+
+
+def _run_title(folder: Path, what: str) -> tuple[str, tuple[float, float] | None]:
+    """A figure title naming the case and the config of a result folder, and the case's window."""
+    case, cfg = None, None
+    if (folder / "compare.json").exists():
+        case = json.loads((folder / "compare.json").read_text()).get("case")
+    if (folder / "manifest.json").exists():
+        cfg = json.loads((folder / "manifest.json").read_text()).get("config_file")
+    kind = None
+    if isinstance(case, dict):
+        kind = case.get("kind") or ", ".join(case.get("cases", [])) or None
+    parts = [what] + ([kind] if kind else []) + ([Path(cfg).name] if cfg else [])
+    return ", ".join(parts), case_window(case)
+
+
 def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
     """Draw the figures a result folder supports (simulate, compare, noise, disturb, plan, study)."""
     folder = Path(folder)
@@ -234,8 +291,9 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
         name = json.loads((folder / "summary.json").read_text()).get("strategy", "run") \
             if (folder / "summary.json").exists() else "run"
         runs = {name: folder}
-        paths += plot_terminal(runs, out_dir, 9, 10, "terminal trajectory")
-        paths += plot_joint_angles(runs, out_dir)
+        title, _ = _run_title(folder, f"terminal trajectory ({name})")
+        paths += plot_terminal(runs, out_dir, 9, 10, title)
+        paths += plot_joint_angles(runs, out_dir, prefix=f" ({name})")
     names = []
     if (folder / "compare.json").exists():
         names = list(json.loads((folder / "compare.json").read_text()).get("strategies", {}))
@@ -244,8 +302,13 @@ def plot_run_dir(folder: Path, out_dir: Path | None = None) -> list[Path]:
         runs = {n: base / n for n in names if (base / n / "timeseries.csv").exists()}
         if runs:
             sub = out_dir if base == folder else out_dir / base.name
-            paths += plot_terminal(runs, sub, 9, 10, "terminal trajectories")
-            paths += plot_joint_angles(runs, sub)
+            title, window = _run_title(folder, "terminal trajectories" + ("" if base == folder else f", {base.name}"))
+            paths += plot_terminal(runs, sub, 9, 10, title, window)
+            paths += plot_joint_angles(runs, sub, window=window)
+    if (folder / "compare.json").exists():
+        d = json.loads((folder / "compare.json").read_text())
+        if d.get("seeds"):
+            paths.append(plot_seed_spread(d, out_dir / "noise_seed_spread.png", _run_title(folder, "noise")[0]))
     if (folder / "sweep" / "sweep.json").exists():
         paths.append(plot_sweep(json.loads((folder / "sweep" / "sweep.json").read_text()),
                                 out_dir / "pd_gain_sweep.png"))

@@ -77,7 +77,7 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
         if literal is not None:
             write_json(stage / "table6" / "literal_eq13d" / "compare.json", literal)
         parts.append(report.table6_section(rep.table6.to_dict(), literal))
-        figures.plot_terminal(runs, figs, 9, 10, "terminal trajectories (nominal)")
+        figures.plot_terminal(runs, figs, 9, 10, "terminal trajectories (nominal), paper.yaml")
         figures.plot_joint_angles(runs, figs)
     if rep.noise is not None and rep.disturbance is not None:
         nd = rep.noise.to_dict()
@@ -89,10 +89,12 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
             write_sim_run(scratch / "noise" / name, res)
             runs[name] = scratch / "noise" / name
         if runs:
-            figures.plot_terminal(runs, figs / "case1_noise", 17, 17, "Case 1, noise (first seed)")
+            figures.plot_terminal(runs, figs / "case1_noise", 17, 17, "Case 1, noise (first seed), paper.yaml")
+        figures.plot_seed_spread(nd, figs / "case1_noise" / "seed_spread.png", "Case 1, noise, paper.yaml")
         runs = _write_comparison(stage / "disturbance", rep.disturbance, rep.disturbance_runs, scratch,
                                  rep.scenario)
-        figures.plot_terminal(runs, figs / "case2_disturbance", 18, 18, "Case 2, disturbance")
+        figures.plot_terminal(runs, figs / "case2_disturbance", 18, 18, "Case 2, measurement offset, paper.yaml",
+                              figures.case_window(rep.disturbance.case))
         parts.append(report.baselines_section(rep.table6.to_dict(), nd, rep.disturbance.to_dict())
                      if rep.table6 is not None else "")
         parts.append(report.cases_section(nd, rep.disturbance.to_dict()))
