@@ -42,7 +42,7 @@ def save_png(fig, path: Path) -> Path:
     """Write ``fig`` as a PNG atomically and close it."""
     buf = io.BytesIO()
     fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})  # byte-stable PNGs
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 

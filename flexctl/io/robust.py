@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 
-from flexctl.io.results import atomic_write_bytes, write_csv, write_json
+from flexctl.io.results import write_csv, write_json
 
 __all__ = ["write_robust", "plot_robust", "write_robustness_study"]
 
@@ -32,16 +31,6 @@ def write_robustness_study(folder: Path, study, figures: bool = True) -> list[Pa
             *write_robust(folder / "monte_carlo", study.monte_carlo, figures=figures)]
 
 
-def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
-
-
 def plot_robust(study, out_dir: Path) -> list[Path]:
     """Terminal SSE per strategy (box + strip plot, log scale) and SSE against the most influential parameter.
 
@@ -51,6 +40,8 @@ def plot_robust(study, out_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from flexctl.io.figures import save_png  # noqa: PLC0415
 
     out_dir = Path(out_dir)
     rows = study.rows
@@ -74,7 +65,7 @@ def plot_robust(study, out_dir: Path) -> list[Path]:
     ax.set_yscale("log")
     ax.set_ylabel("terminal SSE (mm$^2$)")
     ax.set_title(f"Monte-Carlo over the plant: {study.samples} draws, seed {study.seed}")
-    paths.append(_save(fig, out_dir / "robust_sse.png"))
+    paths.append(save_png(fig, out_dir / "robust_sse.png"))
 
     col = study.most_influential()
     if col is not None:
@@ -93,7 +84,7 @@ def plot_robust(study, out_dir: Path) -> list[Path]:
         ax.set_ylabel("terminal SSE (mm$^2$); x = diverged")
         ax.set_title(f"SSE against the most influential parameter ({col})")
         ax.legend()
-        paths.append(_save(fig, out_dir / "robust_sse_vs_parameter.png"))
+        paths.append(save_png(fig, out_dir / "robust_sse_vs_parameter.png"))
     return paths
 
 
