@@ -12,7 +12,7 @@ from flexctl.cli.app import app, console, say
 from flexctl.cli.common import OverwriteOpt, SetOpt, load, progress_bar, table
 from flexctl.errors import CheckError, InputError
 
-SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "bench")  # = experiments.reproduce.SECTIONS
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "bench")  # = experiments.reproduce.SECTIONS
 DEFAULT_OUT = Path("results/paper")
 
 

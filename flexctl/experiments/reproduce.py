@@ -7,6 +7,7 @@ Sections (each optional so a caller can run a subset):
   and the model-based baselines) on the paper's run;
 * ``noise``, ``disturbance``: Cases 1 and 2;
 * ``sweep``: the PD-gain sweep;
+* ``study``: a two-parameter study the paper does not have (PD bandwidth x MPC horizon, every strategy);
 * ``bench``: the LeArm bench run on the emulator (paper 5.3).
 """
 
@@ -26,7 +27,7 @@ from flexctl.sim.runner import SimResult
 
 __all__ = ["SECTIONS", "Reproduction", "reproduce_simulation", "reproduce_planning"]
 
-SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "bench")
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "bench")
 
 
 @dataclass
@@ -44,6 +45,27 @@ class Reproduction:
     sweep: SweepResult | None = None
     planning: Any = None
     bench: Any = None
+    study: dict | None = None
+
+
+STUDY_GRID = ("control.pd.w_rad_s=15,30,60", "control.mpc.np=10,20,30")
+"""The two-parameter study of the reproduction: PD bandwidth x MPC horizon."""
+
+
+def two_parameter_study(cfg: FlexctlConfig, names: list[str], workers: int | None = None) -> dict:
+    """Every strategy at every point of :data:`STUDY_GRID` (nominal case), on the shared executor.
+
+    Returns the grid and one row per point and strategy (without wall times, so that the
+    result is comparable between runs).
+    """
+    from flexctl.experiments.executor import ExecutorSpec
+    from flexctl.experiments.sweep import plan_sweep, run_sweep
+
+    plan = plan_sweep(cfg.resolved(), STUDY_GRID, strategies=names, source_file=cfg.source_file)
+    rows = run_sweep(plan, ExecutorSpec("local", workers, None))
+    keep = [*plan.keys, "strategy", "status", "terminal_sse_mm2", "joint_sse_deg2"]
+    return {"grid": plan.value_texts(), "keys": plan.keys, "strategies": names,
+            "rows": [{k: r.get(k) for k in keep} for r in rows]}
 
 
 def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, workers: int | None = None,
@@ -70,6 +92,9 @@ def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTION
     if "disturbance" in sections:
         say("Case 2: disturbance")
         rep.disturbance, rep.disturbance_runs = disturbance_case(sc, cfg.cases.disturbance, names, base)
+    if "study" in sections:
+        say("two-parameter study: PD bandwidth x MPC horizon")
+        rep.study = two_parameter_study(cfg, names, workers)
     if "sweep" in sections:
         say("PD-gain sweep")
         rep.sweep = pd_sweep(cfg, workers=workers, strategies=names, baseline=base)

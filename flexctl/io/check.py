@@ -23,6 +23,7 @@ TOLERANCES: dict[str, tuple[float, float]] = {
     "noise": (1e-6, 1e-9),
     "disturbance": (1e-6, 1e-9),
     "sweep": (1e-6, 1e-9),
+    "study": (1e-6, 1e-9),
     "integrator": (1e-3, 1e-12),
     # the bench runs in real time against the emulator on pseudo-terminals: scheduling
     # jitter changes the sampled curves, so only coarse agreement is required

@@ -9,7 +9,7 @@ import numpy as np
 from flexctl import paper
 
 __all__ = ["md_table", "kinematics_section", "table6_section", "baselines_section", "strategy_table", "cases_section", "sweep_section",
-           "integrator_section", "header_section", "model_notes_section"]
+           "integrator_section", "study_section", "header_section", "model_notes_section"]
 
 
 def _f(x: Any, digits: int = 4) -> str:
@@ -274,6 +274,40 @@ def sweep_section(sweep: dict) -> str:
             + md_table(["PD bandwidth w (rad/s)", *(f"`{n}`" for n in names)], rows)
             + "\nA stiffer PD shrinks its own lag and sag, and every strategy's error with it (figure "
               f"`pd_gain_sweep.png`).{hier}\n")
+
+
+def study_section(study: dict) -> str:
+    """PD bandwidth x MPC horizon for every strategy: one table of terminal SSE per strategy."""
+    kw, kn = study["keys"]
+    ws, nps = study["grid"][kw], study["grid"][kn]
+    text = ("## 6b. Two-parameter study: PD bandwidth x MPC horizon (not in the paper)\n\n"
+            "The nominal run at every combination of the PD bandwidth w (Kp, Kd by the same rule) and the MPC "
+            "horizon np (nc = 5), every strategy; terminal SSE in mm^2 (`flexctl sweep` with "
+            f"`--grid {kw}=...` `--grid {kn}=...` gives the same table for any keys). Strategies without an MPC "
+            "do not depend on np.\n")
+    best = {}
+    for name in study["strategies"]:
+        cell = {(r[kw], r[kn]): (r["terminal_sse_mm2"] if r["status"] == "ok" else r["status"])
+                for r in study["rows"] if r["strategy"] == name}
+        rows = [[w, *(cell.get((w, n)) for n in nps)] for w in ws]
+        text += f"\n`{name}`:\n\n" + md_table([f"w (rad/s) \\ np", *map(str, nps)], rows)
+        ok = {k: v for k, v in cell.items() if not isinstance(v, str)}
+        if ok:
+            best[name] = min(ok, key=ok.get)
+    text += "\nBest point per strategy: " + ", ".join(f"`{k}` w = {v[0]}, np = {v[1]}" for k, v in best.items()) + "."
+    for name in study["strategies"]:
+        cell = {(r[kw], r[kn]): r["terminal_sse_mm2"] for r in study["rows"]
+                if r["strategy"] == name and r["status"] == "ok"}
+        lines = [[cell.get((w, n)) for n in nps] for w in ws]
+        if any(v is None for line in lines for v in line) or all(len(set(line)) == 1 for line in lines):
+            continue
+        grows = all(all(a < b for a, b in zip(line, line[1:])) for line in lines)
+        shrinks = all(all(a > b for a, b in zip(line, line[1:])) for line in lines)
+        trend = "grows with np at every w" if grows else "falls with np at every w" if shrinks else \
+            "is not monotone in np"
+        text += f" `{name}`'s error {trend}."
+    text += "\n"
+    return text
 
 
 def integrator_section(acc: dict | None) -> str:

@@ -104,6 +104,9 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
         write_csv(stage / "sweep" / "sweep.csv", h, r)
         figures.plot_sweep(rep.sweep.to_dict(), figs / "pd_gain_sweep.png")
         parts.append(report.sweep_section(rep.sweep.to_dict()))
+    if rep.study is not None:
+        write_json(stage / "study" / "study.json", rep.study)
+        parts.append(report.study_section(rep.study))
     if integrator is not None:
         write_json(stage / "integrator" / "accuracy.json", integrator)
     parts.append(report.integrator_section(integrator))
