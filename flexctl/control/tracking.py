@@ -138,13 +138,17 @@ class DeviationKalman:
             F[:4 * n, 4 * n:] = self.E
         return F, G
 
-    def update(self, e_meas: np.ndarray, A: np.ndarray, B: np.ndarray, delta_prev: np.ndarray | None) -> np.ndarray:
-        """Predict with the last sample's model and correction, fuse ``e_meas`` (4n,); return ``z_hat``."""
-        if self.z is None:
+    def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, np.ndarray] | None,
+               delta_prev: np.ndarray) -> np.ndarray:
+        """Predict with the last sample's model ``(A, B)`` and correction, fuse ``e_meas`` (4n,); return ``z_hat``.
+
+        The first call (``model`` None) initialises the filter at the measurement.
+        """
+        if self.z is None or model is None:
             self.z = np.concatenate([e_meas, np.zeros(self.nd)])
             self.P = np.diag(np.r_[np.diag(self.R), np.full(self.nd, self.Qd[-1, -1] * 100)])
             return self.z.copy()
-        F, G = self._transition(A, B)
+        F, G = self._transition(*model)
         self.z = F @ self.z + G @ delta_prev
         self.P = F @ self.P @ F.T + self.Qd
         S = self.Hm @ self.P @ self.Hm.T + self.R

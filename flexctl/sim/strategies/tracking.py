@@ -63,9 +63,7 @@ class FeedforwardMPCStrategy:
         t0 = time.perf_counter()
         k, n = obs.k, self.x_d.shape[1] // 4
         e_meas = obs.state - self.x_d[k]
-        A_prev, B_prev = self._AB if self._AB is not None else (None, None)
-        z = self.kf.update(e_meas, A_prev, B_prev, self.delta) if self._AB is not None \
-            else self.kf.update(e_meas, np.eye(4 * n), np.zeros((4 * n, n)), None)
+        z = self.kf.update(e_meas, self._AB, self.delta)
         aff = self.model.at(self.x_d[k])
         d = z[4 * n:]
         offset = aff.B @ -d[n:] if self.kf.offsets else self.kf.E @ d
