@@ -5,11 +5,16 @@
 * The compiled kernels against numpy's dense algebra, a direct definition, or a
   differently organised solve of the same trapezoidal equations.
 * ``flexctl bench`` targets and ``--compare`` ratios.
+* Start-up: what a ``simulate -q`` process imports (and what it need not), numba's BLAS
+  still working after the lean set-up, the fast CSV path writing the same bytes.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -120,6 +125,60 @@ def test_qp_shortcut_declines_when_a_bound_binds_or_p_is_singular():
 def test_numba_is_confined_to_the_kernels_module():
     users = [m for m, path in MODULES if any(i.split(".")[0] == "numba" for i in _imports(path, m))]
     assert users == ["flexctl.core.kernels"], users
+
+
+_IMPORTS_OF_A_RUN = """
+import sys, contextlib, io
+from flexctl.cli.app import main
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main(["simulate", {cfg!r}, "-q", "-s", {strategy!r}, "--set", "sim.k_max=20", "-o", {out!r}])
+    except SystemExit as exc:
+        assert not exc.code, exc.code
+print(sorted(m for m in ("scipy.linalg", "scipy.sparse", "clarabel", "matplotlib", "rich") if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("strategy,loaded", [("pd", []), ("hierarchical", ["scipy.linalg"])])
+def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded):
+    """``simulate -q``: no plotting, no rich, and no Clarabel/scipy.sparse while no bound binds.
+
+    The hierarchical MPC still imports ``scipy.linalg`` (its module-level ``expm``).
+    """
+    code = _IMPORTS_OF_A_RUN.format(cfg=str(PAPER_CFG), strategy=strategy, out=str(tmp_path / "run"))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == str(loaded), r.stdout + r.stderr
+
+
+def test_numba_blas_still_works_after_the_lean_setup():
+    """The kernels module answers numba's import-time BLAS check without scipy; a BLAS kernel
+    compiled afterwards still runs numba's full check and computes ``np.dot`` correctly."""
+    code = ("import sys, numpy as np\n"
+            "import flexctl.core.kernels\n"
+            "from numba import njit\n"
+            "from numba.np import arraymath\n"
+            "assert arraymath._HAVE_BLAS and 'scipy.linalg' not in sys.modules\n"
+            "dot = njit(lambda a, b: np.dot(a, b))\n"
+            "a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)\n"
+            "assert np.array_equal(dot(a, b), a @ b)\n"
+            "print('scipy.linalg' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "True"  # numba's own check imported scipy for the BLAS kernel
+
+
+def test_csv_array_path_writes_the_same_bytes_as_the_row_path(tmp_path):
+    from flexctl.io.results import write_csv
+
+    a = RNG.standard_normal((40, 7)) * np.logspace(-300, 300, 7)
+    a[0, :5] = [np.nan, np.inf, -np.inf, -0.0, 5e-324]
+    header = [f"c{i}" for i in range(7)]
+    write_csv(tmp_path / "array.csv", header, a)
+    write_csv(tmp_path / "rows.csv", header, [[float(v) for v in row] for row in a])
+    assert (tmp_path / "array.csv").read_bytes() == (tmp_path / "rows.csv").read_bytes()
+    assert (tmp_path / "array.csv").read_text().splitlines()[1].split(",")[:5] == ["nan", "inf", "-inf", "-0.0",
+                                                                                    "5e-324"]
 
 
 def test_cholesky_kernels_match_numpy():
@@ -235,3 +294,27 @@ def test_bench_compare_with_a_bad_file_is_an_input_error(tmp_path):
         assert res.returncode == 2, res.stderr
         assert "--compare" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()
+
+
+_COMPILE_PROBE = """
+import numpy as np
+from flexctl.core import kernels
+seen = []
+kernels.notify_compiles(seen.append)
+G = np.ones((3, 2, 2)); u = np.ones((3, 2))
+y = kernels.toeplitz_apply(G, u)
+kernels.toeplitz_apply(G, u)
+print(seen, y[-2:].tolist())
+"""
+
+
+def test_compile_notice_fires_on_a_real_compile_only(tmp_path):
+    """With an empty numba cache the first call compiles (the callback hears it once); a second
+    process with the same cache loads the kernel and hears nothing."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    first = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)
+    again = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)
+    assert first.returncode == 0 and again.returncode == 0, first.stderr + again.stderr
+    # y[m] = sum_{j <= m} G u = 2 (m + 1) per output: the last step m = 2 gives 6
+    assert first.stdout.strip() == "['toeplitz_apply'] [6.0, 6.0]"
+    assert again.stdout.strip() == "[] [6.0, 6.0]"

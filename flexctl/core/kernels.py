@@ -14,12 +14,81 @@ numpy and results differ from the earlier numpy formulation by rounding only.
 This is the only module that imports numba. The callers (:mod:`flexctl.core.dynamics`,
 :mod:`flexctl.core.integrator`) keep the documented interfaces; the formulas are
 explained there.
+
+Start-up cost
+-------------
+Loading a cached kernel makes numba set up its code generator once per process, and
+part of that set-up (``numba.np.arraymath``) checks that BLAS is available by
+importing ``scipy.linalg``, which alone costs about 0.2-0.4 s with scipy 1.17 and
+is not needed here: none of these kernels calls BLAS. :func:`_lean_numba_setup`
+answers that one check from the installed scipy's presence (the same answer, since
+scipy is a dependency) without importing it; numba's own check stays in place for
+everything compiled later (a kernel that uses ``np.dot`` still checks, and imports
+scipy, when it is compiled). It only touches public module attributes of numba and
+does nothing when numba's layout differs.
+
+The first run after an install or upgrade compiles the kernels (10-60 s, then cached);
+:func:`notify_compiles` lets a front end say so when it happens.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from typing import Callable
+
 import numpy as np
 from numba import njit
+
+
+def _lean_numba_setup() -> None:
+    """Import ``numba.np.arraymath`` with its import-time BLAS check answered without importing scipy."""
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    try:
+        import numba.np.linalg as nb_linalg  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - another numba layout: its own check runs later
+        return
+    check = getattr(nb_linalg, "ensure_blas", None)
+    if check is None:  # pragma: no cover
+        return
+
+    def scipy_present() -> None:
+        if importlib.util.find_spec("scipy") is None:
+            raise ImportError("scipy is required for linear algebra")
+
+    nb_linalg.ensure_blas = scipy_present
+    try:
+        import numba.np.arraymath  # noqa: F401, PLC0415 - runs the check once, at import
+    finally:
+        nb_linalg.ensure_blas = check
+
+
+_lean_numba_setup()
+
+
+def notify_compiles(callback: Callable[[str], None]) -> None:
+    """Call ``callback(kernel_name)`` once, when a kernel of this module is about to be compiled.
+
+    Only a real compilation calls it (numba's ``numba:compile`` event: the machine code was
+    not in the on-disk cache, i.e. the first run after an install or upgrade); loading a
+    cached kernel calls nothing.
+    """
+    from numba.core import event  # noqa: PLC0415
+
+    class _Once(event.Listener):
+        fired = False
+
+        def on_start(self, ev: event.Event) -> None:
+            func = getattr(ev.data.get("dispatcher"), "py_func", None)
+            if not self.fired and getattr(func, "__module__", None) == __name__:
+                self.fired = True
+                callback(func.__name__)
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
+
+    event.register("numba:compile", _Once())
 
 __all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "cholesky_resolve", "cholesky_factor", "spd_solve", "block_toeplitz",
            "toeplitz_apply"]

@@ -21,6 +21,10 @@ returned without calling Clarabel (``method == "unconstrained"``). A Cholesky
 factorisation decides definiteness; any doubt (not definite, a bound violated,
 a non-finite value) goes to Clarabel. Exact, not an approximation: it agrees
 with Clarabel to Clarabel's own tolerance.
+
+Clarabel and ``scipy.sparse`` are imported on the first call that needs Clarabel
+(``scipy.sparse`` alone costs 0.1-0.3 s of process start-up; a run whose bounds
+never bind does not need it).
 """
 
 from __future__ import annotations
@@ -28,12 +32,15 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
-import clarabel
 import numpy as np
-from scipy import sparse
 
 from flexctl.core.kernels import cholesky_solve
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    import clarabel
+    from scipy import sparse
 
 __all__ = ["QPResult", "solve_qp"]
 
@@ -96,7 +103,9 @@ class QPResult:
 
 
 @lru_cache(maxsize=8)
-def _settings(tol: float, max_iter: int) -> clarabel.DefaultSettings:
+def _settings(tol: float, max_iter: int) -> "clarabel.DefaultSettings":
+    import clarabel  # noqa: PLC0415 - see the module doc
+
     s = clarabel.DefaultSettings()
     s.verbose = False
     s.max_iter = max_iter
@@ -115,16 +124,20 @@ def _triu_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, cols, indptr
 
 
-def _upper_csc(P: np.ndarray) -> sparse.csc_matrix:
+def _upper_csc(P: np.ndarray) -> "sparse.csc_matrix":
     """The upper triangle of the symmetric dense ``P`` as CSC (what Clarabel expects)."""
+    from scipy import sparse  # noqa: PLC0415 - see the module doc
+
     n = P.shape[0]
     rows, cols, indptr = _triu_pattern(n)
     return sparse.csc_matrix(((0.5 * (P + P.T))[rows, cols], rows, indptr), shape=(n, n))
 
 
 @lru_cache(maxsize=16)
-def _box_matrix(n: int) -> sparse.csc_matrix:
+def _box_matrix(n: int) -> "sparse.csc_matrix":
     """``[I; -I]`` (2n, n) in CSC: the constraint matrix of finite two-sided simple bounds."""
+    from scipy import sparse  # noqa: PLC0415 - see the module doc
+
     data = np.tile([1.0, -1.0], n)
     indices = np.ravel(np.column_stack([np.arange(n), n + np.arange(n)]))
     return sparse.csc_matrix((data, indices, np.arange(0, 2 * n + 1, 2)), shape=(2 * n, n))
@@ -206,6 +219,9 @@ def solve_qp(
         res = _unconstrained(P, q, G, lo, hi, lb, ub, t0)
         if res is not None:
             return res
+    import clarabel  # noqa: PLC0415 - see the module doc
+    from scipy import sparse  # noqa: PLC0415
+
     Ps = _upper_csc(P)
     box_only = (G is None and lb is not None and ub is not None
                 and np.all(np.isfinite(lb)) and np.all(np.isfinite(ub)))
