@@ -19,14 +19,17 @@ import sys
 import warnings
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import typer
-from rich.console import Console
-from rich.text import Text
 from typer.core import TyperCommand, TyperGroup
 
 from flexctl import __version__
 from flexctl.cli.commands import COMMANDS
 from flexctl.errors import FlexctlError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from rich.console import Console
 
 __all__ = ["app", "console", "err_console", "main", "say", "say_error"]
 
@@ -95,17 +98,42 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-err_console = Console(stderr=True, highlight=False, markup=False)
-console = Console(highlight=False, markup=False)
+class _LazyConsole:
+    """A rich ``Console`` made on first use: importing rich costs 30-60 ms of start-up, and
+    ``flexctl --version`` or ``simulate -q`` draw nothing with it. Attribute access is
+    forwarded to the real console (:attr:`real`, for APIs that need the object itself)."""
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+        self._real: Console | None = None
+
+    @property
+    def real(self) -> "Console":
+        if self._real is None:
+            from rich.console import Console  # noqa: PLC0415 - see the class doc
+
+            self._real = Console(**self._options)
+        return self._real
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.real, name)
+
+
+err_console = _LazyConsole(stderr=True, highlight=False, markup=False)
+console = _LazyConsole(highlight=False, markup=False)
 
 
 def say(text: str, style: str | None = None, *, err: bool = False) -> None:
     """Print ``text`` literally (never as markup), optionally in one rich ``style``."""
+    from rich.text import Text  # noqa: PLC0415 - rich only when something is printed
+
     (err_console if err else console).print(Text(text, style=style or ""), soft_wrap=True)
 
 
 def say_error(label: str, text: str) -> None:
     """``label: text`` on stderr, the label in bold red, the text literally."""
+    from rich.text import Text  # noqa: PLC0415
+
     err_console.print(Text.assemble((f"{label}:", "bold red"), " ", text), soft_wrap=True)
 
 

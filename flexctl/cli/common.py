@@ -1,7 +1,7 @@
 """Helpers shared by the command modules: config loading, output folders, rich rendering.
 
-Light at import (no numpy, pydantic or flexctl.experiments): the modules that need
-them are imported inside the helpers, so a command module stays cheap to import.
+Light at import (no numpy, pydantic, rich or flexctl.experiments): the modules that
+need them are imported inside the helpers, so a command module stays cheap to import.
 """
 
 from __future__ import annotations
@@ -13,15 +13,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import typer
-from rich.table import Table
 
 from flexctl.cli.app import console
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
+    from rich.table import Table
+
     from flexctl.config.schema import FlexctlConfig
 
 __all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt",
-           "WorkersOpt", "load", "resolve_out", "table", "print_json", "progress_bar", "fmt"]
+           "WorkersOpt", "load", "compile_notice", "resolve_out", "table", "print_json", "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
 OutOpt = typer.Option(None, "--out", "-o",
@@ -62,6 +63,16 @@ def load(path: Path, sets: list[str] | None = None) -> "FlexctlConfig":
     return load_config(path, sets or ())
 
 
+def compile_notice() -> None:
+    """Say on stderr when this run first has to compile the numerical kernels (once per install)."""
+    from flexctl.cli.app import say  # noqa: PLC0415
+    from flexctl.core.kernels import notify_compiles  # noqa: PLC0415 - numba; every caller runs kernels
+
+    notify_compiles(lambda name: say("compiling flexctl's numerical kernels for this machine (once after an "
+                                     "install or upgrade, about 15-60 s; later runs load them from the cache)",
+                                     err=True))
+
+
 def resolve_out(out: Path | None, command: str) -> Path:
     """``--out`` or a fresh ``results/runs/<command>/<timestamp>/``."""
     from flexctl.io.results import default_out_dir  # noqa: PLC0415
@@ -85,7 +96,10 @@ def fmt(x: Any, digits: int = 4) -> str:
     return str(x)
 
 
-def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], caption: str | None = None) -> Table:
+def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], caption: str | None = None) -> "Table":
+    """A rich table of ``rows`` (numbers through :func:`fmt`), first column left-aligned."""
+    from rich.table import Table  # noqa: PLC0415
+
     t = Table(title=title, caption=caption, show_lines=False, header_style="bold")
     for i, c in enumerate(columns):
         t.add_column(c, justify="left" if i == 0 else "right")
@@ -108,15 +122,15 @@ def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator
     Used by every multi-run command. Drawn on the terminal only (transient, nothing in
     a pipe or log); ``enabled=False`` (``--quiet``) draws nothing.
     """
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # noqa: PLC0415
-                               TimeElapsedColumn, TimeRemainingColumn)
-
     if not enabled:
         yield lambda done, tot: None
         return
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # noqa: PLC0415
+                               TimeElapsedColumn, TimeRemainingColumn)
+
     with Progress(TextColumn("{task.description}", style="bold", markup=False), BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
-                  TimeRemainingColumn(), console=console, transient=True) as prog:
+                  TimeRemainingColumn(), console=console.real, transient=True) as prog:
         task = prog.add_task(description, total=total)
 
         def update(done: int, tot: int) -> None:

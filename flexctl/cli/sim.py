@@ -13,7 +13,7 @@ import typer
 
 from flexctl.cli.app import app, console
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, fmt, load, progress_bar, resolve_out, table)
+                                WorkersOpt, compile_notice, fmt, load, progress_bar, resolve_out, table)
 from flexctl.errors import InputError
 from flexctl.experiments.strategies import strategy_specs
 
@@ -67,6 +67,7 @@ def simulate(
 
     check_strategy_names([strategy], "--strategy")
     cfg = load(config, sets)
+    compile_notice()
     folder = resolve_out(out, "simulate")
     man = Manifest.for_config("simulate", cfg, extra={"strategy": strategy})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
@@ -78,7 +79,7 @@ def simulate(
         man.finish().write(stage)
     if not quiet:
         _render_summary(res)
-    console.print(f"results in {folder}")
+    typer.echo(f"results in {folder}")
 
 
 def _render_comparison(title: str, cmp, spread: dict | None = None) -> None:
@@ -139,6 +140,7 @@ def compare(
     from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
 
     cfg = load(config, sets)
+    compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
     spec = _executor(executor, workers, scheduler)
     folder = resolve_out(out, "compare")
@@ -161,7 +163,7 @@ def compare(
         if sweep:
             h, r = sw.rows()
             console.print(table(f"PD-gain sweep (improvement over {base})", h[:4], [x[:4] for x in r]))
-    console.print(f"results in {folder}")
+    typer.echo(f"results in {folder}")
 
 
 @app.command()
@@ -185,6 +187,7 @@ def noise(
     from flexctl.io.runs import write_sim_run
 
     cfg = load(config, sets)
+    compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
     spec = _executor(executor, workers, scheduler)
     folder = resolve_out(out, "noise")
@@ -206,7 +209,7 @@ def noise(
         man.finish().write(stage)
     if not quiet:
         _render_comparison(f"Case 1, noise: mean over {n} seeds", study.mean_table(), study.spread())
-    console.print(f"results in {folder}")
+    typer.echo(f"results in {folder}")
 
 
 @app.command()
@@ -231,6 +234,7 @@ def disturb(
     from flexctl.io.results import Manifest, staged_run_dir
 
     cfg = load(config, sets)
+    compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
     folder = resolve_out(out, "disturb")
     with staged_run_dir(folder, overwrite=overwrite) as stage:
@@ -245,7 +249,7 @@ def disturb(
         man.finish().write(stage)
     if not quiet:
         _render_comparison(f"cases: {', '.join(setup.names)}", cmp)
-    console.print(f"results in {folder}")
+    typer.echo(f"results in {folder}")
 
 
 @app.command()

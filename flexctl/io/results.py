@@ -117,12 +117,20 @@ def _fmt(v: Any) -> str:
 
 
 def write_csv(path: str | os.PathLike, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
-    """Write a CSV with ``header`` and ``rows`` atomically (floats at full precision)."""
+    """Write a CSV with ``header`` and ``rows`` atomically (floats at full precision).
+
+    ``rows`` may be a 2-D float array (a run's time series): it is written row by row
+    through ``repr`` of each value, the same text as the general path, in a fraction of
+    its time.
+    """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
-    for row in rows:
-        w.writerow([_fmt(v) for v in row])
+    if isinstance(rows, np.ndarray) and rows.ndim == 2 and rows.dtype.kind == "f":
+        buf.writelines(",".join(map(repr, r)) + "\n" for r in rows.astype(float).tolist())
+    else:
+        for row in rows:
+            w.writerow([_fmt(v) for v in row])
     return atomic_write_text(path, buf.getvalue())
 
 
