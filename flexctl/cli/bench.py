@@ -15,7 +15,7 @@ from typing import Optional
 import typer
 
 from flexctl.cli.app import app, console, say
-from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, fmt, load, resolve_out, table
+from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, compile_notice, fmt, load, resolve_out, table
 from flexctl.errors import InputError
 
 
@@ -43,36 +43,49 @@ def machine_info() -> dict:
             "numba": numba_version, "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
 
 
-def _timed_process(args: list[str]) -> float:
-    """Wall time (s) of ``python -m flexctl ARGS`` as a fresh process (start-up included)."""
+def _timed_process(args: list[str]) -> tuple[float, float]:
+    """Wall and CPU time (s; user + system) of ``python -m flexctl ARGS`` as a fresh process (start-up included)."""
+    import resource  # noqa: PLC0415 - POSIX only, like the rest of bench's process timing
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "flexctl", *args], capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise InputError(f"bench: `flexctl {' '.join(args)}` failed with exit code {proc.returncode}: "
                          f"{proc.stderr.strip()[-400:]}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def process_rows(config: Path, sim_time_s: float, repeats: int, sets: list[str] | None = None) -> list[dict]:
-    """Whole-process figures: ``flexctl --version`` and ``flexctl simulate CONFIG -q`` per strategy."""
+    """Whole-process figures: ``flexctl --version``, ``--help`` and ``flexctl simulate CONFIG -q`` per strategy.
+
+    Each is the best wall time of ``repeats`` fresh processes; the note adds the median and
+    the CPU time (user + system) of the best run, which other load on the machine changes less.
+    """
     import numpy as np
 
     from flexctl.experiments.bench import bench_row
 
+    def timed(args: list[str], out: Path | None = None) -> tuple[float, str]:
+        runs = [_timed_process(args + ([] if out is None else ["-o", str(out / str(i))])) for i in range(repeats)]
+        walls = [w for w, _ in runs]
+        best = min(range(repeats), key=lambda i: walls[i])
+        return walls[best], (f"best of {repeats}, median {np.median(walls):.3f} s, "
+                             f"cpu {runs[best][1]:.3f} s")
+
     rows = []
-    walls = [_timed_process(["--version"]) for _ in range(repeats)]
-    rows.append(bench_row("start-up: flexctl --version (whole process)", min(walls), "s",
-                          f"best of {repeats}, median {np.median(walls):.3f} s", "startup"))
+    for flag in ("--version", "--help"):
+        wall, note = timed([flag])
+        rows.append(bench_row(f"start-up: flexctl {flag} (whole process)", wall, "s", note, "startup"))
     with tempfile.TemporaryDirectory(prefix="flexctl-bench-") as tmp:
         for strategy in ("pd", "hierarchical"):
-            walls = [_timed_process(["simulate", str(config), "-q", "--strategy", strategy,
-                                     *[f"--set={s}" for s in sets or ()],
-                                     "-o", str(Path(tmp) / f"{strategy}-{i}")]) for i in range(repeats)]
+            wall, note = timed(["simulate", str(config), "-q", "--strategy", strategy,
+                                *[f"--set={s}" for s in sets or ()]], Path(tmp) / strategy)
             rows.append(bench_row(f"whole process: flexctl simulate -q --strategy {strategy}",
-                                  sim_time_s / min(walls), "x real time",
-                                  f"wall {min(walls):.3f} s incl. start-up (best of {repeats}, "
-                                  f"median {np.median(walls):.3f} s)", f"{strategy}_process"))
+                                  sim_time_s / wall, "x real time", f"wall {wall:.3f} s incl. start-up ({note})",
+                                  f"{strategy}_process"))
     return rows
 
 
@@ -115,6 +128,7 @@ def bench(
     before = None if compare is None else _read_bench(compare)
     config = config if config is not None else example_config("paper.yaml")
     cfg = load(config, sets)
+    compile_notice()
     folder = resolve_out(out, "bench")
     rows = []
     with console.status("benchmarking") as status:
