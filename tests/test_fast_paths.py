@@ -5,8 +5,8 @@
 * The compiled kernels against numpy's dense algebra, a direct definition, or a
   differently organised solve of the same trapezoidal equations.
 * ``flexctl bench`` targets and ``--compare`` ratios.
-* Start-up: what a ``simulate -q`` process imports (and what it need not), numba's BLAS
-  still working after the lean set-up, the fast CSV path writing the same bytes.
+* Start-up: what a ``simulate -q`` process imports (and what it need not), cached kernels
+  loading without numba's compiler (and compiling still working), the fast CSV path.
 """
 
 from __future__ import annotations
@@ -151,21 +151,26 @@ def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded
     assert r.stdout.strip().splitlines()[-1] == str(loaded), r.stdout + r.stderr
 
 
-def test_numba_blas_still_works_after_the_lean_setup():
-    """The kernels module answers numba's import-time BLAS check without scipy; a BLAS kernel
-    compiled afterwards still runs numba's full check and computes ``np.dot`` correctly."""
+def test_cached_kernels_load_without_the_compiler_and_compiling_still_works():
+    """Cached kernels load without numba's compiler refresh (no registries, no scipy.linalg), give
+    the same numbers as numpy, and a kernel compiled afterwards (one using BLAS) still works."""
     code = ("import sys, numpy as np\n"
-            "import flexctl.core.kernels\n"
+            "from flexctl.core import kernels\n"
+            "import numba.core.registry as reg\n"
+            "M = np.array([[4.0, 2.0], [2.0, 3.0]])\n"
+            "L, Li, ok = kernels.cholesky_factor(M)\n"
+            "assert ok and np.allclose(L, np.linalg.cholesky(M), rtol=0, atol=1e-15)\n"
+            "assert np.allclose(Li @ L, np.eye(2), rtol=0, atol=1e-15)\n"
+            "print(len(reg.cpu_target.typing_context._registries), 'scipy.linalg' in sys.modules)\n"
             "from numba import njit\n"
-            "from numba.np import arraymath\n"
-            "assert arraymath._HAVE_BLAS and 'scipy.linalg' not in sys.modules\n"
             "dot = njit(lambda a, b: np.dot(a, b))\n"
             "a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)\n"
             "assert np.array_equal(dot(a, b), a @ b)\n"
             "print('scipy.linalg' in sys.modules)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "True"  # numba's own check imported scipy for the BLAS kernel
+    # cached load: no typing registry installed, no scipy.linalg; the BLAS kernel's compile loaded both
+    assert r.stdout.split() == ["0", "False", "True"], r.stdout
 
 
 def test_csv_array_path_writes_the_same_bytes_as_the_row_path(tmp_path):

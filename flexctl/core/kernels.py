@@ -17,15 +17,15 @@ explained there.
 
 Start-up cost
 -------------
-Loading a cached kernel makes numba set up its code generator once per process, and
-part of that set-up (``numba.np.arraymath``) checks that BLAS is available by
-importing ``scipy.linalg``, which alone costs about 0.2-0.4 s with scipy 1.17 and
-is not needed here: none of these kernels calls BLAS. :func:`_lean_numba_setup`
-answers that one check from the installed scipy's presence (the same answer, since
-scipy is a dependency) without importing it; numba's own check stays in place for
-everything compiled later (a kernel that uses ``np.dot`` still checks, and imports
-scipy, when it is compiled). It only touches public module attributes of numba and
-does nothing when numba's layout differs.
+A process loads each kernel's machine code from numba's cache on its first call.
+numba's cache loader first "refreshes" its compiler (typing and lowering registries
+for every numpy function it supports, 0.2-0.4 s, including an import of
+``scipy.linalg`` for its BLAS check), which only compiling needs: rebuilding cached
+code needs the runtime (NRT) and the code generator alone, and numba's compiler
+refreshes itself whenever it does compile. :func:`_lean_cache_loading` makes these
+kernels' caches load that way (without the refresh); a kernel that is not in the
+cache, or any failure of the lean load, goes through numba's own path. It touches
+only these dispatchers and leaves them untouched if numba's cache layout differs.
 
 The first run after an install or upgrade compiles the kernels (10-60 s, then cached);
 :func:`notify_compiles` lets a front end say so when it happens.
@@ -33,38 +33,10 @@ The first run after an install or upgrade compiles the kernels (10-60 s, then ca
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from typing import Callable
 
 import numpy as np
 from numba import njit
-
-
-def _lean_numba_setup() -> None:
-    """Import ``numba.np.arraymath`` with its import-time BLAS check answered without importing scipy."""
-    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
-        return
-    try:
-        import numba.np.linalg as nb_linalg  # noqa: PLC0415
-    except ImportError:  # pragma: no cover - another numba layout: its own check runs later
-        return
-    check = getattr(nb_linalg, "ensure_blas", None)
-    if check is None:  # pragma: no cover
-        return
-
-    def scipy_present() -> None:
-        if importlib.util.find_spec("scipy") is None:
-            raise ImportError("scipy is required for linear algebra")
-
-    nb_linalg.ensure_blas = scipy_present
-    try:
-        import numba.np.arraymath  # noqa: F401, PLC0415 - runs the check once, at import
-    finally:
-        nb_linalg.ensure_blas = check
-
-
-_lean_numba_setup()
 
 
 def notify_compiles(callback: Callable[[str], None]) -> None:
@@ -484,3 +456,31 @@ def toeplitz_apply(G, u):
                     t += G[m - j, r, k] * u[j, k]
                 y[m * ny + r] += t
     return y
+
+
+def _lean_cache_loading(dispatchers: list) -> None:
+    """Load the cached machine code of ``dispatchers`` without numba's compiler refresh (module doc)."""
+    try:
+        from numba.core.runtime import nrt  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - another numba layout: numba's own loader stays
+        return
+    for disp in dispatchers:
+        cache = getattr(disp, "_cache", None)
+        full = getattr(cache, "load_overload", None)
+        if full is None or not all(hasattr(cache, a) for a in ("_load_overload", "_guard_against_spurious_io_errors")):
+            continue  # pragma: no cover
+
+        def lean(sig, target_context, cache=cache, full=full):
+            try:
+                nrt.rtsys.initialize(target_context)
+                with cache._guard_against_spurious_io_errors():
+                    cres = cache._load_overload(sig, target_context)
+            except Exception:  # noqa: BLE001 - any doubt: numba's own loader decides
+                cres = None
+            return cres if cres is not None else full(sig, target_context)
+
+        cache.load_overload = lean
+
+
+_lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
+                     block_toeplitz, toeplitz_apply, _cross])
