@@ -192,6 +192,8 @@ class SimResult:
 
 
 def _check_state(s: np.ndarray, n: int, k: int, t: float, bound: float) -> None:
+    if np.isfinite(s).all() and np.abs(s[:2 * n]).max() <= bound:  # the usual case, in two array calls
+        return
     q, th, qd, thd = split_state(s, n)
     for name, arr in (("q", q), ("theta", th), ("qdot", qd), ("thetadot", thd)):
         bad = ~np.isfinite(arr)
