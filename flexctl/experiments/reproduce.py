@@ -8,7 +8,14 @@ Sections (each optional so a caller can run a subset):
 * ``noise``, ``disturbance``: Cases 1 and 2;
 * ``sweep``: the PD-gain sweep;
 * ``study``: a two-parameter study the paper does not have (PD bandwidth x MPC horizon, every strategy);
+* ``robustness``: robustness beyond the paper (plant mismatch, physical disturbances, the filter's
+  prior, a Monte-Carlo; :func:`flexctl.experiments.robust.robustness_study`);
 * ``bench``: the LeArm bench run on the emulator (paper 5.3).
+
+:func:`reproduce` runs the chosen sections in this order and returns one
+:class:`Reproduction`; writing it is :func:`flexctl.io.reproduction.write_reproduction`'s job.
+The bench and the stored integrator reference live at the edges (serial ports, files), so
+the caller hands them in: a callable that runs the bench, and the loaded reference.
 """
 
 from __future__ import annotations
@@ -16,18 +23,38 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import numpy as np
+
+from flexctl import paper
 from flexctl.config.schema import FlexctlConfig
+from flexctl.core.kinematics import fk
 from flexctl.experiments.compare import (Comparison, NoiseStudy, StrategyScore, SweepResult, compare,
                                          disturbance_case, noise_study, pd_sweep, select_strategies)
 from flexctl.experiments.planning import plan_settings, problem_from_config
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.planning.planner import PlanResult, StudyResult, plan, table5_study
-from flexctl.experiments.scenario import build_scenario
+from flexctl.experiments.robust import RobustnessStudy, robustness_study
+from flexctl.experiments.scenario import Scenario, build_scenario
+from flexctl.sim.reference import accuracy, fingerprint
 from flexctl.sim.runner import SimResult
 
-__all__ = ["SECTIONS", "Reproduction", "reproduce_simulation", "reproduce_planning"]
+__all__ = ["SECTIONS", "STEPS", "Reproduction", "reproduce", "reproduce_planning", "integrator_accuracy",
+           "ROBUSTNESS_SAMPLES"]
 
-SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "bench")
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "bench")
+
+STEPS = {"planning": "planning: section 5.1 and Table 5",
+         "table6": "simulation: Table 6, every strategy",
+         "noise": "simulation: Case 1, measurement noise",
+         "disturbance": "simulation: Case 2, measurement offset",
+         "sweep": "simulation: PD-gain sweep",
+         "study": "simulation: PD bandwidth x MPC horizon",
+         "robustness": "robustness beyond the paper (about 300 runs)",
+         "bench": "bench on the emulator (real time, about 12 s)"}
+"""What each section does, as progress text."""
+
+ROBUSTNESS_SAMPLES = 50
+"""Monte-Carlo draws of the reproduction's robustness section."""
 
 
 @dataclass
@@ -43,9 +70,12 @@ class Reproduction:
     disturbance: Comparison | None = None
     disturbance_runs: dict[str, SimResult] = field(default_factory=dict)
     sweep: SweepResult | None = None
-    planning: Any = None
+    planning: "PlanningReproduction | None" = None
     bench: Any = None
     study: dict | None = None
+    robustness: RobustnessStudy | None = None
+    fk_table4_mm: np.ndarray | None = None
+    integrator: dict | None = None
 
 
 STUDY_GRID = ("control.pd.w_rad_s=15,30,60", "control.mpc.np=10,20,30")
@@ -68,37 +98,27 @@ def two_parameter_study(cfg: FlexctlConfig, names: list[str], workers: int | Non
             "rows": [{k: r.get(k) for k in keep} for r in rows]}
 
 
-def reproduce_simulation(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, workers: int | None = None,
-                         say: Callable[[str], None] | None = None) -> Reproduction:
-    """Run the simulation sections (Table 6, Cases 1-2, sweep) of ``cfg`` (the paper's config)."""
-    say = say or (lambda _m: None)
-    sc = build_scenario(cfg)
+def _simulation_section(rep: Reproduction, cfg: FlexctlConfig, sc: Scenario, section: str,
+                        workers: int | None) -> None:
+    """Run one simulation section of ``cfg`` into ``rep``."""
     names, base = select_strategies(cfg)
-    rep = Reproduction(scenario=sc.describe())
-    if "table6" in sections:
-        say(f"Table 6: {', '.join(names)} against {base}")
+    if section == "table6":
         rep.table6, rep.table6_runs = compare(sc, names, base, case={"kind": "nominal"})
-        say("Table 6 with the literal eq. 13d move blocking")
         mpc = cfg.control.mpc.model_copy(update={"move_blocking": "setpoint"})
         literal_cfg = cfg.model_copy(update={"control": cfg.control.model_copy(update={"mpc": mpc})})
         lsc = build_scenario(literal_cfg)
         lit = run_strategy(lsc, make_strategy("hierarchical", lsc))
         rep.table6_literal = Comparison("pd", {"pd": rep.table6.scores["pd"], "hierarchical": StrategyScore.from_result(lit)},
                                         {"kind": "nominal", "move_blocking": "setpoint (paper eq. 13d)"})
-    if "noise" in sections:
-        say(f"Case 1: noise over {cfg.cases.noise.seeds} seeds")
+    elif section == "noise":
         rep.noise, first = noise_study(cfg, workers=workers, strategies=names, baseline=base)
         rep.noise_runs = first or {}
-    if "disturbance" in sections:
-        say("Case 2: disturbance")
+    elif section == "disturbance":
         rep.disturbance, rep.disturbance_runs = disturbance_case(sc, cfg.cases.disturbance, names, base)
-    if "study" in sections:
-        say("two-parameter study: PD bandwidth x MPC horizon")
+    elif section == "study":
         rep.study = two_parameter_study(cfg, names, workers)
-    if "sweep" in sections:
-        say("PD-gain sweep")
+    elif section == "sweep":
         rep.sweep = pd_sweep(cfg, workers=workers, strategies=names, baseline=base)
-    return rep
 
 
 @dataclass
@@ -117,3 +137,60 @@ def reproduce_planning(cfg: FlexctlConfig, runs: int = 10) -> PlanningReproducti
     ga = plan(problem, plan_settings(cfg), optimum=study.optimum)
     exact = plan(problem, plan_settings(cfg, method="exact", mode="sync"), optimum=study.optimum)
     return PlanningReproduction(study, ga, exact)
+
+
+def integrator_accuracy(sc: Scenario, pd_run: SimResult | None, reference: dict | None) -> dict | None:
+    """The paper PD run against the stored ``solve_ivp`` reference, or ``None`` when it does not apply.
+
+    ``reference`` is the loaded reference (``states``, ``set_points``, ``fingerprint`` and the
+    solver's settings); it applies only when its fingerprint matches this run's model, gains,
+    set points and settings.
+    """
+    if reference is None or pd_run is None:
+        return None
+    if reference["fingerprint"] != fingerprint(sc.plant, sc.gains, reference["set_points"], sc.settings):
+        return None
+    acc = accuracy(sc.model, pd_run.q, reference["states"][:, :sc.model.n])
+    return {**acc, "method": reference["method"], "rtol": reference["rtol"], "atol": reference["atol"],
+            "nfev": reference["nfev"], "reference_wall_time_s_not_compared": reference["wall_time_s"]}
+
+
+def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, workers: int | None = None,
+              reference: dict | None = None, bench: Callable[[], Any] | None = None,
+              on_step: Callable[[int, int, str], None] | None = None) -> Reproduction:
+    """Run ``sections`` of the reproduction of ``cfg`` (the paper's config), in :data:`SECTIONS` order.
+
+    Parameters
+    ----------
+    cfg : FlexctlConfig
+        The paper's config (``paper.yaml``).
+    sections : tuple of str
+        Which of :data:`SECTIONS` to run.
+    workers : int, optional
+        Parallel processes for the multi-run sections (default: CPU count).
+    reference : dict, optional
+        The stored integrator reference (see :func:`integrator_accuracy`).
+    bench : callable, optional
+        Runs the bench section and returns its result (stored as ``Reproduction.bench``);
+        without it the ``bench`` section is skipped.
+    on_step : callable, optional
+        ``on_step(done, total, text)`` before each section and once at the end.
+    """
+    steps = [s for s in SECTIONS if s in sections and (s != "bench" or bench is not None)]
+    tell = on_step or (lambda _i, _n, _t: None)
+    sc = build_scenario(cfg)
+    rep = Reproduction(scenario=sc.describe())
+    for i, name in enumerate(steps):
+        tell(i, len(steps), STEPS[name])
+        if name == "planning":
+            rep.planning = reproduce_planning(cfg)
+        elif name == "bench":
+            rep.bench = bench()
+        elif name == "robustness":
+            rep.robustness = robustness_study(cfg, samples=ROBUSTNESS_SAMPLES, workers=workers)
+        else:
+            _simulation_section(rep, cfg, sc, name, workers)
+    tell(len(steps), len(steps), "done")
+    rep.fk_table4_mm = fk(sc.model, np.radians(np.array(paper.TABLE4_DEG)))[0] * 1e3
+    rep.integrator = integrator_accuracy(sc, rep.table6_runs.get("pd"), reference)
+    return rep

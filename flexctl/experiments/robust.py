@@ -32,7 +32,7 @@ from flexctl.experiments.scenario import Scenario, scenario_from_config, simulat
 from flexctl.experiments.strategies import check_strategy_names
 
 __all__ = ["draw_parameters", "robust_task", "robust_job", "RobustStudy", "robust_study", "parameter_columns",
-           "RobustnessStudy", "robustness_study", "REPORT_CASES", "DEFAULT_MC"]
+           "RobustnessStudy", "robustness_study", "REPORT_CASES", "DEFAULT_MC", "PRIOR_CASES", "PRIORS"]
 
 ConfigRef = str | FlexctlConfig
 
@@ -281,6 +281,15 @@ DEFAULT_MC = {"stiffness_scale": {"uniform": [0.8, 1.25]}, "link_mass_scale": {"
               "motor_inertia_scale": {"uniform": [0.8, 1.5]}, "viscous_friction_nm_s_rad": {"uniform": [0.0, 1.0]}}
 """Monte-Carlo of :func:`robustness_study` when the config's ``robust.parameters`` is empty."""
 
+PRIORS: tuple[str, ...] = ("torque", "measurement_offset")
+"""The two choices of ``control.mpc_ff.disturbance`` the study sets side by side."""
+
+PRIOR_CASES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("measurement offset (paper Case 2, cases.disturbance)", ("disturbance",)),
+    ("true-state step (cases.state_step)", ("state_step",)),
+)
+"""(label, ``cases:`` names) in which each of :data:`PRIORS` is run by ``hierarchical-ff``."""
+
 
 @dataclass
 class RobustnessStudy:
@@ -289,19 +298,26 @@ class RobustnessStudy:
     strategies: list[str]
     cases: list[dict]
     monte_carlo: RobustStudy
+    priors: dict = field(default_factory=dict)
+    """``default`` (the config's ``control.mpc_ff.disturbance``) and ``cases``: per
+    :data:`PRIOR_CASES` label, each prior's result row (empty without ``hierarchical-ff``)."""
+    case_settings: dict = field(default_factory=dict)
+    """The ``cases:`` entries the fixed cases and :data:`PRIOR_CASES` use (name -> settings)."""
 
     def to_dict(self) -> dict:
-        return {"strategies": self.strategies, "cases": self.cases, "monte_carlo": self.monte_carlo.to_dict()}
+        return {"strategies": self.strategies, "cases": self.cases, "monte_carlo": self.monte_carlo.to_dict(),
+                "priors": self.priors, "case_settings": self.case_settings}
+
+    def prior_rows(self) -> tuple[list[str], list[list]]:
+        """One row per case of :data:`PRIOR_CASES`: each prior's terminal SSE (mm^2) or status."""
+        header = ["case", *[f"{p}_terminal_sse_mm2" for p in PRIORS]]
+        rows = [[label, *[_cell(res[p]) for p in PRIORS]] for label, res in self.priors.get("cases", {}).items()]
+        return header, rows
 
     def rows(self) -> tuple[list[str], list[list]]:
         """One row per case: label, then each strategy's terminal SSE (mm^2) or ``diverged``."""
         header = ["case", *[f"{s}_terminal_sse_mm2" for s in self.strategies]]
-        def cell(r: dict):
-            if r["status"] == "ok":
-                return r["terminal_sse_mm2"]
-            return r["status"] + (f" (SSE {r['terminal_sse_mm2']:.3g})" if "terminal_sse_mm2" in r else "")
-
-        out = [[c["case"], *[cell(c["results"][s]) for s in self.strategies]] for c in self.cases]
+        out = [[c["case"], *[_cell(c["results"][s]) for s in self.strategies]] for c in self.cases]
         mc = self.monte_carlo.summary()
         for stat in ("median", "p90", "max"):
             out.append([f"Monte-Carlo {self.monte_carlo.samples} draws: {stat}",
@@ -311,12 +327,26 @@ class RobustnessStudy:
         return header, out
 
 
+def _cell(r: dict) -> float | str:
+    """A result row as a table cell: the terminal SSE, or the status (with the SSE reached when there is one)."""
+    if r["status"] == "ok":
+        return r["terminal_sse_mm2"]
+    return r["status"] + (f" (SSE {r['terminal_sse_mm2']:.3g})" if "terminal_sse_mm2" in r else "")
+
+
+def _with_prior(cfg: FlexctlConfig, prior: str) -> FlexctlConfig:
+    mpc_ff = cfg.control.mpc_ff.model_copy(update={"disturbance": prior})
+    return cfg.model_copy(update={"control": cfg.control.model_copy(update={"mpc_ff": mpc_ff})})
+
+
 def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = None, samples: int = 50,
                      seed: int | None = None, executor: ExecutorSpec | str = "local", workers: int | None = None,
                      progress: Callable[[int, int], None] | None = None) -> RobustnessStudy:
     """The report's "Robustness beyond the paper": :data:`REPORT_CASES` and a Monte-Carlo of ``samples`` draws.
 
-    The Monte-Carlo uses ``cfg.robust.parameters`` or, when none is given,
+    With ``hierarchical-ff`` among the strategies it also runs both choices of the
+    filter's prior (:data:`PRIORS`) in :data:`PRIOR_CASES`, a sensor offset and a real
+    displacement of the same size. The Monte-Carlo uses ``cfg.robust.parameters`` or, when none is given,
     :data:`DEFAULT_MC`. The fixed cases keep the rest of ``cfg.plant``. Strategies
     default to ``cfg.compare.strategies``. (The local pool starts fresh interpreters:
     a script calling this with more than one worker needs ``if __name__ == "__main__":``.)
@@ -326,6 +356,9 @@ def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = N
         cfg = cfg.model_copy(update={"robust": RobustConfig.model_validate(
             {**cfg.robust.model_dump(), "parameters": DEFAULT_MC})})
     jobs = [(cfg, (), upd, cases, s) for _, upd, cases in REPORT_CASES for s in names]
+    prior_jobs = [(_with_prior(cfg, p), (), {}, cases, "hierarchical-ff") for _, cases in PRIOR_CASES
+                  for p in PRIORS] if "hierarchical-ff" in names else []
+    jobs += prior_jobs
     mc_total = samples * len(names)
     total = len(jobs) + mc_total
     fixed = run_tasks(_case_job, jobs, executor=executor, workers=workers,
@@ -336,4 +369,12 @@ def robustness_study(cfg: FlexctlConfig, *, strategies: Sequence[str] | None = N
     for c, (label, upd, case_names) in enumerate(REPORT_CASES):
         cases.append({"case": label, "plant": upd, "cases": list(case_names),
                       "results": {s: fixed[c * len(names) + k] for k, s in enumerate(names)}})
-    return RobustnessStudy(names, cases, mc)
+    priors = {}
+    if prior_jobs:
+        first = len(REPORT_CASES) * len(names)
+        priors = {"default": cfg.control.mpc_ff.disturbance,
+                  "cases": {label: {p: fixed[first + c * len(PRIORS) + k] for k, p in enumerate(PRIORS)}
+                            for c, (label, _) in enumerate(PRIOR_CASES)}}
+    used = sorted({n for _, _, c in REPORT_CASES for n in c} | {n for _, c in PRIOR_CASES for n in c})
+    settings = {n: getattr(cfg.cases, n).model_dump() for n in used}
+    return RobustnessStudy(names, cases, mc, priors, settings)

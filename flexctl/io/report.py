@@ -9,7 +9,7 @@ import numpy as np
 from flexctl import paper
 
 __all__ = ["md_table", "kinematics_section", "table6_section", "baselines_section", "strategy_table", "cases_section", "sweep_section",
-           "integrator_section", "study_section", "header_section", "model_notes_section"]
+           "integrator_section", "study_section", "robustness_section", "header_section", "model_notes_section"]
 
 
 def _f(x: Any, digits: int = 4) -> str:
@@ -308,6 +308,118 @@ def study_section(study: dict) -> str:
         text += f" `{name}`'s error {trend}."
     text += "\n"
     return text
+
+
+def _is_hierarchy(name: str) -> bool:
+    return name.startswith("hierarchical")
+
+
+def _ok_sse(r: dict) -> float | None:
+    return r["terminal_sse_mm2"] if r["status"] == "ok" else None
+
+
+def _case_verdict(case: dict, strategies: Sequence[str]) -> str:
+    """Best strategy of a fixed case and where each hierarchy stands against the best baseline."""
+    res = case["results"]
+    ok = {s: _ok_sse(res[s]) for s in strategies if _ok_sse(res[s]) is not None}
+    failed = [f"`{s}` {res[s]['status']}" for s in strategies if s not in ok]
+    text = f"*{case['case']}*: "
+    if ok:
+        best = min(ok, key=ok.get)
+        text += f"best `{best}` ({_f(ok[best])} mm^2)"
+    base = {s: v for s, v in ok.items() if not _is_hierarchy(s)}
+    if base:
+        b = min(base, key=base.get)
+        for h in (s for s in strategies if _is_hierarchy(s)):
+            if h in ok:
+                ratio = ok[h] / base[b] if base[b] > 0 else np.inf
+                text += f"; `{h}` {_f(ratio, 3)}x the best baseline (`{b}`)"
+    if failed:
+        text += "; " + ", ".join(failed)
+    return text + "."
+
+
+def robustness_section(study: dict, header: Sequence[str], rows: Sequence[Sequence[Any]],
+                       prior_header: Sequence[str], prior_rows: Sequence[Sequence[Any]]) -> str:
+    """Every strategy under plant mismatch, physical disturbances and a Monte-Carlo; the filter's prior.
+
+    ``study`` is :meth:`RobustnessStudy.to_dict`; ``rows`` and ``prior_rows`` its tables.
+    """
+    names = study["strategies"]
+    cs = study["case_settings"]
+    mc = study["monte_carlo"]
+    ext, step = cs.get("external_torque", {}), cs.get("state_step", {})
+    text = ("## 6c. Robustness beyond the paper\n\n"
+            "The paper tests its hierarchy only on the very model it was designed with. Here the simulated arm "
+            "differs from the model (`plant:`; the controllers, their models, filters and PD gains keep the "
+            "nominal robot) or is pushed physically (`cases:`), one change at a time, then all at once in a "
+            "Monte-Carlo. `flexctl robust`, `flexctl simulate --set plant.KEY=...` and `flexctl disturb --case ...` "
+            "run any of these. Terminal SSE in mm^2; a run whose terminal error exceeds "
+            f"{_f(mc['diverged_above_mm'])} mm (`robust.diverged_above_mm`) or whose state leaves the "
+            "integrator's bounds counts as diverged.\n\n"
+            f"* external torque pulse: {ext.get('torque_nm')} N m on the links of joints {ext.get('joints')} "
+            f"from t = {ext.get('start_s')} s for {ext.get('duration_s')} s;\n"
+            f"* true-state step: the arm itself (move: {step.get('move')}) displaced by {step.get('amplitude_rad')} rad "
+            f"on joints {step.get('joints')} at t = {step.get('t_s')} s (not a sensor offset);\n"
+            f"* Monte-Carlo: {mc['samples']} draws (seed {mc['seed']}, every strategy sees the same arms) of "
+            + ", ".join(f"`{k}` {_dist_text(v)}" for k, v in mc["distributions"].items()) + ".\n\n"
+            + md_table(header, rows) + "\n")
+    text += "**What each case says.** " + " ".join(_case_verdict(c, names) for c in study["cases"])
+    summ = mc["strategies"]
+    div = {s: summ[s]["diverged"] + summ[s]["solver_failed"] for s in names}
+    med = {s: (summ[s]["terminal_sse_mm2"] or {}).get("median") for s in names}
+    ok_med = {s: v for s, v in med.items() if v is not None}
+    if ok_med:
+        best = min(ok_med, key=ok_med.get)
+        text += (f" In the Monte-Carlo the lowest median is `{best}`'s ({_f(ok_med[best])} mm^2); diverged draws: "
+                 + ", ".join(f"`{s}` {div[s]}" for s in names) + ". The parameter with the most influence on the "
+                 f"SSE (mean absolute Spearman correlation over strategies) is `{mc['most_influential']}`.")
+    for h in (s for s in names if _is_hierarchy(s)):
+        misses = []
+        for c in study["cases"]:
+            bests = [v for s in names if not _is_hierarchy(s) for v in [_ok_sse(c["results"][s])] if v is not None]
+            mine = _ok_sse(c["results"][h])
+            if bests and (mine is None or mine > 1.2 * min(bests)):
+                misses.append(c["case"])
+        verdict = "within 1.2x of the best baseline in every case" if not misses else \
+            "more than 1.2x the best baseline's SSE (or diverged) in: " + ", ".join(misses)
+        text += f"\n\n`{h}`: {verdict}."
+    pri = study.get("priors") or {}
+    if pri.get("cases"):
+        text += ("\n\n### The filter's prior: sensor offset or real displacement\n\n"
+                 "`hierarchical-ff`'s filter has to decide what a persistent difference between the measured "
+                 "and the predicted angles is (`control.mpc_ff.disturbance`): a torque on the links and motors "
+                 "(`torque`: model error, a load, a real displacement that the arm must be brought back from) or "
+                 "an offset of the sensors (`measurement_offset`, the paper's assumption). Where gravity does "
+                 "not couple (joints 1 and 4-6) a displacement and an offset of the same size give identical "
+                 "measurements, so this is a prior, not something the filter can learn. Both priors in both "
+                 "situations (terminal SSE, mm^2):\n\n" + md_table(prior_header, prior_rows))
+        default = pri["default"]
+        for label, res in pri["cases"].items():
+            ok = {p: _ok_sse(r) for p, r in res.items() if _ok_sse(r) is not None}
+            if len(ok) == len(res):
+                win = min(ok, key=ok.get)
+                lose = max(ok, key=ok.get)
+                text += (f"\nIn the {label.split(' (')[0]}, `{win}` does better ({_f(ok[win])} against "
+                         f"{_f(ok[lose])} mm^2 for `{lose}`).")
+            else:
+                text += f"\nIn the {label.split(' (')[0]}: " + ", ".join(
+                    f"`{p}` {_f(_ok_sse(r)) if _ok_sse(r) is not None else r['status']}" for p, r in res.items()) + "."
+        other = ", ".join(f"`{p}`" for p in next(iter(pri["cases"].values())) if p != default)
+        text += (f"\n\nThe default is `{default}`. A controller that takes a sensor offset for a real error "
+                 "moves the arm by that offset and no further; one that takes a real displacement, a load or "
+                 "any model error for a sensor fault leaves the arm off target for as long as it lasts, the worse "
+                 f"failure on a real arm. Choose {other} only when the sensors are the known weak point.\n")
+    return text + "\n"
+
+
+def _dist_text(d: dict) -> str:
+    if "uniform" in d:
+        lo, hi = d["uniform"]
+        text = f"uniform [{lo:g}, {hi:g}]"
+    else:
+        text = f"normal (mean {d['normal']['mean']:g}, std {d['normal']['std']:g})"
+    return text + (" per joint" if d.get("per_joint") else "")
 
 
 def integrator_section(acc: dict | None) -> str:

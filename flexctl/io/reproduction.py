@@ -16,9 +16,11 @@ from flexctl.experiments.reproduce import Reproduction
 from flexctl.io import figures, report
 from flexctl.io.results import atomic_write_text, write_csv, write_json
 from flexctl.core.poly353 import Trajectory353
+from flexctl.io.check import bench_headline
+from flexctl.io.robust import write_robustness_study
 from flexctl.io.runs import write_comparison, write_sim_run
 
-__all__ = ["write_reproduction"]
+__all__ = ["write_reproduction", "write_planning", "write_bench"]
 
 
 def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
@@ -59,18 +61,31 @@ def write_planning(stage: Path, prep, dt_s: float) -> str:
     return report.planning_section(study.to_dict(), prep.ga_plan.to_dict())
 
 
-def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_mm: np.ndarray,
-                       integrator: dict | None = None, planning: str | None = None,
-                       bench: dict | None = None) -> list[str]:
+def write_bench(stage: Path, runs: dict) -> str:
+    """The bench section: full summaries (kept, not compared), the checked headline, the joint figure.
+
+    ``runs`` maps a strategy to ``(result, run folder)`` as the emulated bench returns them;
+    returns the report section.
+    """
+    summaries = {k: res.to_dict() for k, (res, _) in runs.items()}
+    for k, s in summaries.items():  # ports, packet counts and timing: kept, not compared
+        write_json(stage / "bench" / "full" / f"{k}_summary.json", s)
+    write_json(stage / "bench" / "headline.json", bench_headline(summaries))
+    figures.plot_bench_joints({k: f / "log.csv" for k, (_, f) in runs.items()}, (2, 3, 4), stage / "figures")
+    return report.bench_section(summaries)
+
+
+def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict) -> list[str]:
     """Write everything into ``stage``; return the report's sections (markdown)."""
     figs = stage / "figures"
     scratch = stage / "_timeseries"
+    fk_table4_mm = rep.fk_table4_mm
     parts = [report.header_section(meta), report.model_notes_section(), report.kinematics_section(fk_table4_mm)]
     write_json(stage / "kinematics" / "table3.json",
                {"fk_of_table4_mm": fk_table4_mm.tolist(), "paper_table3_mm": [list(p) for p in paper.TABLE3_MM],
                 "distance_mm": np.linalg.norm(fk_table4_mm - np.array(paper.TABLE3_MM), axis=1).tolist()})
-    if planning is not None:
-        parts.append(planning)
+    if rep.planning is not None:
+        parts.append(write_planning(stage, rep.planning, rep.scenario["dt_s"]))
     if rep.table6 is not None:
         runs = _write_comparison(stage / "table6", rep.table6, rep.table6_runs, scratch, rep.scenario)
         literal = rep.table6_literal.to_dict() if rep.table6_literal is not None else None
@@ -107,11 +122,15 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict, fk_table4_
     if rep.study is not None:
         write_json(stage / "study" / "study.json", rep.study)
         parts.append(report.study_section(rep.study))
-    if integrator is not None:
-        write_json(stage / "integrator" / "accuracy.json", integrator)
-    parts.append(report.integrator_section(integrator))
-    if bench is not None:
-        parts.append(bench["report"])
+    if rep.robustness is not None:
+        write_robustness_study(stage / "robustness", rep.robustness)
+        parts.append(report.robustness_section(rep.robustness.to_dict(), *rep.robustness.rows(),
+                                               *rep.robustness.prior_rows()))
+    if rep.integrator is not None:
+        write_json(stage / "integrator" / "accuracy.json", rep.integrator)
+    parts.append(report.integrator_section(rep.integrator))
+    if rep.bench is not None:
+        parts.append(write_bench(stage, rep.bench))
     shutil.rmtree(scratch, ignore_errors=True)
     atomic_write_text(stage / "REPORT.md", "\n".join(parts))
     return parts

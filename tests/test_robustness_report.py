@@ -1,0 +1,64 @@
+"""The reproduction's "Robustness beyond the paper": the study's cases, both filter priors, the report section."""
+
+from __future__ import annotations
+
+import pytest
+
+from flexctl.config.schema import load_config
+from flexctl.experiments.robust import PRIOR_CASES, PRIORS, REPORT_CASES, robustness_study
+from flexctl.io.report import robustness_section
+from tests.conftest import PAPER_CFG
+
+
+@pytest.fixture(scope="module")
+def study():
+    # 8 s of the paper run: the disturbances of cases: start at t = 5 s and last 1 s
+    cfg = load_config(PAPER_CFG, ["sim.k_max=400"])
+    return robustness_study(cfg, strategies=["pd", "hierarchical-ff"], samples=2, workers=1)
+
+
+def _sse(row: dict) -> float:
+    assert row["status"] == "ok", row
+    return row["terminal_sse_mm2"]
+
+
+def test_every_case_and_strategy_is_run(study):
+    assert [c["case"] for c in study.cases] == [label for label, _, _ in REPORT_CASES]
+    for c in study.cases:
+        assert set(c["results"]) == {"pd", "hierarchical-ff"}
+    assert set(study.priors["cases"]) == {label for label, _ in PRIOR_CASES}
+    assert study.priors["default"] in PRIORS
+    assert study.monte_carlo.samples == 2 and len(study.monte_carlo.rows) == 4
+
+
+def test_the_cases_do_what_they_say(study):
+    by = {c["case"]: c["results"] for c in study.cases}
+    nominal = _sse(by["nominal"]["pd"])
+    # a physical torque pulse and a real step of the arm both add error to the plain PD
+    assert _sse(by["external torque pulse (cases.external_torque)"]["pd"]) > 1.05 * nominal
+    assert _sse(by["true-state step (cases.state_step)"]["pd"]) > nominal
+    # friction on the links changes the plain PD's lag; doubled stiffness changes its deflection
+    assert _sse(by["stiffness 2x"]["pd"]) != pytest.approx(nominal, rel=1e-3)
+
+
+def test_each_prior_wins_its_own_case(study):
+    offset, step = (study.priors["cases"][label] for label, _ in PRIOR_CASES)
+    # a sensor offset is best handled by a filter that expects one, a real displacement by one that expects torques
+    assert _sse(offset["measurement_offset"]) < _sse(offset["torque"])
+    assert _sse(step["torque"]) < _sse(step["measurement_offset"])
+
+
+def test_report_section_states_the_numbers(study):
+    d = study.to_dict()
+    text = robustness_section(d, *study.rows(), *study.prior_rows())
+    assert text.startswith("## 6c. Robustness beyond the paper")
+    assert "Monte-Carlo: 2 draws" in text
+    for label, _, _ in REPORT_CASES:
+        assert label in text
+    assert f"The default is `{study.priors['default']}`" in text
+    # every terminal SSE of the fixed cases appears in the table, as the report formats it
+    from flexctl.io.report import _f
+    for c in study.cases:
+        for r in c["results"].values():
+            if r["status"] == "ok":
+                assert _f(r["terminal_sse_mm2"]) in text
