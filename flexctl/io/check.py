@@ -24,6 +24,9 @@ TOLERANCES: dict[str, tuple[float, float]] = {
     "disturbance": (1e-6, 1e-9),
     "sweep": (1e-6, 1e-9),
     "study": (1e-6, 1e-9),
+    # deterministic too, but the diverging runs of the paper's hierarchy (stiffness 0.5x, 2x) grow
+    # oscillations to hundreds of mm, which amplifies last-bit differences between CPUs
+    "robustness": (1e-4, 1e-9),
     "integrator": (1e-3, 1e-12),
     # the bench runs in real time against the emulator on pseudo-terminals: scheduling
     # jitter changes the sampled curves, so only coarse agreement is required

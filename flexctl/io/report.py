@@ -205,23 +205,33 @@ def baselines_section(nominal: dict, noise: dict | None, dist: dict | None) -> s
     if dist is not None:
         text += ("\n### Case 2: offset on the measured angles\n\n"
                  + strategy_table(dist) + "\n" + _ranking(dist) + "\n")
-    text += """
+    text += _BASELINES_SAY.format(noise_text=_ratio_text(noise, "hierarchical-ff", "feedforward", "under noise"))
+    return text
+
+
+def _ratio_text(d: dict | None, a: str, b: str, where: str) -> str:
+    """``where`` its mean terminal SSE is r x ``b``'s (from the data), or a pointer when not run."""
+    if d is None or a not in d["strategies"] or b not in d["strategies"]:
+        return f"{where} see section 5"
+    ra, rb = d["strategies"][a]["terminal_sse_mm2"], d["strategies"][b]["terminal_sse_mm2"]
+    return f"{where} its mean terminal SSE is {_f(ra / rb if rb > 0 else np.inf, 3)}x the `{b}` baseline's"
+
+
+_BASELINES_SAY = """
 **What this says.** With an exact model and clean measurements, the flatness feed-forward puts the
 arm on the trajectory up to the zero-order hold, so the PD has nothing left to correct: it is the
 strongest nominal baseline, and the paper's MPC (`hierarchical`), which re-derives the motion from a
 model linearised once per sample, does not reach it. Its margin over plain PD is mostly what any
 model-based controller gains over a model-free PD. `hierarchical-ff` (docs/control.md) lets the MPC
-correct the feed-forward instead: nominally it is the feed-forward exactly; under noise its default
-filter tuning keeps it within about 6 % of the feed-forward (a faster filter corrects model error
-better but reacts to noise: the trade-off is measured in docs/control.md); its advantage is under
-model error, measured in docs/robustness.md. The measurement-offset case is different in kind:
+correct the feed-forward instead: nominally it is the feed-forward exactly; {noise_text} (a faster
+filter corrects model error better but reacts to noise: the trade-off is measured in docs/control.md); its
+advantage is under model error, measured in section 6c. The measurement-offset case is different in kind:
 every PD-type strategy moves the arm by the offset (it cannot tell it from a real error), the
 paper's hierarchy attributes it to the sensor, and `hierarchical-ff`'s default prior (a torque or a
 real displacement) treats most of it as real. Where gravity does not couple, a real displacement of
 the arm and a sensor offset look the same, so which one to assume is a prior
-(`control.mpc_ff.disturbance`), not something an estimator can learn.
+(`control.mpc_ff.disturbance`), not something an estimator can learn (both choices: section 6c).
 """
-    return text
 
 
 def cases_section(noise: dict, dist: dict) -> str:
