@@ -1,6 +1,9 @@
-"""Shared pydantic building blocks: strict models and finite, unit-named number types."""
+"""Shared pydantic building blocks: strict models and finite, unit-named number types.
 
-from __future__ import annotations
+The modules that define config models do not use ``from __future__ import annotations``:
+with it pydantic evaluates every field annotation from its text when a model class is
+built, about an eighth of the config import on every command's start-up.
+"""
 
 from typing import Annotated
 

@@ -1,7 +1,5 @@
 """Controller schemas (``control:`` section): the PD bottom layer and the MPC layer."""
 
-from __future__ import annotations
-
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator

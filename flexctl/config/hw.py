@@ -5,8 +5,6 @@ them to SI once. Every section has defaults that describe a stock LeArm with thr
 BWT901CL sensors on links 2-4, so ``HwConfig()`` is a valid bench description.
 """
 
-from __future__ import annotations
-
 import re
 from pathlib import Path
 from typing import Annotated, Literal

@@ -1,7 +1,5 @@
 """Planning-layer schema (``plan:`` section): waypoints, limits, GA/PSO settings."""
 
-from __future__ import annotations
-
 import math
 from typing import Annotated, Any, Literal
 

@@ -17,8 +17,6 @@ per joint.
         link_mass_scale: {normal: {mean: 1.0, std: 0.05}, per_joint: true}
 """
 
-from __future__ import annotations
-
 from typing import Annotated
 
 from pydantic import Field, model_validator

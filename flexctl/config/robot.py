@@ -1,7 +1,5 @@
 """Robot model schema (``configs/robots/*.yaml``): kinematics, inertia, drives, joints."""
 
-from __future__ import annotations
-
 import math
 from typing import Annotated, Literal
 

@@ -7,8 +7,6 @@ differs from ``robot``), ``cases``, ``robust``,
 does not need it. Unknown keys anywhere are errors.
 """
 
-from __future__ import annotations
-
 import json
 from pathlib import Path
 from typing import Any, Sequence

@@ -1,7 +1,5 @@
 """Simulation and robustness-case schemas (``sim:`` and ``cases:`` sections)."""
 
-from __future__ import annotations
-
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
