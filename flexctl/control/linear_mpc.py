@@ -11,6 +11,13 @@ Decision variables are the first ``nc`` inputs ``u(0) .. u(nc-1)``; from ``nc`` 
 
 with ``u(-1)`` the input applied last, subject to ``u_lo <= u(m) <= u_hi`` (paper 13c)
 and optionally ``|u(m) - u(m-1)| <= du_max``.
+
+Two options act on the predicted *output moves* ``y(m) - y(m-1)`` (``y(0) = C x0``), both
+off unless given (the paper's problem is unchanged then, to the last bit):
+``dy_weight`` adds ``sum_{m=1..np_} || y(m) - y(m-1) ||^2_S`` (a penalty on predicted
+speed: the plan decelerates before the target), ``dy_max`` the linear constraints
+``|y(m) - y(m-1)| <= dy_max`` (a rate limit on the predicted motion, which keeps a
+linear model inside the range where it holds). The LeArm bench uses both.
 """
 
 from __future__ import annotations
@@ -23,7 +30,8 @@ import numpy as np
 from flexctl.core.kernels import block_toeplitz, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
-__all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "solve_condensed"]
+__all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "qp_data", "output_moves",
+           "solve_condensed"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,7 @@ class Prediction:
     ny: int
     nu: int
     impulse: np.ndarray | None = None  # (np_, ny, nu): C A^i B, the response i + 1 steps after an input
+    C: np.ndarray | None = None  # (ny, nx): the output map, for y(0) = C x0
 
 
 def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
@@ -90,7 +99,7 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     f = np.cumsum(CA[:np_] @ c, axis=0).reshape(np_ * ny)  # sum_{i<=m-1} C A^i c
     # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz, and with
     # move blocking (paper 13d) u(j) = u(nc - 1) for j >= nc - 1
-    return Prediction(Fx, block_toeplitz(CAB, nc), f, np_, nc, ny, nu, CAB)
+    return Prediction(Fx, block_toeplitz(CAB, nc), f, np_, nc, ny, nu, CAB, C)
 
 
 @dataclass(frozen=True)
@@ -98,7 +107,9 @@ class MPCProblem:
     """Weights and bounds of the condensed MPC.
 
     ``q_weight`` (ny,) and ``r_weight`` (nu,) are diagonal weights; ``u_lo``/``u_hi``
-    (nu,) the input box; ``du_max`` (nu,) optional move limits (``None`` = none).
+    (nu,) the input box; ``du_max`` (nu,) optional move limits (``None`` = none);
+    ``dy_weight`` (ny,) an optional weight on the predicted output moves and ``dy_max``
+    (ny,) optional limits on them (module docstring).
     """
 
     q_weight: np.ndarray
@@ -106,6 +117,8 @@ class MPCProblem:
     u_lo: np.ndarray
     u_hi: np.ndarray
     du_max: np.ndarray | None = None
+    dy_weight: np.ndarray | None = None
+    dy_max: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -147,15 +160,28 @@ def _weights(np_: int, nc: int, nu: int, q_weight: bytes, r_weight: bytes) -> tu
     return Qd, DR, DRD
 
 
-def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
-            prob: MPCProblem, *, u_ff: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Hessian ``P`` and gradient ``q`` of the condensed cost (with the 1/2 convention).
+def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted output moves as ``Gy U + free``: ``Gy`` (np_ ny, nc nu), ``free`` (np_ ny,).
 
-    ``ref`` has shape (np_, ny): the references r(1) .. r(np_). With ``u_ff``
-    (np_, nu) the decision variables are offsets ``delta`` from that feed-forward
-    input sequence, ``u(m) = u_ff(m) + delta(min(m, nc - 1))``: move blocking then
-    holds the *offset*, not the input (see :func:`solve_condensed`).
+    Row block ``m`` is ``y(m+1) - y(m)`` with ``y(0) = C x0``; ``u_ff`` as in :func:`qp_data`.
     """
+    if pred.C is None:
+        raise ValueError("output moves need the output map C of condense() in the Prediction")
+    ny = pred.ny
+    Dy = _moves(pred.np_, ny)  # the same first-difference operator, over the predicted outputs
+    y_free = pred.Fx @ x0 + pred.f
+    if u_ff is not None:
+        y_free = y_free + toeplitz_apply(pred.impulse, np.ascontiguousarray(u_ff, dtype=float)
+                                         .reshape(pred.np_, pred.nu))
+    free = Dy @ y_free
+    free[:ny] -= pred.C @ x0
+    return Dy @ pred.Fu, free
+
+
+def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, prob: MPCProblem,
+              u_ff: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """``P``, ``q`` and, when an output-move option is on, ``output_moves`` (else None)."""
     nc, nu = pred.nc, pred.nu
     qw, rw = np.asarray(prob.q_weight, dtype=float), np.asarray(prob.r_weight, dtype=float)
     Qd, DR, DRD = _weights(pred.np_, nc, nu, qw.tobytes(), rw.tobytes())
@@ -172,6 +198,27 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
     FuQ = pred.Fu.T * Qd
     P = 2.0 * (FuQ @ pred.Fu + DRD)
     q = 2.0 * (FuQ @ resid0 - DR @ e)
+    moves = None
+    if prob.dy_weight is not None or prob.dy_max is not None:
+        moves = output_moves(pred, x0, u_ff=u_ff)
+    if prob.dy_weight is not None:
+        Gy, free = moves
+        GyS = Gy.T * np.tile(np.asarray(prob.dy_weight, dtype=float), pred.np_)
+        P = P + 2.0 * (GyS @ Gy)
+        q = q + 2.0 * (GyS @ free)
+    return P, q, moves
+
+
+def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
+            prob: MPCProblem, *, u_ff: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Hessian ``P`` and gradient ``q`` of the condensed cost (with the 1/2 convention).
+
+    ``ref`` has shape (np_, ny): the references r(1) .. r(np_). With ``u_ff``
+    (np_, nu) the decision variables are offsets ``delta`` from that feed-forward
+    input sequence, ``u(m) = u_ff(m) + delta(min(m, nc - 1))``: move blocking then
+    holds the *offset*, not the input (see :func:`solve_condensed`).
+    """
+    P, q, _ = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)
     return P, q
 
 
@@ -201,7 +248,7 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
     returns a silently wrong move.
     """
     nc, nu, np_ = pred.nc, pred.nu, pred.np_
-    P, q = qp_data(pred, x0, ref, u_prev, prob, u_ff=u_ff)
+    P, q, moves = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)
     uff = np.zeros((np_, nu)) if u_ff is None else np.asarray(u_ff, dtype=float).reshape(np_, nu)
     lo_all = prob.u_lo - uff  # bounds on the offset at every step
     hi_all = prob.u_hi - uff
@@ -214,6 +261,13 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
         off[:nu] += u_prev
         dmax = np.tile(prob.du_max, nc)
         lo, hi = off - dmax, off + dmax
+    if prob.dy_max is not None:
+        Gy, free = moves
+        ymax = np.tile(np.asarray(prob.dy_max, dtype=float), np_)
+        if G is None:
+            G, lo, hi = Gy, -ymax - free, ymax - free
+        else:
+            G, lo, hi = np.vstack([G, Gy]), np.concatenate([lo, -ymax - free]), np.concatenate([hi, ymax - free])
     res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol, unconstrained_first=unconstrained_first)
     u = None if res.x is None else res.x.reshape(nc, nu) + uff[:nc]
     return MPCSolution(u, res)

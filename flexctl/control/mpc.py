@@ -27,17 +27,19 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import expm
 
-from flexctl.control.linear_mpc import AffineModel, MPCProblem, MPCSolution, condense, solve_condensed
+from flexctl.control.linear_mpc import (AffineModel, MPCProblem, MPCSolution, Prediction, condense,
+                                       solve_condensed)
 from flexctl.control.pd import PDGains, pd_feedback_matrix
 from flexctl.core.kernels import cholesky_factor
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.errors import SolverError
 
-__all__ = ["ClosedLoopModel", "MPCSettings", "SetpointMPC", "MPCStep"]
+__all__ = ["ClosedLoopModel", "PredictionModel", "MPCSettings", "SetpointMPC", "MPCStep"]
 
 
 class ClosedLoopModel:
@@ -180,7 +182,9 @@ class MPCSettings:
     ``"offset"`` the set point's offset from the target (the set point keeps
     following the target's preview beyond ``nc``). ``qp_shortcut``: take the
     unconstrained optimum without calling Clarabel when it violates no bound (exact,
-    :mod:`flexctl.core.qp`); False always runs Clarabel.
+    :mod:`flexctl.core.qp`); False always runs Clarabel. ``dy_weight`` (n,) and
+    ``dy_max`` (n,, rad per sample) weigh and limit the predicted output moves
+    (:mod:`flexctl.control.linear_mpc`); both off by default (the paper's MPC).
     """
 
     np_: int = 30
@@ -193,6 +197,8 @@ class MPCSettings:
     on_failure: str = "hold"
     blocking: str = "offset"
     qp_shortcut: bool = True
+    dy_weight: np.ndarray | None = None
+    dy_max: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -206,15 +212,34 @@ class MPCStep:
     fallback: bool
 
 
-class SetpointMPC:
-    """Receding-horizon set-point MPC over :class:`ClosedLoopModel` (only the first move is applied)."""
+class PredictionModel(Protocol):
+    """What :class:`SetpointMPC` predicts with: linearise at a state, give an affine sample model."""
 
-    def __init__(self, model: ClosedLoopModel, settings: MPCSettings) -> None:
+    def at(self, state: np.ndarray) -> AffineModel:
+        ...
+
+
+def _opt(x) -> np.ndarray | None:
+    return None if x is None else np.asarray(x, float)
+
+
+class SetpointMPC:
+    """Receding-horizon set-point MPC (only the first move is applied).
+
+    ``model`` is any :class:`PredictionModel`: the plant + PD closed loop
+    (:class:`ClosedLoopModel`) in the simulation, the servo model
+    (:class:`flexctl.control.servo_model.ServoModel`) on the LeArm bench. An affine model
+    passed to :meth:`step` that is the very object of the previous step (a model that does
+    not change with the state) is not condensed again.
+    """
+
+    def __init__(self, model: PredictionModel, settings: MPCSettings) -> None:
         self.model = model
         self.s = settings
         self.problem = MPCProblem(np.asarray(settings.q_weight, float), np.asarray(settings.r_weight, float),
                                   np.asarray(settings.u_lo, float), np.asarray(settings.u_hi, float),
-                                  None if settings.du_max is None else np.asarray(settings.du_max, float))
+                                  _opt(settings.du_max), _opt(settings.dy_weight), _opt(settings.dy_max))
+        self._condensed: tuple[AffineModel, Prediction] | None = None
         self.status = Counter()
         self.methods = Counter()
         self.times: list[float] = []
@@ -232,7 +257,11 @@ class SetpointMPC:
         """
         t0 = time.perf_counter()
         aff = affine if affine is not None else self.model.at(state)
-        pred = condense(aff, self.s.np_, self.s.nc)
+        if self._condensed is not None and self._condensed[0] is aff:
+            pred = self._condensed[1]
+        else:
+            pred = condense(aff, self.s.np_, self.s.nc)
+            self._condensed = (aff, pred)
         t1 = time.perf_counter()
         ff = u_ff if self.s.blocking == "offset" else None
         sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff,

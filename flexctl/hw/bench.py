@@ -6,7 +6,9 @@ Every period ``T`` (``hw.period_s``, 0.02 s):
    a sensor silent for longer than ``sensor_timeout_s`` stops the run;
 2. estimate the joints (:class:`flexctl.hw.estimator.JointEstimator`): sensed chain
    joints from the link pitches, the others from the servo model's prediction;
-3. run the strategy (:mod:`flexctl.hw.strategies`) on the current target pose;
+3. run the strategy (:mod:`flexctl.hw.strategies`, the simulation's strategy interface of
+   :mod:`flexctl.control.strategy`) on the period's observation; the target of period k
+   is the schedule's pose at ``k T`` (on the period grid, as in the simulation);
 4. clamp to the joint limits, convert with the calibration, clamp to the pulse
    limits (:class:`flexctl.hw.calibration.Calibration`);
 5. send one move with time ``T`` holding the servos whose pulse changed, at most as
@@ -34,12 +36,14 @@ from flexctl.hw import learm, witmotion
 from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.metrics import JointSummary, summarise
-from flexctl.hw.servo import ServoModel
-from flexctl.hw.strategies import make_strategy
+from flexctl.hw.strategies import BenchContext, BenchObservation, make_strategy, servo_model
 
 __all__ = ["Port", "LogSink", "BenchResult", "Bench", "BoardLink", "max_servos_per_move"]
 
 STATUS_EXIT = {"completed": 0, "sensor_timeout": 7, "interrupted": 7, "hardware_error": 6}
+
+#: Periods of target beyond the end of the run in :attr:`BenchContext.target_q` (the MPC's longest horizon).
+TARGET_PAD = 100
 
 
 class Port(Protocol):
@@ -167,6 +171,7 @@ class BenchResult:
     arm_dropped_bytes: int
     joints: list[JointSummary]
     log_rows: int
+    strategy_stats: dict = field(default_factory=dict)
 
     @property
     def exit_code(self) -> int:
@@ -188,10 +193,12 @@ class Bench:
     ----------
     hw : HwConfig
     strategy : {"pd", "hierarchical"} or strategy object
-        A name, or an object with the strategy interface of :mod:`flexctl.hw.strategies`
-        (``reset``, ``update``, ``applied``, ``extras``, ``extra_columns``, ``failures``,
-        ``name``); one with a true ``finished`` attribute ends the run early (the bring-up
-        programs of :mod:`flexctl.hw.script`).
+        A name of :data:`flexctl.hw.strategies.BENCH_STRATEGIES`, or an object with the
+        strategy interface of :mod:`flexctl.control.strategy` (``name``, ``reset(ctx)``
+        with a :class:`~flexctl.hw.strategies.BenchContext`, ``command(obs)`` with a
+        :class:`~flexctl.hw.strategies.BenchObservation`, ``stats()``). Optional:
+        ``extra_columns`` and ``extras()`` add log columns; a true ``finished`` attribute
+        ends the run early (the bring-up programs of :mod:`flexctl.hw.script`).
     arm : Port or None
         The LeArm board; None only with ``dry_run``.
     sensors : dict of name -> Port
@@ -228,11 +235,10 @@ class Bench:
         self.dry_run = dry_run
         self.sensors = {n: _Sensor(n, sensors[n]) for n in hw.sensors}
         self.calib = Calibration.from_config(hw, robot_limits_deg)
-        self.model = ServoModel.from_config(hw.servo_model, hw.period_s)
+        self.model = servo_model(hw)
         self.estimator = JointEstimator(hw)
         self.measured = self.estimator.measured
-        self.strategy = (make_strategy(strategy, self.model, hw.mpc, self.calib.lower, self.calib.upper)
-                         if isinstance(strategy, str) else strategy)
+        self.strategy = make_strategy(strategy, hw) if isinstance(strategy, str) else strategy
         self.fk = fk
         self.clock = clock
         self.sleep = sleep
@@ -246,21 +252,21 @@ class Bench:
 
     # --- log layout --------------------------------------------------------------------
     def columns(self) -> list[str]:
-        """CSV header of the run log (units in the names; joints 1..6)."""
+        """CSV header of the run log: the simulation's ``{quantity}{joint}_{unit}`` style (joints 1..6)."""
         js = range(1, 7)
-        cols = ["k", "time_s", "segment", "loop_ms", "overruns"]
-        cols += [f"target_deg_j{j}" for j in js]
-        cols += [f"setpoint_deg_j{j}" for j in js]
-        cols += [f"pulse_us_j{j}" for j in js]
-        cols += [f"sent_j{j}" for j in js]
+        cols = ["k", "t_s", "segment", "loop_ms", "overruns"]
+        cols += [f"target{j}_deg" for j in js]
+        cols += [f"set{j}_deg" for j in js]
+        cols += [f"pulse{j}_us" for j in js]
+        cols += [f"sent{j}" for j in js]
         cols += ["clamped"]
         for n in self.sensors:
-            cols += [f"sensor_deg_{n}", f"sensor_age_ms_{n}"]
-        cols += [f"q_est_deg_j{j}" for j in js]
+            cols += [f"sensor_{n}_deg", f"sensor_{n}_age_ms"]
+        cols += [f"q{j}_est_deg" for j in js]
         for n in self.sensors:
-            cols += [f"dropped_bytes_{n}", f"bad_checksums_{n}"]
-        cols += ["arm_dropped_bytes", "tip_x_mm", "tip_y_mm", "tip_z_mm"]
-        cols += list(self.strategy.extra_columns)
+            cols += [f"sensor_{n}_dropped_bytes", f"sensor_{n}_bad_checksums"]
+        cols += ["arm_dropped_bytes", "x_mm", "y_mm", "z_mm"]
+        cols += list(getattr(self.strategy, "extra_columns", ()))
         return cols
 
     # --- startup ---------------------------------------------------------------------
@@ -325,12 +331,20 @@ class Bench:
             self.sleep(0.005)
 
     # --- the run -----------------------------------------------------------------------
-    def _schedule(self) -> tuple[np.ndarray, list[np.ndarray]]:
-        starts = [self.hw.lead_in_s]
-        for tg in self.hw.targets[:-1]:
-            starts.append(starts[-1] + tg.hold_s)
-        targets = [np.radians(tg.pose_deg) for tg in self.hw.targets]
-        return np.array(starts), targets
+    def _schedule(self, q0: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+        """Periods of the run, and per period (plus :data:`TARGET_PAD`) its segment and target (rad).
+
+        Segment 0 is the lead-in (hold ``q0``), segment i the i-th target; period k takes the
+        pose scheduled at ``k T``, clamped to the joint limits.
+        """
+        hw, T = self.hw, self.hw.period_s
+        starts = np.cumsum([hw.lead_in_s] + [tg.hold_s for tg in hw.targets[:-1]])
+        total = hw.lead_in_s + sum(tg.hold_s for tg in hw.targets)
+        periods = max(1, int(math.ceil((total - 1e-6) / T)))
+        k = np.arange(periods + TARGET_PAD)
+        seg = np.searchsorted(starts, k * T + 1e-9, side="right")
+        poses = np.vstack([q0] + [np.radians(tg.pose_deg) for tg in hw.targets])
+        return periods, seg, np.clip(poses[seg], self.calib.lower, self.calib.upper)
 
     def _send(self, want: np.ndarray, last: np.ndarray) -> np.ndarray:
         """Choose and send the servos of this period; return the bool mask sent."""
@@ -377,18 +391,20 @@ class Bench:
         if status != "completed" and not self.dry_run:
             reason += "; Stop (Cmd 7) sent to the arm" if stop_sent else "; Stop could NOT be sent"
         joints = self._joint_summaries(series, status == "completed")
+        stats = self.strategy.stats() if state["k"] else {}
         return BenchResult(
             status=status, reason=reason, strategy=self.strategy.name, dry_run=self.dry_run,
             period_s=self.hw.period_s, periods=state["k"], duration_s=self.clock() - t_begin,
             overruns=state["overruns"], max_loop_ms=state["max_loop"],
             deferred_servo_updates=state["deferred"], clamped_commands=state["clamped"],
-            mpc_failures=self.strategy.failures, stop_sent=stop_sent, board=self.board_info,
+            mpc_failures=int(stats.get("mpc", {}).get("fallbacks", 0)), stop_sent=stop_sent,
+            board=self.board_info,
             sensors={n: {"port": s.port.path, "angle_packets": s.angle_packets,
                          "packets": s.parser.packets, "dropped_bytes": s.parser.dropped_bytes,
                          "bad_checksums": s.parser.bad_checksums,
                          "joint": self.hw.sensors[n].link} for n, s in self.sensors.items()},
             arm_dropped_bytes=self.arm_parser.dropped_bytes, joints=joints,
-            log_rows=state["k"])
+            log_rows=state["k"], strategy_stats=stats)
 
     def _joint_summaries(self, series: dict, completed: bool) -> list[JointSummary]:
         if len(series["t"]) < 2 or self.dry_run:  # a dry run never moved the arm: no step metrics
@@ -411,18 +427,19 @@ class Bench:
         pitch = {n: s.pitch for n, s in self.sensors.items()}
         q0 = self.estimator.estimate(pitch, q_model)
         q_model = q0.copy()
-        self.strategy.reset(q0)
-        starts, targets = self._schedule()
-        total = hw.lead_in_s + sum(tg.hold_s for tg in hw.targets)
+        periods, segments, targets = self._schedule(q0)
+        self.strategy.reset(BenchContext(T, periods - 1, targets, q0.copy(), self.model, self.calib.lower.copy(),
+                                         self.calib.upper.copy(), self.measured.copy()))
         t0 = self.clock()
         deadline = t0
         k = 0
+        applied, q_prev = q0.copy(), q0.copy()
         while True:
             if self.stop_requested():  # Ctrl-C / SIGTERM, acted on between periods
                 raise KeyboardInterrupt
             tick = self.clock()
             t = tick - t0
-            if t >= total - 1e-6 or getattr(self.strategy, "finished", False):
+            if k >= periods or getattr(self.strategy, "finished", False):
                 break
             self.poll_sensors(tick)
             for s in self.sensors.values():
@@ -433,19 +450,22 @@ class Bench:
             for f in self.arm_parser.feed(self.arm.read_available() if self.arm is not None
                                           and not self.dry_run else b""):
                 self.on_event(f"board sent an unexpected {type(f).__name__}")
-            seg = int(np.searchsorted(starts, t, side="right"))
-            target = q0 if seg == 0 else targets[seg - 1]
-            target = np.clip(target, self.calib.lower, self.calib.upper)
+            seg, target = int(segments[k]), targets[k]
             pitch = {n: s.pitch for n, s in self.sensors.items()}
             q_est = self.estimator.estimate(pitch, q_model)
-            u = self.strategy.update(target, q_est, self.measured)
+            qd = (q_est - q_prev) / T
+            command = self.strategy.command(BenchObservation(k, t, q_est, qd, q_est, qd, self.measured, applied))
+            if command.tau_ff is not None and np.any(command.tau_ff != 0.0):
+                raise HardwareError(f"strategy {self.strategy.name!r} asks for a feed-forward torque; the "
+                                    "LeArm servos take position set points only")
+            u = np.asarray(command.theta_set, dtype=float)
+            q_prev = q_est
             cmd = self.calib.command(u)
             state["clamped"] += int(cmd.clamped.any())
             sent = self._send(cmd.pulse_us, last_sent)
             state["deferred"] += int(np.count_nonzero(cmd.pulse_us != last_sent)) - int(sent.sum())
             last_sent = np.where(sent, cmd.pulse_us, last_sent)
             applied = np.where(last_sent >= 0, self.calib.to_angle(last_sent), cmd.angle)
-            self.strategy.applied(applied)
             q_model = self.model.step(q_model, applied)
             q_log = q_est
             tip = self.fk(q_log) * 1000.0 if self.fk is not None else np.full(3, math.nan)
@@ -460,7 +480,7 @@ class Bench:
             for s in self.sensors.values():
                 row += [s.parser.dropped_bytes, s.parser.bad_checksums]
             row += [self.arm_parser.dropped_bytes, *np.asarray(tip, float).tolist()]
-            row += self.strategy.extras()
+            row += self.strategy.extras() if hasattr(self.strategy, "extras") else []
             log.write(row)
             series["t"].append(t)
             series["seg"].append(seg)

@@ -163,13 +163,13 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
     cols = log.as_columns()
     label = cols["program_label"].astype(int)
     for n in hw.sensors:
-        r = cols[f"sensor_deg_{n}"]
+        r = cols[f"sensor_{n}_deg"]
         moves, commanded = {}, {}
         for j in chain:
             moved, back = label == 10 * j + 1, label == 10 * j
             if moved.any() and back.any():
                 moves[j] = float(np.mean(r[moved]) - np.mean(r[back]))
-                sp = cols[f"setpoint_deg_j{j}"]
+                sp = cols[f"set{j}_deg"]
                 commanded[j] = float(np.mean(sp[moved]) - np.mean(sp[back]))
         follows = [j for j, d in moves.items() if abs(d) >= 0.5 * move_deg]
         detected = max(follows) if follows else None
@@ -398,8 +398,9 @@ def identify(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwri
             row += ([f.time_s[k], f.command_deg[k], f.measured_deg[k], f.predicted_deg[k]]
                     if k < len(f.time_s) else [math.nan] * 4)
         rows.append(row)
-    write_csv(folder / "fit.csv", [f"{c}_j{f.joint}" for f in res.fits
-                                   for c in ("time_s", "command_deg", "measured_deg", "predicted_deg")], rows)
+    write_csv(folder / "fit.csv", [f"{c}{f.joint}_{unit}" for f in res.fits
+                                   for c, unit in (("t", "s"), ("command", "deg"), ("measured", "deg"),
+                                                   ("predicted", "deg"))], rows)
     header = ("# flexctl hw identify: the bench MPC's servo model fitted on this arm (per joint 1..6).\n"
               "# Use it with `flexctl hw run CONFIG --servo-model servo_model.yaml` or\n"
               "# `hw.servo_model_file` in the config.\n")

@@ -16,11 +16,11 @@ import numpy as np
 
 from flexctl.config.hw import HwConfig
 
-__all__ = ["Calibration", "Command"]
+__all__ = ["Calibration", "PulseCommand"]
 
 
 @dataclass(frozen=True)
-class Command:
+class PulseCommand:
     """One period's servo command after the limits.
 
     Attributes
@@ -114,7 +114,7 @@ class Calibration:
             a = x - self._sag_term(a)
         return a
 
-    def command(self, angle: np.ndarray) -> Command:
+    def command(self, angle: np.ndarray) -> PulseCommand:
         """Clamp ``angle`` (rad, joints 1..6) to the joint limits, then the pulse limits.
 
         Non-finite requests are a bug upstream; they are replaced by the joint's limit
@@ -127,4 +127,4 @@ class Calibration:
         p = np.rint(self.to_pulse(a)).astype(int)
         pc = np.clip(p, self.min_us, self.max_us)
         clamped = bad | (a != safe) | (pc != p)
-        return Command(self.to_angle(pc), pc, clamped)
+        return PulseCommand(self.to_angle(pc), pc, clamped)

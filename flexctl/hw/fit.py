@@ -101,7 +101,7 @@ def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[
     Parameters
     ----------
     cols : dict of column name -> (n,) array
-        The calibration run's log (``program_label``, ``pulse_us_jN``, ``q_est_deg_jN``).
+        The calibration run's log (``program_label``, ``pulseN_us``, ``qN_est_deg``).
     joints : list of int
         Sensed joints (1-based).
     chain : list of int
@@ -117,8 +117,8 @@ def fit_calibration(cols: dict[str, np.ndarray], joints: list[int], chain: list[
     visits = sorted(v for v in set(label.tolist()) if v > 0)
     if len(visits) < 3:
         raise ValueError(f"only {len(visits)} rest windows in the log; the fit needs at least 3")
-    q = np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)])
-    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
+    q = np.column_stack([cols[f"q{j}_est_deg"] for j in range(1, 7)])
+    pulses = np.column_stack([cols[f"pulse{j}_us"] for j in range(1, 7)])
     y = np.radians(np.array([q[label == v].mean(axis=0) for v in visits]))
     p = np.array([pulses[label == v][-1] for v in visits])
     pitch = _chain_pitch(y, chain)
@@ -303,8 +303,8 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
     Parameters
     ----------
     cols : dict of column name -> (n,) array
-        ``time_s``, ``program_label``, ``pulse_us_jN``, ``q_est_deg_jN`` and the
-        ``sensor_age_ms_*`` columns: rows after a stalled period (more than two periods
+        ``t_s``, ``program_label``, ``pulseN_us``, ``qN_est_deg`` and the
+        ``sensor_*_age_ms`` columns: rows after a stalled period (more than two periods
         since the previous row) or with a sensor reading older than two periods are left
         out of the residual (the simulation runs through them).
     joints : list of int
@@ -321,10 +321,10 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
         A joint with fewer than 20 labelled rows (the run stopped early).
     """
     label = cols["program_label"].astype(int)
-    t_all = cols["time_s"]
-    pulses = np.column_stack([cols[f"pulse_us_j{j}"] for j in range(1, 7)])
-    q = np.radians(np.column_stack([cols[f"q_est_deg_j{j}"] for j in range(1, 7)]))
-    ages = [v for k, v in cols.items() if k.startswith("sensor_age_ms_")]
+    t_all = cols["t_s"]
+    pulses = np.column_stack([cols[f"pulse{j}_us"] for j in range(1, 7)])
+    q = np.radians(np.column_stack([cols[f"q{j}_est_deg"] for j in range(1, 7)]))
+    ages = [v for k, v in cols.items() if k.startswith("sensor_") and k.endswith("_age_ms")]
     fresh = np.all(np.column_stack(ages) <= 2000.0 * period_s, axis=1) if ages else np.ones(t_all.size, bool)
     gap = np.diff(t_all, prepend=t_all[0]) <= 2.0 * period_s
     valid_all = fresh & gap

@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 
 from flexctl.config.hw import CalibrateConfig, IdentifyConfig
+from flexctl.control.strategy import Command
 
 __all__ = ["Program", "ProgramStrategy", "calibration_program", "identification_program",
            "visit_table", "LIMIT_MARGIN_DEG"]
@@ -142,7 +143,7 @@ Builder = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 @dataclass
 class ProgramStrategy:
-    """Plays a program through the bench loop (the strategy interface of :mod:`flexctl.hw.strategies`).
+    """Plays a program through the bench loop (the strategy interface of :mod:`flexctl.control.strategy`).
 
     Parameters
     ----------
@@ -160,12 +161,11 @@ class ProgramStrategy:
     labels: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     k: int = 0
     label: int = 0
-    failures: int = 0
     extra_columns: tuple[str, ...] = ("program_label",)
 
-    def reset(self, q0: np.ndarray) -> None:
-        """Lay the program around the start pose ``q0`` (rad)."""
-        self.q0 = np.array(q0, dtype=float)
+    def reset(self, ctx) -> None:
+        """Lay the program around the start pose ``ctx.q0`` (rad) of a bench context."""
+        self.q0 = np.array(ctx.q0, dtype=float)
         self.offsets, self.labels = self.build(self.q0)
         self.k = 0
 
@@ -174,18 +174,16 @@ class ProgramStrategy:
         """True once every row has been played (the bench then ends the run)."""
         return self.k >= len(self.labels)
 
-    def _row(self) -> int:
-        return min(self.k, len(self.labels) - 1)
-
-    def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """This period's set points (rad); ``target`` is ignored."""
-        return self.q0 + self.offsets[self._row()]
-
-    def applied(self, u: np.ndarray) -> None:
-        """Advance to the next row (called once per period)."""
-        self.label = int(self.labels[self._row()])
+    def command(self, obs) -> Command:
+        """This period's set points (rad): the next row of the program (the target is ignored)."""
+        row = min(self.k, len(self.labels) - 1)
+        self.label = int(self.labels[row])
         self.k += 1
+        return Command(self.q0 + self.offsets[row])
 
     def extras(self) -> list[float]:
         """The label of the row just played (logged as ``program_label``)."""
         return [self.label]
+
+    def stats(self) -> dict:
+        return {"rows": len(self.labels), "played": self.k}

@@ -1,61 +1,23 @@
-"""Servo models: the controller's first-order lag + rate limit, and the emulator's servo.
+"""The emulator's servos.
 
-The controller (docs/hardware.md) predicts each joint with ``x(k+1) = x + clip((1 - a)(u + b - x),
-+-rate T)``, ``a = exp(-T / tau)``, ``u`` the set point and ``b`` an input bias.
-
-The emulator's :class:`EmulatedServos` is deliberately richer (see
-``flexctl.config.hw.EmulatorConfig``): a proportional position loop with a deadband,
-saturated at the servo's top speed, feeding the motor/load velocity through a lag
-``motor_lag_s``. With ``motor_lag_s -> 0`` and no deadband it reduces to the
+The controller's model (docs/hardware.md) is :class:`flexctl.control.servo_model.ServoModel`:
+``x(k+1) = x + clip((1 - a)(u + b - x), +-rate T)``, ``a = exp(-T / tau)``. The emulator's
+:class:`EmulatedServos` is deliberately richer (see ``flexctl.config.hw.EmulatorConfig``):
+a proportional position loop with a deadband, saturated at the servo's top speed, feeding
+the motor/load velocity through a lag ``motor_lag_s``. With ``motor_lag_s -> 0`` and no deadband it reduces to the
 controller's model with ``tau = 1 / gain``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-__all__ = ["ServoModel", "EmulatedServos"]
+__all__ = ["EmulatedServos"]
 
 
 def _vec(x: float | list[float], n: int = 6) -> np.ndarray:
     v = np.asarray(x, dtype=float)
     return np.full(n, float(v)) if v.ndim == 0 else v.reshape(n).copy()
-
-
-@dataclass(frozen=True)
-class ServoModel:
-    """Per-joint first-order lag plus rate limit, discretised at ``period_s``.
-
-    Attributes
-    ----------
-    a : ndarray (6,)
-        ``exp(-T / tau)``.
-    rate : ndarray (6,)
-        Rate limit (rad/s).
-    period_s : float
-    """
-
-    a: np.ndarray
-    rate: np.ndarray
-    period_s: float
-
-    @classmethod
-    def from_config(cls, cfg, period_s: float) -> "ServoModel":
-        """From a :class:`flexctl.config.hw.ServoModelConfig`."""
-        return cls.from_params(cfg.time_constant_s, cfg.rate_limit_deg_s, period_s)
-
-    @classmethod
-    def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float) -> "ServoModel":
-        tau = _vec(time_constant_s)
-        return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s)), float(period_s))
-
-    def step(self, x: np.ndarray, u: np.ndarray, bias: np.ndarray | float = 0.0) -> np.ndarray:
-        """One period of the model from ``x`` under set point ``u`` (rad)."""
-        dx = (1.0 - self.a) * (np.asarray(u) + bias - x)
-        lim = self.rate * self.period_s
-        return x + np.clip(dx, -lim, lim)
 
 
 class EmulatedServos:

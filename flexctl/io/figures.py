@@ -221,9 +221,9 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
     for num, j in enumerate(joints, start=first_number):
         fig, ax = plt.subplots(figsize=(7, 4))
         ref = next(iter(data.values()))
-        ax.plot(ref["time_s"], ref[f"target_deg_j{j}"], **STYLE["target"])
+        ax.plot(ref["t_s"], ref[f"target{j}_deg"], **STYLE["target"])
         for k, d in data.items():
-            ax.plot(d["time_s"], d[f"q_est_deg_j{j}"], **style(k))
+            ax.plot(d["t_s"], d[f"q{j}_est_deg"], **style(k))
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"joint {j} angle (deg)")
         ax.set_title(f"Fig. {num}: joint {j} position on the bench")
@@ -236,13 +236,13 @@ def plot_bench_joints(logs: dict[str, Path], joints: Sequence[int], out_dir: Pat
 def plot_servo_fit(fit_csv: Path, out: Path) -> Path:
     """``hw identify``: measured against predicted joint angle per joint, from its ``fit.csv``."""
     cols = read_csv_columns(fit_csv)
-    joints = sorted({int(k.rsplit("_j", 1)[1]) for k in cols if k.startswith("time_s_j")})
+    joints = sorted(int(k[1:-2]) for k in cols if k.startswith("t") and k.endswith("_s") and k[1:-2].isdigit())
     fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.6 * len(joints)), squeeze=False)
     for ax, j in zip(axes[:, 0], joints):
-        t = cols[f"time_s_j{j}"]
-        ax.plot(t, cols[f"command_deg_j{j}"], color="0.6", lw=1, label="command")
-        ax.plot(t, cols[f"measured_deg_j{j}"], ".", ms=2, label="measured")
-        ax.plot(t, cols[f"predicted_deg_j{j}"], lw=1, label="predicted (fitted model)")
+        t = cols[f"t{j}_s"]
+        ax.plot(t, cols[f"command{j}_deg"], color="0.6", lw=1, label="command")
+        ax.plot(t, cols[f"measured{j}_deg"], ".", ms=2, label="measured")
+        ax.plot(t, cols[f"predicted{j}_deg"], lw=1, label="predicted (fitted model)")
         ax.set_ylabel(f"joint {j} (deg)")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)

@@ -7,18 +7,21 @@ torque ``tau_ff``, both held over the sample while the bottom layer applies
 ``tau_ff = 0``, paper eq. 14). The runner owns time, the simulated plant, the PD
 bottom layer and the feedback-path corruption, so a new strategy plugs in without
 touching it. Strategies see only the *model* (the nominal robot of the config),
-never the simulated plant, which may differ from it.
+never the simulated plant, which may differ from it. The interface (:class:`Observation`,
+:class:`Command`, :class:`Strategy`, :class:`PDStrategy`) is :mod:`flexctl.control.strategy`,
+shared with the LeArm bench loop; :class:`StrategyContext` is the simulation's context.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 
 from flexctl.control.pd import PDGains, pd_feedback_matrix, pd_torque
+from flexctl.control.strategy import Command, Observation, PDStrategy, Strategy
 from flexctl.core.integrator import TrapezoidWindowIntegrator
 from flexctl.core.kinematics import fk
 from flexctl.core.plant import FlexibleJointPlant, split_state
@@ -32,40 +35,6 @@ __all__ = ["Observation", "Command", "StrategyContext", "Strategy", "PDStrategy"
 
 TargetFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """Target trajectory: times (m,) s -> (q_d, qd_d, qdd_d), each (m, n), holding the end point after the end."""
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What a strategy measures at sample k (angles possibly corrupted; rad, rad/s)."""
-
-    k: int
-    t_s: float
-    q: np.ndarray
-    qd: np.ndarray
-    theta: np.ndarray
-    thetad: np.ndarray
-
-    @property
-    def state(self) -> np.ndarray:
-        """Measured ``[q, theta, q', theta']`` (4n,)."""
-        return np.concatenate([self.q, self.theta, self.qd, self.thetad])
-
-
-@dataclass(frozen=True)
-class Command:
-    """What a strategy asks of the bottom layer for one sample.
-
-    Attributes
-    ----------
-    theta_set : ndarray, shape (n,)
-        Motor-angle set points (rad), held over the sample.
-    tau_ff : ndarray, shape (n,), optional
-        Feed-forward motor torque (N m) added to the PD torque at every PD update
-        of the sample; None means zero.
-    """
-
-    theta_set: np.ndarray
-    tau_ff: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -86,37 +55,6 @@ class StrategyContext:
     target_q: np.ndarray
     target_qd: np.ndarray
     target_qdd: np.ndarray
-
-
-class Strategy(Protocol):
-    """Strategy interface: the layer above the PD (the MPC layer, a baseline, or nothing)."""
-
-    name: str
-
-    def reset(self, ctx: StrategyContext) -> None:
-        ...
-
-    def command(self, obs: Observation) -> Command:
-        """Set points (and optional feed-forward torque) for the coming sample."""
-        ...
-
-    def stats(self) -> dict:
-        ...
-
-
-class PDStrategy:
-    """The paper's baseline: ``theta_set(k) = q_d(kT)`` (docs/control.md)."""
-
-    name = "pd"
-
-    def reset(self, ctx: StrategyContext) -> None:
-        self._q = ctx.target_q
-
-    def command(self, obs: Observation) -> Command:
-        return Command(self._q[obs.k])
-
-    def stats(self) -> dict:
-        return {}
 
 
 @dataclass(frozen=True)

@@ -66,10 +66,28 @@ def test_both_strategies_reach_the_targets(runs, strategy, tol_deg):
     # the emulator's ground truth agrees with the sensor-based estimate at the end
     header, rows = read_log(out / "log.csv")
     assert len(rows) == s["periods"] == s["log_rows"]
-    q_end = [float(rows[-1][f"q_est_deg_j{j}"]) for j in SENSED]
+    q_end = [float(rows[-1][f"q{j}_est_deg"]) for j in SENSED]
     assert np.allclose(q_end, [5, 0, -5], atol=tol_deg + 0.3)
     assert em.counts["moves"] > 0 and em.counts["stops"] == 0
     assert "bench summary" in res.stdout and "overshoot" in res.stdout
+
+
+def test_both_strategies_run_through_the_shared_strategy_interface(runs):
+    """pd is the simulation's PDStrategy (set point = target), hierarchical the simulation's SetpointMPC."""
+    _, rows = read_log(runs["pd"][1] / "log.csv")
+    half_pulse_deg = 0.5 / 11.111  # the set point logged is the whole-microsecond pulse's angle
+    for r in rows:
+        for j in range(1, 7):
+            assert abs(float(r[f"set{j}_deg"]) - float(r[f"target{j}_deg"])) <= half_pulse_deg + 1e-9
+    assert read_summary(runs["pd"][1])["strategy_stats"] == {}
+    s = read_summary(runs["hierarchical"][1])
+    mpc = s["strategy_stats"]["mpc"]
+    assert mpc["steps"] == s["periods"] == sum(mpc["qp_method_counts"].values())
+    assert mpc["fallbacks"] == 0 == s["mpc_failures"]
+    _, rows = read_log(runs["hierarchical"][1] / "log.csv")
+    assert {r["mpc_ok"] for r in rows} == {"1.0"}
+    moving = [r for r in rows if r["segment"] != "0"]
+    assert any(abs(float(r["set2_deg"]) - float(r["target2_deg"])) > 1.0 for r in moving)  # not the target
 
 
 def test_hierarchical_overshoots_less_than_pd_on_joints_2_to_4(runs):
@@ -83,11 +101,11 @@ def test_hierarchical_overshoots_less_than_pd_on_joints_2_to_4(runs):
 
 def test_log_has_every_documented_column(runs):
     header, rows = read_log(runs["hierarchical"][1] / "log.csv")
-    for col in ["time_s", "target_deg_j2", "setpoint_deg_j2", "pulse_us_j2", "sent_j2",
-                "sensor_deg_forearm", "q_est_deg_j3", "dropped_bytes_hand", "bad_checksums_hand",
-                "arm_dropped_bytes", "overruns", "tip_x_mm", "bias_deg_j2"]:
+    for col in ["t_s", "target2_deg", "set2_deg", "pulse2_us", "sent2",
+                "sensor_forearm_deg", "q3_est_deg", "sensor_hand_dropped_bytes", "sensor_hand_bad_checksums",
+                "arm_dropped_bytes", "overruns", "x_mm", "bias2_deg"]:
         assert col in header
-    pulses = np.array([[float(r[f"pulse_us_j{j}"]) for j in range(1, 7)] for r in rows])
+    pulses = np.array([[float(r[f"pulse{j}_us"]) for j in range(1, 7)] for r in rows])
     assert pulses.min() >= 500 and pulses.max() <= 2500
     assert (ROOT / "configs" / "learm.yaml").exists()
     manifest = (runs["hierarchical"][1] / "manifest.json").read_text()
@@ -106,7 +124,7 @@ def test_stream_faults_are_skipped_counted_and_survived(bench_config, tmp_path_f
     for j in SENSED:
         assert _joints(s)[j]["steady_state_error_deg_max_abs"] <= 0.6
     header, rows = read_log(out / "log.csv")
-    assert int(rows[-1]["dropped_bytes_forearm"]) == s["sensors"]["forearm"]["dropped_bytes"]
+    assert int(rows[-1]["sensor_forearm_dropped_bytes"]) == s["sensors"]["forearm"]["dropped_bytes"]
 
 
 def _assert_safe_stop(res, out, em, needle):
@@ -128,7 +146,7 @@ def test_silent_sensor_stops_the_arm(bench_config, tmp_path_factory):
     s = read_summary(out)
     assert s["status"] == "sensor_timeout"
     header, rows = read_log(out / "log.csv")
-    assert float(rows[-1]["sensor_age_ms_forearm"]) > 150.0  # it had gone quiet before the stop
+    assert float(rows[-1]["sensor_forearm_age_ms"]) > 150.0  # it had gone quiet before the stop
 
 
 def test_ctrl_c_stops_the_arm_and_keeps_the_log(bench_config, tmp_path):
@@ -166,7 +184,7 @@ def test_dry_run_never_writes_to_the_arm(bench_config, tmp_path):
     s = read_summary(tmp_path / "dry")
     assert s["dry_run"] and s["status"] == "completed"
     header, rows = read_log(tmp_path / "dry" / "log.csv")
-    assert any(r["sent_j2"] == "1" for r in rows)  # what would have been sent is logged
+    assert any(r["sent2"] == "1" for r in rows)  # what would have been sent is logged
 
 
 def test_missing_arm_port_is_a_clear_exit_6(bench_config, tmp_path):

@@ -46,8 +46,8 @@ def test_calibration_fit_recovers_a_synthetic_servo_exactly():
     p = c + s * k * (q[:, 1:4] + g * np.cos(pitch) - np.radians(0.1) * side[:, None])
     cols = {"program_label": np.arange(1, n + 1, dtype=float)}
     for j in range(1, 7):
-        cols[f"q_est_deg_j{j}"] = np.degrees(q[:, j - 1])
-        cols[f"pulse_us_j{j}"] = p[:, j - 2] if 2 <= j <= 4 else np.full(n, 1500.0)
+        cols[f"q{j}_est_deg"] = np.degrees(q[:, j - 1])
+        cols[f"pulse{j}_us"] = p[:, j - 2] if 2 <= j <= 4 else np.full(n, 1500.0)
     fits = fit_calibration(cols, [2, 3, 4], [2, 3, 4])
     for f, ci, ki, gi, si in zip(fits, c, k, g, s):
         assert f.centre_us == pytest.approx(ci, abs=1e-6) and f.sign == si
@@ -170,7 +170,7 @@ def test_identify_recovers_time_constant_and_rate_limit(pipeline):
     assert sm["time_constant_s"][0] == 0.08  # unsensed joints keep the config's model
     assert (pipeline["out"] / "id" / "fit.png").stat().st_size > 1000
     header, rows = read_log(pipeline["out"] / "id" / "fit.csv")
-    assert "predicted_deg_j3" in header and len(rows) > 50
+    assert "predicted3_deg" in header and len(rows) > 50
 
 
 def test_run_uses_calibration_and_identified_model(pipeline):

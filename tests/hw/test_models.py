@@ -14,8 +14,10 @@ from flexctl.errors import ConfigError
 from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator, Unwrapper
 from flexctl.hw.metrics import step_metrics
-from flexctl.hw.servo import EmulatedServos, ServoModel
-from flexctl.hw.strategies import HierarchicalStrategy, PDStrategy
+from flexctl.control.servo_model import ServoModel
+from flexctl.control.strategy import PDStrategy
+from flexctl.hw.servo import EmulatedServos
+from flexctl.hw.strategies import BenchContext, BenchObservation, HierarchicalStrategy
 from flexctl.hw.bench import max_servos_per_move
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
@@ -126,6 +128,37 @@ def test_max_servos_per_move_fits_the_wire():
     assert max_servos_per_move(0.02, 115200) == 6
 
 
+MEASURED = np.array([False, True, True, True, False, False])
+
+
+class _Drive:
+    """A bench strategy through the shared interface, fed by hand (no ports, no bench loop)."""
+
+    def __init__(self, strategy, model, targets: np.ndarray, period_s: float = 0.02) -> None:
+        lim = np.full(6, np.radians(80.0))
+        pad = np.repeat(targets[-1:], 100, axis=0)
+        self.s, self.T = strategy, period_s
+        strategy.reset(BenchContext(period_s, len(targets) - 1, np.vstack([targets, pad]), np.zeros(6), model,
+                                    -lim, lim, MEASURED))
+        self.k, self.applied = 0, np.zeros(6)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        obs = BenchObservation(self.k, self.k * self.T, q.copy(), np.zeros(6), q.copy(), np.zeros(6), MEASURED,
+                               self.applied)
+        cmd = self.s.command(obs)
+        assert cmd.tau_ff is None
+        self.applied = np.array(cmd.theta_set, dtype=float)
+        self.k += 1
+        return self.applied
+
+
+def _targets(steps_deg, n_each: int) -> np.ndarray:
+    rows = np.zeros((n_each * len(steps_deg), 6))
+    for i, st in enumerate(steps_deg):
+        rows[i * n_each:(i + 1) * n_each, 1:4] = np.radians(st)
+    return rows
+
+
 def _simulate(strategy, hw: HwConfig, steps_deg, hold_s=1.0, lag=None):
     """Strategy against the emulator's servo physics in simulated time (no ports)."""
     em = hw.emulator
@@ -133,14 +166,10 @@ def _simulate(strategy, hw: HwConfig, steps_deg, hold_s=1.0, lag=None):
     servo = EmulatedServos(np.full(6, em.servo_gain_1_s), np.full(6, math.radians(em.rate_limit_deg_s)),
                            em.motor_lag_s if lag is None else lag, 0.0, np.zeros(6))
     offset = np.radians([0, 1.0, -0.7, 0.5, 0, 0])  # a calibration error the host does not know
-    strategy.reset(np.zeros(6))
-    measured = np.array([False, True, True, True, False, False])
+    drive = _Drive(strategy, ServoModel.from_params(0.08, 200.0, T), _targets(steps_deg, int(hold_s / T)), T)
     rows = []
-    for k in range(int(hold_s / T) * len(steps_deg)):
-        r = np.zeros(6)
-        r[1:4] = np.radians(steps_deg[k // int(hold_s / T)])
-        u = strategy.update(r, servo.p.copy(), measured)
-        strategy.applied(u)
+    for _ in range(int(hold_s / T) * len(steps_deg)):
+        u = drive(servo.p.copy())
         for _ in range(20):
             servo.step(u + offset, T / 20)
         rows.append(servo.p.copy())
@@ -149,12 +178,10 @@ def _simulate(strategy, hw: HwConfig, steps_deg, hold_s=1.0, lag=None):
 
 def test_hierarchical_is_offset_free_and_respects_the_rate_limit():
     hw = HwConfig()
-    model = ServoModel.from_params(0.08, 200.0, hw.period_s)
-    lim = np.radians(80.0)
-    h = HierarchicalStrategy(model, hw.mpc, np.full(6, -lim), np.full(6, lim))
+    h = HierarchicalStrategy(hw.mpc)
     q = _simulate(h, hw, [[0, 0, 0], [30, -30, 25]])
     assert np.allclose(q[-1, 1:4], [30, -30, 25], atol=0.3)
-    assert h.failures == 0
+    assert h.stats()["mpc"]["fallbacks"] == 0
     pd = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, -30, 25]])
     assert np.allclose(pd[-1, 1:4] - [30, -30, 25], [1.0, -0.7, 0.5], atol=0.3)  # PD keeps the offset
 
@@ -162,54 +189,57 @@ def test_hierarchical_is_offset_free_and_respects_the_rate_limit():
 def test_overshoot_reduction_needs_the_unmodelled_inertia():
     """Ablation: with a servo that IS the first-order model, PD does not overshoot at all."""
     hw = HwConfig()
-    model = ServoModel.from_params(0.08, 200.0, hw.period_s)
     pd = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]], lag=0.0)
     assert pd[:, 1].max() <= 30.0 + 1.0 + 1e-6  # + the 1 deg calibration offset
     pd_real = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]])
-    lim = np.radians(80.0)
-    h = _simulate(HierarchicalStrategy(model, hw.mpc, np.full(6, -lim), np.full(6, lim)), hw,
-                  [[0, 0, 0], [30, 30, 30]])
+    h = _simulate(HierarchicalStrategy(hw.mpc), hw, [[0, 0, 0], [30, 30, 30]])
     ov = lambda q, off: (q[50:, 1].max() - (30 + off)) / 30 * 100
     assert ov(h, 0.0) < ov(pd_real, 1.0)
+
+
+def test_bench_pd_is_the_simulations_pd():
+    from flexctl.sim.runner import PDStrategy as SimPD
+
+    assert SimPD is PDStrategy
+    t = _targets([[0, 0, 0], [10, -5, 3]], 3)
+    drive = _Drive(PDStrategy(), ServoModel.from_params(0.08, 200.0, 0.02), t)
+    assert np.array_equal(np.array([drive(np.zeros(6)) for _ in range(6)]), t)
 
 
 def test_bias_waits_for_the_measured_joint_and_restarts_from_its_persistent_part():
     hw = HwConfig()
     model = ServoModel.from_params(0.08, 200.0, hw.period_s)
-    lim = np.full(6, np.radians(80.0))
-    measured = np.array([False, True, True, True, False, False])
+    n = 150
+    new_target = _targets([[0, 0, 0], [5, 0, 0]], n)
 
     def strategy(**mpc):
-        h = HierarchicalStrategy(model, hw.mpc.model_copy(update=mpc), -lim, lim)
-        h.reset(np.zeros(6))
-        return h
+        h = HierarchicalStrategy(hw.mpc.model_copy(update=mpc))
+        return h, _Drive(h, model, new_target)
 
     # a servo that is the model plus a 1 deg offset, at rest: the bias learns the offset ...
     off = np.zeros(6)
     off[1:4] = np.radians(1.0)
 
-    def settle(h, n=150):
+    def settle(drive):
         q = np.zeros(6)
         for _ in range(n):
-            u = h.update(np.zeros(6), q, measured)
-            h.applied(u)
-            q = model.step(q, u, off)
+            q = model.step(q, drive(q), off)
         return q
 
-    h = strategy(bias_carry=0.0)
-    q = settle(h)
-    assert np.allclose(np.degrees(h.bias[1:4]), 1.0, atol=0.05) and np.allclose(q[1:4], 0.0, atol=1e-3)
+    h, drive = strategy(bias_carry=0.0)
+    q = settle(drive)
+    assert np.allclose(np.degrees(h.estimator.bias[1:4]), 1.0, atol=0.05) and np.allclose(q[1:4], 0.0, atol=1e-3)
     # ... and a new target with bias_carry 0 restarts it from the persistent part (still 0)
-    h.update(np.radians([0, 5, 0, 0, 0, 0]), q, measured)
-    assert np.degrees(np.abs(h.bias[1:4])).max() < 0.11  # at most one learning step
-    keep = strategy()
-    q = settle(keep)
-    keep.update(np.radians([0, 5, 0, 0, 0, 0]), q, measured)
-    assert np.allclose(np.degrees(keep.bias[1:4]), 1.0, atol=0.05)  # default: kept
+    drive(q)
+    assert np.degrees(np.abs(h.estimator.bias[1:4])).max() < 0.11  # at most one learning step
+    keep, drive = strategy()
+    q = settle(drive)
+    drive(q)
+    assert np.allclose(np.degrees(keep.estimator.bias[1:4]), 1.0, atol=0.05)  # default: kept
     # a joint measured moving (20 deg/s) does not feed the bias when the gate is set
-    g = strategy(bias_rest_measured_deg_s=4.0)
+    g, drive = strategy(bias_rest_measured_deg_s=4.0)
     q = np.zeros(6)
     for k in range(40):
         q[1:4] = np.radians(20.0 * hw.period_s * k)
-        g.applied(g.update(np.zeros(6), q.copy(), measured))
-    assert np.all(g.bias == 0.0)
+        drive(q)
+    assert np.all(g.estimator.bias == 0.0)

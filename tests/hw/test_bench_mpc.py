@@ -1,0 +1,121 @@
+"""The bench MPC runs through the simulation's MPC class: same set points as the QP it replaced.
+
+``tests/data/hw_bench_mpc_reference.npz`` was recorded from the bench's former hand-assembled
+servo-model QP (``flexctl/hw/strategies.py`` at commit 15db16b): two closed-loop runs on the
+simulated-time emulator (the default MPC settings with the nominal calibration, and the
+deadband settings ``speed_weight 50, bias_gain 0.2, bias_rest_measured_deg_s 4, bias_carry 0.3``
+with the emulator's true calibration), 250 periods each. Per period it holds what that
+strategy was given (target, joint estimate, the set points actually sent) and what it
+returned. Replaying the inputs into the new strategy must give the same set points.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flexctl.config.hw import BenchMPCConfig
+from flexctl.control.servo_model import ServoModel
+from flexctl.hw.strategies import BenchContext, BenchObservation, HierarchicalStrategy
+
+from hw_bench_helpers import ROOT
+
+REF = np.load(ROOT / "tests" / "data" / "hw_bench_mpc_reference.npz")
+
+
+@pytest.mark.parametrize("scenario", ["default", "tuned"])
+def test_new_mpc_path_gives_the_set_points_of_the_former_hand_assembled_qp(scenario):
+    r = {k.split("_", 1)[1]: REF[k] for k in REF.files if k.startswith(scenario + "_")}
+    cfg = BenchMPCConfig.model_validate(json.loads(str(r["mpc"])))
+    sm = json.loads(str(r["servo_model"]))
+    model = ServoModel.from_params(sm["time_constant_s"], sm["rate_limit_deg_s"], 0.02)
+    assert np.allclose(model.a, r["a"], rtol=0, atol=1e-15) and np.allclose(model.rate, r["rate"], atol=1e-15)
+    targets = r["target"]
+    K = targets.shape[0]
+    ctx = BenchContext(0.02, K - 1, np.vstack([targets, np.repeat(targets[-1:], 100, axis=0)]), r["q0"],
+                       model, r["lower"], r["upper"], r["measured"])
+    strat = HierarchicalStrategy(cfg)
+    strat.reset(ctx)
+    got = np.empty_like(r["u"])
+    for k in range(K):
+        applied = r["q0"] if k == 0 else r["applied"][k - 1]
+        q = r["q_est"][k]
+        obs = BenchObservation(k, 0.02 * k, q, np.zeros(6), q, np.zeros(6), r["measured"], applied)
+        got[k] = strat.command(obs).theta_set
+    moved = np.abs(np.diff(r["u"], axis=0)).max()
+    assert moved > np.radians(5.0)  # the scenario really moves (and hits the rate limit)
+    assert np.max(np.abs(got - r["u"])) < 1e-7, np.degrees(np.max(np.abs(got - r["u"])))
+    st = strat.stats()["mpc"]
+    assert st["fallbacks"] == 0 and st["steps"] == K
+    assert st["qp_method_counts"].get("clarabel", 0) > 0  # rate limits active somewhere
+
+
+def _random_problem(rng, nx=4, nu=2, ny=2, np_=8, nc=3):
+    from flexctl.control.linear_mpc import AffineModel
+
+    A = rng.normal(size=(nx, nx))
+    A *= 0.9 / max(abs(np.linalg.eigvals(A)))
+    model = AffineModel(A, rng.normal(size=(nx, nu)), rng.normal(size=nx) * 0.1, rng.normal(size=(ny, nx)))
+    return model, rng.normal(size=nx), rng.normal(size=(np_, ny)), rng.normal(size=nu)
+
+
+def _rollout_cost(model, x0, ref, u_prev, U, nc, qw, rw, sw):
+    """The cost of the input sequence U (nc, nu) by simulating the model step by step."""
+    np_ = ref.shape[0]
+    x, y_prev, cost, u_last = x0.copy(), model.C @ x0, 0.0, u_prev
+    for m in range(np_):
+        u = U[min(m, nc - 1)]
+        if m < nc:
+            cost += np.sum(rw * (u - u_last) ** 2)
+            u_last = u
+        x = model.A @ x + model.B @ u + model.c
+        y = model.C @ x
+        cost += np.sum(qw * (y - ref[m]) ** 2) + np.sum(sw * (y - y_prev) ** 2)
+        y_prev = y
+    return cost
+
+
+def test_output_move_weight_is_the_predicted_speed_cost():
+    from flexctl.control.linear_mpc import MPCProblem, condense, qp_data
+
+    rng = np.random.default_rng(4)
+    model, x0, ref, u_prev = _random_problem(rng)
+    nc = 3
+    qw, rw, sw = np.array([1.0, 2.0]), np.array([0.1, 0.3]), np.array([5.0, 0.5])
+    prob = MPCProblem(qw, rw, np.full(2, -9.0), np.full(2, 9.0), dy_weight=sw)
+    P, q = qp_data(condense(model, 8, nc), x0, ref, u_prev, prob)
+    base = _rollout_cost(model, x0, ref, u_prev, np.zeros((nc, 2)), nc, qw, rw, sw)
+    for _ in range(5):
+        U = rng.normal(size=(nc, 2))
+        quad = 0.5 * U.ravel() @ P @ U.ravel() + q @ U.ravel()
+        assert quad == pytest.approx(_rollout_cost(model, x0, ref, u_prev, U, nc, qw, rw, sw) - base, rel=1e-10)
+
+
+def test_output_move_limits_hold_and_the_qp_shortcut_stays_exact():
+    from flexctl.control.linear_mpc import MPCProblem, condense, solve_condensed
+
+    from flexctl.control.linear_mpc import AffineModel
+
+    rng = np.random.default_rng(5)
+    model, _, _, _ = _random_problem(rng)
+    model = AffineModel(model.A, model.B, np.zeros(4), model.C)  # at rest at x0 = 0, u = 0: feasible
+    x0, u_prev, ref = np.zeros(4), np.zeros(2), np.ones((8, 2))
+    pred = condense(model, 8, 3)
+    for dy_max, active in ((np.full(2, 50.0), False), (np.full(2, 0.05), True)):
+        prob = MPCProblem(np.ones(2), np.full(2, 1e-3), np.full(2, -9.0), np.full(2, 9.0), dy_max=dy_max)
+        fast = solve_condensed(pred, x0, ref, u_prev, prob, unconstrained_first=True, tol=1e-12)
+        slow = solve_condensed(pred, x0, ref, u_prev, prob, unconstrained_first=False, tol=1e-12)
+        assert fast.ok and slow.ok
+        assert fast.qp.method == ("clarabel" if active else "unconstrained")
+        assert np.max(np.abs(fast.u - slow.u)) < 1e-7
+        # simulate the plan: every predicted output move within the limit
+        x, y_prev, moves = x0.copy(), model.C @ x0, []
+        for m in range(8):
+            x = model.A @ x + model.B @ fast.u[min(m, 2)] + model.c
+            moves.append(model.C @ x - y_prev)
+            y_prev = model.C @ x
+        worst = np.max(np.abs(moves))
+        assert worst <= dy_max[0] * (1 + 1e-6)
+        assert (worst > 0.999 * dy_max[0]) == active
