@@ -139,6 +139,9 @@ def calibrate(
                         ["joint", "centre us", "sign", "us/deg", "sag deg", "rms deg", "windows"],
                         [[str(f.joint), f.centre_us, str(f.sign), f.us_per_deg, f.gravity_sag_deg,
                           f.rms_deg, str(f.windows)] for f in res.fits]))
+    console.print("sensor zero_deg: not estimated, copied from the config (with the sensors as the "
+                  "reference it cannot be told apart from the servo centre; set it with each link level, "
+                  "`hw probe` shows the reading)")
     console.print(f"wrote {res.written}")
 
 

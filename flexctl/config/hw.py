@@ -30,6 +30,7 @@ __all__ = [
     "CalibrationFile",
     "HwConfig",
     "apply_bringup_files",
+    "apply_bringup",
     "SENSOR_RATES_HZ",
 ]
 
@@ -86,8 +87,11 @@ class ServoModelConfig(StrictModel):
     ``flexctl hw identify`` also reports what the first-order model leaves out, when the data
     show it: ``motor_lag_s`` (a velocity lag: the servo's unmodelled inertia), ``deadband_deg``
     (the servo does not move for smaller errors) and ``dead_time_s`` (wire, board ramp, PWM
-    frame and sensor latency together). The bench MPC predicts with the first two fields
-    only; the other three document the arm (and the fit) and are not used by the loop.
+    frame and sensor latency together). The bench MPC predicts with all of them but the
+    deadband (``flexctl.control.servo_model``): with a lag or dead time the model is the
+    identified servo (position loop, velocity lag, input delay) instead of the first-order
+    lag; the strategy's bias estimator uses the deadband (the share of the bias that depends
+    on the way a joint came). The defaults (zeros) give the first-order model.
     """
 
     time_constant_s: ScalarOrVec6 = 0.08
@@ -133,7 +137,8 @@ def _default_targets() -> list[TargetConfig]:
 class BenchMPCConfig(StrictModel):
     """The bench MPC over the servo model (see ``flexctl.hw.strategies``).
 
-    Cost per joint: ``sum_m q (x(m) - r)^2 + speed_weight (x(m) - x(m-1))^2`` over ``np``
+    The simulation's MPC class with the servo model as its prediction model. Cost per
+    joint: ``sum_m q (x(m) - r)^2 + speed_weight (x(m) - x(m-1))^2`` over ``np``
     predicted steps plus ``r_weight (u(m) - u(m-1))^2`` over ``nc`` moves; the predicted
     motion respects the model's rate limit (linear constraints). The input bias (servo
     calibration error, gravity sag) is learned from the sensors while the model is at
@@ -375,32 +380,44 @@ def apply_bringup_files(hw: HwConfig, base_dir: Path, calibration: str | Path | 
             return Path(given)
         return None if ref is None else (Path(ref) if Path(ref).is_absolute() else base_dir / ref)
 
-    data = hw.model_dump(by_alias=True)
     cal_path = path(calibration, hw.calibration_file)
     sm_path = path(servo_model, hw.servo_model_file)
+    cal = None if cal_path is None else validate(read_yaml(cal_path), CalibrationFile, str(cal_path))
+    sm = None if sm_path is None else validate(read_yaml(sm_path), ServoModelConfig, str(sm_path))
+    return apply_bringup(hw, cal, sm, str(cal_path), str(sm_path))
+
+
+def apply_bringup(hw: HwConfig, calibration: CalibrationFile | None = None,
+                  servo_model: ServoModelConfig | None = None, calibration_where: str = "calibration",
+                  servo_model_where: str = "servo model") -> HwConfig:
+    """``hw`` with a calibration and an identified servo model applied (validated again).
+
+    The in-memory core of :func:`apply_bringup_files` (the ``*_where`` name the sources in
+    messages); raises :class:`ConfigError` for the same problems.
+    """
+    data = hw.model_dump(by_alias=True)
     where = []
-    if cal_path is not None:
-        cal = validate(read_yaml(cal_path), CalibrationFile, str(cal_path))
+    if calibration is not None:
         by_joint = {s["joint"]: s for s in data["servos"]}
         problems = []
-        for k, entry in enumerate(cal.servos):
+        for k, entry in enumerate(calibration.servos):
             cur = by_joint[entry.joint]
             if entry.servo_id != cur["servo_id"]:
                 problems.append(f"servos[{k}].servo_id: got {entry.servo_id}; expected "
                                 f"{cur['servo_id']} (the config's servo of joint {entry.joint})")
             cur.update(entry.model_dump())
-        for name, sens in cal.sensors.items():
+        for name, sens in calibration.sensors.items():
             if name not in data["sensors"]:
                 problems.append(f"sensors.{name}: unknown sensor; the config names "
                                 f"{', '.join(data['sensors'])}")
             else:
                 data["sensors"][name]["zero_deg"] = sens.zero_deg
         if problems:
-            raise ConfigError(str(cal_path), problems)
-        where.append(str(cal_path))
-    if sm_path is not None:
-        data["servo_model"] = validate(read_yaml(sm_path), ServoModelConfig, str(sm_path)).model_dump()
-        where.append(str(sm_path))
+            raise ConfigError(calibration_where, problems)
+        where.append(calibration_where)
+    if servo_model is not None:
+        data["servo_model"] = servo_model.model_dump()
+        where.append(servo_model_where)
     if not where:
         return hw
     return validate(data, HwConfig, " + ".join(where) + " applied to the config", prefix="hw")

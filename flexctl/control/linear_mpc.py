@@ -264,6 +264,9 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
     if prob.dy_max is not None:
         Gy, free = moves
         ymax = np.tile(np.asarray(prob.dy_max, dtype=float), np_)
+        free_rows = ~np.any(Gy, axis=1)  # moves no decision reaches (a dead time): what the past committed
+        if np.any(free_rows):
+            Gy, free, ymax = Gy[~free_rows], free[~free_rows], ymax[~free_rows]
         if G is None:
             G, lo, hi = Gy, -ymax - free, ymax - free
         else:

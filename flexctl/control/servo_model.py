@@ -1,7 +1,8 @@
 """The LeArm bench's servo model: the prediction model of the bench MPC (docs/hardware.md).
 
-Each joint's hobby servo is modelled as a first-order lag towards its set point plus a
-rate limit, discretised at the bench period ``T``::
+First order (the default, ``motor_lag_s`` and ``dead_time_s`` zero): each joint's hobby
+servo is a first-order lag towards its set point plus a rate limit, discretised at the
+bench period ``T``::
 
     x(k+1) = x + clip((1 - a) (u + b - x), +-rate T),      a = exp(-T / tau)
 
@@ -13,16 +14,29 @@ on ``s = [x, b]`` (:meth:`ServoModel.at`, the contract of
 
     s(k+1) = [[diag a, diag(1 - a)], [0, I]] s(k) + [[diag(1 - a)], [0]] u(k),   y = x
 
+With what ``flexctl hw identify`` measures (``motor_lag_s`` L > 0, ``dead_time_s``) the
+model is the identified servo itself: the position loop drives a velocity through the
+motor/load lag, ``x' = v``, ``L v' = (u_in + b - x) / tau - v``, discretised exactly
+(zero-order hold over T), and the set point reaches the servo ``D`` periods late,
+``u_in(k) = u(k - D)`` with ``D`` the dead time plus half a period (the board ramps a
+move over one period) in whole periods. The state is then
+``s = [x, v, b, u(k-1), .., u(k-Dmax)]``; the model is still constant and affine.
+
 The rate limit is not in the affine model; the MPC keeps the predicted motion within it
-with linear constraints (``MPCSettings.dy_max``).
+with linear constraints (``MPCSettings.dy_max``, leaving out the first moves of a dead
+time, which no decision reaches); :meth:`ServoModel.advance` (the estimator's open-loop
+model) clips the motion of each period to it. The identified deadband (``deadband``) is
+not in the dynamics either; the bench strategy's estimator uses it for the share of the
+input bias that depends on the way a joint came (:class:`flexctl.hw.strategies.BiasEstimator`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.linalg import expm
 
 from flexctl.control.linear_mpc import AffineModel
 
@@ -36,7 +50,7 @@ def _vec(x: float | list[float], n: int = 6) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ServoModel:
-    """Per-joint first-order lag plus rate limit, discretised at ``period_s``.
+    """Per-joint servo model discretised at ``period_s`` (module docstring).
 
     Attributes
     ----------
@@ -45,50 +59,153 @@ class ServoModel:
     rate : ndarray (n,)
         Rate limit (rad/s).
     period_s : float
+    lag_s : ndarray (n,)
+        Motor/load velocity lag L (s); 0 = first order.
+    delay : ndarray (n,) of int
+        Periods between a set point and its effect (0 = none).
+    deadband : ndarray (n,)
+        The servo's deadband (rad): it stops up to this short of its command; 0 = none.
     """
 
     a: np.ndarray
     rate: np.ndarray
     period_s: float
+    lag_s: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    delay: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=int))
+    deadband: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @classmethod
-    def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float, n: int = 6) -> "ServoModel":
-        """From the time constant (s) and rate limit (deg/s), scalars or one per joint."""
+    def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float, n: int = 6, *,
+                    motor_lag_s=0.0, dead_time_s=0.0, deadband_deg=0.0) -> "ServoModel":
+        """From time constant (s), rate limit (deg/s), lag (s), dead time (s), deadband (deg); scalars or per joint.
+
+        A positive dead time counts with half a period for the board's ramp; no dead time
+        means none (the first-order model of the config).
+        """
         tau = _vec(time_constant_s, n)
-        return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s, n)), float(period_s))
+        dead = _vec(dead_time_s, n)
+        delay = np.where(dead > 0.0, np.floor((dead + 0.5 * period_s) / period_s + 0.5), 0).astype(int)
+        return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s, n)), float(period_s),
+                   _vec(motor_lag_s, n), delay, np.radians(_vec(deadband_deg, n)))
 
     @property
     def n(self) -> int:
         return int(self.a.size)
 
-    def step(self, x: np.ndarray, u: np.ndarray, bias: np.ndarray | float = 0.0) -> np.ndarray:
-        """One period of the model from ``x`` under set point ``u`` (rad), rate limit included."""
-        dx = (1.0 - self.a) * (np.asarray(u) + bias - x)
-        lim = self.rate * self.period_s
-        return x + np.clip(dx, -lim, lim)
-
-    @cached_property
-    def _affine(self) -> AffineModel:
-        n, a = self.n, self.a
-        A = np.zeros((2 * n, 2 * n))
-        A[:n, :n] = np.diag(a)
-        A[:n, n:] = np.diag(1.0 - a)
-        A[n:, n:] = np.eye(n)
-        B = np.zeros((2 * n, n))
-        B[:n] = np.diag(1.0 - a)
-        C = np.hstack([np.eye(n), np.zeros((n, n))])
-        return AffineModel(A, B, np.zeros(2 * n), C)
-
-    def at(self, state: np.ndarray) -> AffineModel:
-        """The affine sample model on ``s = [x, b]`` (2n,); the same at every state (and object)."""
-        return self._affine
-
-    @staticmethod
-    def state(x: np.ndarray, bias: np.ndarray) -> np.ndarray:
-        """The model state ``[x, b]`` (2n,) of :meth:`at`."""
-        return np.concatenate([x, bias])
+    @property
+    def first_order(self) -> bool:
+        """True without lag and delay: the state is ``[x, b]``."""
+        return not (np.any(self.lag_s > 0.0) or np.any(self.delay > 0))
 
     @property
     def max_move(self) -> np.ndarray:
         """The rate limit as the largest move per period (n,), rad."""
         return self.rate * self.period_s
+
+    def step(self, x: np.ndarray, u: np.ndarray, bias: np.ndarray | float = 0.0) -> np.ndarray:
+        """One period of the first-order model from ``x`` under set point ``u`` (rad), rate limit included."""
+        dx = (1.0 - self.a) * (np.asarray(u) + bias - x)
+        lim = self.rate * self.period_s
+        return x + np.clip(dx, -lim, lim)
+
+    # --- the dynamic state z: x, then (not first order) v and the queue u(k-1) .. u(k-Dmax) -------
+    @cached_property
+    def _dmax(self) -> int:
+        return int(self.delay.max()) if self.delay.size else 0
+
+    @cached_property
+    def _zoh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per joint ``[x, v]+ = Ad [x, v] + Bd u_in``: Ad (n, 2, 2), Bd (n, 2)."""
+        n, T = self.n, self.period_s
+        Ad, Bd = np.zeros((n, 2, 2)), np.zeros((n, 2))
+        for j in range(n):
+            L, a = self.lag_s[j], self.a[j]
+            if L <= 0.0:
+                Ad[j, 0, 0], Bd[j, 0] = a, 1.0 - a
+                continue
+            g = -np.log(a) / T  # 1 / tau
+            M = np.zeros((3, 3))
+            M[0, 1] = 1.0
+            M[1, 0], M[1, 1], M[1, 2] = -g / L, -1.0 / L, g / L
+            E = expm(M * T)
+            Ad[j], Bd[j] = E[:2, :2], E[:2, 2]
+        return Ad, Bd
+
+    def initial(self, q0: np.ndarray) -> np.ndarray:
+        """The dynamic state at rest at ``q0`` (rad), set point ``q0`` held."""
+        q0 = np.array(q0, dtype=float)
+        if self.first_order:
+            return q0
+        return np.concatenate([q0, np.zeros(self.n), np.tile(q0, self._dmax)])
+
+    def position(self, z: np.ndarray) -> np.ndarray:
+        """The joint angles (n,) of a dynamic state."""
+        return z[:self.n]
+
+    def _input(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        n = self.n
+        queue = z[2 * n:].reshape(self._dmax, n)
+        return np.array([u[j] if d == 0 else queue[d - 1, j] for j, d in enumerate(self.delay)])
+
+    def advance(self, z: np.ndarray, u: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """One period from dynamic state ``z`` under set point ``u`` (rad) with input bias ``bias``."""
+        u = np.asarray(u, dtype=float)
+        if self.first_order:
+            return self.step(z, u, bias)
+        n = self.n
+        x, v = z[:n], z[n:2 * n]
+        Ad, Bd = self._zoh
+        w = self._input(z, u) + bias
+        x1 = Ad[:, 0, 0] * x + Ad[:, 0, 1] * v + Bd[:, 0] * w
+        v1 = Ad[:, 1, 0] * x + Ad[:, 1, 1] * v + Bd[:, 1] * w
+        lim = self.max_move
+        dx = np.clip(x1 - x, -lim, lim)
+        v1 = np.where(dx != x1 - x, np.clip(v1, -self.rate, self.rate), v1)
+        queue = np.concatenate([u, z[2 * n:-n] if self._dmax > 1 else np.zeros(0)]) if self._dmax else np.zeros(0)
+        return np.concatenate([x + dx, v1, queue])
+
+    def state(self, z: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """The MPC state of :meth:`at`: ``[x, b]`` (first order) or ``[x, v, b, queue]``."""
+        n = self.n
+        if self.first_order:
+            return np.concatenate([z, bias])
+        return np.concatenate([z[:2 * n], bias, z[2 * n:]])
+
+    @cached_property
+    def _affine(self) -> AffineModel:
+        n, a = self.n, self.a
+        if self.first_order:
+            A = np.zeros((2 * n, 2 * n))
+            A[:n, :n] = np.diag(a)
+            A[:n, n:] = np.diag(1.0 - a)
+            A[n:, n:] = np.eye(n)
+            B = np.zeros((2 * n, n))
+            B[:n] = np.diag(1.0 - a)
+            C = np.hstack([np.eye(n), np.zeros((n, n))])
+            return AffineModel(A, B, np.zeros(2 * n), C)
+        D = self._dmax
+        N = n * (3 + D)
+        A, B = np.zeros((N, N)), np.zeros((N, n))
+        Ad, Bd = self._zoh
+        X, V, Bi, Q = 0, n, 2 * n, 3 * n  # offsets of x, v, b, queue
+        for j in range(n):
+            for r, row in ((0, X + j), (1, V + j)):
+                A[row, X + j], A[row, V + j] = Ad[j, r, 0], Ad[j, r, 1]
+                A[row, Bi + j] = Bd[j, r]  # the bias adds to the input
+                d = int(self.delay[j])
+                if d == 0:
+                    B[row, j] = Bd[j, r]
+                else:
+                    A[row, Q + (d - 1) * n + j] = Bd[j, r]
+        A[Bi:Bi + n, Bi:Bi + n] = np.eye(n)
+        if D:
+            B[Q:Q + n] = np.eye(n)  # u(k) enters the queue
+            for i in range(1, D):
+                A[Q + i * n:Q + (i + 1) * n, Q + (i - 1) * n:Q + i * n] = np.eye(n)
+        C = np.zeros((n, N))
+        C[:, :n] = np.eye(n)
+        return AffineModel(A, B, np.zeros(N), C)
+
+    def at(self, state: np.ndarray) -> AffineModel:
+        """The affine sample model on the MPC state; the same at every state (and the same object)."""
+        return self._affine

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from flexctl.config.hw import HwConfig, TargetConfig
+from flexctl.config.hw import CalibrationFile, HwConfig, ServoModelConfig, TargetConfig, apply_bringup
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.errors import HardwareError
 from flexctl.hw import witmotion
@@ -33,7 +33,8 @@ from flexctl.hw.session import BenchSession, resolved_config, run_session
 from flexctl.hw.transport import open_port
 from flexctl.io.results import atomic_write_text, read_csv_columns, write_csv, write_json
 
-__all__ = ["sensed_joints", "ProbeResult", "probe", "BringupResult", "calibrate", "identify"]
+__all__ = ["sensed_joints", "ProbeResult", "probe", "BringupResult", "calibrate", "identify",
+           "calibration_content", "servo_model_content", "simulated_bringup"]
 
 
 def sensed_joints(hw: HwConfig) -> list[int]:
@@ -302,6 +303,81 @@ def _finish(res: BringupResult) -> BringupResult:
     return res
 
 
+def _vec6(x) -> np.ndarray:
+    v = np.asarray(x, dtype=float)
+    return np.full(6, float(v)) if v.ndim == 0 else v.copy()
+
+
+def calibration_content(hw: HwConfig, fits: list) -> dict:
+    """``calibration.yaml``: per fitted joint an entry shaped like ``hw.servos[]``, per sensor its ``zero_deg``."""
+    servos = []
+    for f in fits:
+        s = hw.servo_for_joint(f.joint)
+        servos.append({"joint": f.joint, "servo_id": s.servo_id, "centre_us": round(f.centre_us, 2),
+                       "sign": f.sign, "us_per_deg": round(f.us_per_deg, 5),
+                       "gravity_sag_deg": round(f.gravity_sag_deg, 4)})
+    return {"servos": servos, "sensors": {n: {"zero_deg": s.zero_deg} for n, s in hw.sensors.items()}}
+
+
+def _fit_servo_model(hw: HwConfig, cols: dict, joints: list[int]) -> list:
+    sm = hw.servo_model
+    return fit_servo_model(cols, joints, Calibration.from_config(hw), hw.period_s, _vec6(sm.time_constant_s),
+                           _vec6(sm.rate_limit_deg_s))
+
+
+def servo_model_content(hw: HwConfig, fits: list) -> dict:
+    """``servo_model.yaml`` (the shape of ``hw.servo_model``): fitted joints replaced, the others kept."""
+    sm = hw.servo_model
+    tau, rate = _vec6(sm.time_constant_s), _vec6(sm.rate_limit_deg_s)
+    lag, db, dead = _vec6(sm.motor_lag_s), _vec6(sm.deadband_deg), _vec6(sm.dead_time_s)
+    for f in fits:
+        i = f.joint - 1
+        tau[i], rate[i], lag[i] = f.time_constant_s, f.rate_limit_deg_s, f.motor_lag_s
+        db[i], dead[i] = f.deadband_deg, f.dead_time_s
+
+    def r(v, nd):
+        return [round(float(x), nd) for x in v]
+
+    return {"time_constant_s": r(tau, 5), "rate_limit_deg_s": r(rate, 2), "motor_lag_s": r(lag, 5),
+            "deadband_deg": r(db, 4), "dead_time_s": r(dead, 4)}
+
+
+def simulated_bringup(cfg: FlexctlConfig, rng: np.random.Generator) -> tuple[HwConfig, dict, dict]:
+    """``hw calibrate`` then ``hw identify`` against the simulated-time emulator (``cfg.hw.emulator`` the truth).
+
+    The same programs, bench loop and fits as the commands, on
+    :class:`flexctl.hw.emulator.SimulatedBench` (deterministic, no ports, no files).
+    Returns ``(hw with both results applied, calibration content, servo-model content)``;
+    :class:`ValueError` if a run does not complete or a fit fails.
+    """
+    from flexctl.hw.emulator import SimulatedBench  # noqa: PLC0415 - the emulator only when asked
+
+    hw = require(cfg, "hw", "hw")
+    cal = _limits(hw, cfg)
+    joints = sensed_joints(hw)
+    sim = SimulatedBench(hw, rng)
+
+    def play(run_hw: HwConfig, name: str, program) -> dict:
+        strat = ProgramStrategy(name, program)
+        short = _program_config(cfg.model_copy(update={"hw": run_hw}), strat).hw
+        bench = Bench(short, strat, sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+        log = _ListLog(bench.columns())
+        res = bench.run(log)
+        if res.status != "completed":
+            raise ValueError(f"simulated {name} stopped: {res.reason}")
+        return log.as_columns()
+
+    cols = play(hw, "calibrate", lambda q0: calibration_program(hw.calibrate, hw.period_s, joints, q0,
+                                                                cal.lower, cal.upper))
+    cal_content = calibration_content(hw, fit_calibration(cols, joints, list(hw.planar_chain),
+                                                          hw.calibrate.fit_sag))
+    hw_cal = apply_bringup(hw, CalibrationFile.model_validate(cal_content))
+    cols = play(hw_cal, "identify", lambda q0: identification_program(hw.identify, hw.period_s, joints, q0,
+                                                                      cal.lower, cal.upper))
+    sm_content = servo_model_content(hw_cal, _fit_servo_model(hw_cal, cols, joints))
+    return apply_bringup(hw_cal, servo_model=ServoModelConfig.model_validate(sm_content)), cal_content, sm_content
+
+
 def calibrate(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwrite: bool = False,
               config_file: str | None = None,
               on_event: Callable[[str], None] | None = None) -> BringupResult:
@@ -328,17 +404,11 @@ def calibrate(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwr
     except ValueError as exc:
         res.status, res.reason = "fit_failed", str(exc)
         return _finish(res)
-    servos = []
-    for f in res.fits:
-        s = hw.servo_for_joint(f.joint)
-        servos.append({"joint": f.joint, "servo_id": s.servo_id, "centre_us": round(f.centre_us, 2),
-                       "sign": f.sign, "us_per_deg": round(f.us_per_deg, 5),
-                       "gravity_sag_deg": round(f.gravity_sag_deg, 4)})
-    content = {"servos": servos,
-               "sensors": {n: {"zero_deg": s.zero_deg} for n, s in hw.sensors.items()}}
+    content = calibration_content(hw, res.fits)
     res.result = content
     header = ("# flexctl hw calibrate: servo calibration of the sensed joints, measured against the\n"
-              "# sensors (their zero_deg is the reference). Use it with `flexctl hw run CONFIG\n"
+              "# sensors (their zero_deg is the reference, copied from the config, not estimated: it\n"
+              "# cannot be told apart from the servo centre). Use it with `flexctl hw run CONFIG\n"
               "# --calibration calibration.yaml` or `hw.calibration_file` in the config.\n")
     res.written = atomic_write_text(folder / "calibration.yaml",
                                     header + yaml.safe_dump(content, sort_keys=False))
@@ -366,29 +436,12 @@ def identify(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwri
     res = BringupResult("hw identify", run, folder)
     if cols is None:
         return _finish(res)
-    sm = hw.servo_model
-
-    def vec(x):
-        v = np.asarray(x, dtype=float)
-        return np.full(6, float(v)) if v.ndim == 0 else v.copy()
-
-    tau, rate = vec(sm.time_constant_s), vec(sm.rate_limit_deg_s)
     try:
-        res.fits = fit_servo_model(cols, joints, Calibration.from_config(hw), hw.period_s, tau, rate)
+        res.fits = _fit_servo_model(hw, cols, joints)
     except ValueError as exc:
         res.status, res.reason = "fit_failed", str(exc)
         return _finish(res)
-    lag, db, dead = vec(sm.motor_lag_s), vec(sm.deadband_deg), vec(sm.dead_time_s)
-    for f in res.fits:
-        i = f.joint - 1
-        tau[i], rate[i], lag[i] = f.time_constant_s, f.rate_limit_deg_s, f.motor_lag_s
-        db[i], dead[i] = f.deadband_deg, f.dead_time_s
-
-    def r(v, nd):
-        return [round(float(x), nd) for x in v]
-
-    content = {"time_constant_s": r(tau, 5), "rate_limit_deg_s": r(rate, 2), "motor_lag_s": r(lag, 5),
-               "deadband_deg": r(db, 4), "dead_time_s": r(dead, 4)}
+    content = servo_model_content(hw, res.fits)
     res.result = content
     n = max(len(f.time_s) for f in res.fits)
     rows = []

@@ -121,24 +121,34 @@ class BiasEstimator:
     def __init__(self, model: ServoModel, cfg: BenchMPCConfig, q0: np.ndarray) -> None:
         self.model = model
         self.cfg = cfg
-        self.x = np.array(q0, dtype=float)
-        self._x_prev = self.x.copy()
+        self.z = model.initial(q0)
+        self._x_prev = model.position(self.z).copy()
         self.bias = np.zeros(model.n)
         self._bias_slow = np.zeros(model.n)
         self._target: np.ndarray | None = None
-        self._q_hist = [self.x.copy()] * (REST_WINDOW + 1)
+        self._q_hist = [self._x_prev.copy()] * (REST_WINDOW + 1)
+        self._way = np.zeros(model.n)  # the way each joint came last (+1 up, -1 down, 0 unknown)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The model's joint angles (rad)."""
+        return self.model.position(self.z)
 
     def advance(self, u: np.ndarray) -> None:
         """One period of the model under the set points ``u`` (rad) actually sent."""
         self._x_prev = self.x
-        self.x = self.model.step(self.x, np.asarray(u, dtype=float), self.bias)
+        self.z = self.model.advance(self.z, np.asarray(u, dtype=float), self.bias)
 
     def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """Learn from this period's estimate; return the model state ``[x, b]`` for the MPC."""
+        """Learn from this period's estimate; return the model state for the MPC (:meth:`ServoModel.state`)."""
         if self._target is not None and np.any(target != self._target):
             # a new target: keep only the persistent part of the bias (see module docstring)
             self._bias_slow += self.cfg.bias_carry * (self.bias - self._bias_slow)
             self.bias = self._bias_slow.copy()
+            # and re-sign the deadband's share for the way the joint comes now
+            way = np.where(target != self._target, np.sign(target - self.x), self._way)
+            self.bias += (self._way - way) * self.model.deadband
+            self._way = way
         self._target = np.array(target, dtype=float)
         T = self.model.period_s
         rest = measured & (np.abs(self.x - self._x_prev) / T < np.radians(self.cfg.bias_rest_deg_s))
@@ -149,7 +159,7 @@ class BiasEstimator:
         innov = np.where(rest, q_est - self.x, 0.0)
         lim = np.radians(self.cfg.bias_limit_deg)
         self.bias = np.clip(self.bias + self.cfg.bias_gain * innov, -lim, lim)
-        return self.model.state(self.x, self.bias)
+        return self.model.state(self.z, self.bias)
 
 
 def mpc_settings(cfg: BenchMPCConfig, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
@@ -191,7 +201,7 @@ class HierarchicalStrategy:
         state = self.estimator.update(target, np.asarray(obs.q, dtype=float), np.asarray(obs.measured, bool))
         step = self.mpc.step(state, np.tile(target, (self.cfg.np_, 1)), self.u_prev)
         self.last_ok = not step.fallback
-        return Command(self.u_prev.copy() if step.fallback else np.array(step.u0, dtype=float))
+        return Command(np.array(step.u0, dtype=float))
 
     def extras(self) -> list[float]:
         return [*np.degrees(self.estimator.bias).tolist(), 1.0 if self.last_ok else 0.0]
@@ -202,7 +212,10 @@ class HierarchicalStrategy:
 
 def servo_model(hw: HwConfig) -> ServoModel:
     """The controller's servo model of ``hw`` (``hw.servo_model`` at ``hw.period_s``)."""
-    return ServoModel.from_params(hw.servo_model.time_constant_s, hw.servo_model.rate_limit_deg_s, hw.period_s)
+    sm = hw.servo_model
+    return ServoModel.from_params(sm.time_constant_s, sm.rate_limit_deg_s, hw.period_s,
+                                  motor_lag_s=sm.motor_lag_s, dead_time_s=sm.dead_time_s,
+                                  deadband_deg=sm.deadband_deg)
 
 
 #: The bench's strategies by name (``hw.strategy``, ``flexctl hw run --strategy``): factory(hw) -> Strategy.

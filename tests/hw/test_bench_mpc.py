@@ -119,3 +119,46 @@ def test_output_move_limits_hold_and_the_qp_shortcut_stays_exact():
         worst = np.max(np.abs(moves))
         assert worst <= dy_max[0] * (1 + 1e-6)
         assert (worst > 0.999 * dy_max[0]) == active
+
+
+def test_identified_servo_model_matches_the_emulators_servo_physics():
+    """Lag + dead time: the exact discretisation against a fine integration of the same servo."""
+    from flexctl.hw.servo import EmulatedServos
+
+    T, tau, lag = 0.02, 0.1, 0.035
+    model = ServoModel.from_params(tau, 500.0, T, motor_lag_s=lag, dead_time_s=0.03)
+    assert not model.first_order and np.all(model.delay == 2)  # 30 ms + half a period = 2 periods
+    fine = EmulatedServos(np.full(6, 1.0 / tau), np.full(6, 1e6), lag, 0.0, np.zeros(6))
+    u = np.radians(np.linspace(1.0, 6.0, 6))  # small steps: never at the rate limit
+    z = model.initial(np.zeros(6))
+    aff = model.at(None)
+    s = model.state(z, np.zeros(6))
+    for k in range(30):
+        z = model.advance(z, u, np.zeros(6))
+        s = aff.A @ s + aff.B @ u + aff.c
+        c = u if k >= 2 else np.zeros(6)  # the servo sees the set point two periods late
+        for _ in range(2000):
+            fine.step(c, T / 2000)
+        assert np.allclose(model.position(z), fine.p, atol=2e-4 * np.abs(u).max()), k
+        assert np.allclose(aff.C @ s, model.position(z), atol=1e-12)  # the MPC's model is the same one
+    assert model.at(np.ones(30)) is aff  # constant: condensed once
+
+
+def test_deadband_share_of_the_bias_is_resigned_with_the_way_the_joint_comes():
+    from flexctl.hw.strategies import BiasEstimator
+
+    db = 0.2
+    model = ServoModel.from_params(0.08, 200.0, 0.02, deadband_deg=db)
+    est = BiasEstimator(model, BenchMPCConfig(), np.zeros(6))
+    meas = np.zeros(6, bool)  # nothing learned: only the re-signing acts
+    est.update(np.zeros(6), np.zeros(6), meas)
+    up = np.radians([0, 10, 10, 0, 0, 0])
+    est.update(up, np.zeros(6), meas)  # first move up: the joint will stop db short below
+    assert np.allclose(np.degrees(est.bias), [0, -db, -db, 0, 0, 0])
+    down = np.radians([0, -10, 10, 0, 0, 0])
+    est.update(down, np.zeros(6), meas)  # joint 2 now comes down: its share flips sign
+    assert np.allclose(np.degrees(est.bias), [0, db, -db, 0, 0, 0])
+    plain = BiasEstimator(ServoModel.from_params(0.08, 200.0, 0.02), BenchMPCConfig(), np.zeros(6))
+    plain.update(np.zeros(6), np.zeros(6), meas)
+    plain.update(up, np.zeros(6), meas)
+    assert np.all(plain.bias == 0.0)  # no identified deadband: the first-order estimator

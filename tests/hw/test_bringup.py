@@ -311,3 +311,27 @@ def test_with_the_true_calibration_and_model_the_tuned_hierarchy_settles_closer_
         assert max(sse) <= 0.15 and max(ov) <= 1.6, (seed, sse, ov)
         sse0, ov0 = _simulated_run(nominal, nominal, seed)  # no bring-up, default MPC
         assert max(sse0) > 0.2 and max(ov0) > 2.0, (seed, sse0, ov0)
+
+
+def test_the_identified_servo_model_beats_the_first_order_one_after_bring_up():
+    """Simulated time: calibrate + identify on emulator TRUTH, then the default hierarchy twice.
+
+    Once with the identified servo model as written (lag, dead time, deadband: the MPC predicts
+    with the identified servo) and once with its first-order part only. Measured (seed 0):
+    worst steady-state error 0.06 / 0.10 / 0.09 deg against 0.13 / 0.21 / 0.27, overshoot
+    0.5 / 0.6 / 1.2 % against 0.5 / 0.9 / 1.3 %.
+    """
+    from flexctl.config.hw import ServoModelConfig
+    from flexctl.hw.bringup import simulated_bringup
+
+    cfg = load_config(ROOT / "configs" / "learm.yaml")
+    truth = cfg.hw.model_copy(update={"emulator": cfg.hw.emulator.model_copy(update=TRUTH)})
+    cfg = cfg.model_copy(update={"hw": truth})
+    hw, cal, sm = simulated_bringup(cfg, np.random.default_rng(0))
+    assert min(sm["motor_lag_s"][1:4]) > 0.02 and min(sm["dead_time_s"][1:4]) > 0.0  # the data need them
+    first = hw.model_copy(update={"servo_model": ServoModelConfig(time_constant_s=sm["time_constant_s"],
+                                                                  rate_limit_deg_s=sm["rate_limit_deg_s"])})
+    sse, ov = _simulated_run(hw, truth, 1000)
+    sse1, ov1 = _simulated_run(first, truth, 1000)
+    assert max(sse) < max(sse1) and max(ov) < max(ov1), (sse, ov, sse1, ov1)
+    assert max(ov) < 1.5 and max(sse) < 0.15, (sse, ov)

@@ -17,7 +17,7 @@ hw:
     - {joint: 4, servo_id: 3, centre_us: 1500, sign: 1, us_per_deg: 11.111, min_us: 600, max_us: 2400, limits_deg: [-80, 80]}
     - {joint: 5, servo_id: 2, centre_us: 1500, sign: 1, us_per_deg: 11.111, min_us: 500, max_us: 2500, limits_deg: [-90, 90]}
     - {joint: 6, servo_id: 1, centre_us: 1500, sign: 1, us_per_deg: 11.111, min_us: 900, max_us: 2100, limits_deg: [-50, 50]}
-  servo_model:              # what the MPC predicts with: first-order lag + rate limit
+  servo_model:              # what the MPC predicts with: first-order lag + rate limit (hw identify adds more)
     time_constant_s: 0.08
     rate_limit_deg_s: 200
   planar_chain: [2, 3, 4]   # parallel axes: a link's pitch is the sum of these joints below it
@@ -42,8 +42,8 @@ hw:
     r_weight: 0.001
     speed_weight: 30.0      # penalises predicted speed: the plan decelerates before the target
     bias_gain: 0.1          # per period, learned while the model is at rest
-    # after hw calibrate + hw identify (docs/hardware.md): speed_weight 50, bias_gain 0.2,
-    # bias_rest_measured_deg_s 4, bias_carry 0.3
+    # a servo model from `hw identify` (motor lag, dead time, deadband) is used as it is:
+    # the MPC then predicts with the identified servo (docs/hardware.md)
   emulator:                 # `flexctl hw emulate`: deliberately not the controller's model
     servo_gain_1_s: 13.0    # model says 1 / 0.08 s = 12.5
     motor_lag_s: 0.045      # unmodelled inertia: a loaded hobby servo overshoots a step
