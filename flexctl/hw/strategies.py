@@ -35,7 +35,12 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     changes the bias restarts from its persistent part ``b_slow += bias_carry * (bias -
     b_slow)`` (``bias_carry`` 1 keeps it all): what the deadband left at the last rest
     depends on the way the joint came, and the next move usually comes from the other
-    side. A failed solve holds the previous set point and is counted (never a silent guess).
+    side. With a servo model from ``hw identify`` (motor lag, dead time: the MPC then
+    predicts with the identified servo, :mod:`flexctl.control.servo_model`) the identified
+    deadband also re-signs its share of the bias at each new target, ``b += (s_last -
+    s_new) deadband`` with ``s`` the way the joint comes (+1 up, -1 down): a servo stops up
+    to a deadband short of its command on the side it came from. A failed solve continues
+    the previous plan (its next move, then the target) and is counted (never a silent guess).
 """
 
 from __future__ import annotations
