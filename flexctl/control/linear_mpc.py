@@ -169,14 +169,16 @@ def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = 
     if pred.C is None:
         raise ValueError("output moves need the output map C of condense() in the Prediction")
     ny = pred.ny
-    Dy = _moves(pred.np_, ny)  # the same first-difference operator, over the predicted outputs
     y_free = pred.Fx @ x0 + pred.f
     if u_ff is not None:
         y_free = y_free + toeplitz_apply(pred.impulse, np.ascontiguousarray(u_ff, dtype=float)
                                          .reshape(pred.np_, pred.nu))
-    free = Dy @ y_free
+    free = y_free.copy()
+    free[ny:] -= y_free[:-ny]
     free[:ny] -= pred.C @ x0
-    return Dy @ pred.Fu, free
+    Gy = pred.Fu.copy()
+    Gy[ny:] -= pred.Fu[:-ny]
+    return Gy, free
 
 
 def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, prob: MPCProblem,
