@@ -102,8 +102,12 @@ def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     assert np.all(err_q[:3] < 1e-5) and np.all(err_q[3:] < 1e-4), err_q
     dp = np.linalg.norm(fk(sc.model, fast.q)[0] - fk(sc.model, S[:, :N])[0], axis=1) * 1e3
     assert dp.max() < 0.01
-    stored = np.load(REF_FILE)  # the stored full-run reference starts exactly like this live one
-    assert np.allclose(stored["states"][:26], S, rtol=0, atol=1e-9)
+    # the stored full-run reference starts like this live one: angles to 1e-9 rad; velocities to 1e-6 rad/s,
+    # since DOP853 at rtol 1e-10 fixes the stiff wrist mode's velocity (1.6e4 rad/s mode) only to about
+    # 1e-7 rad/s (6e-8 seen between numpy/scipy builds)
+    stored = np.load(REF_FILE)["states"][:26]
+    assert np.allclose(stored[:, :2 * N], S[:, :2 * N], rtol=0, atol=1e-9)
+    assert np.allclose(stored[:, 2 * N:], S[:, 2 * N:], rtol=0, atol=1e-6)
 
 
 def test_integrator_matches_stored_full_reference():
