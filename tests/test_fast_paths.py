@@ -139,12 +139,10 @@ print(sorted(m for m in ("scipy.linalg", "scipy.sparse", "clarabel", "matplotlib
 """
 
 
-@pytest.mark.parametrize("strategy,loaded", [("pd", []), ("hierarchical", ["scipy.linalg"])])
+@pytest.mark.parametrize("strategy,loaded", [("pd", []), ("hierarchical", [])])
 def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded):
-    """``simulate -q``: no plotting, no rich, and no Clarabel/scipy.sparse while no bound binds.
-
-    The hierarchical MPC still imports ``scipy.linalg`` (its module-level ``expm``).
-    """
+    """``simulate -q``: no plotting, no rich, no scipy.linalg (the undamped model needs no ``expm``), and
+    no Clarabel/scipy.sparse while no bound binds."""
     code = _IMPORTS_OF_A_RUN.format(cfg=str(PAPER_CFG), strategy=strategy, out=str(tmp_path / "run"))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import expm
 
 from flexctl.control.linear_mpc import (AffineModel, MPCProblem, MPCSolution, Prediction, condense,
                                        solve_condensed)
@@ -113,6 +112,8 @@ class ClosedLoopModel:
             aug[:N, :N] = Ac
             aug[:N, N:N + n] = Bc
             aug[:N, -1] = cc
+            from scipy.linalg import expm  # noqa: PLC0415 - only the damped model; ~0.3 s of start-up otherwise
+
             E = expm(aug * h)
             return E[:N, :N], E[:N, N:N + n], E[:N, -1]
         n2 = 2 * n

@@ -25,7 +25,6 @@ from flexctl.core.plant import FlexibleJointPlant
 from flexctl.core.poly353 import Trajectory353
 from flexctl.core.robot import RobotModel
 from flexctl.errors import ConfigError
-from flexctl.experiments.planning import plan_from_config, target_from_plan
 from flexctl.sim.runner import SimSettings
 
 __all__ = ["Scenario", "scenario_from_config", "resolve_target", "build_scenario", "pd_gains", "joint_waypoints",
@@ -188,6 +187,8 @@ def resolve_target(cfg: FlexctlConfig) -> dict:
         return {"target": Trajectory353(data["waypoints_rad"], data["times_s"]),
                 "target_source": {"kind": "plan_file", "path": str(path),
                                   "method": data.get("method"), "seed": data.get("seed")}}
+    from flexctl.experiments.planning import plan_from_config, target_from_plan  # noqa: PLC0415 - planners only when planning
+
     traj, source = target_from_plan(plan_from_config(cfg))
     return {"target": traj, "target_source": source}
 
