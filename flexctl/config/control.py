@@ -96,14 +96,31 @@ class TrackingConfig(StrictModel):
                               "motors (default: model error, loads, a real displacement) or offsets on the "
                               "measured angles (a miscalibrated sensor, the paper's assumption)")
     angle_noise_std_rad: PositiveFinite = Field(
-        3.0e-3, description="Angle noise the filter assumes (rad). Larger than the sensor's 5.8e-4 on purpose: "
-                            "it is the knob that trades noise rejection against response to model error "
-                            "(docs/control.md, measured both ways)")
+        5.8e-4, description="Angle noise the filter assumes (rad, std): the sensor's (uniform +-1e-3 rad has "
+                            "std 1e-3/sqrt(3)). The noise/response trade-off is left to the adaptation below")
     velocity_noise_std_rad_s: PositiveFinite = 1.0e-3
     process_accel_std_rad_s2: PositiveFinite = 0.05
-    torque_walk_std_nm: PositiveFinite = 0.01
+    torque_walk_std_nm: PositiveFinite = Field(
+        1.0e-3, description="Random-walk step of the torque states per sample while the innovations look like "
+                            "noise (N m)")
     offset_walk_std_rad: PositiveFinite = 1.0e-3
     gate_sigma: Annotated[float, Field(gt=1.0, le=1e6, allow_inf_nan=False)] = 6.0
+    alias_link_modes: bool = Field(
+        True, description="Where a link's spring mode is above the sample's Nyquist frequency (the wrist), assume "
+                          "its measured speed carries ringing of angle-noise amplitude (docs/control.md)")
+    adaptive: bool = Field(
+        True, description="Torque prior: raise the torque states' covariance while the innovations show a jump "
+                          "or a persistent bias (docs/control.md); false keeps the fixed random walk")
+    jump_threshold: Annotated[float, Field(gt=1.0, le=1e6, allow_inf_nan=False)] = Field(
+        9.0, description="Per-joint mean squared normalised innovation that counts as a jump")
+    jump_cap_rad: PositiveFinite = Field(
+        1.0e-3, description="After a jump a torque's std may grow up to Kp times this (rad of PD deflection)")
+    bias_time_s: PositiveFinite = Field(1.0, description="Time constant of the averaged signed innovation (s)")
+    bias_sigma: PositiveFinite = Field(
+        4.5, description="Averaged innovation beyond this many of its own standard deviations counts as a bias")
+    bias_cap_nm: PositiveFinite = Field(0.3, description="Under a persistent bias a torque's std may grow up to this (N m)")
+    max_growth: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
+        100.0, description="Largest factor on a torque variance per sample")
 
 
 class ControlConfig(StrictModel):

@@ -50,8 +50,9 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel
+from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC"]
+__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
 
 
 @dataclass(frozen=True)
@@ -59,20 +60,41 @@ class TrackingSettings:
     """Settings of the MPC around the feed-forward (SI; standard deviations per sample).
 
     ``disturbance``: ``"torque"`` or ``"measurement_offset"`` (the prior, see module doc).
-    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes.
+    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes
+    (default: the stated sensor's, uniform +-1e-3 rad has std 1e-3 / sqrt(3)).
     ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
-    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample.
+    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample while
+    the innovations look like noise (the quiet rate).
     ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
     ``gate_sigma``: innovation gate (normalised, per measured component).
+    ``alias_link_modes``: for a joint whose link-side spring mode ``w`` is above the sample's
+    Nyquist frequency ``pi / T``, assume the measured link speed carries ringing of angle-noise
+    amplitude, std ``w * angle_noise_std_rad`` (module doc, point 5).
+    ``adaptive``: raise the torque states' covariance when the innovations say a real
+    disturbance acts (torque prior only; module doc, point 5), with
+    ``jump_threshold`` (per-joint mean squared normalised innovation that counts as a jump),
+    ``jump_cap_rad`` (a jump may raise a torque's std up to ``Kp * jump_cap_rad``),
+    ``bias_time_s`` / ``bias_sigma`` (time constant of the averaged signed innovation and
+    the number of its own standard deviations that count as a persistent bias),
+    ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
+    (largest factor on a variance per sample).
     """
 
     disturbance: str = "torque"
-    angle_noise_std_rad: float = 3.0e-3
+    angle_noise_std_rad: float = 5.8e-4
     velocity_noise_std_rad_s: float = 1.0e-3
     process_accel_std_rad_s2: float = 0.05
-    torque_walk_std_nm: float = 0.01
+    torque_walk_std_nm: float = 1.0e-3
     offset_walk_std_rad: float = 1.0e-3
     gate_sigma: float = 6.0
+    alias_link_modes: bool = True
+    adaptive: bool = True
+    jump_threshold: float = 9.0
+    jump_cap_rad: float = 1.0e-3
+    bias_time_s: float = 1.0
+    bias_sigma: float = 4.5
+    bias_cap_nm: float = 0.3
+    max_growth: float = 100.0
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -97,13 +119,24 @@ def torque_map(model: ClosedLoopModel, H0: np.ndarray, b0: np.ndarray) -> np.nda
     return E
 
 
+def link_modes(plant: FlexibleJointPlant, H0: np.ndarray) -> np.ndarray:
+    """Per joint, the link-side spring mode (rad/s) with the other joints held: ``sqrt(K/H_ii + K/J)``.
+
+    The link of joint i on its spring against its motor (two inertias on a spring);
+    the paper arm's wrist links have 0.4-2.5 kHz, far above a 50 Hz sample's Nyquist
+    frequency, the arm links 11-26 Hz.
+    """
+    return np.sqrt(plant.K / np.diag(H0) + plant.K / plant.J)
+
+
 class DeviationKalman:
     """Kalman filter on ``z = [e (4n), d]`` with ``e`` the deviation from the planned state.
 
     ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
     """
 
-    def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray) -> None:
+    def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
+                 link_mode_rad_s: np.ndarray) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
         self.cfg, self.n = cfg, n
@@ -114,16 +147,24 @@ class DeviationKalman:
         walk = cfg.offset_walk_std_rad if self.offsets else cfg.torque_walk_std_nm
         self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2),
                                 np.full(nd, walk ** 2)])
-        self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2),
-                               np.full(2 * n, cfg.velocity_noise_std_rad_s ** 2)])
+        v_link = np.full(n, cfg.velocity_noise_std_rad_s)
+        if cfg.alias_link_modes:  # link spring modes above the sample's Nyquist frequency ring unpredictably
+            fast = link_mode_rad_s > np.pi / dt_s
+            v_link[fast] = np.maximum(v_link[fast], link_mode_rad_s[fast] * cfg.angle_noise_std_rad)
+        self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2), v_link ** 2,
+                               np.full(n, cfg.velocity_noise_std_rad_s ** 2)])
         self.Hm = np.zeros((4 * n, self.N))
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
             self.Hm[:2 * n, 4 * n:] = np.eye(2 * n)  # measured angles = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
+        self.adaptive = cfg.adaptive and not self.offsets
+        self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
+        self.lam = min(1.0, dt_s / cfg.bias_time_s)
+        self.bias = np.zeros(4 * n)  # averaged signed normalised innovation
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
-        self.gated = 0
+        self.gated = self.jumps = self.biased = 0
         self.updates = 0
 
     def _transition(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +194,9 @@ class DeviationKalman:
         self.P = F @ self.P @ F.T + self.Qd
         S = self.Hm @ self.P @ self.Hm.T + self.R
         nu = e_meas - self.Hm @ self.z
+        if self.adaptive:
+            self._adapt(nu, S)
+            S = self.Hm @ self.P @ self.Hm.T + self.R
         R = self.R
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
@@ -167,8 +211,36 @@ class DeviationKalman:
         self.updates += 1
         return self.z.copy()
 
+    def _adapt(self, nu: np.ndarray, S: np.ndarray) -> None:
+        """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
+
+        Per joint: a jump (the mean of its four squared normalised innovations above
+        ``jump_threshold``: bounded sensor noise never gets there) lets its torque
+        variances grow by that ratio, up to ``(Kp jump_cap_rad)^2``, and its angles move by the
+        innovation itself (a jump may be a displacement); a persistent bias (the
+        averaged signed innovation beyond ``bias_sigma`` of its own spread) lets them
+        grow up to ``bias_cap_nm^2``. Each factor is at most ``max_growth`` per sample
+        and only ever raises the covariance, so the filter stays a Kalman filter whose
+        process noise is larger while the evidence lasts.
+        """
+        cfg, n = self.cfg, self.n
+        w = nu / np.sqrt(np.diag(S))
+        g_jump = np.clip((w ** 2).reshape(4, n).mean(axis=0) / cfg.jump_threshold, 1.0, cfg.max_growth)
+        self.bias = (1 - self.lam) * self.bias + self.lam * np.clip(w, -cfg.gate_sigma, cfg.gate_sigma)
+        zb = np.abs(self.bias).reshape(4, n).max(axis=0) / np.sqrt(self.lam / (2 - self.lam))
+        g_bias = np.clip((zb / cfg.bias_sigma) ** 2, 1.0, cfg.max_growth)
+        idx = np.arange(4 * n, self.N)
+        p = self.P[idx, idx]
+        self.P[idx, idx] = np.maximum.reduce([p, np.minimum(p * np.tile(g_jump, 2), self.jump_cap_var),
+                                              np.minimum(p * np.tile(g_bias, 2), cfg.bias_cap_nm ** 2)])
+        angles = np.flatnonzero(np.tile(g_jump > 1.0, 2))  # q_i and theta_i of the joints that jumped
+        self.P[angles, angles] += nu[angles] ** 2
+        self.jumps += bool(angles.size)
+        self.biased += bool(np.any(g_bias > 1.0))
+
     def describe(self) -> dict:
         return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
+                "jump_updates": self.jumps, "bias_updates": self.biased,
                 "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 

@@ -136,9 +136,7 @@ def _hierarchical(sc: Scenario) -> Strategy:
 def _tracking_settings(sc: Scenario):
     from flexctl.control.tracking import TrackingSettings
 
-    t = sc.cfg.control.mpc_ff
-    return TrackingSettings(t.disturbance, t.angle_noise_std_rad, t.velocity_noise_std_rad_s,
-                            t.process_accel_std_rad_s2, t.torque_walk_std_nm, t.offset_walk_std_rad, t.gate_sigma)
+    return TrackingSettings(**sc.cfg.control.mpc_ff.model_dump())
 
 
 def _hierarchical_ff(sc: Scenario) -> Strategy:

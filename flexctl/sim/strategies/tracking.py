@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings
-from flexctl.control.tracking import DeviationKalman, DeviationMPC, TrackingSettings, torque_map
+from flexctl.control.tracking import DeviationKalman, DeviationMPC, TrackingSettings, link_modes, torque_map
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
 from flexctl.sim.strategies.reference import ReferenceFn
@@ -51,7 +51,8 @@ class FeedforwardMPCStrategy:
         self.model = ClosedLoopModel(ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
-        self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0))
+        self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
+                                  link_modes(ctx.model, H0))
         s = self.mpc_settings
         self.mpc = DeviationMPC(s.np_, s.nc, np.asarray(s.q_weight, float), np.asarray(s.r_weight, float),
                                 np.asarray(s.u_lo, float), np.asarray(s.u_hi, float))
