@@ -1,29 +1,38 @@
 """The hierarchy around the feed-forward (``hierarchical-ff``): exact nominally, stable and offset-free under model error.
 
 References: the ``feedforward`` baseline on the same scenario (the nominal case must be
-identical), the closed-form static equilibrium (a gravity error is a constant link
-torque at rest), and boundedness on the corner plants of the stiffness box.
+identical; its residual after a pulse is the plant's own undamped wrist ringing), the
+closed-form static deflection of a PD under a link torque (``tau (1/K + 1/Kp)``), and
+boundedness on the corner plants of the uncertainty box of the issue "A hierarchy that holds up".
 """
 
 from __future__ import annotations
 
-import dataclasses
+import itertools
 
 import numpy as np
 import pytest
 
 from flexctl.config.schema import load_config
-from flexctl.core.plant import FlexibleJointPlant
 from flexctl.core.poly353 import Trajectory353
+from flexctl.experiments.cases import case_setup
 from flexctl.experiments.runs import make_strategy, run_strategy
-from flexctl.experiments.scenario import build_scenario
+from flexctl.experiments.scenario import build_scenario, scenario_from_config
 from flexctl.sim.runner import simulate
 from tests.conftest import PAPER_CFG
 
 
-def _run(sc, name, plant=None):
-    return simulate(plant or sc.plant, sc.gains, sc.target.evaluate, make_strategy(name, sc), sc.settings,
-                    model=sc.plant)
+def _pulse(sc) -> str:
+    """The link torque whose static deflection under the plain PD is 0.005 rad on every joint."""
+    tau = 0.005 / (1.0 / sc.model.stiffness + 1.0 / sc.gains.kp)
+    return "[" + ",".join(repr(float(x)) for x in tau) + "]"
+
+
+def _case(overrides, cases, names):
+    cfg = load_config(PAPER_CFG, overrides)
+    sc = scenario_from_config(cfg)
+    setup = case_setup(cfg, cases, sc.model.n)
+    return sc, {s: run_strategy(sc, make_strategy(s, sc), setup.corruption(), None, setup.conditions) for s in names}
 
 
 def test_nominal_run_is_the_feedforward_itself():
@@ -33,43 +42,92 @@ def test_nominal_run_is_the_feedforward_itself():
     hf = run_strategy(sc, make_strategy("hierarchical-ff", sc))
     assert np.max(np.abs(hf.set_points - ff.set_points)) < 1e-9  # rad: the QP's tolerance, nothing more
     assert np.isclose(hf.metrics["terminal_sse_mm2"], ff.metrics["terminal_sse_mm2"], rtol=1e-4)
+    assert hf.strategy_stats["estimator"]["jump_updates"] == 0
 
 
-def test_torque_states_remove_a_static_gravity_error():
-    """Link masses 1.2x at a loaded static pose: a constant link torque the model does not know.
+def test_offset_free_at_rest_under_a_constant_link_torque():
+    """A constant torque on every link at a static pose: the PD settles at ``tau (1/K + 1/Kp)``, the hierarchy at 0.
 
-    ``pd-gravity`` settles off target by its closed-form deflection; the hierarchy's torque
-    states absorb the error and bring the link back towards the target. With the default
-    (noise-tolerant) filter tuning this integral action is slow, a time constant of several
-    seconds, so the check is the trend over 20 s, not a settled zero.
+    The torque states are integrators, so the error must keep shrinking to zero; the
+    jump detection takes most of it within a second, the rest goes at the quiet walk's rate
+    (measured: 0.3 % of the deflection left after 39 s).
     """
-    cfg = load_config(PAPER_CFG, ["sim.k_max=1000"])
+    cfg = load_config(PAPER_CFG, ["sim.k_max=2000", "cases.external_torque.start_s=1.0",
+                                  "cases.external_torque.duration_s=100"])
     w = np.radians(np.tile([10.0, -40.0, 30.0, 0.0, 20.0, 0.0], (4, 1)))
     sc = build_scenario(cfg, Trajectory353(w, np.array([1.0, 1.0, 1.0])), target_source={"kind": "static"})
-    m = sc.model
-    heavy = FlexibleJointPlant(dataclasses.replace(m, mass=m.mass * 1.2, inertia=m.inertia * 1.2))
-    s0 = heavy.equilibrium(w[0])
-    hf = simulate(heavy, sc.gains, sc.target.evaluate, make_strategy("hierarchical-ff", sc), sc.settings, s0=s0,
-                  model=sc.plant)
-    pg = simulate(heavy, sc.gains, sc.target.evaluate, make_strategy("pd-gravity", sc), sc.settings, s0=s0,
-                  model=sc.plant)
-    dG = heavy.dyn.gravity(pg.q[-1]) - sc.plant.dyn.gravity(w[0])
-    # pd-gravity at rest: K (theta - q) = G_true(q) and Kp (theta_set - theta) + G_model(q_d) = K (theta - q),
-    # so the motor settles dG / Kp short of its set point
-    assert np.allclose(pg.set_points[-1] - pg.theta[-1], dG / sc.gains.kp, atol=1e-7)
-    assert np.max(np.abs(pg.q[-1] - w[0])) > 1e-3
-    err = np.max(np.abs(hf.q - w[0]), axis=1)
-    assert err[-1] < 0.4 * np.max(np.abs(pg.q[-1] - w[0]))
-    assert err[1000] < 0.6 * err[500] < 0.6 * 0.6 * err[100]  # still shrinking: integral action, not a fixed offset
+    cfg = load_config(PAPER_CFG, ["sim.k_max=2000", "cases.external_torque.start_s=1.0",
+                                  "cases.external_torque.duration_s=100", f"cases.external_torque.torque_nm={_pulse(sc)}"])
+    setup = case_setup(cfg, ["external_torque"], sc.model.n)
+    s0 = sc.plant.equilibrium(w[0])
+    runs = {s: simulate(sc.plant, sc.gains, sc.target.evaluate, make_strategy(s, sc), sc.settings, s0=s0,
+                        model=sc.plant, conditions=setup.conditions) for s in ("pd-gravity", "hierarchical-ff")}
+    pg = runs["pd-gravity"].q[-250:].mean(axis=0) - w[0]
+    assert np.all(np.abs(pg) > 0.004)  # the PD-type baseline settles off target, about 0.005 rad
+    d = runs["hierarchical-ff"].q - w[0]
+    # the wrist links ring undamped after the torque step (spring modes 0.4-2.5 kHz, amplitude tau/K), so
+    # the steady error is the time average; the arm joints are checked sample by sample
+    assert np.max(np.abs(d[100:, :3])) < 0.1 * 0.005  # from 1 s after the torque came on
+    late = np.abs(d[-250:].mean(axis=0))
+    assert np.all(late < 0.01 * np.abs(pg))
+    assert np.mean(late) < np.mean(np.abs(d[500:750].mean(axis=0)))  # still shrinking: integral action
 
 
-@pytest.mark.parametrize("scale", [0.5, 2.0])
-def test_bounded_under_stiffness_error(scale):
-    """The corner plants of the stiffness box: the paper's hierarchy diverges here, this one must not."""
-    sc = build_scenario(load_config(PAPER_CFG))
-    m = sc.model
-    plant = FlexibleJointPlant(dataclasses.replace(m, stiffness=m.stiffness * scale))
-    hf = _run(sc, "hierarchical-ff", plant)
+def test_torque_pulse_recovery_and_sse():
+    """A 1 s link torque pulse sized to 0.005 rad of plain-PD deflection on every joint.
+
+    The arm joints (1-3) are back below 0.01 deg within 1 s of the pulse's end; the wrist
+    links (spring modes 0.4-2.5 kHz, undamped in the model, above any controller's rate)
+    keep ringing after the pulse for every strategy, so there the reference is the
+    feed-forward baseline's own residual. The SSE is no higher than the best baseline's.
+    """
+    sc = scenario_from_config(load_config(PAPER_CFG))
+    names = ("pd", "pd-gravity", "feedforward", "hierarchical-ff")
+    sc, runs = _case([f"cases.external_torque.torque_nm={_pulse(sc)}"], ["external_torque"], names)
+    c = sc.cfg.cases.external_torque
+    after = runs["feedforward"].t >= c.start_s + c.duration_s + 1.0 - 1e-9
+    def late(r):
+        return np.degrees(np.max(np.abs(r.q - r.target)[after], axis=0))
+    hf, ff = late(runs["hierarchical-ff"]), late(runs["feedforward"])
+    assert np.all(hf[:3] < 0.01)
+    assert np.all(hf[3:] < 1.25 * ff[3:])  # measured 1.15x on joint 6: 0.0118 against 0.0102 deg
+    best = min(runs[s].metrics["terminal_sse_mm2"] for s in names[:3])
+    assert runs["hierarchical-ff"].metrics["terminal_sse_mm2"] < best
+
+
+@pytest.mark.parametrize("prior", ["torque", "measurement_offset"])
+def test_the_offset_versus_displacement_prior_is_a_setting(prior):
+    """The same measurements, two priors: each wins the case it assumes.
+
+    A measurement offset (paper Case 2) and a true step of the arm (``state_step``) look
+    alike where gravity does not couple; ``measurement_offset`` leaves the arm alone under a
+    sensor offset, ``torque`` (the default) brings a displaced arm back.
+    """
+    ov = [f"control.mpc_ff.disturbance={prior}"]
+    _, off = _case(ov, ["disturbance"], ("feedforward", "hierarchical-ff"))
+    _, step = _case(ov, ["state_step"], ("feedforward", "hierarchical-ff"))
+    sse = {k: {s: r.metrics["terminal_sse_mm2"] for s, r in v.items()} for k, v in (("off", off), ("step", step))}
+    if prior == "torque":
+        assert sse["step"]["hierarchical-ff"] < sse["step"]["feedforward"]
+    else:
+        assert sse["off"]["hierarchical-ff"] < 0.01 * sse["off"]["feedforward"]
+        assert sse["off"]["hierarchical-ff"] < 0.56  # the paper hierarchy's Case 2
+        assert sse["step"]["hierarchical-ff"] > 10 * sse["step"]["feedforward"]  # the wrong prior for a real step
+
+
+CORNERS = list(itertools.product([0.5, 2.0], [0.8, 1.2], [0.7, 1.5], [0.0, 1.0]))
+
+
+@pytest.mark.parametrize("stiffness,mass,rotor,friction", CORNERS)
+def test_bounded_on_the_corner_plants(stiffness, mass, rotor, friction):
+    """Every corner of the box (stiffness 0.5-2x, link masses 0.8-1.2x, rotors 0.7-1.5x, friction 0-1 N m s/rad).
+
+    The paper's hierarchy diverges at both stiffness ends; this one must stay within
+    a degree of the target and below the feed-forward's SSE on the same arm.
+    """
+    ov = [f"plant.stiffness_scale={stiffness}", f"plant.link_mass_scale={mass}",
+          f"plant.motor_inertia_scale={rotor}", f"plant.viscous_friction_nm_s_rad={friction}"]
+    _, runs = _case(ov, [], ("feedforward", "hierarchical-ff"))
+    hf, ff = runs["hierarchical-ff"], runs["feedforward"]
     assert np.max(np.abs(hf.q - hf.target)) < np.radians(1.0)
-    ff = _run(sc, "feedforward", plant)
     assert hf.metrics["terminal_sse_mm2"] < ff.metrics["terminal_sse_mm2"]

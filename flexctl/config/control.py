@@ -114,13 +114,16 @@ class TrackingConfig(StrictModel):
     jump_threshold: Annotated[float, Field(gt=1.0, le=1e6, allow_inf_nan=False)] = Field(
         9.0, description="Per-joint mean squared normalised innovation that counts as a jump")
     jump_cap_rad: PositiveFinite = Field(
-        1.0e-3, description="After a jump a torque's std may grow up to Kp times this (rad of PD deflection)")
+        1.0e-3, description="A jump raises a torque's std at once to Kp times this (rad of PD deflection)")
+    jump_refractory_s: PositiveFinite = Field(
+        1.0, description="A joint's next jump counts only this long after its last (s): a wrong model keeps "
+                         "innovations large, and re-opening the covariance every sample destabilises the loop")
     bias_time_s: PositiveFinite = Field(1.0, description="Time constant of the averaged signed innovation (s)")
     bias_sigma: PositiveFinite = Field(
         4.5, description="Averaged innovation beyond this many of its own standard deviations counts as a bias")
     bias_cap_nm: PositiveFinite = Field(0.3, description="Under a persistent bias a torque's std may grow up to this (N m)")
     max_growth: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
-        100.0, description="Largest factor on a torque variance per sample")
+        100.0, description="Largest factor on a torque variance per sample under a persistent bias")
 
 
 class ControlConfig(StrictModel):

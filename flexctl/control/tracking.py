@@ -63,8 +63,8 @@ class TrackingSettings:
     ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes
     (default: the stated sensor's, uniform +-1e-3 rad has std 1e-3 / sqrt(3)).
     ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
-    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample while
-    the innovations look like noise (the quiet rate).
+    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample while the
+    innovations look like noise (the quiet rate).
     ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
     ``gate_sigma``: innovation gate (normalised, per measured component).
     ``alias_link_modes``: for a joint whose link-side spring mode ``w`` is above the sample's
@@ -73,7 +73,8 @@ class TrackingSettings:
     ``adaptive``: raise the torque states' covariance when the innovations say a real
     disturbance acts (torque prior only; module doc, point 5), with
     ``jump_threshold`` (per-joint mean squared normalised innovation that counts as a jump),
-    ``jump_cap_rad`` (a jump may raise a torque's std up to ``Kp * jump_cap_rad``),
+    ``jump_cap_rad`` (a jump raises a torque's std at once to ``Kp * jump_cap_rad``),
+    ``jump_refractory_s`` (a joint's next jump counts only this long after its last),
     ``bias_time_s`` / ``bias_sigma`` (time constant of the averaged signed innovation and
     the number of its own standard deviations that count as a persistent bias),
     ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
@@ -91,6 +92,7 @@ class TrackingSettings:
     adaptive: bool = True
     jump_threshold: float = 9.0
     jump_cap_rad: float = 1.0e-3
+    jump_refractory_s: float = 1.0
     bias_time_s: float = 1.0
     bias_sigma: float = 4.5
     bias_cap_nm: float = 0.3
@@ -144,9 +146,8 @@ class DeviationKalman:
         nd = 2 * n
         self.nd, self.N = nd, 4 * n + nd
         sa, T = cfg.process_accel_std_rad_s2, dt_s
-        walk = cfg.offset_walk_std_rad if self.offsets else cfg.torque_walk_std_nm
-        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2),
-                                np.full(nd, walk ** 2)])
+        walk = np.full(nd, cfg.offset_walk_std_rad) if self.offsets else np.full(nd, cfg.torque_walk_std_nm)
+        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2), walk ** 2])
         v_link = np.full(n, cfg.velocity_noise_std_rad_s)
         if cfg.alias_link_modes:  # link spring modes above the sample's Nyquist frequency ring unpredictably
             fast = link_mode_rad_s > np.pi / dt_s
@@ -162,6 +163,8 @@ class DeviationKalman:
         self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
         self.lam = min(1.0, dt_s / cfg.bias_time_s)
         self.bias = np.zeros(4 * n)  # averaged signed normalised innovation
+        self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
+        self.since_jump = np.full(n, self.refractory)
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
@@ -187,7 +190,7 @@ class DeviationKalman:
         """
         if self.z is None or model is None:
             self.z = np.concatenate([e_meas, np.zeros(self.nd)])
-            self.P = np.diag(np.r_[np.diag(self.R), np.full(self.nd, self.Qd[-1, -1] * 100)])
+            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:] * 100])
             return self.z.copy()
         F, G = self._transition(*model)
         self.z = F @ self.z + G @ delta_prev
@@ -215,25 +218,31 @@ class DeviationKalman:
         """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
 
         Per joint: a jump (the mean of its four squared normalised innovations above
-        ``jump_threshold``: bounded sensor noise never gets there) lets its torque
-        variances grow by that ratio, up to ``(Kp jump_cap_rad)^2``, and its angles move by the
-        innovation itself (a jump may be a displacement); a persistent bias (the
-        averaged signed innovation beyond ``bias_sigma`` of its own spread) lets them
-        grow up to ``bias_cap_nm^2``. Each factor is at most ``max_growth`` per sample
-        and only ever raises the covariance, so the filter stays a Kalman filter whose
+        ``jump_threshold``; bounded sensor noise never gets there) raises its torque
+        std at once to ``Kp jump_cap_rad`` and lets its angles move by the innovation
+        itself (a jump may be a displacement), at most once per ``jump_refractory_s``:
+        a real step of a load is one jump, while a wrong model keeps the innovations
+        large, and re-opening the covariance every sample then makes a high-gain
+        observer that destabilises the loop (measured: the stiffness 2x / masses 0.8x
+        corner diverges without the refractory time). A persistent bias (the averaged
+        signed innovation beyond ``bias_sigma`` of its own spread) lets the torque
+        variances grow by up to ``max_growth`` per sample, to at most ``bias_cap_nm^2``.
+        The covariance is only ever raised, so the filter stays a Kalman filter whose
         process noise is larger while the evidence lasts.
         """
         cfg, n = self.cfg, self.n
         w = nu / np.sqrt(np.diag(S))
-        g_jump = np.clip((w ** 2).reshape(4, n).mean(axis=0) / cfg.jump_threshold, 1.0, cfg.max_growth)
+        self.since_jump += 1
+        jump = ((w ** 2).reshape(4, n).mean(axis=0) > cfg.jump_threshold) & (self.since_jump >= self.refractory)
+        self.since_jump[jump] = 0
         self.bias = (1 - self.lam) * self.bias + self.lam * np.clip(w, -cfg.gate_sigma, cfg.gate_sigma)
         zb = np.abs(self.bias).reshape(4, n).max(axis=0) / np.sqrt(self.lam / (2 - self.lam))
         g_bias = np.clip((zb / cfg.bias_sigma) ** 2, 1.0, cfg.max_growth)
         idx = np.arange(4 * n, self.N)
         p = self.P[idx, idx]
-        self.P[idx, idx] = np.maximum.reduce([p, np.minimum(p * np.tile(g_jump, 2), self.jump_cap_var),
-                                              np.minimum(p * np.tile(g_bias, 2), cfg.bias_cap_nm ** 2)])
-        angles = np.flatnonzero(np.tile(g_jump > 1.0, 2))  # q_i and theta_i of the joints that jumped
+        p = np.maximum(p, np.minimum(p * np.tile(g_bias, 2), cfg.bias_cap_nm ** 2))
+        self.P[idx, idx] = np.where(np.tile(jump, 2), np.maximum(p, self.jump_cap_var), p)
+        angles = np.flatnonzero(np.tile(jump, 2))  # q_i and theta_i of the joints that jumped
         self.P[angles, angles] += nu[angles] ** 2
         self.jumps += bool(angles.size)
         self.biased += bool(np.any(g_bias > 1.0))
