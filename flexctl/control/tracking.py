@@ -32,14 +32,23 @@ changes what it optimises:
    the paper's assumption, right for a miscalibrated sensor, wrong for a real
    step). Where gravity does not couple the two give identical measurements, so
    this is a choice, not something an estimator can learn.
-4. **Filter tuning is a trade-off, measured** (docs/control.md): the assumed angle
-   noise and the disturbance random walk set how fast the filter believes a
-   mismatch. Fast (walk 0.05 N m, the sensor's own 5.8e-4 rad) corrects model
-   error best but lets the MPC react to noise (3x the feed-forward's SSE under
-   Case 1); the default (walk 0.01 N m, 3e-3 rad) matches the feed-forward under
-   noise and still removes most of the model error. An innovation gate inflates
-   the noise of a measurement whose normalised innovation exceeds ``gate_sigma``
-   for that update (counted in the stats).
+4. **Filter tuned from the stated sensor noise** (angle std 5.8e-4 rad, the uniform +-1e-3 rad
+   sensor's), with a *slow* torque random walk while the innovations look like noise: under
+   pure noise the MPC then only corrects the state deviations it sees, which lowers the
+   feed-forward's error instead of adding to it.
+5. **Innovation checks decide how fast to believe a mismatch** (:meth:`DeviationKalman._adapt`):
+   a *jump* (a joint's mean squared normalised innovation far beyond what bounded noise can
+   give) opens that joint's torque covariance at once, and its angles' (a jump may be a real
+   displacement), at most once per refractory time -- a wrong model keeps the innovations large,
+   and reopening every sample makes a high-gain observer that destabilises the loop; a
+   *persistent bias* (the averaged signed innovation) lets the torque variances grow up to a
+   small cap, for slowly varying model error. The covariance is only ever raised. Links
+   whose spring mode lies above the sample's Nyquist frequency (the paper arm's wrist,
+   0.4-2.5 kHz, undamped) ring unpredictably after any step; their measured speeds are given
+   the matching noise so the filter does not chase the ringing. A gate finally trusts an
+   implausible component less for one update. Measured before/after in docs/control.md and
+   docs/robustness.md; the one case where the correction still costs against the
+   feed-forward is a rotor-inertia error.
 """
 
 from __future__ import annotations
@@ -165,6 +174,7 @@ class DeviationKalman:
         self.bias = np.zeros(4 * n)  # averaged signed normalised innovation
         self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
         self.since_jump = np.full(n, self.refractory)
+        self._d_diag = np.arange(4 * n, self.N) * (self.N + 1)  # flat indices of the torque variances
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
@@ -195,26 +205,27 @@ class DeviationKalman:
         F, G = self._transition(*model)
         self.z = F @ self.z + G @ delta_prev
         self.P = F @ self.P @ F.T + self.Qd
-        S = self.Hm @ self.P @ self.Hm.T + self.R
+        HP = self.Hm @ self.P
+        S = HP @ self.Hm.T + self.R
         nu = e_meas - self.Hm @ self.z
-        if self.adaptive:
-            self._adapt(nu, S)
-            S = self.Hm @ self.P @ self.Hm.T + self.R
+        if self.adaptive and self._adapt(nu, S):  # torque prior: Hm = [I 0], S sees only P's state block
+            HP = self.P[:4 * self.n].copy()
+            S = HP[:, :4 * self.n] + self.R
         R = self.R
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
             self.gated += 1
             R = R.copy()
             R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
-            S = self.Hm @ self.P @ self.Hm.T + R
-        K = np.linalg.solve(S, self.Hm @ self.P).T
+            S = HP @ self.Hm.T + R
+        K = np.linalg.solve(S, HP).T
         self.z = self.z + K @ nu
         IKH = np.eye(self.N) - K @ self.Hm
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
         self.updates += 1
         return self.z.copy()
 
-    def _adapt(self, nu: np.ndarray, S: np.ndarray) -> None:
+    def _adapt(self, nu: np.ndarray, S: np.ndarray) -> bool:
         """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
 
         Per joint: a jump (the mean of its four squared normalised innovations above
@@ -228,24 +239,30 @@ class DeviationKalman:
         signed innovation beyond ``bias_sigma`` of its own spread) lets the torque
         variances grow by up to ``max_growth`` per sample, to at most ``bias_cap_nm^2``.
         The covariance is only ever raised, so the filter stays a Kalman filter whose
-        process noise is larger while the evidence lasts.
+        process noise is larger while the evidence lasts. Returns whether an angle
+        variance changed (the innovation covariance then changes too).
         """
-        cfg, n = self.cfg, self.n
+        cfg, n, lam = self.cfg, self.n, self.lam
         w = nu / np.sqrt(np.diag(S))
         self.since_jump += 1
-        jump = ((w ** 2).reshape(4, n).mean(axis=0) > cfg.jump_threshold) & (self.since_jump >= self.refractory)
-        self.since_jump[jump] = 0
-        self.bias = (1 - self.lam) * self.bias + self.lam * np.clip(w, -cfg.gate_sigma, cfg.gate_sigma)
-        zb = np.abs(self.bias).reshape(4, n).max(axis=0) / np.sqrt(self.lam / (2 - self.lam))
-        g_bias = np.clip((zb / cfg.bias_sigma) ** 2, 1.0, cfg.max_growth)
-        idx = np.arange(4 * n, self.N)
-        p = self.P[idx, idx]
-        p = np.maximum(p, np.minimum(p * np.tile(g_bias, 2), cfg.bias_cap_nm ** 2))
-        self.P[idx, idx] = np.where(np.tile(jump, 2), np.maximum(p, self.jump_cap_var), p)
-        angles = np.flatnonzero(np.tile(jump, 2))  # q_i and theta_i of the joints that jumped
-        self.P[angles, angles] += nu[angles] ** 2
-        self.jumps += bool(angles.size)
-        self.biased += bool(np.any(g_bias > 1.0))
+        jump = ((w * w).reshape(4, n).sum(axis=0) > 4.0 * cfg.jump_threshold) & (self.since_jump >= self.refractory)
+        self.bias = (1 - lam) * self.bias + lam * np.clip(w, -cfg.gate_sigma, cfg.gate_sigma)
+        zb = np.abs(self.bias).reshape(4, n).max(axis=0) / (cfg.bias_sigma * np.sqrt(lam / (2 - lam)))
+        g = np.minimum(zb * zb, cfg.max_growth)  # below 1: no growth (the max below)
+        g_bias = np.concatenate((g, g))
+        Pv = self.P.reshape(-1)  # a view: the diagonal is Pv[i * (N + 1)]
+        p = Pv[self._d_diag]
+        p = np.maximum(p, np.minimum(p * g_bias, cfg.bias_cap_nm ** 2))
+        self.biased += bool((g > 1.0).any())
+        if jump.any():
+            self.since_jump[jump] = 0
+            both = np.concatenate((jump, jump))
+            p = np.where(both, np.maximum(p, self.jump_cap_var), p)
+            angles = np.flatnonzero(both)  # q_i and theta_i of the joints that jumped
+            Pv[angles * (self.N + 1)] += nu[angles] ** 2
+            self.jumps += 1
+        Pv[self._d_diag] = p
+        return bool(jump.any())
 
     def describe(self) -> dict:
         return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
