@@ -211,10 +211,10 @@ arm on the trajectory up to the zero-order hold, so the PD has nothing left to c
 strongest nominal baseline, and the paper's MPC (`hierarchical`), which re-derives the motion from a
 model linearised once per sample, does not reach it. Its margin over plain PD is mostly what any
 model-based controller gains over a model-free PD. `hierarchical-ff` (docs/control.md) lets the MPC
-correct the feed-forward instead: nominally it is the feed-forward exactly; under noise its default
-filter tuning keeps it within about 6 % of the feed-forward (a faster filter corrects model error
-better but reacts to noise: the trade-off is measured in docs/control.md); its advantage is under
-model error, measured in docs/robustness.md. The measurement-offset case is different in kind:
+correct the feed-forward instead: nominally it is the feed-forward exactly; under noise its filter
+(the sensor's noise, torque states that walk slowly unless the innovations show a jump or a bias)
+corrects only the deviations it sees; its advantage is under model error, measured in
+docs/robustness.md. The measurement-offset case is different in kind:
 every PD-type strategy moves the arm by the offset (it cannot tell it from a real error), the
 paper's hierarchy attributes it to the sensor, and `hierarchical-ff`'s default prior (a torque or a
 real displacement) treats most of it as real. Where gravity does not couple, a real displacement of
