@@ -46,8 +46,8 @@ def test_calibration_fit_recovers_a_synthetic_servo_exactly():
     p = c + s * k * (q[:, 1:4] + g * np.cos(pitch) - np.radians(0.1) * side[:, None])
     cols = {"program_label": np.arange(1, n + 1, dtype=float)}
     for j in range(1, 7):
-        cols[f"q_est_deg_j{j}"] = np.degrees(q[:, j - 1])
-        cols[f"pulse_us_j{j}"] = p[:, j - 2] if 2 <= j <= 4 else np.full(n, 1500.0)
+        cols[f"q{j}_est_deg"] = np.degrees(q[:, j - 1])
+        cols[f"pulse{j}_us"] = p[:, j - 2] if 2 <= j <= 4 else np.full(n, 1500.0)
     fits = fit_calibration(cols, [2, 3, 4], [2, 3, 4])
     for f, ci, ki, gi, si in zip(fits, c, k, g, s):
         assert f.centre_us == pytest.approx(ci, abs=1e-6) and f.sign == si
@@ -170,7 +170,7 @@ def test_identify_recovers_time_constant_and_rate_limit(pipeline):
     assert sm["time_constant_s"][0] == 0.08  # unsensed joints keep the config's model
     assert (pipeline["out"] / "id" / "fit.png").stat().st_size > 1000
     header, rows = read_log(pipeline["out"] / "id" / "fit.csv")
-    assert "predicted_deg_j3" in header and len(rows) > 50
+    assert "predicted3_deg" in header and len(rows) > 50
 
 
 def test_run_uses_calibration_and_identified_model(pipeline):
@@ -311,3 +311,27 @@ def test_with_the_true_calibration_and_model_the_tuned_hierarchy_settles_closer_
         assert max(sse) <= 0.15 and max(ov) <= 1.6, (seed, sse, ov)
         sse0, ov0 = _simulated_run(nominal, nominal, seed)  # no bring-up, default MPC
         assert max(sse0) > 0.2 and max(ov0) > 2.0, (seed, sse0, ov0)
+
+
+def test_the_identified_servo_model_beats_the_first_order_one_after_bring_up():
+    """Simulated time: calibrate + identify on emulator TRUTH, then the default hierarchy twice.
+
+    Once with the identified servo model as written (lag, dead time, deadband: the MPC predicts
+    with the identified servo) and once with its first-order part only. Measured (seed 0):
+    worst steady-state error 0.06 / 0.10 / 0.09 deg against 0.13 / 0.21 / 0.27, overshoot
+    0.5 / 0.6 / 1.2 % against 0.5 / 0.9 / 1.3 %.
+    """
+    from flexctl.config.hw import ServoModelConfig
+    from flexctl.hw.bringup import simulated_bringup
+
+    cfg = load_config(ROOT / "configs" / "learm.yaml")
+    truth = cfg.hw.model_copy(update={"emulator": cfg.hw.emulator.model_copy(update=TRUTH)})
+    cfg = cfg.model_copy(update={"hw": truth})
+    hw, cal, sm = simulated_bringup(cfg, np.random.default_rng(0))
+    assert min(sm["motor_lag_s"][1:4]) > 0.02 and min(sm["dead_time_s"][1:4]) > 0.0  # the data need them
+    first = hw.model_copy(update={"servo_model": ServoModelConfig(time_constant_s=sm["time_constant_s"],
+                                                                  rate_limit_deg_s=sm["rate_limit_deg_s"])})
+    sse, ov = _simulated_run(hw, truth, 1000)
+    sse1, ov1 = _simulated_run(first, truth, 1000)
+    assert max(sse) < max(sse1) and max(ov) < max(ov1), (sse, ov, sse1, ov1)
+    assert max(ov) < 1.5 and max(sse) < 0.15, (sse, ov)
