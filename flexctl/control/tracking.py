@@ -32,14 +32,23 @@ changes what it optimises:
    the paper's assumption, right for a miscalibrated sensor, wrong for a real
    step). Where gravity does not couple the two give identical measurements, so
    this is a choice, not something an estimator can learn.
-4. **Filter tuning is a trade-off, measured** (docs/control.md): the assumed angle
-   noise and the disturbance random walk set how fast the filter believes a
-   mismatch. Fast (walk 0.05 N m, the sensor's own 5.8e-4 rad) corrects model
-   error best but lets the MPC react to noise (3x the feed-forward's SSE under
-   Case 1); the default (walk 0.01 N m, 3e-3 rad) matches the feed-forward under
-   noise and still removes most of the model error. An innovation gate inflates
-   the noise of a measurement whose normalised innovation exceeds ``gate_sigma``
-   for that update (counted in the stats).
+4. **Filter tuned from the stated sensor noise** (angle std 5.8e-4 rad, the uniform +-1e-3 rad
+   sensor's), with a *slow* torque random walk while the innovations look like noise: under
+   pure noise the MPC then only corrects the state deviations it sees, which lowers the
+   feed-forward's error instead of adding to it.
+5. **Innovation checks decide how fast to believe a mismatch** (:meth:`DeviationKalman._adapt`):
+   a *jump* (a joint's mean squared normalised innovation far beyond what bounded noise can
+   give) opens that joint's torque covariance at once, and its angles' (a jump may be a real
+   displacement), at most once per refractory time -- a wrong model keeps the innovations large,
+   and reopening every sample makes a high-gain observer that destabilises the loop; a
+   *persistent bias* (the averaged signed innovation) lets the torque variances grow up to a
+   small cap, for slowly varying model error. The covariance is only ever raised. Links
+   whose spring mode lies above the sample's Nyquist frequency (the paper arm's wrist,
+   0.4-2.5 kHz, undamped) ring unpredictably after any step; their measured speeds are given
+   the matching noise so the filter does not chase the ringing. A gate finally trusts an
+   implausible component less for one update. Measured before/after in docs/control.md and
+   docs/robustness.md; the one case where the correction still costs against the
+   feed-forward is a rotor-inertia error.
 """
 
 from __future__ import annotations
@@ -50,8 +59,9 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel
+from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC"]
+__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
 
 
 @dataclass(frozen=True)
@@ -59,20 +69,43 @@ class TrackingSettings:
     """Settings of the MPC around the feed-forward (SI; standard deviations per sample).
 
     ``disturbance``: ``"torque"`` or ``"measurement_offset"`` (the prior, see module doc).
-    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes.
+    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes
+    (default: the stated sensor's, uniform +-1e-3 rad has std 1e-3 / sqrt(3)).
     ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
-    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample.
+    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample while the
+    innovations look like noise (the quiet rate).
     ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
     ``gate_sigma``: innovation gate (normalised, per measured component).
+    ``alias_link_modes``: for a joint whose link-side spring mode ``w`` is above the sample's
+    Nyquist frequency ``pi / T``, assume the measured link speed carries ringing of angle-noise
+    amplitude, std ``w * angle_noise_std_rad`` (module doc, point 5).
+    ``adaptive``: raise the torque states' covariance when the innovations say a real
+    disturbance acts (torque prior only; module doc, point 5), with
+    ``jump_threshold`` (per-joint mean squared normalised innovation that counts as a jump),
+    ``jump_cap_rad`` (a jump raises a torque's std at once to ``Kp * jump_cap_rad``),
+    ``jump_refractory_s`` (a joint's next jump counts only this long after its last),
+    ``bias_time_s`` / ``bias_sigma`` (time constant of the averaged signed innovation and
+    the number of its own standard deviations that count as a persistent bias),
+    ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
+    (largest factor on a variance per sample).
     """
 
     disturbance: str = "torque"
-    angle_noise_std_rad: float = 3.0e-3
+    angle_noise_std_rad: float = 5.8e-4
     velocity_noise_std_rad_s: float = 1.0e-3
     process_accel_std_rad_s2: float = 0.05
-    torque_walk_std_nm: float = 0.01
+    torque_walk_std_nm: float = 1.0e-3
     offset_walk_std_rad: float = 1.0e-3
     gate_sigma: float = 6.0
+    alias_link_modes: bool = True
+    adaptive: bool = True
+    jump_threshold: float = 9.0
+    jump_cap_rad: float = 1.0e-3
+    jump_refractory_s: float = 1.0
+    bias_time_s: float = 1.0
+    bias_sigma: float = 4.5
+    bias_cap_nm: float = 0.3
+    max_growth: float = 100.0
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -97,13 +130,24 @@ def torque_map(model: ClosedLoopModel, H0: np.ndarray, b0: np.ndarray) -> np.nda
     return E
 
 
+def link_modes(plant: FlexibleJointPlant, H0: np.ndarray) -> np.ndarray:
+    """Per joint, the link-side spring mode (rad/s) with the other joints held: ``sqrt(K/H_ii + K/J)``.
+
+    The link of joint i on its spring against its motor (two inertias on a spring);
+    the paper arm's wrist links have 0.4-2.5 kHz, far above a 50 Hz sample's Nyquist
+    frequency, the arm links 11-26 Hz.
+    """
+    return np.sqrt(plant.K / np.diag(H0) + plant.K / plant.J)
+
+
 class DeviationKalman:
     """Kalman filter on ``z = [e (4n), d]`` with ``e`` the deviation from the planned state.
 
     ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
     """
 
-    def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray) -> None:
+    def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
+                 link_mode_rad_s: np.ndarray) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
         self.cfg, self.n = cfg, n
@@ -111,19 +155,29 @@ class DeviationKalman:
         nd = 2 * n
         self.nd, self.N = nd, 4 * n + nd
         sa, T = cfg.process_accel_std_rad_s2, dt_s
-        walk = cfg.offset_walk_std_rad if self.offsets else cfg.torque_walk_std_nm
-        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2),
-                                np.full(nd, walk ** 2)])
-        self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2),
-                               np.full(2 * n, cfg.velocity_noise_std_rad_s ** 2)])
+        walk = np.full(nd, cfg.offset_walk_std_rad) if self.offsets else np.full(nd, cfg.torque_walk_std_nm)
+        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2), walk ** 2])
+        v_link = np.full(n, cfg.velocity_noise_std_rad_s)
+        if cfg.alias_link_modes:  # link spring modes above the sample's Nyquist frequency ring unpredictably
+            fast = link_mode_rad_s > np.pi / dt_s
+            v_link[fast] = np.maximum(v_link[fast], link_mode_rad_s[fast] * cfg.angle_noise_std_rad)
+        self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2), v_link ** 2,
+                               np.full(n, cfg.velocity_noise_std_rad_s ** 2)])
         self.Hm = np.zeros((4 * n, self.N))
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
             self.Hm[:2 * n, 4 * n:] = np.eye(2 * n)  # measured angles = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
+        self.adaptive = cfg.adaptive and not self.offsets
+        self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
+        self.lam = min(1.0, dt_s / cfg.bias_time_s)
+        self.bias = np.zeros(4 * n)  # averaged signed normalised innovation
+        self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
+        self.since_jump = np.full(n, self.refractory)
+        self._d_diag = np.arange(4 * n, self.N) * (self.N + 1)  # flat indices of the torque variances
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
-        self.gated = 0
+        self.gated = self.jumps = self.biased = 0
         self.updates = 0
 
     def _transition(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,29 +200,73 @@ class DeviationKalman:
         """
         if self.z is None or model is None:
             self.z = np.concatenate([e_meas, np.zeros(self.nd)])
-            self.P = np.diag(np.r_[np.diag(self.R), np.full(self.nd, self.Qd[-1, -1] * 100)])
+            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:] * 100])
             return self.z.copy()
         F, G = self._transition(*model)
         self.z = F @ self.z + G @ delta_prev
         self.P = F @ self.P @ F.T + self.Qd
-        S = self.Hm @ self.P @ self.Hm.T + self.R
+        HP = self.Hm @ self.P
+        S = HP @ self.Hm.T + self.R
         nu = e_meas - self.Hm @ self.z
+        if self.adaptive and self._adapt(nu, S):  # torque prior: Hm = [I 0], S sees only P's state block
+            HP = self.P[:4 * self.n].copy()
+            S = HP[:, :4 * self.n] + self.R
         R = self.R
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
             self.gated += 1
             R = R.copy()
             R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
-            S = self.Hm @ self.P @ self.Hm.T + R
-        K = np.linalg.solve(S, self.Hm @ self.P).T
+            S = HP @ self.Hm.T + R
+        K = np.linalg.solve(S, HP).T
         self.z = self.z + K @ nu
         IKH = np.eye(self.N) - K @ self.Hm
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
         self.updates += 1
         return self.z.copy()
 
+    def _adapt(self, nu: np.ndarray, S: np.ndarray) -> bool:
+        """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
+
+        Per joint: a jump (the mean of its four squared normalised innovations above
+        ``jump_threshold``; bounded sensor noise never gets there) raises its torque
+        std at once to ``Kp jump_cap_rad`` and lets its angles move by the innovation
+        itself (a jump may be a displacement), at most once per ``jump_refractory_s``:
+        a real step of a load is one jump, while a wrong model keeps the innovations
+        large, and re-opening the covariance every sample then makes a high-gain
+        observer that destabilises the loop (measured: the stiffness 2x / masses 0.8x
+        corner diverges without the refractory time). A persistent bias (the averaged
+        signed innovation beyond ``bias_sigma`` of its own spread) lets the torque
+        variances grow by up to ``max_growth`` per sample, to at most ``bias_cap_nm^2``.
+        The covariance is only ever raised, so the filter stays a Kalman filter whose
+        process noise is larger while the evidence lasts. Returns whether an angle
+        variance changed (the innovation covariance then changes too).
+        """
+        cfg, n, lam = self.cfg, self.n, self.lam
+        w = nu / np.sqrt(np.diag(S))
+        self.since_jump += 1
+        jump = ((w * w).reshape(4, n).sum(axis=0) > 4.0 * cfg.jump_threshold) & (self.since_jump >= self.refractory)
+        self.bias = (1 - lam) * self.bias + lam * np.clip(w, -cfg.gate_sigma, cfg.gate_sigma)
+        zb = np.abs(self.bias).reshape(4, n).max(axis=0) / (cfg.bias_sigma * np.sqrt(lam / (2 - lam)))
+        g = np.minimum(zb * zb, cfg.max_growth)  # below 1: no growth (the max below)
+        g_bias = np.concatenate((g, g))
+        Pv = self.P.reshape(-1)  # a view: the diagonal is Pv[i * (N + 1)]
+        p = Pv[self._d_diag]
+        p = np.maximum(p, np.minimum(p * g_bias, cfg.bias_cap_nm ** 2))
+        self.biased += bool((g > 1.0).any())
+        if jump.any():
+            self.since_jump[jump] = 0
+            both = np.concatenate((jump, jump))
+            p = np.where(both, np.maximum(p, self.jump_cap_var), p)
+            angles = np.flatnonzero(both)  # q_i and theta_i of the joints that jumped
+            Pv[angles * (self.N + 1)] += nu[angles] ** 2
+            self.jumps += 1
+        Pv[self._d_diag] = p
+        return bool(jump.any())
+
     def describe(self) -> dict:
         return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
+                "jump_updates": self.jumps, "bias_updates": self.biased,
                 "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
