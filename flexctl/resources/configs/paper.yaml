@@ -38,3 +38,7 @@ sim:
 cases:
   noise: {amplitude_rad: 0.001, seeds: 10, seed: 0}
   disturbance: {amplitude_rad: 0.005, start_s: 5.0, duration_s: 1.0, joints: [1, 2, 3, 4, 5, 6]}
+  # a physical torque on the links for 1 s (robustness study, not in the paper), sized so that the plain PD's
+  # static link deflection would be 0.005 rad on every joint: 0.005 rad / (1/K + 1/Kp), K of the robot, Kp of
+  # control.pd (w = 30 rad/s)
+  external_torque: {torque_nm: [9.6663, 14.3116, 3.8915, 0.8512, 0.7594, 0.8585], start_s: 5.0, duration_s: 1.0}
