@@ -5,7 +5,7 @@ Why compiled
 A 6-joint arm's rigid-body terms are a few hundred flops and one trapezoidal
 sub-step about a thousand; in numpy each of those operations costs a call of
 about a microsecond on arrays of 3 to 24 numbers, so a run spent most of its
-time in call overhead (issue 14: 55-83 us per PD sub-step). These loops do the
+time in call overhead (55-83 us per PD sub-step before these kernels). These loops do the
 same arithmetic once per number. They are compiled on first use and cached on
 disk (``cache=True``: later processes load the machine code, they do not
 recompile); no ``fastmath``, so every operation is IEEE double precision as in

@@ -3,7 +3,7 @@
 Speed is measured here, never asserted in unit tests. Each figure is the best
 (minimum) of ``repeats`` runs unless stated, which is the usual way to factor out
 other load on the machine; the note gives the median too. Every row carries its
-target (issue 14: :data:`TARGETS`) and whether it is met; :func:`compare_rows`
+target (the project's speed targets, :data:`TARGETS`; README "Performance") and whether it is met; :func:`compare_rows`
 sets a new measurement beside an earlier one as ratios.
 """
 
