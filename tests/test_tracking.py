@@ -90,7 +90,7 @@ def test_torque_pulse_recovery_and_sse():
         return np.degrees(np.max(np.abs(r.q - r.target)[after], axis=0))
     hf, ff = late(runs["hierarchical-ff"]), late(runs["feedforward"])
     assert np.all(hf[:3] < 0.01)
-    assert np.all(hf[3:] < 1.25 * ff[3:])  # measured 1.15x on joint 6: 0.0118 against 0.0102 deg
+    assert np.all(hf[3:] < 1.25 * ff[3:])  # measured 1.11x on joint 6: 0.0113 against 0.0102 deg
     best = min(runs[s].metrics["terminal_sse_mm2"] for s in names[:3])
     assert runs["hierarchical-ff"].metrics["terminal_sse_mm2"] < best
 
@@ -131,3 +131,89 @@ def test_bounded_on_the_corner_plants(stiffness, mass, rotor, friction):
     hf, ff = runs["hierarchical-ff"], runs["feedforward"]
     assert np.max(np.abs(hf.q - hf.target)) < np.radians(1.0)
     assert hf.metrics["terminal_sse_mm2"] < ff.metrics["terminal_sse_mm2"]
+
+
+SINGLE = [("plant.stiffness_scale", 0.5), ("plant.stiffness_scale", 2.0), ("plant.link_mass_scale", 0.8),
+          ("plant.link_mass_scale", 1.2), ("plant.motor_inertia_scale", 0.7), ("plant.motor_inertia_scale", 1.5),
+          ("plant.viscous_friction_nm_s_rad", 1.0)]
+
+
+@pytest.mark.parametrize("key,value", SINGLE)
+def test_each_single_perturbation_within_1_2x_of_the_best_baseline(key, value):
+    """Terminal SSE at most 1.2x the best of ``pd-gravity`` and ``feedforward`` on the same wrong plant.
+
+    The rotor-inertia cases are the tight ones (the feed-forward PD is nearly blind to a
+    rotor error: a sub-micron terminal error); measured 0.46x at 1.5x and 1.09x at 0.7x.
+    """
+    _, runs = _case([f"{key}={value}"], [], ("pd-gravity", "feedforward", "hierarchical-ff"))
+    sse = {s: r.metrics["terminal_sse_mm2"] for s, r in runs.items()}
+    assert sse["hierarchical-ff"] <= 1.2 * min(sse["pd-gravity"], sse["feedforward"]), sse
+
+
+def test_under_measurement_noise_the_mean_over_ten_seeds_is_no_higher_than_the_feedforward():
+    """Paper Case 1 (uniform +-1e-3 rad on every measured angle), seeds 0-9, as ``flexctl noise`` runs it."""
+    cfg = load_config(PAPER_CFG)
+    sc = scenario_from_config(cfg)
+    sse = {"feedforward": [], "hierarchical-ff": []}
+    for seed in range(10):
+        setup = case_setup(cfg, ["noise"], sc.model.n, noise_seed=seed)
+        for s in sse:
+            r = run_strategy(sc, make_strategy(s, sc), setup.corruption(), None, setup.conditions)
+            sse[s].append(r.metrics["terminal_sse_mm2"])
+    assert np.mean(sse["hierarchical-ff"]) <= np.mean(sse["feedforward"]), sse
+
+
+def _kalman(n=2, **kw):
+    from flexctl.control.tracking import DeviationKalman, TrackingSettings
+    E = np.zeros((4 * n, 2 * n))
+    return DeviationKalman(TrackingSettings(**kw), n, 0.02, E, np.ones(n), np.zeros(n))
+
+
+def test_the_assumed_angle_noise_follows_the_measured_roughness_within_the_stated_bounds():
+    """White noise of std s has second differences of variance 6 s^2 (closed form); a smooth signal has ~none.
+
+    Below the stated sensor noise the filter believes the measured level, above it it keeps
+    the stated one, and it never goes below ``noise_floor_rel`` of it.
+    """
+    rng = np.random.default_rng(3)
+    stated = 5.8e-4
+    for true_std, expect in ((0.3 * stated, 0.3 * stated), (3.0 * stated, stated)):
+        kf = _kalman()
+        for _ in range(400):
+            R = kf._noise(np.r_[rng.normal(0.0, true_std, 4), np.zeros(4)])
+        assert np.allclose(np.sqrt(np.diag(R)[:4]), expect, rtol=0.3), (true_std, np.sqrt(np.diag(R)[:4]))
+        assert np.allclose(np.diag(R)[4:], np.diag(kf.R)[4:])  # the speeds keep the stated noise
+    kf = _kalman()
+    t = np.arange(400) * 0.02
+    for tk in t:  # a slow 0.5 Hz motion of 1 mrad: second differences ~4e-6 rad, far below the floor
+        R = kf._noise(np.r_[np.full(4, 1e-3 * np.sin(np.pi * tk)), np.zeros(4)])
+    assert np.allclose(np.sqrt(np.diag(R)[:4]), 0.01 * stated)
+    fixed = _kalman(adapt_noise=False)
+    assert np.array_equal(fixed._noise(np.full(8, 1e-6)), fixed.R)  # switched off: the stated noise
+
+
+def test_the_rotor_states_learn_an_inertia_error_from_the_planned_acceleration():
+    """A motor torque ``-dJ a`` along a known acceleration ``a`` is a regression the filter must solve.
+
+    Data from a one-joint double integrator per motor (``x+ = A x + E (-dJ a)``, no noise):
+    the rotor state converges to ``dJ`` while the constant torque states stay near zero.
+    """
+    from flexctl.control.tracking import DeviationKalman, TrackingSettings
+    n, T = 1, 0.02
+    A = np.eye(4)
+    A[0, 2] = A[1, 3] = T
+    E = np.zeros((4, 2))
+    E[1, 1], E[3, 1] = T * T / 2, T  # a motor torque (per unit rotor inertia) moves the motor
+    E[0, 0], E[2, 0] = T * T / 2, T  # a link torque the link
+    kf = DeviationKalman(TrackingSettings(adaptive=False, adapt_noise=False, angle_noise_std_rad=1e-6,
+                                          velocity_noise_std_rad_s=1e-5), n, T, E, np.ones(n), np.zeros(n),
+                         np.array([1.0]))
+    dJ = 0.3
+    x = np.zeros(4)
+    z = kf.update(x, None, np.zeros(n))
+    for k in range(300):
+        a = np.array([np.sin(2 * np.pi * k * T)])  # the planned motor acceleration of sample k
+        x = A @ x + E[:, 1] * (-dJ * a[0])
+        z = kf.update(x, (A, np.zeros((4, n)), a), np.zeros(n))
+    assert z[6] == pytest.approx(dJ, rel=0.02)
+    assert abs(z[5]) < 0.02 * dJ

@@ -122,6 +122,20 @@ class TrackingConfig(StrictModel):
     bias_cap_nm: PositiveFinite = Field(0.3, description="Under a persistent bias a torque's std may grow up to this (N m)")
     max_growth: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
         100.0, description="Largest factor on a torque variance per sample under a persistent bias")
+    adapt_noise: bool = Field(
+        True, description="Believe a sensor quieter than stated: estimate each measurement's noise from the "
+                          "innovations, between noise_floor_rel of the stated noise and the stated noise "
+                          "(docs/control.md)")
+    noise_time_s: PositiveFinite = Field(0.5, description="Averaging time of the innovation power (s)")
+    noise_floor_rel: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.01, description="Smallest noise std the filter assumes, as a fraction of the stated one")
+    rotor_inertia: bool = Field(
+        True, description="Also estimate each rotor inertia's error, a motor torque along the planned motor "
+                          "acceleration (docs/control.md)")
+    rotor_inertia_std_rel: PositiveFinite = Field(
+        0.5, description="Prior std of the rotor inertia errors, as a fraction of the nominal rotor inertia")
+    rotor_inertia_walk_rel: NonNegativeFinite = Field(
+        0.0, description="Random-walk step of the rotor inertia errors per sample, as a fraction of the nominal")
 
 
 class ControlConfig(StrictModel):

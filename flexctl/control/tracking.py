@@ -35,7 +35,14 @@ changes what it optimises:
 4. **Filter tuned from the stated sensor noise** (angle std 5.8e-4 rad, the uniform +-1e-3 rad
    sensor's), with a *slow* torque random walk while the innovations look like noise: under
    pure noise the MPC then only corrects the state deviations it sees, which lowers the
-   feed-forward's error instead of adding to it.
+   feed-forward's error instead of adding to it. The stated noise is an upper bound: each
+   measured angle's noise is estimated from its own roughness (its second differences over
+   the samples; white noise of std s gives 6 s^2, a smooth motion almost nothing) and the
+   filter believes a quieter sensor, down to 1 % of the stated std. A filter that assumes
+   noise which is not there smooths away real deviations of a sub-milliradian size and
+   corrects them late -- with a perfect sensor and a rotor-inertia error that cost 2-200x
+   the feed-forward's terminal error; the roughness, unlike covariance matching on the
+   innovations, does not depend on the filter's own covariance, which point 5 raises.
 5. **Innovation checks decide how fast to believe a mismatch** (:meth:`DeviationKalman._adapt`):
    a *jump* (a joint's mean squared normalised innovation far beyond what bounded noise can
    give) opens that joint's torque covariance at once, and its angles' (a jump may be a real
@@ -46,9 +53,13 @@ changes what it optimises:
    whose spring mode lies above the sample's Nyquist frequency (the paper arm's wrist,
    0.4-2.5 kHz, undamped) ring unpredictably after any step; their measured speeds are given
    the matching noise so the filter does not chase the ringing. A gate finally trusts an
-   implausible component less for one update. Measured before/after in docs/control.md and
-   docs/robustness.md; the one case where the correction still costs against the
-   feed-forward is a rotor-inertia error.
+   implausible component less for one update.
+6. **Rotor inertia.** A rotor inertia error ``dJ`` acts as a motor torque ``-dJ theta''``: it
+   follows the planned motor acceleration, which a slowly walking torque state can only
+   chase. With ``rotor_inertia`` the filter carries ``dJ`` per joint (prior std half the
+   nominal rotor inertia) whose torque along the *planned* acceleration enters the
+   prediction and, over the horizon, the MPC's offset. Measured before/after in
+   docs/control.md and docs/robustness.md.
 """
 
 from __future__ import annotations
@@ -88,6 +99,10 @@ class TrackingSettings:
     the number of its own standard deviations that count as a persistent bias),
     ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
     (largest factor on a variance per sample).
+    ``rotor_inertia``: also estimate each rotor's inertia error ``dJ`` (kg m^2), a motor torque
+    ``-dJ theta_d''`` along the planned motor acceleration (module doc, point 6), with prior std
+    ``rotor_inertia_std_rel`` times the nominal rotor inertia and a random-walk step of
+    ``rotor_inertia_walk_rel`` times it per sample.
     """
 
     disturbance: str = "torque"
@@ -106,6 +121,12 @@ class TrackingSettings:
     bias_sigma: float = 4.5
     bias_cap_nm: float = 0.3
     max_growth: float = 100.0
+    adapt_noise: bool = True
+    noise_time_s: float = 0.5
+    noise_floor_rel: float = 0.01
+    rotor_inertia: bool = True
+    rotor_inertia_std_rel: float = 0.5
+    rotor_inertia_walk_rel: float = 0.0
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -141,22 +162,28 @@ def link_modes(plant: FlexibleJointPlant, H0: np.ndarray) -> np.ndarray:
 
 
 class DeviationKalman:
-    """Kalman filter on ``z = [e (4n), d]`` with ``e`` the deviation from the planned state.
+    """Kalman filter on ``z = [e (4n), d, dJ]`` with ``e`` the deviation from the planned state.
 
-    ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad).
+    ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad);
+    ``dJ`` (n, kg m^2, only with ``rotor_inertia``) the rotor inertias' errors, whose torque
+    ``-dJ a`` follows the planned motor acceleration ``a`` passed with each prediction.
     """
 
     def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
-                 link_mode_rad_s: np.ndarray) -> None:
+                 link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
         self.cfg, self.n = cfg, n
         self.offsets = cfg.disturbance == "measurement_offset"
         nd = 2 * n
-        self.nd, self.N = nd, 4 * n + nd
+        self.nb = n if (cfg.rotor_inertia and rotor_inertia_kg_m2 is not None) else 0
+        self.nd, self.N = nd, 4 * n + nd + self.nb
         sa, T = cfg.process_accel_std_rad_s2, dt_s
         walk = np.full(nd, cfg.offset_walk_std_rad) if self.offsets else np.full(nd, cfg.torque_walk_std_nm)
-        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2), walk ** 2])
+        J = np.zeros(0) if not self.nb else np.asarray(rotor_inertia_kg_m2, dtype=float)
+        self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2), walk ** 2,
+                                (cfg.rotor_inertia_walk_rel * J) ** 2])
+        self.P_rotor0 = (cfg.rotor_inertia_std_rel * J) ** 2
         v_link = np.full(n, cfg.velocity_noise_std_rad_s)
         if cfg.alias_link_modes:  # link spring modes above the sample's Nyquist frequency ring unpredictably
             fast = link_mode_rad_s > np.pi / dt_s
@@ -166,7 +193,7 @@ class DeviationKalman:
         self.Hm = np.zeros((4 * n, self.N))
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
-            self.Hm[:2 * n, 4 * n:] = np.eye(2 * n)  # measured angles = true + offset
+            self.Hm[:2 * n, 4 * n:6 * n] = np.eye(2 * n)  # measured angles = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
         self.adaptive = cfg.adaptive and not self.offsets
         self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
@@ -174,44 +201,67 @@ class DeviationKalman:
         self.bias = np.zeros(4 * n)  # averaged signed normalised innovation
         self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
         self.since_jump = np.full(n, self.refractory)
-        self._d_diag = np.arange(4 * n, self.N) * (self.N + 1)  # flat indices of the torque variances
+        self._d_diag = np.arange(4 * n, 6 * n) * (self.N + 1)  # flat indices of the torque variances
+        self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise else 0.0
+        self.roughness = np.diag(self.R)[:2 * n].copy()  # angle noise variance estimate, starts as stated
+        self._angles: np.ndarray | None = None
+        self._angles_prev: np.ndarray | None = None
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
 
-    def _transition(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def disturbance_offsets(self, z: np.ndarray, B: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample effect of the estimated disturbances: constant part (4n,), rotor part (m, 4n).
+
+        ``accel`` (m, n) are the planned motor accelerations (rad/s^2, averaged over each
+        sample) of the next ``m`` samples; the rotor part is zero without ``rotor_inertia``.
+        """
+        n = self.n
+        d = z[4 * n:6 * n]
+        const = B @ -d[n:] if self.offsets else self.E @ d
+        if not self.nb:
+            return const, np.zeros((accel.shape[0], 4 * n))
+        return const, (accel * -z[6 * n:]) @ self.E[:, n:].T
+
+    def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None
+                    ) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.n, self.N
         F = np.eye(N)
         F[:4 * n, :4 * n] = A
         G = np.zeros((N, n))
         G[:4 * n] = B
         if self.offsets:
-            F[:4 * n, 5 * n:] = -B  # the PD acts on theta + offset: as if the set point were lower
+            F[:4 * n, 5 * n:6 * n] = -B  # the PD acts on theta + offset: as if the set point were lower
         else:
-            F[:4 * n, 4 * n:] = self.E
+            F[:4 * n, 4 * n:6 * n] = self.E
+        if self.nb and accel is not None:
+            F[:4 * n, 6 * n:] = self.E[:, n:] * -accel  # motor torque -dJ a
         return F, G
 
-    def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, np.ndarray] | None,
+    def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, ...] | None,
                delta_prev: np.ndarray) -> np.ndarray:
-        """Predict with the last sample's model ``(A, B)`` and correction, fuse ``e_meas`` (4n,); return ``z_hat``.
+        """Predict with the last sample's model ``(A, B[, accel])`` and correction, fuse ``e_meas`` (4n,).
 
-        The first call (``model`` None) initialises the filter at the measurement.
+        ``accel`` (n,) is that sample's planned motor acceleration (for the rotor states).
+        Returns ``z_hat``. The first call (``model`` None) initialises the filter at the measurement.
         """
         if self.z is None or model is None:
-            self.z = np.concatenate([e_meas, np.zeros(self.nd)])
-            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:] * 100])
+            self.z = np.concatenate([e_meas, np.zeros(self.nd + self.nb)])
+            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
+                                   self.P_rotor0])
             return self.z.copy()
-        F, G = self._transition(*model)
+        F, G = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
         self.z = F @ self.z + G @ delta_prev
         self.P = F @ self.P @ F.T + self.Qd
         HP = self.Hm @ self.P
-        S = HP @ self.Hm.T + self.R
+        R = self._noise(e_meas)
+        S = HP @ self.Hm.T + R
         nu = e_meas - self.Hm @ self.z
-        if self.adaptive and self._adapt(nu, S):  # torque prior: Hm = [I 0], S sees only P's state block
+        # the jump and bias tests judge the innovations against the stated noise
+        if self.adaptive and self._adapt(nu, S if R is self.R else S - R + self.R):
             HP = self.P[:4 * self.n].copy()
-            S = HP[:, :4 * self.n] + self.R
-        R = self.R
+            S = HP[:, :4 * self.n] + R
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
             self.gated += 1
@@ -224,6 +274,33 @@ class DeviationKalman:
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
         self.updates += 1
         return self.z.copy()
+
+    def _noise(self, e_meas: np.ndarray) -> np.ndarray:
+        """The measurement noise covariance of this update (4n, 4n), diagonal.
+
+        With ``adapt_noise`` the angles' variances follow the measured angles' own
+        roughness: the averaged squared second difference of each measured angle over the
+        samples, over 6 (its value for white noise; a smooth motion adds almost nothing),
+        kept between ``noise_floor_rel^2`` times the stated sensor's variance and the stated
+        variance itself. A sensor quieter than its specification is then believed, a
+        noisier one still treated as specified; the speeds keep the stated noise. Unlike
+        covariance matching on the innovations this does not depend on the filter's own
+        covariance, which the jump and bias tests raise (module doc, point 4).
+        """
+        if not self.noise_lam:
+            return self.R
+        m = 2 * self.n
+        a = e_meas[:m]
+        if self._angles is not None:
+            if self._angles_prev is not None:
+                d2 = a - 2.0 * self._angles + self._angles_prev
+                self.roughness = (1 - self.noise_lam) * self.roughness + self.noise_lam * d2 * d2 / 6.0
+            self._angles_prev = self._angles
+        self._angles = a.copy()
+        R = self.R.copy()
+        spec = np.diag(self.R)[:m]
+        R[:m, :m] = np.diag(np.clip(self.roughness, spec * self.cfg.noise_floor_rel ** 2, spec))
+        return R
 
     def _adapt(self, nu: np.ndarray, S: np.ndarray) -> bool:
         """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
@@ -267,7 +344,9 @@ class DeviationKalman:
     def describe(self) -> dict:
         return {**self.cfg.to_dict(), "updates": self.updates, "gated_updates": self.gated,
                 "jump_updates": self.jumps, "bias_updates": self.biased,
-                "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:].tolist(),
+                "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:6 * self.n].tolist(),
+                "final_rotor_inertia_error_kg_m2": None if self.z is None or not self.nb
+                else self.z[6 * self.n:].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
@@ -287,13 +366,25 @@ class DeviationMPC:
         self.fallbacks = 0
 
     def step(self, A: np.ndarray, B: np.ndarray, offset: np.ndarray, e_hat: np.ndarray,
-             delta_prev: np.ndarray, theta_nominal: np.ndarray) -> np.ndarray:
-        """The correction to apply now (n,); ``offset`` (4n,) is the disturbance's effect per sample."""
+             delta_prev: np.ndarray, theta_nominal: np.ndarray, offset_varying: np.ndarray | None = None
+             ) -> np.ndarray:
+        """The correction to apply now (n,).
+
+        ``offset`` (4n,) is the disturbance's constant effect per sample, ``offset_varying``
+        (np_, 4n) an effect that changes along the horizon (the rotor term); its response
+        enters as a shifted reference.
+        """
         n = B.shape[1]
         C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
         pred = condense(AffineModel(A, B, offset, C), self.np_, self.nc)
         prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
-        sol = solve_condensed(pred, e_hat, np.zeros((self.np_, n)), delta_prev, prob, unconstrained_first=True)
+        ref = np.zeros((self.np_, n))
+        if offset_varying is not None and np.any(offset_varying):
+            x = np.zeros(A.shape[0])
+            for m in range(self.np_):  # y(m+1) of x+ = A x + c(m) from x(0) = 0
+                x = A @ x + offset_varying[m]
+                ref[m] = -x[:n]
+        sol = solve_condensed(pred, e_hat, ref, delta_prev, prob, unconstrained_first=True)
         self.status[sol.qp.status] = self.status.get(sol.qp.status, 0) + 1
         if not sol.ok:
             self.fallbacks += 1

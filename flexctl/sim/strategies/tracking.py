@@ -52,7 +52,10 @@ class FeedforwardMPCStrategy:
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
-                                  link_modes(ctx.model, H0))
+                                  link_modes(ctx.model, H0), ctx.model.J)
+        # planned motor acceleration over each sample (the rotor states' regressor), zero past the end
+        self.accel = np.zeros((self.x_d.shape[0] + self.mpc_settings.np_, n))
+        self.accel[:self.x_d.shape[0] - 1] = np.diff(nominal.thetad, axis=0) / ctx.dt_s
         s = self.mpc_settings
         self.mpc = DeviationMPC(s.np_, s.nc, np.asarray(s.q_weight, float), np.asarray(s.r_weight, float),
                                 np.asarray(s.u_lo, float), np.asarray(s.u_hi, float))
@@ -66,11 +69,10 @@ class FeedforwardMPCStrategy:
         e_meas = obs.state - self.x_d[k]
         z = self.kf.update(e_meas, self._AB, self.delta)
         aff = self.model.at(self.x_d[k])
-        d = z[4 * n:]
-        offset = aff.B @ -d[n:] if self.kf.offsets else self.kf.E @ d
+        offset, varying = self.kf.disturbance_offsets(z, aff.B, self.accel[k:k + self.mpc.np_])
         base = self.ff.command(obs)
-        self.delta = self.mpc.step(aff.A, aff.B, offset, z[:4 * n], self.delta, base.theta_set)
-        self._AB = (aff.A, aff.B)
+        self.delta = self.mpc.step(aff.A, aff.B, offset, z[:4 * n], self.delta, base.theta_set, varying)
+        self._AB = (aff.A, aff.B, self.accel[k])
         self._times.append(time.perf_counter() - t0)
         return Command(base.theta_set + self.delta, base.tau_ff)
 
