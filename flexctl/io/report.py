@@ -138,13 +138,11 @@ def _ranking(d: dict) -> str:
     terms = {k: v["terminal_sse_mm2"] for k, v in d["strategies"].items()}
     order = sorted(terms, key=terms.get)
     text = "Terminal SSE, best first: " + ", ".join(f"`{k}` {_f(terms[k])}" for k in order) + " mm^2."
-    hiers = [k for k in terms if k.startswith("hierarchical")]
-    others = {k: v for k, v in terms.items() if k not in hiers}
-    if not others:
+    found = _best_baseline(terms)
+    if found is None:
         return text
-    best = min(others, key=others.get)
-    b = others[best]
-    for h in hiers:
+    best, b = found
+    for h in (k for k in terms if _is_hierarchy(k)):
         ratio = terms[h] / b if b > 0 else np.inf
         if terms[h] <= b:
             text += f" `{h}` is at least as good as the best baseline, `{best}` ({_f(ratio)}x its SSE)."
@@ -329,6 +327,15 @@ def _ok_sse(r: dict) -> float | None:
     return r["terminal_sse_mm2"] if r["status"] == "ok" else None
 
 
+def _best_baseline(sse: dict[str, float | None]) -> tuple[str, float] | None:
+    """The lowest SSE among the strategies that are not a hierarchy (None entries skipped), or None."""
+    base = {s: v for s, v in sse.items() if v is not None and not _is_hierarchy(s)}
+    if not base:
+        return None
+    best = min(base, key=base.get)
+    return best, base[best]
+
+
 def _case_verdict(case: dict, strategies: Sequence[str]) -> str:
     """Best strategy of a fixed case and where each hierarchy stands against the best baseline."""
     res = case["results"]
@@ -338,12 +345,12 @@ def _case_verdict(case: dict, strategies: Sequence[str]) -> str:
     if ok:
         best = min(ok, key=ok.get)
         text += f"best `{best}` ({_f(ok[best])} mm^2)"
-    base = {s: v for s, v in ok.items() if not _is_hierarchy(s)}
-    if base:
-        b = min(base, key=base.get)
+    found = _best_baseline(ok)
+    if found is not None:
+        b, sse_b = found
         for h in (s for s in strategies if _is_hierarchy(s)):
             if h in ok:
-                ratio = ok[h] / base[b] if base[b] > 0 else np.inf
+                ratio = ok[h] / sse_b if sse_b > 0 else np.inf
                 text += f"; `{h}` {_f(ratio, 3)}x the best baseline (`{b}`)"
     if failed:
         text += "; " + ", ".join(failed)
@@ -388,9 +395,9 @@ def robustness_section(study: dict, header: Sequence[str], rows: Sequence[Sequen
     for h in (s for s in names if _is_hierarchy(s)):
         misses = []
         for c in study["cases"]:
-            bests = [v for s in names if not _is_hierarchy(s) for v in [_ok_sse(c["results"][s])] if v is not None]
+            found = _best_baseline({s: _ok_sse(c["results"][s]) for s in names})
             mine = _ok_sse(c["results"][h])
-            if bests and (mine is None or mine > 1.2 * min(bests)):
+            if found is not None and (mine is None or mine > 1.2 * found[1]):
                 misses.append(c["case"])
         verdict = "within 1.2x of the best baseline in every case" if not misses else \
             "more than 1.2x the best baseline's SSE (or diverged) in: " + ", ".join(misses)
