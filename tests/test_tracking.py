@@ -182,12 +182,20 @@ def test_the_assumed_angle_noise_follows_the_measured_roughness_within_the_state
         for _ in range(400):
             R = kf._noise(np.r_[rng.normal(0.0, true_std, 4), np.zeros(4)])
         assert np.allclose(np.sqrt(np.diag(R)[:4]), expect, rtol=0.3), (true_std, np.sqrt(np.diag(R)[:4]))
-        assert np.allclose(np.diag(R)[4:], np.diag(kf.R)[4:])  # the speeds keep the stated noise
+        assert np.allclose(np.diag(R)[4:], np.diag(kf.R)[4:])  # quiet speeds keep the stated noise
     kf = _kalman()
     t = np.arange(400) * 0.02
     for tk in t:  # a slow 0.5 Hz motion of 1 mrad: second differences ~4e-6 rad, far below the floor
         R = kf._noise(np.r_[np.full(4, 1e-3 * np.sin(np.pi * tk)), np.zeros(4)])
     assert np.allclose(np.sqrt(np.diag(R)[:4]), 0.01 * stated)
+    # speeds: 5x rougher than stated (a shaken arm) keep the stated noise, 300x (differenced encoder
+    # counts) are taken at their roughness
+    speed = np.sqrt(np.diag(kf.R)[4:])
+    for factor, expect in ((5.0, speed), (300.0, 300.0 * speed)):
+        kf = _kalman()
+        for _ in range(400):
+            R = kf._noise(np.r_[np.zeros(4), rng.normal(0.0, factor * speed)])
+        assert np.allclose(np.sqrt(np.diag(R)[4:]), expect, rtol=0.3), (factor, np.sqrt(np.diag(R)[4:]))
     fixed = _kalman(adapt_noise=False)
     assert np.array_equal(fixed._noise(np.full(8, 1e-6)), fixed.R)  # switched off: the stated noise
 
@@ -217,3 +225,25 @@ def test_the_rotor_states_learn_an_inertia_error_from_the_planned_acceleration()
         z = kf.update(x, (A, np.zeros((4, n)), a), np.zeros(n))
     assert z[6] == pytest.approx(dJ, rel=0.02)
     assert abs(z[5]) < 0.02 * dJ
+
+
+def test_encoder_feedback_with_differenced_speeds():
+    """4096-count encoders, speeds differenced over one PD update (``cases.encoder``).
+
+    Told the encoder's noise (angle q / sqrt(12), speed q / (sqrt(6) dt) for a count q and
+    PD period dt: the difference of two uniform rounding errors) the hierarchy is within
+    1.2x of the feed-forward, whose PD suffers the same speeds; left at the default sensor
+    it must notice the 100x rougher speeds itself and stay bounded (before: 1.3e5 mm^2).
+    """
+    sc0 = scenario_from_config(load_config(PAPER_CFG))
+    q = 2 * np.pi / sc0.cfg.cases.encoder.counts_per_rev
+    dt = sc0.cfg.sim.dt_s / sc0.cfg.sim.pd_substeps
+    told = [f"control.mpc_ff.angle_noise_std_rad={q / np.sqrt(12)}",
+            f"control.mpc_ff.velocity_noise_std_rad_s={q / (np.sqrt(6) * dt)}"]
+    _, runs = _case(told, ["encoder"], ("feedforward", "hierarchical-ff"))
+    ff = runs["feedforward"].metrics["terminal_sse_mm2"]
+    assert runs["hierarchical-ff"].metrics["terminal_sse_mm2"] <= 1.2 * ff
+    _, runs = _case([], ["encoder"], ("hierarchical-ff",))
+    hf = runs["hierarchical-ff"]
+    assert hf.metrics["terminal_sse_mm2"] < 10 * ff  # measured 5.4x
+    assert np.max(np.abs(hf.q - hf.target)) < np.radians(3.0)  # measured 1.46 deg (wrist), feedforward 0.78

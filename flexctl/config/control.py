@@ -123,12 +123,15 @@ class TrackingConfig(StrictModel):
     max_growth: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
         100.0, description="Largest factor on a torque variance per sample under a persistent bias")
     adapt_noise: bool = Field(
-        True, description="Believe a sensor quieter than stated: estimate each measurement's noise from the "
-                          "innovations, between noise_floor_rel of the stated noise and the stated noise "
+        True, description="Believe a sensor quieter than stated: estimate each measured angle's noise from its "
+                          "roughness, between noise_floor_rel of the stated noise and the stated noise "
                           "(docs/control.md)")
     noise_time_s: PositiveFinite = Field(0.5, description="Averaging time of the innovation power (s)")
     noise_floor_rel: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
-        0.01, description="Smallest noise std the filter assumes, as a fraction of the stated one")
+        0.01, description="Smallest angle noise std the filter assumes, as a fraction of the stated one")
+    speed_noise_max_rel: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
+        100.0, description="Measured speeds rougher than this many times the stated speed noise (std) are "
+                           "taken at their own roughness (e.g. speeds differenced from an encoder)")
     rotor_inertia: bool = Field(
         True, description="Also estimate each rotor inertia's error, a motor torque along the planned motor "
                           "acceleration (docs/control.md)")

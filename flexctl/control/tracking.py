@@ -38,7 +38,8 @@ changes what it optimises:
    feed-forward's error instead of adding to it. The stated noise is an upper bound: each
    measured angle's noise is estimated from its own roughness (its second differences over
    the samples; white noise of std s gives 6 s^2, a smooth motion almost nothing) and the
-   filter believes a quieter sensor, down to 1 % of the stated std. A filter that assumes
+   filter believes a quieter sensor, down to 1 % of the stated std; speeds more than 100x
+   rougher than stated (differenced encoder counts) are taken at their roughness. A filter that assumes
    noise which is not there smooths away real deviations of a sub-milliradian size and
    corrects them late -- with a perfect sensor and a rotor-inertia error that cost 2-200x
    the feed-forward's terminal error; the roughness, unlike covariance matching on the
@@ -99,6 +100,10 @@ class TrackingSettings:
     the number of its own standard deviations that count as a persistent bias),
     ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
     (largest factor on a variance per sample).
+    ``adapt_noise``: estimate the measurement noise from each measured component's roughness
+    (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
+    ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
+    ``speed_noise_max_rel`` times the stated.
     ``rotor_inertia``: also estimate each rotor's inertia error ``dJ`` (kg m^2), a motor torque
     ``-dJ theta_d''`` along the planned motor acceleration (module doc, point 6), with prior std
     ``rotor_inertia_std_rel`` times the nominal rotor inertia and a random-walk step of
@@ -124,6 +129,7 @@ class TrackingSettings:
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
+    speed_noise_max_rel: float = 100.0
     rotor_inertia: bool = True
     rotor_inertia_std_rel: float = 0.5
     rotor_inertia_walk_rel: float = 0.0
@@ -203,9 +209,9 @@ class DeviationKalman:
         self.since_jump = np.full(n, self.refractory)
         self._d_diag = np.arange(4 * n, 6 * n) * (self.N + 1)  # flat indices of the torque variances
         self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise else 0.0
-        self.roughness = np.diag(self.R)[:2 * n].copy()  # angle noise variance estimate, starts as stated
-        self._angles: np.ndarray | None = None
-        self._angles_prev: np.ndarray | None = None
+        self.roughness = np.diag(self.R).copy()  # noise variance estimates, start as stated
+        self._last: np.ndarray | None = None
+        self._prev: np.ndarray | None = None
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
@@ -278,28 +284,32 @@ class DeviationKalman:
     def _noise(self, e_meas: np.ndarray) -> np.ndarray:
         """The measurement noise covariance of this update (4n, 4n), diagonal.
 
-        With ``adapt_noise`` the angles' variances follow the measured angles' own
-        roughness: the averaged squared second difference of each measured angle over the
-        samples, over 6 (its value for white noise; a smooth motion adds almost nothing),
-        kept between ``noise_floor_rel^2`` times the stated sensor's variance and the stated
-        variance itself. A sensor quieter than its specification is then believed, a
-        noisier one still treated as specified; the speeds keep the stated noise. Unlike
+        With ``adapt_noise`` every measured component's *roughness* is tracked: its squared
+        second difference over the samples, averaged over ``noise_time_s``, over 6 (the value
+        for white noise; a smooth motion adds almost nothing). An angle's variance follows it
+        between ``noise_floor_rel^2`` times the stated variance and the stated variance: a
+        sensor quieter than its specification is believed, a noisier one still treated as
+        specified. A speed keeps its stated noise unless its roughness exceeds
+        ``speed_noise_max_rel`` times the stated std; then the specification is plainly wrong
+        (speeds differenced from an encoder) and the roughness is taken instead. Unlike
         covariance matching on the innovations this does not depend on the filter's own
         covariance, which the jump and bias tests raise (module doc, point 4).
         """
         if not self.noise_lam:
             return self.R
-        m = 2 * self.n
-        a = e_meas[:m]
-        if self._angles is not None:
-            if self._angles_prev is not None:
-                d2 = a - 2.0 * self._angles + self._angles_prev
+        if self._last is not None:
+            if self._prev is not None:
+                d2 = e_meas - 2.0 * self._last + self._prev
                 self.roughness = (1 - self.noise_lam) * self.roughness + self.noise_lam * d2 * d2 / 6.0
-            self._angles_prev = self._angles
-        self._angles = a.copy()
-        R = self.R.copy()
-        spec = np.diag(self.R)[:m]
-        R[:m, :m] = np.diag(np.clip(self.roughness, spec * self.cfg.noise_floor_rel ** 2, spec))
+            self._prev = self._last
+        self._last = e_meas.copy()
+        m = 2 * self.n
+        spec = np.diag(self.R)
+        r = np.empty_like(spec)
+        r[:m] = np.clip(self.roughness[:m], spec[:m] * self.cfg.noise_floor_rel ** 2, spec[:m])
+        rough = self.roughness[m:] > (self.cfg.speed_noise_max_rel ** 2) * spec[m:]
+        r[m:] = np.where(rough, self.roughness[m:], spec[m:])
+        R = np.diag(r)
         return R
 
     def _adapt(self, nu: np.ndarray, S: np.ndarray) -> bool:
