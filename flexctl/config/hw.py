@@ -159,6 +159,20 @@ class BenchMPCConfig(StrictModel):
         1.0, description="At a new target the bias restarts from its persistent part, which "
                          "moves this fraction of the way to the current bias (1: keep it all)")
 
+    rest_step: bool = Field(
+        True, description="With an identified servo model (lag or dead time): learn the bias in "
+                          "whole steps at rest, each followed by a wait for the servo's answer, "
+                          "instead of bias_gain per period and the deadband re-signing")
+    rest_step_model_deg_s: PositiveFinite = Field(
+        2.0, description="Rest step: the model must be slower than this")
+    rest_step_measured_deg_s: PositiveFinite = Field(
+        3.0, description="Rest step: the measured joint must be slower than this (over 5 periods)")
+    rest_step_tol_deg: PositiveFinite = Field(
+        0.04, description="Rest step: innovations smaller than this are left alone (sensor noise)")
+    rest_step_wait: NonNegativeFinite = Field(
+        1.0, description="Rest step: wait the model's delay plus this many (lag + time constant) "
+                         "plus a rest window before the next step")
+
     model_config = StrictModel.model_config | {"populate_by_name": True}
 
     @property

@@ -39,7 +39,22 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     predicts with the identified servo, :mod:`flexctl.control.servo_model`) the identified
     deadband also re-signs its share of the bias at each new target, ``b += (s_last -
     s_new) deadband`` with ``s`` the way the joint comes (+1 up, -1 down): a servo stops up
-    to a deadband short of its command on the side it came from. A failed solve continues
+    to a deadband short of its command on the side it came from.
+
+    With an identified servo model (not first order) and ``rest_step`` (the default) the
+    bias is learned in *rest steps* instead of the per-period gain and the re-signing: a
+    servo at rest inside its deadband does not answer command changes smaller than the
+    band, so a small-gain integrator needs most of a hold to push it through, and a bias
+    learned while the joint still moves (the model at rest, the servo late behind it)
+    takes the transient for an offset. So the bias is updated only when the model is
+    slower than ``rest_step_model_deg_s`` and the measured joint (over
+    :data:`REST_WINDOW` periods) slower than ``rest_step_measured_deg_s``; it then takes
+    the whole averaged innovation at once (if above ``rest_step_tol_deg``) and waits for
+    the servo to answer (the model's delay, ``rest_step_wait`` times its lag plus time
+    constant, and a rest window) before the next step. The way-dependent share is learned
+    by the steps themselves: on the emulator a joint that came from below often stops
+    *above* its command (it coasts through the band), so a fixed re-signing by the
+    deadband has the wrong size and even sign there. A failed solve continues
     the previous plan (its next move, then the target) and is counted (never a silent guess).
 """
 
@@ -133,6 +148,11 @@ class BiasEstimator:
         self._target: np.ndarray | None = None
         self._q_hist = [self._x_prev.copy()] * (REST_WINDOW + 1)
         self._way = np.zeros(model.n)  # the way each joint came last (+1 up, -1 down, 0 unknown)
+        self._rest_step = cfg.rest_step and not model.first_order
+        self._wait = np.zeros(model.n, dtype=int)
+        response = model.lag_s - model.period_s / np.log(model.a)  # lag + time constant (s)
+        self._settle = (model.delay + np.ceil(cfg.rest_step_wait * response / model.period_s).astype(int)
+                        + REST_WINDOW)
 
     @property
     def x(self) -> np.ndarray:
@@ -146,6 +166,11 @@ class BiasEstimator:
 
     def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
         """Learn from this period's estimate; return the model state for the MPC (:meth:`ServoModel.state`)."""
+        self._q_hist = self._q_hist[1:] + [q_est.copy()]
+        if self._rest_step:
+            self._target = np.array(target, dtype=float)
+            self.bias = self._step(measured)
+            return self.model.state(self.z, self.bias)
         if self._target is not None and np.any(target != self._target):
             # a new target: keep only the persistent part of the bias (see module docstring)
             self._bias_slow += self.cfg.bias_carry * (self.bias - self._bias_slow)
@@ -157,7 +182,6 @@ class BiasEstimator:
         self._target = np.array(target, dtype=float)
         T = self.model.period_s
         rest = measured & (np.abs(self.x - self._x_prev) / T < np.radians(self.cfg.bias_rest_deg_s))
-        self._q_hist = self._q_hist[1:] + [q_est.copy()]
         if self.cfg.bias_rest_measured_deg_s is not None:
             moving = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * T)
             rest &= moving < np.radians(self.cfg.bias_rest_measured_deg_s)
@@ -165,6 +189,20 @@ class BiasEstimator:
         lim = np.radians(self.cfg.bias_limit_deg)
         self.bias = np.clip(self.bias + self.cfg.bias_gain * innov, -lim, lim)
         return self.model.state(self.z, self.bias)
+
+    def _step(self, measured: np.ndarray) -> np.ndarray:
+        """The bias after this period's rest step (module docstring), clamped to ``bias_limit_deg``."""
+        T = self.model.period_s
+        self._wait = np.maximum(self._wait - 1, 0)
+        model_speed = np.abs(self.x - self._x_prev) / T
+        joint_speed = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * T)
+        rest = (measured & (self._wait == 0) & (model_speed < np.radians(self.cfg.rest_step_model_deg_s))
+                & (joint_speed < np.radians(self.cfg.rest_step_measured_deg_s)))
+        innov = np.mean(self._q_hist[1:], axis=0) - self.x
+        step = rest & (np.abs(innov) > np.radians(self.cfg.rest_step_tol_deg))
+        self._wait = np.where(step, self._settle, self._wait)
+        lim = np.radians(self.cfg.bias_limit_deg)
+        return np.clip(self.bias + np.where(step, innov, 0.0), -lim, lim)
 
 
 def mpc_settings(cfg: BenchMPCConfig, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
