@@ -88,8 +88,9 @@ class ServoModelConfig(StrictModel):
     frame and sensor latency together). The bench MPC predicts with all of them but the
     deadband (``flexctl.control.servo_model``): with a lag or dead time the model is the
     identified servo (position loop, velocity lag, input delay) instead of the first-order
-    lag; the strategy's bias estimator uses the deadband (the share of the bias that depends
-    on the way a joint came). The defaults (zeros) give the first-order model.
+    lag; the strategy's bias estimator uses the deadband only with ``hw.mpc.rest_step`` off
+    (the share of the bias that depends on the way a joint came). The defaults (zeros) give
+    the first-order model.
     """
 
     time_constant_s: ScalarOrVec6 = 0.08
@@ -141,7 +142,9 @@ class BenchMPCConfig(StrictModel):
     motion respects the model's rate limit (linear constraints). The input bias (servo
     calibration error, gravity sag) is learned from the sensors while the model is at
     rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
-    to ``bias_limit_deg``.
+    to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
+    ``rest_step`` (the default) it is learned in whole steps at rest instead
+    (``rest_step_*``, ``flexctl.hw.strategies``).
     """
 
     np_: Annotated[int, Field(ge=2, le=100, alias="np")] = 25

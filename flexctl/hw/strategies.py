@@ -36,8 +36,8 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     b_slow)`` (``bias_carry`` 1 keeps it all): what the deadband left at the last rest
     depends on the way the joint came, and the next move usually comes from the other
     side. With a servo model from ``hw identify`` (motor lag, dead time: the MPC then
-    predicts with the identified servo, :mod:`flexctl.control.servo_model`) the identified
-    deadband also re-signs its share of the bias at each new target, ``b += (s_last -
+    predicts with the identified servo, :mod:`flexctl.control.servo_model`) and ``rest_step``
+    off, the identified deadband also re-signs its share of the bias at each new target, ``b += (s_last -
     s_new) deadband`` with ``s`` the way the joint comes (+1 up, -1 down): a servo stops up
     to a deadband short of its command on the side it came from.
 
@@ -48,7 +48,8 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     learned while the joint still moves (the model at rest, the servo late behind it)
     takes the transient for an offset. So the bias is updated only when the model is
     slower than ``rest_step_model_deg_s`` and the measured joint (over
-    :data:`REST_WINDOW` periods) slower than ``rest_step_measured_deg_s``; it then takes
+    :data:`REST_WINDOW` periods, once the window holds measurements only) slower than
+    ``rest_step_measured_deg_s``; it then takes
     the whole averaged innovation at once (if above ``rest_step_tol_deg``) and waits for
     the servo to answer (the model's delay, ``rest_step_wait`` times its lag plus time
     constant, and a rest window) before the next step. The way-dependent share is learned
@@ -150,6 +151,7 @@ class BiasEstimator:
         self._way = np.zeros(model.n)  # the way each joint came last (+1 up, -1 down, 0 unknown)
         self._rest_step = cfg.rest_step and not model.first_order
         self._wait = np.zeros(model.n, dtype=int)
+        self._seen = 0
         response = model.lag_s - model.period_s / np.log(model.a)  # lag + time constant (s)
         self._settle = (model.delay + np.ceil(cfg.rest_step_wait * response / model.period_s).astype(int)
                         + REST_WINDOW)
@@ -194,6 +196,9 @@ class BiasEstimator:
         """The bias after this period's rest step (module docstring), clamped to ``bias_limit_deg``."""
         T = self.model.period_s
         self._wait = np.maximum(self._wait - 1, 0)
+        self._seen += 1
+        if self._seen <= REST_WINDOW:  # the window holds measurements only from now on
+            return self.bias
         model_speed = np.abs(self.x - self._x_prev) / T
         joint_speed = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * T)
         rest = (measured & (self._wait == 0) & (model_speed < np.radians(self.cfg.rest_step_model_deg_s))
