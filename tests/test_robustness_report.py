@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from flexctl.config.schema import load_config
 from flexctl.experiments.robust import PRIOR_CASES, PRIORS, REPORT_CASES, robustness_study
+from flexctl.experiments.scenario import scenario_from_config
 from flexctl.io.report import robustness_section
 from tests.conftest import PAPER_CFG
 
@@ -62,3 +64,23 @@ def test_report_section_states_the_numbers(study):
         for r in c["results"].values():
             if r["status"] == "ok":
                 assert _f(r["terminal_sse_mm2"]) in text
+
+
+def test_the_pulse_case_reports_its_recovery_against_the_ringing_bound(study):
+    """Per joint, the largest link error from 1 s after the pulse's end, and the closed-form 2 tau / K.
+
+    With ``sim.k_max=400`` the run ends 2 s after the pulse: 1 s of recovery window.
+    """
+    cfg = load_config(PAPER_CFG)
+    tau = np.asarray(cfg.cases.external_torque.torque_nm)
+    K = scenario_from_config(cfg).model.stiffness
+    pulse = next(c for c in study.cases if "external_torque" in c["cases"])
+    for r in pulse["results"].values():
+        assert np.allclose(r["pulse_ringing_bound_deg"], np.degrees(2 * tau / K), rtol=1e-12)
+    pd, hf = (np.asarray(pulse["results"][s]["after_pulse_max_deg"]) for s in ("pd", "hierarchical-ff"))
+    assert np.all(pd[:3] > 0.01)  # the plain PD has not recovered: it is still lagging and sagging
+    assert np.all(hf[:3] < 0.01)  # the hierarchy's arm joints have
+    assert all("after_pulse_max_deg" not in r for c in study.cases if "external_torque" not in c["cases"]
+               for r in c["results"].values())
+    text = robustness_section(study.to_dict(), *study.rows(), *study.prior_rows())
+    assert "**After the torque pulse.**" in text and "2 tau / K" in text

@@ -30,6 +30,7 @@ from flexctl.experiments.executor import ExecutorSpec, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
 from flexctl.experiments.strategies import check_strategy_names
+from flexctl.sim.disturbances import ExternalTorque
 
 __all__ = ["draw_parameters", "robust_task", "robust_job", "RobustStudy", "robust_study", "parameter_columns",
            "RobustnessStudy", "robustness_study", "REPORT_CASES", "DEFAULT_MC", "PRIOR_CASES", "PRIORS"]
@@ -93,11 +94,33 @@ def _run(sc: Scenario, plant_update: dict[str, Any], strategy: str, cases: Seque
         m = res.metrics
         row.update(terminal_sse_mm2=float(m["terminal_sse_mm2"]), joint_sse_deg2=[float(x) for x in m["joint_sse_deg2"]],
                    terminal_max_mm=float(m["terminal_max_mm"]))
+        pulse = next((e for e in setup.conditions.events if isinstance(e, ExternalTorque)), None)
+        if pulse is not None:
+            row.update(_pulse_recovery(res, pulse, true_plant.K))
         limit = cfg.robust.diverged_above_mm
         if row["terminal_max_mm"] > limit:
             row.update(status="diverged", reason=f"terminal error reached {row['terminal_max_mm']:.1f} mm "
                                                  f"(> robust.diverged_above_mm = {limit:g} mm)")
     return row
+
+
+RECOVERY_WINDOW_S = 1.0
+"""A pulse's recovery is judged from this long after its end (s)."""
+
+
+def _pulse_recovery(res, pulse: ExternalTorque, stiffness: np.ndarray) -> dict:
+    """Per joint: the largest link error from :data:`RECOVERY_WINDOW_S` after the pulse's end (deg).
+
+    Also the most an undamped spring mode can keep ringing after the pulse, whatever the
+    controller: a torque step ``tau`` on a link whose motor hardly moves leaves an
+    oscillation of amplitude ``tau / K`` about the new deflection, and the pulse's two edges
+    add up to at most ``2 tau / K`` (deg).
+    """
+    after = res.t >= pulse.start_s + pulse.duration_s + RECOVERY_WINDOW_S - 1e-9
+    n = res.q.shape[1]
+    err = np.degrees(np.max(np.abs(res.q - res.target)[after], axis=0)) if after.any() else np.full(n, np.nan)
+    return {"after_pulse_max_deg": [float(x) for x in err],
+            "pulse_ringing_bound_deg": [float(x) for x in np.degrees(2 * np.abs(pulse.torque_nm) / stiffness)]}
 
 
 def robust_task(config: ConfigRef, overrides: Sequence[str], draw: int, strategy: str, seed: int) -> dict:

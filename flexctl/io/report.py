@@ -357,6 +357,31 @@ def _case_verdict(case: dict, strategies: Sequence[str]) -> str:
     return text + "."
 
 
+def _vec(v: Sequence[float]) -> str:
+    return "(" + ", ".join(_f(x, 3) for x in v) + ")"
+
+
+def _pulse_recovery_text(study: dict, aim_deg: float = 0.01) -> str:
+    """The pulse case's recovery: each strategy's largest link error per joint 1 s after the pulse's end."""
+    case = next((c for c in study["cases"] if "external_torque" in c["cases"]), None)
+    if case is None:
+        return ""
+    res = {s: r for s, r in case["results"].items() if "after_pulse_max_deg" in r}
+    if not res:
+        return ""
+    bound = next(iter(res.values()))["pulse_ringing_bound_deg"]
+    text = (f"\n\n**After the torque pulse.** Largest link error per joint from 1 s after the pulse's end (deg): "
+            + "; ".join(f"`{s}` {_vec(r['after_pulse_max_deg'])}" for s, r in res.items())
+            + f". An undamped spring mode of the model can keep ringing by up to 2 tau / K = {_vec(bound)} "
+              "whatever the controller (a torque step on a link whose motor hardly moves leaves an oscillation of "
+              "amplitude tau / K; the pulse has two edges).")
+    for h in (s for s in res if _is_hierarchy(s)):
+        miss = [i + 1 for i, x in enumerate(res[h]["after_pulse_max_deg"]) if not x < aim_deg]
+        text += (f" `{h}` is below {_f(aim_deg)} deg on every joint." if not miss else
+                 f" `{h}` is not below {_f(aim_deg)} deg on joint(s) {', '.join(map(str, miss))}.")
+    return text
+
+
 def robustness_section(study: dict, header: Sequence[str], rows: Sequence[Sequence[Any]],
                        prior_header: Sequence[str], prior_rows: Sequence[Sequence[Any]]) -> str:
     """Every strategy under plant mismatch, physical disturbances and a Monte-Carlo; the filter's prior.
@@ -392,6 +417,7 @@ def robustness_section(study: dict, header: Sequence[str], rows: Sequence[Sequen
         text += (f" In the Monte-Carlo the lowest median is `{best}`'s ({_f(ok_med[best])} mm^2); diverged draws: "
                  + ", ".join(f"`{s}` {div[s]}" for s in names) + ". The parameter with the most influence on the "
                  f"SSE (mean absolute Spearman correlation over strategies) is `{mc['most_influential']}`.")
+    text += _pulse_recovery_text(study)
     for h in (s for s in names if _is_hierarchy(s)):
         misses = []
         for c in study["cases"]:
