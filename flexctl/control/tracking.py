@@ -309,8 +309,7 @@ class DeviationKalman:
         r[:m] = np.clip(self.roughness[:m], spec[:m] * self.cfg.noise_floor_rel ** 2, spec[:m])
         rough = self.roughness[m:] > (self.cfg.speed_noise_max_rel ** 2) * spec[m:]
         r[m:] = np.where(rough, self.roughness[m:], spec[m:])
-        R = np.diag(r)
-        return R
+        return np.diag(r)
 
     def _adapt(self, nu: np.ndarray, S: np.ndarray) -> bool:
         """Raise the predicted covariance where the innovation ``nu`` says a real disturbance acts.
