@@ -12,10 +12,12 @@ read as rich markup.
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import importlib.util
 import os
 import sys
+import threading
 import warnings
 from typing import Any
 
@@ -158,9 +160,62 @@ def _register_commands() -> None:
             importlib.import_module(module)
 
 
+def _teardown_can_be_skipped() -> bool:
+    """True when ending the process without the interpreter's teardown loses nothing.
+
+    That needs the command to have left no other thread (a pool's workers, a Dask client's
+    event loop, the bench emulator) and no child process behind: those are stopped and
+    joined by the normal exit, which then runs.
+    """
+    if threading.active_count() > 1:
+        return False
+    mp = sys.modules.get("multiprocessing")  # never imported: no child process
+    return mp is None or not mp.active_children()
+
+
+def _exit_without_teardown(code: object) -> None:
+    """End the process with exit status ``code`` (an int or None) after writing everything out.
+
+    Flushes stdout and stderr, runs the ``atexit`` handlers (``logging.shutdown``, finalizers
+    of temporary folders, ...) and calls ``os._exit``: what is skipped is the interpreter's
+    teardown (module by module garbage collection of numpy, numba, pydantic, ...), 0.15-0.5 s
+    of a ``simulate`` process. Returns without exiting for a non-int code (a message).
+    """
+    if code is not None and not isinstance(code, int):
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more can be written to it
+            pass
+    atexit._run_exitfuncs()
+    logging = sys.modules.get("logging")  # never imported: no handler to close
+    if logging is not None:
+        logging.shutdown()  # idempotent; registered with atexit as well
+    os._exit(code or 0)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point with the domain-error boundary."""
+    """Console entry point with the domain-error boundary.
+
+    ``argv`` None (the console script, ``python -m flexctl``) runs the process's own command
+    line and, once the command has returned and everything is written, ends the process without
+    the interpreter's teardown (:func:`_exit_without_teardown`) when that is safe
+    (:func:`_teardown_can_be_skipped`); the exit status is the same. With ``FLEXCTL_DEBUG`` set,
+    or ``argv`` given (a caller in the same interpreter), it raises ``SystemExit`` as usual.
+    """
     debug = os.environ.get("FLEXCTL_DEBUG", "") not in ("", "0")
+    try:
+        _run(argv, debug)
+    except SystemExit as exc:
+        if argv is None and not debug and _teardown_can_be_skipped():
+            _exit_without_teardown(exc.code)
+        raise
+
+
+def _run(argv: list[str] | None, debug: bool) -> None:
+    """Run one command; every outcome ends in ``SystemExit`` with the exit code."""
     if not debug:
         # numpy floating-point warnings (overflow in a diverging run, ...) are not messages for
         # the user: the run's status and the exit code say what happened
@@ -182,3 +237,4 @@ def main(argv: list[str] | None = None) -> None:
         say_error("internal error", f"{type(exc).__name__}: {str(exc)[:2000]}\n"
                   "This is a bug in flexctl; rerun with FLEXCTL_DEBUG=1 for the traceback and report it.")
         sys.exit(1)
+    sys.exit(0)  # click's standalone mode exits itself; this only covers a normal return
