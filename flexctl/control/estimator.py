@@ -33,7 +33,7 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel
 from flexctl.control.pd import PDGains
-from flexctl.core.kernels import spd_solve
+from flexctl.core.kernels import kalman_step
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["EstimatorSettings", "PassThrough", "BiasKalman", "make_estimator"]
@@ -101,51 +101,35 @@ class BiasKalman:
         self.Hm[n:2 * n, 5 * n:] = np.eye(n)  # measured theta = theta + d_theta
         self.R = np.diag(np.r_[np.full(2 * n, self.noise.angle_var), np.full(2 * n, self.noise.vel_var)])
         self._R_diag = np.diag(self.R).copy()
-        self._HmT = np.ascontiguousarray(self.Hm.T)
-        self._F = np.eye(N)  # transition; its top rows are refilled from the model every sample
-        self._I = np.eye(N)
         self.Qd = np.diag(np.r_[np.full(2 * n, self.noise.q_pos), np.full(2 * n, self.noise.q_vel),
                                 np.full(2 * n, self.noise.bias_var)])
+        self._Qd_diag = np.diag(self.Qd).copy()
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self._model: AffineModel | None = None
         self._u: np.ndarray | None = None
         self.innovations = 0
 
-    def _predict(self) -> None:
-        n, N = self.n, self.N
-        A, B, c = self._model.A, self._model.B, self._model.c
-        F = self._F
-        F[:4 * n, :4 * n] = A
-        F[:4 * n, 5 * n:] = -B
-        x = self.x.copy()
-        x[:4 * n] = A @ x[:4 * n] + B @ (self._u - x[5 * n:]) + c
-        self.x = x
-        self.P = F @ self.P @ F.T + self.Qd
-
     def update(self, obs, u_prev: np.ndarray, model) -> tuple[np.ndarray, AffineModel]:
         """Fuse the measurement of sample k; return ``(s_hat, affine model for the MPC)``.
 
         The affine model returned has its offset ``c`` shifted by ``-B d_theta_hat`` so the
-        MPC's input is the set point actually sent.
+        MPC's input is the set point actually sent. Predict and update run in one compiled
+        pass (:func:`flexctl.core.kernels.kalman_step`).
         """
         n = self.n
-        y = obs.state
+        y = np.ascontiguousarray(obs.state, dtype=float)
         if self.x is None:
             self.x = np.concatenate([y, np.zeros(2 * n)])
             self.P = np.diag(np.r_[np.full(2 * n, self.noise.angle_var), np.full(2 * n, self.noise.vel_var),
                                    np.full(2 * n, self.noise.angle_var)])
         else:
-            self._predict()
-            PHt = self.P @ self._HmT
-            S = self.Hm @ PHt + self.R
-            X, ok = spd_solve(S, np.ascontiguousarray(PHt.T))
+            m = self._model
+            A, B, c = (np.ascontiguousarray(a, dtype=float) for a in (m.A, m.B, m.c))
+            self.x, self.P, ok = kalman_step(self.x, self.P, A, B, c, self._u, 5 * n, self.Hm, self._R_diag,
+                                             self._Qd_diag, y)
             if not ok:
                 raise np.linalg.LinAlgError("the innovation covariance is not positive definite")
-            Kg = X.T
-            self.x = self.x + Kg @ (y - self.Hm @ self.x)
-            IKH = self._I - Kg @ self.Hm
-            self.P = IKH @ self.P @ IKH.T + (Kg * self._R_diag) @ Kg.T  # Joseph form: stays symmetric PSD
             self.innovations += 1
         s_hat = self.x[:4 * n].copy()
         aff = model.at(s_hat)

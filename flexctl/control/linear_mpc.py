@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from flexctl.core.kernels import block_toeplitz, toeplitz_apply
+from flexctl.core.kernels import condense_affine, condensed_qp, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
 __all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "qp_data", "output_moves",
@@ -79,27 +79,12 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
     """
     if not (1 <= nc <= np_):
         raise ValueError(f"need 1 <= nc <= np_, got nc={nc}, np_={np_}")
-    A, B, c, C = (np.asarray(x, dtype=float) for x in (model.A, model.B, model.c, model.C))
-    nx, nu = B.shape
-    ny = C.shape[0]
-    # C A^m, m = 0..np_, by doubling: rows [C A^0 .. C A^(h-1)] times A^h give C A^h .. C A^(2h-1)
-    CA = np.empty(((np_ + 1) * ny, nx))
-    CA[:ny] = C
-    have, Ah = 1, A
-    while have < np_ + 1:
-        take = min(have, np_ + 1 - have)
-        np.matmul(CA[:take * ny], Ah, out=CA[have * ny:(have + take) * ny])
-        have += take
-        if have < np_ + 1:
-            Ah = Ah @ Ah
-    CA = CA.reshape(np_ + 1, ny, nx)
-    Fx = CA[1:].reshape(np_ * ny, nx)
-    # impulse responses C A^i B and affine response sum_{i<m} C A^i c
-    CAB = CA[:np_] @ B  # (np_, ny, nu), index i
-    f = np.cumsum(CA[:np_] @ c, axis=0).reshape(np_ * ny)  # sum_{i<=m-1} C A^i c
+    A, B, c, C = (np.ascontiguousarray(x, dtype=float) for x in (model.A, model.B, model.c, model.C))
+    # C A^m, the impulse responses C A^i B, the affine response sum_{i<m} C A^i c, and
     # y(m) = ... + sum_{j=0}^{m-1} C A^{m-1-j} B u(j): block lower-triangular Toeplitz, and with
-    # move blocking (paper 13d) u(j) = u(nc - 1) for j >= nc - 1
-    return Prediction(Fx, block_toeplitz(CAB, nc), f, np_, nc, ny, nu, CAB, C)
+    # move blocking (paper 13d) u(j) = u(nc - 1) for j >= nc - 1; one compiled pass
+    Fx, Fu, f, CAB = condense_affine(A, B, c, C, np_, nc)
+    return Prediction(Fx, Fu, f, np_, nc, C.shape[0], B.shape[1], CAB, C)
 
 
 @dataclass(frozen=True)
@@ -182,24 +167,28 @@ def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = 
 
 
 def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, prob: MPCProblem,
-              u_ff: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
-    """``P``, ``q`` and, when an output-move option is on, ``output_moves`` (else None)."""
-    nc, nu = pred.nc, pred.nu
+              u_ff: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None,
+                                             np.ndarray, np.ndarray]:
+    """``P``, ``q``, ``output_moves`` when an output-move option is on (else None), and the offsets'
+    simple bounds ``lb``, ``ub`` (:func:`solve_condensed`): ``Fu' Qd Fu`` by BLAS, the rest of ``P``, ``q``
+    and the bounds in one compiled pass (:func:`flexctl.core.kernels.condensed_qp`)."""
+    nc, nu, np_ = pred.nc, pred.nu, pred.np_
     qw, rw = np.asarray(prob.q_weight, dtype=float), np.asarray(prob.r_weight, dtype=float)
-    Qd, DR, DRD = _weights(pred.np_, nc, nu, qw.tobytes(), rw.tobytes())
-    D = _moves(nc, nu)
-    e = np.zeros(nc * nu)
-    e[:nu] = u_prev
-    resid0 = pred.Fx @ x0 + pred.f - np.asarray(ref, dtype=float).reshape(-1)
-    if u_ff is not None:
-        if pred.impulse is None:
-            raise ValueError("a feed-forward input needs the impulse responses of condense() in the Prediction")
-        uff = np.ascontiguousarray(u_ff, dtype=float).reshape(pred.np_, nu)
-        resid0 = resid0 + toeplitz_apply(pred.impulse, uff)
-        e = e - D @ uff[:nc].reshape(-1)
-    FuQ = pred.Fu.T * Qd
-    P = 2.0 * (FuQ @ pred.Fu + DRD)
-    q = 2.0 * (FuQ @ resid0 - DR @ e)
+    Qd, DR, DRD = _weights(np_, nc, nu, qw.tobytes(), rw.tobytes())
+    if u_ff is None:
+        uff = np.zeros((np_, nu))  # exact: adds zeros
+    elif pred.impulse is None:
+        raise ValueError("a feed-forward input needs the impulse responses of condense() in the Prediction")
+    else:
+        uff = np.ascontiguousarray(u_ff, dtype=float).reshape(np_, nu)
+    impulse = pred.impulse if pred.impulse is not None else np.zeros((np_, pred.ny, nu))
+    FuQ = np.multiply(pred.Fu.T, Qd, order="C")
+    P, q, lb, ub = condensed_qp(
+        np.ascontiguousarray(pred.Fx, dtype=float), FuQ, FuQ @ pred.Fu,
+        np.ascontiguousarray(pred.f, dtype=float), np.ascontiguousarray(impulse, dtype=float),
+        np.ascontiguousarray(x0, dtype=float), np.ascontiguousarray(ref, dtype=float).reshape(-1),
+        np.ascontiguousarray(u_prev, dtype=float).reshape(nu), uff, DR, DRD,
+        np.ascontiguousarray(prob.u_lo, dtype=float), np.ascontiguousarray(prob.u_hi, dtype=float))
     moves = None
     if prob.dy_weight is not None or prob.dy_max is not None:
         moves = output_moves(pred, x0, u_ff=u_ff)
@@ -208,7 +197,7 @@ def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndar
         GyS = Gy.T * np.tile(np.asarray(prob.dy_weight, dtype=float), pred.np_)
         P = P + 2.0 * (GyS @ Gy)
         q = q + 2.0 * (GyS @ free)
-    return P, q, moves
+    return P, q, moves, lb, ub
 
 
 def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
@@ -220,7 +209,7 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
     input sequence, ``u(m) = u_ff(m) + delta(min(m, nc - 1))``: move blocking then
     holds the *offset*, not the input (see :func:`solve_condensed`).
     """
-    P, q, _ = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)
+    P, q, _, _, _ = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)
     return P, q
 
 
@@ -250,12 +239,8 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
     returns a silently wrong move.
     """
     nc, nu, np_ = pred.nc, pred.nu, pred.np_
-    P, q, moves = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)
+    P, q, moves, lb, ub = _qp_terms(pred, x0, ref, u_prev, prob, u_ff)  # lb, ub on the offsets at every step
     uff = np.zeros((np_, nu)) if u_ff is None else np.asarray(u_ff, dtype=float).reshape(np_, nu)
-    lo_all = prob.u_lo - uff  # bounds on the offset at every step
-    hi_all = prob.u_hi - uff
-    lb = np.concatenate([lo_all[:nc - 1].reshape(-1), lo_all[nc - 1:].max(axis=0)])
-    ub = np.concatenate([hi_all[:nc - 1].reshape(-1), hi_all[nc - 1:].min(axis=0)])
     G = lo = hi = None
     if prob.du_max is not None:
         G = _moves(nc, nu)

@@ -34,7 +34,7 @@ import numpy as np
 from flexctl.control.linear_mpc import (AffineModel, MPCProblem, MPCSolution, Prediction, condense,
                                        solve_condensed)
 from flexctl.control.pd import PDGains, pd_feedback_matrix
-from flexctl.core.kernels import cholesky_factor
+from flexctl.core.kernels import closed_loop_sample, modal_prep, modal_substep
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.errors import SolverError
 
@@ -64,7 +64,10 @@ class ClosedLoopModel:
         self._C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
         self._steps = [int(b) for b in bin(pd_substeps)[2:]]  # binary powering of the sub-step map
         self._damped = bool(np.any(plant.Dsp) or np.any(plant.Fr))
-        self._sqrt_J = np.sqrt(plant.J)
+        self._sqrt_J = np.ascontiguousarray(np.sqrt(plant.J), dtype=float)
+        self._S = np.ascontiguousarray(plant.lin.S, dtype=float)
+        self._kp = np.ascontiguousarray(gains.kp, dtype=float)
+        self._Kx = np.ascontiguousarray(self._Kx, dtype=float)
 
     def continuous(self, H0: np.ndarray, b0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``ds/dt = Ac s + Bc tau + cc`` with H and bias frozen: shapes (4n,4n), (4n,n), (4n,)."""
@@ -105,7 +108,6 @@ class ClosedLoopModel:
         as well but slower (the stiff wrist mode needs many squarings).
         """
         n, N, h = self.n, 4 * self.n, self.h
-        p = self.plant
         if self._damped:
             Ac, Bc, cc = self.continuous(H0, b0)
             aug = np.zeros((N + n + 1, N + n + 1))
@@ -116,42 +118,25 @@ class ClosedLoopModel:
 
             E = expm(aug * h)
             return E[:N, :N], E[:N, N:N + n], E[:N, -1]
-        n2 = 2 * n
-        Lh, Lhi, ok = cholesky_factor(np.ascontiguousarray(H0, dtype=float))
+        w2, U, L, Li = self._modes(H0)
+        return modal_substep(w2, U, L, Li, np.ascontiguousarray(b0, dtype=float), h)
+
+    def _modes(self, H0: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Modes of ``M x'' + S x = f`` at ``H0``: ``w2`` (2n,), ``U``, ``L``, ``Li`` (2n, 2n) as in the kernels."""
+        L, Li, Ks, ok = modal_prep(np.ascontiguousarray(H0, dtype=float), self._S, self._sqrt_J)
         if not ok:
             raise np.linalg.LinAlgError("the link inertia H(q) is not positive definite")
-        L = np.zeros((n2, n2))
-        Li = np.zeros((n2, n2))
-        L[:n, :n] = Lh
-        Li[:n, :n] = Lhi
-        L[n:, n:] = np.diag(self._sqrt_J)
-        Li[n:, n:] = np.diag(1.0 / self._sqrt_J)
-        w2, U = np.linalg.eigh(Li @ p.lin.S @ Li.T)
-        w = np.sqrt(np.clip(w2, 0.0, None))
-        Phi = Li.T @ U  # x = Phi eta, Phi' M Phi = I, Phi' S Phi = diag(w^2)
-        Phi_inv = U.T @ L.T  # eta = Phi_inv x
-        c = np.cos(w * h)
-        sinc = np.sinc(np.stack([w * h / np.pi, w * h / (2 * np.pi)]))
-        s_over_w = h * sinc[0]  # sin(w h) / w, exact at w -> 0
-        one_minus_c = 0.5 * h * h * sinc[1] ** 2  # (1 - cos(w h)) / w^2
-        # modal weights of the blocks: [[c, s/w], [-w s, c]] on the state, [(1-c)/w^2, s/w] on the force
-        gains = np.stack([c, s_over_w, -w * w * s_over_w, one_minus_c])
-        scaled = Phi[None, :, :] * gains[:, None, :]  # (4, 2n, 2n): Phi with scaled columns
-        blocks = scaled[:3].reshape(3 * n2, n2) @ Phi_inv
-        Ad = np.empty((N, N))
-        Ad[:n2, :n2] = blocks[:n2]
-        Ad[:n2, n2:] = blocks[n2:2 * n2]
-        Ad[n2:, :n2] = blocks[2 * n2:]
-        Ad[n2:, n2:] = blocks[:n2]
-        # constant force f = [-b0, tau] enters through g = Phi' f
-        Fx = scaled[[3, 1]].reshape(2 * n2, n2) @ Phi.T  # (N, 2n): response to f
-        Bd = Fx[:, n:]
-        cd = -Fx[:, :n] @ b0
-        return Ad, Bd, cd
+        w2, U = np.linalg.eigh(Ks)
+        return w2, np.ascontiguousarray(U), L, Li
 
     def from_terms(self, H0: np.ndarray, b0: np.ndarray) -> AffineModel:
         """Same as :meth:`at` from given ``H0`` (n, n) and ``b0`` (n,)."""
         n, N = self.n, 4 * self.n
+        if not self._damped:  # one compiled pass: modal sub-step, PD, m sub-steps by binary powering
+            w2, U, L, Li = self._modes(H0)
+            A, B, c = closed_loop_sample(w2, U, L, Li, np.ascontiguousarray(b0, dtype=float), self.h, self._Kx,
+                                         self._kp, self.m)
+            return AffineModel(A, B, c, self._C)
         Ad, Bd, cd = self.substep(H0, b0)
         # PD at the sub-step: tau = Kp theta_set - Kx s  ->  s+ = F s + G theta_set + g
         step = np.zeros((N + n + 1, N + n + 1))

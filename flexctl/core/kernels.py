@@ -63,7 +63,8 @@ def notify_compiles(callback: Callable[[str], None]) -> None:
     event.register("numba:compile", _Once())
 
 __all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "cholesky_resolve", "cholesky_factor", "spd_solve", "block_toeplitz",
-           "toeplitz_apply"]
+           "toeplitz_apply", "modal_prep", "modal_substep", "closed_loop_sample", "kalman_step",
+           "condense_affine", "condensed_qp", "unconstrained_qp"]
 
 
 @njit(cache=True)
@@ -441,6 +442,167 @@ def block_toeplitz(G, nc):
 
 
 @njit(cache=True)
+def condense_affine(A, B, c, C, np_, nc):
+    """Stacked predictions of ``x+ = A x + B u + c``, ``y = C x`` over ``np_`` steps (``nc`` free moves).
+
+    Parameters
+    ----------
+    A, B, c, C : ndarray, shapes (nx, nx), (nx, nu), (nx,), (ny, nx)
+    np_, nc : int
+        Horizons, ``1 <= nc <= np_``.
+
+    Returns
+    -------
+    Fx : ndarray, shape (np_ ny, nx)
+        ``C A^m``, m = 1 .. np_ (row block m - 1).
+    Fu : ndarray, shape (np_ ny, nc nu)
+        :func:`block_toeplitz` of the impulse responses.
+    f : ndarray, shape (np_ ny,)
+        ``sum_{i < m} C A^i c``.
+    impulse : ndarray, shape (np_, ny, nu)
+        ``C A^i B``, i = 0 .. np_ - 1.
+    """
+    nx, nu = B.shape
+    ny = C.shape[0]
+    CA = np.empty((np_ + 1, ny, nx))
+    CA[0] = C
+    for m in range(1, np_ + 1):
+        _matmul(CA[m - 1], A, CA[m])
+    impulse = np.empty((np_, ny, nu))
+    f = np.empty(np_ * ny)
+    acc = np.zeros(ny)
+    for i in range(np_):
+        _matmul(CA[i], B, impulse[i])
+        for r in range(ny):
+            t = 0.0
+            for k in range(nx):
+                t += CA[i, r, k] * c[k]
+            acc[r] += t
+            f[i * ny + r] = acc[r]
+    Fx = CA[1:].copy().reshape(np_ * ny, nx)
+    return Fx, block_toeplitz(impulse, nc), f, impulse
+
+
+@njit(cache=True)
+def condensed_qp(Fx, FuQ, FuQFu, f, impulse, x0, ref, u_prev, uff, DR, DRD, u_lo, u_hi):
+    """Hessian, gradient and simple bounds of the condensed MPC in offsets from a feed-forward input.
+
+    The cost ``||Fx x0 + f + T uff + Fu U - ref||^2_Qd + ||D U - e||^2_R`` of the offsets ``U``
+    (``T uff`` the response to ``uff`` through ``impulse``, :func:`toeplitz_apply`;
+    ``e = [u_prev, 0, ...] - D uff``, ``D`` the move difference) is ``1/2 U' P U + q' U``
+    up to a constant, with ``DR = D' R``, ``DRD = D' R D`` (:mod:`flexctl.control.linear_mpc`).
+
+    Parameters
+    ----------
+    Fx, f, impulse : ndarray
+        The :class:`~flexctl.control.linear_mpc.Prediction` arrays, shapes (np_ ny, nx),
+        (np_ ny,), (np_, ny, nu).
+    FuQ, FuQFu : ndarray, shapes (nc nu, np_ ny), (nc nu, nc nu)
+        ``Fu' Qd`` and ``Fu' Qd Fu`` (``Fu`` the prediction's move response, ``Qd`` the output
+        weights; one BLAS product is faster than compiled loops at this size).
+    x0 : ndarray, shape (nx,)
+    ref : ndarray, shape (np_ ny,)
+    u_prev : ndarray, shape (nu,)
+    uff : ndarray, shape (np_, nu)
+        Feed-forward inputs (zeros: the inputs themselves are the decisions).
+    DR, DRD : ndarray, shape (nc nu, nc nu)
+    u_lo, u_hi : ndarray, shape (nu,)
+        Input bounds, to hold at every step ``m < np_``.
+
+    Returns
+    -------
+    P : ndarray, shape (nc nu, nc nu)
+    q : ndarray, shape (nc nu,)
+    lb, ub : ndarray, shape (nc nu,)
+        Bounds on the offsets; the held last move takes the tightest of steps ``nc - 1 ..``.
+    """
+    nv, R = FuQ.shape
+    np_, nu = uff.shape
+    nc = nv // nu
+    resid = toeplitz_apply(impulse, uff)
+    for r in range(R):
+        t = f[r] - ref[r]
+        for k in range(x0.shape[0]):
+            t += Fx[r, k] * x0[k]
+        resid[r] += t
+    e = np.zeros(nv)
+    for k in range(nu):
+        e[k] = u_prev[k] - uff[0, k]
+    for m in range(1, nc):
+        for k in range(nu):
+            e[m * nu + k] = -(uff[m, k] - uff[m - 1, k])
+    P = np.empty((nv, nv))
+    q = np.empty(nv)
+    for a in range(nv):
+        t = 0.0
+        for r in range(R):
+            t += FuQ[a, r] * resid[r]
+        d = 0.0
+        for b in range(nv):
+            d += DR[a, b] * e[b]
+            P[a, b] = 2.0 * (FuQFu[a, b] + DRD[a, b])
+        q[a] = 2.0 * (t - d)
+    lb = np.empty(nv)
+    ub = np.empty(nv)
+    for m in range(nc - 1):
+        for k in range(nu):
+            lb[m * nu + k] = u_lo[k] - uff[m, k]
+            ub[m * nu + k] = u_hi[k] - uff[m, k]
+    j = (nc - 1) * nu
+    for k in range(nu):
+        lo = -np.inf
+        hi = np.inf
+        for m in range(nc - 1, np_):
+            lo = max(lo, u_lo[k] - uff[m, k])
+            hi = min(hi, u_hi[k] - uff[m, k])
+        lb[j + k] = lo
+        ub[j + k] = hi
+    return P, q, lb, ub
+
+
+@njit(cache=True)
+def unconstrained_qp(P, q, lb, ub):
+    """The minimiser of ``1/2 x' P x + q' x`` if it is unique, finite and within ``lb <= x <= ub``.
+
+    ``lb``/``ub`` (n,) or empty (no bound); a NaN bound is never met. Returns ``(x, code,
+    objective)``: ``code`` 0 non-finite ``P`` or ``q``; 1 the symmetrised ``P`` not positive
+    definite or ``x`` not finite; 2 a bound violated; 3 ``x`` is the solution (then also
+    of the bounded problem, :mod:`flexctl.core.qp`).
+    """
+    n = q.shape[0]
+    x = np.empty(n)
+    for i in range(n):
+        if not np.isfinite(q[i]):
+            return x, 0, np.nan
+        for j in range(n):
+            if not np.isfinite(P[i, j]):
+                return x, 0, np.nan
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = 0.5 * (P[i, j] + P[j, i])
+        x[i] = -q[i]
+    if not cholesky_solve(S, x, np.empty((n, n))):
+        return x, 1, np.nan
+    for i in range(n):
+        if not np.isfinite(x[i]):
+            return x, 1, np.nan
+    for i in range(lb.shape[0]):
+        if not lb[i] <= x[i]:
+            return x, 2, np.nan
+    for i in range(ub.shape[0]):
+        if not x[i] <= ub[i]:
+            return x, 2, np.nan
+    obj = 0.0
+    for i in range(n):
+        t = 0.0
+        for j in range(n):
+            t += P[i, j] * x[j]
+        obj += x[i] * (0.5 * t + q[i])
+    return x, 3, obj
+
+
+@njit(cache=True)
 def toeplitz_apply(G, u):
     """Outputs of an input sequence through impulse-response blocks: ``y[m] = sum_{j <= m} G[m - j] u[j]``.
 
@@ -456,6 +618,346 @@ def toeplitz_apply(G, u):
                     t += G[m - j, r, k] * u[j, k]
                 y[m * ny + r] += t
     return y
+
+
+@njit(cache=True)
+def _matmul(A, B, out):
+    """``out = A @ B`` (row-major loops; the inner one runs along rows of ``B`` and ``out``)."""
+    r, k = A.shape
+    c = B.shape[1]
+    for i in range(r):
+        for j in range(c):
+            out[i, j] = 0.0
+        for p in range(k):
+            a = A[i, p]
+            for j in range(c):
+                out[i, j] += a * B[p, j]
+
+
+@njit(cache=True)
+def modal_prep(H0, S, sqrt_J):
+    """Mass-normalised stiffness of ``M x'' + S x = f``, ``M = blkdiag(H0, diag(J))``.
+
+    Parameters
+    ----------
+    H0 : ndarray, shape (n, n)
+        Link inertia (SPD).
+    S : ndarray, shape (2n, 2n)
+        Spring coupling of ``x = [q, theta]``.
+    sqrt_J : ndarray, shape (n,)
+        Square roots of the rotor inertias.
+
+    Returns
+    -------
+    L, Li, Ks : ndarray, shape (2n, 2n) each
+        ``M = L L'`` (``L = blkdiag(chol(H0), diag(sqrt_J))``), ``Li = L^-1`` and
+        ``Ks = Li S Li'`` (symmetric; its eigenvectors give the modes).
+    ok : bool
+        False when ``H0`` is not positive definite.
+    """
+    n = H0.shape[0]
+    n2 = 2 * n
+    L = np.zeros((n2, n2))
+    Li = np.zeros((n2, n2))
+    Ks = np.zeros((n2, n2))
+    Lh, Lhi, ok = cholesky_factor(H0)
+    if not ok:
+        return L, Li, Ks, False
+    for i in range(n):
+        for j in range(n):
+            L[i, j] = Lh[i, j]
+            Li[i, j] = Lhi[i, j]
+        L[n + i, n + i] = sqrt_J[i]
+        Li[n + i, n + i] = 1.0 / sqrt_J[i]
+    T = np.empty((n2, n2))
+    _matmul(Li, S, T)
+    for i in range(n2):  # Ks = T Li'
+        for j in range(n2):
+            acc = 0.0
+            for k in range(n2):
+                acc += T[i, k] * Li[j, k]
+            Ks[i, j] = acc
+    return L, Li, Ks, True
+
+
+@njit(cache=True)
+def _compose(F2, G2, F1, G1, F, G):
+    """The affine map ``(F2, G2)`` after ``(F1, G1)``: ``F = F2 F1``, ``G = F2 G1 + G2``."""
+    _matmul(F2, F1, F)
+    _matmul(F2, G1, G)
+    for i in range(G.shape[0]):
+        for j in range(G.shape[1]):
+            G[i, j] += G2[i, j]
+
+
+@njit(cache=True)
+def closed_loop_sample(w2, U, L, Li, b0, h, Kx, kp, m):
+    """Exact sample model of the undamped flexible-joint plant under a discrete PD, from its modes.
+
+    Over one PD sub-step ``h`` the plant ``M x'' + S x = f`` with the force
+    ``f = [-b0, tau]`` held is exact in the modal coordinates ``x = Phi eta``
+    (``Phi = Li' U``, ``Phi' M Phi = I``, ``Phi' S Phi = diag(w2)``): each mode an
+    oscillator of frequency ``w = sqrt(w2)`` (a double integrator at ``w = 0``). With the PD
+    ``tau = kp theta_set - Kx s`` at every sub-step the sub-step map is affine,
+    ``s+ = F s + G theta_set + g``, and ``m`` sub-steps compose by binary powering.
+
+    Parameters
+    ----------
+    w2, U : ndarray, shapes (2n,), (2n, 2n)
+        Eigenvalues and orthonormal eigenvectors of ``Ks`` (:func:`modal_prep`).
+    L, Li : ndarray, shape (2n, 2n)
+        As returned by :func:`modal_prep`.
+    b0 : ndarray, shape (n,)
+        Rigid-body bias ``C q' + G`` held over the sample (N m).
+    h : float
+        PD sub-step (s).
+    Kx : ndarray, shape (n, 4n)
+        PD state feedback on ``s = [q, theta, q', theta']``; ``kp`` (n,) its set-point gain.
+    m : int
+        Sub-steps per sample, >= 1.
+
+    Returns
+    -------
+    A, B, c : ndarray, shapes (4n, 4n), (4n, n), (4n,)
+        ``s(k+1) = A s(k) + B theta_set + c``. The first sub-step's ``Ad``, ``Bd``, ``cd``
+        (without the PD) are :func:`modal_substep`.
+    """
+    Ad, Bd, cd = modal_substep(w2, U, L, Li, b0, h)
+    N, n = Bd.shape
+    # one PD sub-step as an affine map on [s, theta_set, 1]: columns 0..n-1 of G take theta_set, column n the constant
+    F1 = np.empty((N, N))
+    G1 = np.empty((N, n + 1))
+    for i in range(N):
+        for j in range(N):
+            t = Ad[i, j]
+            for k in range(n):
+                t -= Bd[i, k] * Kx[k, j]
+            F1[i, j] = t
+        for k in range(n):
+            G1[i, k] = Bd[i, k] * kp[k]
+        G1[i, n] = cd[i]
+    have = False
+    FT = np.empty((N, N))
+    GT = np.empty((N, n + 1))
+    Ft = np.empty((N, N))
+    Gt = np.empty((N, n + 1))
+    while True:  # binary powering, lowest bit first: total = power o total
+        if m & 1:
+            if have:
+                _compose(F1, G1, FT, GT, Ft, Gt)
+                FT, Ft = Ft, FT
+                GT, Gt = Gt, GT
+            else:
+                FT[:, :] = F1
+                GT[:, :] = G1
+                have = True
+        m >>= 1
+        if m == 0:
+            break
+        _compose(F1, G1, F1, G1, Ft, Gt)
+        F1, Ft = Ft, F1
+        G1, Gt = Gt, G1
+    B = np.empty((N, n))
+    c = np.empty(N)
+    for i in range(N):
+        for k in range(n):
+            B[i, k] = GT[i, k]
+        c[i] = GT[i, n]
+    return FT, B, c
+
+
+@njit(cache=True)
+def modal_substep(w2, U, L, Li, b0, h):
+    """Exact ZOH sub-step ``s+ = Ad s + Bd tau + cd`` of the undamped plant from its modes.
+
+    Arguments as in :func:`closed_loop_sample`. Returns ``Ad`` (4n, 4n), ``Bd`` (4n, n),
+    ``cd`` (4n,): per mode ``[[c, s/w], [-w s, c]]`` on the state and ``[(1-c)/w^2, s/w]``
+    on the force (``c = cos(w h)``, ``s = sin(w h)``; exact limits at ``w = 0``).
+    """
+    n2 = w2.shape[0]
+    n = n2 // 2
+    N = 2 * n2
+    Phi = np.empty((n2, n2))  # Li' U
+    Pin = np.empty((n2, n2))  # U' L'
+    for i in range(n2):
+        for j in range(n2):
+            a = 0.0
+            b = 0.0
+            for k in range(n2):
+                a += Li[k, i] * U[k, j]
+                b += U[k, i] * L[j, k]
+            Phi[i, j] = a
+            Pin[i, j] = b
+    g = np.empty((4, n2))  # modal gains: c, s/w, -w s, (1 - c)/w^2
+    for j in range(n2):
+        w = np.sqrt(w2[j]) if w2[j] > 0.0 else 0.0
+        x = w * h
+        sx = np.sin(x) / x if x != 0.0 else 1.0
+        y = 0.5 * x
+        sy = np.sin(y) / y if y != 0.0 else 1.0
+        g[0, j] = np.cos(x)
+        g[1, j] = h * sx
+        g[2, j] = -w * w * g[1, j]
+        g[3, j] = 0.5 * h * h * sy * sy
+    Ad = np.empty((N, N))
+    Fx = np.empty((N, n2))  # response to the force f = [-b0, tau]
+    for i in range(n2):
+        for j in range(n2):
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            f3 = 0.0
+            f1 = 0.0
+            for k in range(n2):
+                pk = Phi[i, k]
+                a0 += pk * g[0, k] * Pin[k, j]
+                a1 += pk * g[1, k] * Pin[k, j]
+                a2 += pk * g[2, k] * Pin[k, j]
+                f3 += pk * g[3, k] * Phi[j, k]
+                f1 += pk * g[1, k] * Phi[j, k]
+            Ad[i, j] = a0
+            Ad[i, n2 + j] = a1
+            Ad[n2 + i, j] = a2
+            Ad[n2 + i, n2 + j] = a0
+            Fx[i, j] = f3
+            Fx[n2 + i, j] = f1
+    Bd = np.empty((N, n))
+    cd = np.empty(N)
+    for i in range(N):
+        t = 0.0
+        for k in range(n):
+            Bd[i, k] = Fx[i, n + k]
+            t -= Fx[i, k] * b0[k]
+        cd[i] = t
+    return Ad, Bd, cd
+
+
+@njit(cache=True)
+def kalman_step(x, P, A, B, c, u, bias_col, Hm, R, Qd, y):
+    """One step of a linear Kalman filter whose state ends with input offsets: predict, then update.
+
+    State ``z = [s (ns), ..., d (nu)]``, the last ``nu`` entries from ``bias_col`` on an offset
+    on the input; the model ``s+ = A s + B (u - d) + c``, every other entry a random walk.
+
+    Parameters
+    ----------
+    x, P : ndarray, shapes (N,), (N, N)
+        Estimate and covariance after the previous update.
+    A, B, c : ndarray, shapes (ns, ns), (ns, nu), (ns,)
+        The sample model; ``u`` (nu,) the input applied since.
+    bias_col : int
+        Index of the input offset ``d`` in ``z`` (``N - nu``).
+    Hm : ndarray, shape (ny, N)
+        Measurement map; ``R`` (ny,) and ``Qd`` (N,) the diagonal measurement and process
+        noise covariances; ``y`` (ny,) the measurement.
+
+    Returns
+    -------
+    x, P : ndarray
+        Updated estimate and covariance (Joseph form ``(I - K Hm) P (I - K Hm)' + K R K'``).
+    ok : bool
+        False when the innovation covariance is not positive definite.
+    """
+    N = x.shape[0]
+    ns, nu = B.shape
+    ny = Hm.shape[0]
+    F = np.zeros((N, N))
+    for i in range(N):
+        F[i, i] = 1.0
+    for i in range(ns):
+        for j in range(ns):
+            F[i, j] = A[i, j]
+        for j in range(nu):
+            F[i, bias_col + j] = -B[i, j]
+    xp = x.copy()
+    for i in range(ns):
+        t = c[i]
+        for j in range(ns):
+            t += A[i, j] * x[j]
+        for j in range(nu):
+            t += B[i, j] * (u[j] - x[bias_col + j])
+        xp[i] = t
+    T = np.empty((N, N))
+    _matmul(F, P, T)
+    Pp = np.empty((N, N))
+    _matmul(T, np.ascontiguousarray(F.T), Pp)
+    for i in range(N):
+        Pp[i, i] += Qd[i]
+    PHt = np.empty((N, ny))
+    _matmul(Pp, np.ascontiguousarray(Hm.T), PHt)
+    S = np.empty((ny, ny))
+    _matmul(Hm, PHt, S)
+    for i in range(ny):
+        S[i, i] += R[i]
+    X = np.ascontiguousarray(PHt.T)  # becomes S^-1 PHt' = K' (ny, N)
+    if not _spd_solve_rows(S, X):
+        return xp, Pp, False
+    inn = y.copy()  # innovation y - Hm x
+    for i in range(ny):
+        for k in range(N):
+            inn[i] -= Hm[i, k] * xp[k]
+    xn = xp.copy()
+    for j in range(ny):
+        for i in range(N):
+            xn[i] += X[j, i] * inn[j]
+    K = np.ascontiguousarray(X.T)
+    IKH = np.empty((N, N))
+    _matmul(K, Hm, IKH)
+    for i in range(N):
+        for j in range(N):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    _matmul(IKH, Pp, T)
+    Pn = np.empty((N, N))
+    _matmul(T, np.ascontiguousarray(IKH.T), Pn)
+    for i in range(N):
+        for k in range(ny):
+            K[i, k] *= R[k]
+    KRK = np.empty((N, N))
+    _matmul(K, X, KRK)
+    for i in range(N):
+        for j in range(N):
+            Pn[i, j] += KRK[i, j]
+    return xn, Pn, True
+
+
+@njit(cache=True)
+def _spd_solve_rows(M, X):
+    """Solve ``M Y = X`` in place (X (d, k) becomes Y) for SPD ``M`` (d, d), row by row.
+
+    Cholesky ``M = L L'``, then both substitutions on whole rows of ``X`` (the loops run
+    along the ``k`` right-hand sides). Returns False when ``M`` is not positive definite.
+    """
+    d, k = X.shape
+    L = np.zeros((d, d))
+    for j in range(d):
+        s = M[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, d):
+            t = M[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / L[j, j]
+    for i in range(d):  # L Z = X
+        for p in range(i):
+            a = L[i, p]
+            for c in range(k):
+                X[i, c] -= a * X[p, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            X[i, c] *= inv
+    for i in range(d - 1, -1, -1):  # L' Y = Z
+        for p in range(i + 1, d):
+            a = L[p, i]
+            for c in range(k):
+                X[i, c] -= a * X[p, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            X[i, c] *= inv
+    return True
 
 
 def _lean_cache_loading(dispatchers: list) -> None:
@@ -483,4 +985,6 @@ def _lean_cache_loading(dispatchers: list) -> None:
 
 
 _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
-                     block_toeplitz, toeplitz_apply, _cross])
+                     block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
+                     modal_substep, kalman_step, _spd_solve_rows,
+                     condense_affine, condensed_qp, unconstrained_qp])

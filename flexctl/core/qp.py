@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flexctl.core.kernels import cholesky_solve
+from flexctl.core.kernels import unconstrained_qp
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     import clarabel
@@ -150,17 +150,26 @@ def _within(x: np.ndarray, low: np.ndarray | None, high: np.ndarray | None) -> b
     return high is None or bool(np.all(x <= np.asarray(high, dtype=float).ravel()))
 
 
+_NO_BOUND = np.empty(0)
+_INVALID = "non-finite P or q"
+
+
 def _unconstrained(P: np.ndarray, q: np.ndarray, G, lo, hi, lb, ub, t0: float) -> QPResult | None:
-    """The minimiser ``-P^-1 q`` as the solution if ``P`` is definite and no bound is violated, else None."""
+    """The minimiser ``-P^-1 q`` as the solution if ``P`` is definite and no bound is violated, else None.
+
+    One compiled pass (:func:`flexctl.core.kernels.unconstrained_qp`) checks the data, solves and
+    checks the simple bounds; a non-finite ``P`` or ``q`` gives the ``InvalidData`` result.
+    """
     n = q.size
+    lbv, ubv = (_NO_BOUND if b is None else np.ascontiguousarray(b, dtype=float).ravel() for b in (lb, ub))
     t1 = time.perf_counter()
-    x = -q
-    if not cholesky_solve(0.5 * (P + P.T), x, np.empty((n, n))) or not np.all(np.isfinite(x)):
-        return None
+    x, code, objective = unconstrained_qp(np.ascontiguousarray(P), np.ascontiguousarray(q), lbv, ubv)
     t2 = time.perf_counter()
-    if not (_within(x, lb, ub) and (G is None or _within(np.asarray(G, dtype=float).reshape(-1, n) @ x, lo, hi))):
+    if code == 0:
+        return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0, t2 - t0, _INVALID)
+    if code != 3 or not (G is None or _within(np.asarray(G, dtype=float).reshape(-1, n) @ x, lo, hi)):
         return None
-    return QPResult(x, "Solved", True, float(0.5 * x @ P @ x + q @ x), 0, t2 - t1, time.perf_counter() - t0,
+    return QPResult(x, "Solved", True, float(objective), 0, t2 - t1, time.perf_counter() - t0,
                     method="unconstrained")
 
 
@@ -212,13 +221,12 @@ def solve_qp(
     n = q.size
     if P.shape != (n, n):
         raise ValueError(f"P has shape {P.shape}, expected ({n}, {n})")
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
-        return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0,
-                        time.perf_counter() - t0, "non-finite P or q")
-    if unconstrained_first:
+    if unconstrained_first:  # checks the data as below
         res = _unconstrained(P, q, G, lo, hi, lb, ub, t0)
         if res is not None:
             return res
+    elif not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
+        return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0, time.perf_counter() - t0, _INVALID)
     import clarabel  # noqa: PLC0415 - see the module doc
     from scipy import sparse  # noqa: PLC0415
 
