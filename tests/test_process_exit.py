@@ -1,4 +1,4 @@
-"""The CLI process ends without the interpreter's teardown, and loses nothing by it.
+"""The CLI process: it ends without the interpreter's teardown and loses nothing by it; no pydantic plugin scan.
 
 ``flexctl`` as a process (``python -m flexctl``) calls ``os._exit`` once the command has
 returned, stdout/stderr are flushed and the ``atexit`` handlers have run. Checked here
@@ -93,3 +93,31 @@ def test_teardown_is_skipped_but_atexit_handlers_run(tmp_path):
 
 def test_a_running_thread_keeps_the_normal_exit(tmp_path):
     assert _probe(tmp_path / "thread", "thread") == {"atexit", "teardown", "thread"}
+
+
+_PLUGINS = """
+import atexit, sys
+from pathlib import Path
+out = Path(sys.argv[1])
+
+def report():  # did pydantic look for plugins in the installed packages' entry points?
+    from pydantic.plugin import _loader
+    out.write_text(str(_loader._plugins is not None))
+
+atexit.register(report)
+from flexctl.cli.app import main
+sys.argv = ["flexctl", "check", sys.argv[2]]
+main()
+"""
+
+
+def test_the_cli_skips_pydantic_plugin_discovery_unless_the_user_sets_it(tmp_path):
+    for value, scanned in ((None, "False"), ("0", "True")):
+        env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
+        if value is not None:
+            env["PYDANTIC_DISABLE_PLUGINS"] = value
+        out = tmp_path / f"scanned-{value}"
+        r = subprocess.run([sys.executable, "-c", _PLUGINS, str(out), str(PAPER_CFG)], capture_output=True,
+                           text=True, timeout=300, env=env, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        assert out.read_text() == scanned

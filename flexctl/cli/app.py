@@ -200,12 +200,17 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point with the domain-error boundary.
 
     ``argv`` None (the console script, ``python -m flexctl``) runs the process's own command
-    line and, once the command has returned and everything is written, ends the process without
+    line (without pydantic plugins unless ``PYDANTIC_DISABLE_PLUGINS`` says otherwise) and, once the
+    command has returned and everything is written, ends the process without
     the interpreter's teardown (:func:`_exit_without_teardown`) when that is safe
     (:func:`_teardown_can_be_skipped`); the exit status is the same. With ``FLEXCTL_DEBUG`` set,
     or ``argv`` given (a caller in the same interpreter), it raises ``SystemExit`` as usual.
     """
     debug = os.environ.get("FLEXCTL_DEBUG", "") not in ("", "0")
+    if argv is None:
+        # pydantic looks for plugins in every installed package's entry points when the first model is
+        # built (0.05-0.1 s of each command); the CLI's config models use none. A value the user set wins.
+        os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "1")
     try:
         _run(argv, debug)
     except SystemExit as exc:
