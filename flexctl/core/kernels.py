@@ -635,6 +635,36 @@ def _matmul(A, B, out):
 
 
 @njit(cache=True)
+def _matmul_structured(A, B, out):
+    """``out = A @ B`` for a structured ``A`` (identity blocks, selections): zero entries of ``A``
+    are skipped, which leaves every sum of finite numbers the same to the last bit."""
+    r, k = A.shape
+    c = B.shape[1]
+    for i in range(r):
+        for j in range(c):
+            out[i, j] = 0.0
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(c):
+                    out[i, j] += a * B[p, j]
+
+
+@njit(cache=True)
+def _matmul_structured_b(A, B, out):
+    """``out = A @ B`` for a structured ``B``: its zero entries are skipped (as in :func:`_matmul_structured`)."""
+    r, k = A.shape
+    c = B.shape[1]
+    out[:, :] = 0.0
+    for p in range(k):
+        for j in range(c):
+            b = B[p, j]
+            if b != 0.0:
+                for i in range(r):
+                    out[i, j] += A[i, p] * b
+
+
+@njit(cache=True)
 def modal_prep(H0, S, sqrt_J):
     """Mass-normalised stiffness of ``M x'' + S x = f``, ``M = blkdiag(H0, diag(J))``.
 
@@ -878,15 +908,15 @@ def kalman_step(x, P, A, B, c, u, bias_col, Hm, R, Qd, y):
             t += B[i, j] * (u[j] - x[bias_col + j])
         xp[i] = t
     T = np.empty((N, N))
-    _matmul(F, P, T)
+    _matmul_structured(F, P, T)
     Pp = np.empty((N, N))
-    _matmul(T, np.ascontiguousarray(F.T), Pp)
+    _matmul_structured(F, np.ascontiguousarray(T.T), Pp)  # F (F P)' = F P F' (P symmetric)
     for i in range(N):
         Pp[i, i] += Qd[i]
     PHt = np.empty((N, ny))
-    _matmul(Pp, np.ascontiguousarray(Hm.T), PHt)
+    _matmul_structured_b(Pp, np.ascontiguousarray(Hm.T), PHt)
     S = np.empty((ny, ny))
-    _matmul(Hm, PHt, S)
+    _matmul_structured(Hm, PHt, S)
     for i in range(ny):
         S[i, i] += R[i]
     X = np.ascontiguousarray(PHt.T)  # becomes S^-1 PHt' = K' (ny, N)
@@ -895,14 +925,15 @@ def kalman_step(x, P, A, B, c, u, bias_col, Hm, R, Qd, y):
     inn = y.copy()  # innovation y - Hm x
     for i in range(ny):
         for k in range(N):
-            inn[i] -= Hm[i, k] * xp[k]
+            if Hm[i, k] != 0.0:
+                inn[i] -= Hm[i, k] * xp[k]
     xn = xp.copy()
     for j in range(ny):
         for i in range(N):
             xn[i] += X[j, i] * inn[j]
     K = np.ascontiguousarray(X.T)
     IKH = np.empty((N, N))
-    _matmul(K, Hm, IKH)
+    _matmul_structured_b(K, Hm, IKH)
     for i in range(N):
         for j in range(N):
             IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
@@ -987,4 +1018,4 @@ def _lean_cache_loading(dispatchers: list) -> None:
 _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
                      block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
                      modal_substep, kalman_step, _spd_solve_rows,
-                     condense_affine, condensed_qp, unconstrained_qp])
+                     _matmul_structured, _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp])
