@@ -621,8 +621,12 @@ def toeplitz_apply(G, u):
 
 
 @njit(cache=True)
-def _matmul(A, B, out):
-    """``out = A @ B`` (row-major loops; the inner one runs along rows of ``B`` and ``out``)."""
+def _matmul(A, B, out, skip_zeros=False):
+    """``out = A @ B`` (row-major loops; the inner one runs along rows of ``B`` and ``out``).
+
+    ``skip_zeros`` for a structured ``A`` (identity blocks, selections): its zero entries are
+    skipped, which leaves every sum of finite numbers the same to the last bit.
+    """
     r, k = A.shape
     c = B.shape[1]
     for i in range(r):
@@ -630,29 +634,15 @@ def _matmul(A, B, out):
             out[i, j] = 0.0
         for p in range(k):
             a = A[i, p]
+            if skip_zeros and a == 0.0:
+                continue
             for j in range(c):
                 out[i, j] += a * B[p, j]
 
 
 @njit(cache=True)
-def _matmul_structured(A, B, out):
-    """``out = A @ B`` for a structured ``A`` (identity blocks, selections): zero entries of ``A``
-    are skipped, which leaves every sum of finite numbers the same to the last bit."""
-    r, k = A.shape
-    c = B.shape[1]
-    for i in range(r):
-        for j in range(c):
-            out[i, j] = 0.0
-        for p in range(k):
-            a = A[i, p]
-            if a != 0.0:
-                for j in range(c):
-                    out[i, j] += a * B[p, j]
-
-
-@njit(cache=True)
 def _matmul_structured_b(A, B, out):
-    """``out = A @ B`` for a structured ``B``: its zero entries are skipped (as in :func:`_matmul_structured`)."""
+    """``out = A @ B`` for a structured ``B``: its zero entries are skipped (as in :func:`_matmul`)."""
     r, k = A.shape
     c = B.shape[1]
     out[:, :] = 0.0
@@ -908,15 +898,15 @@ def kalman_step(x, P, A, B, c, u, bias_col, Hm, R, Qd, y):
             t += B[i, j] * (u[j] - x[bias_col + j])
         xp[i] = t
     T = np.empty((N, N))
-    _matmul_structured(F, P, T)
+    _matmul(F, P, T, True)
     Pp = np.empty((N, N))
-    _matmul_structured(F, np.ascontiguousarray(T.T), Pp)  # F (F P)' = F P F' (P symmetric)
+    _matmul(F, np.ascontiguousarray(T.T), Pp, True)  # F (F P)' = F P F' (P symmetric)
     for i in range(N):
         Pp[i, i] += Qd[i]
     PHt = np.empty((N, ny))
     _matmul_structured_b(Pp, np.ascontiguousarray(Hm.T), PHt)
     S = np.empty((ny, ny))
-    _matmul_structured(Hm, PHt, S)
+    _matmul(Hm, PHt, S, True)
     for i in range(ny):
         S[i, i] += R[i]
     X = np.ascontiguousarray(PHt.T)  # becomes S^-1 PHt' = K' (ny, N)
@@ -959,19 +949,9 @@ def _spd_solve_rows(M, X):
     along the ``k`` right-hand sides). Returns False when ``M`` is not positive definite.
     """
     d, k = X.shape
-    L = np.zeros((d, d))
-    for j in range(d):
-        s = M[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not s > 0.0:
-            return False
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, d):
-            t = M[i, j]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / L[j, j]
+    L, _, ok = cholesky_factor(M)
+    if not ok:
+        return False
     for i in range(d):  # L Z = X
         for p in range(i):
             a = L[i, p]
@@ -1018,4 +998,4 @@ def _lean_cache_loading(dispatchers: list) -> None:
 _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
                      block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
                      modal_substep, kalman_step, _spd_solve_rows,
-                     _matmul_structured, _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp])
+                     _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp])
