@@ -88,8 +88,9 @@ class ServoModelConfig(StrictModel):
     frame and sensor latency together). The bench MPC predicts with all of them but the
     deadband (``flexctl.control.servo_model``): with a lag or dead time the model is the
     identified servo (position loop, velocity lag, input delay) instead of the first-order
-    lag; the strategy's bias estimator uses the deadband (the share of the bias that depends
-    on the way a joint came). The defaults (zeros) give the first-order model.
+    lag; the strategy's bias estimator uses the deadband only with ``hw.mpc.rest_step`` off
+    (the share of the bias that depends on the way a joint came). The defaults (zeros) give
+    the first-order model.
     """
 
     time_constant_s: ScalarOrVec6 = 0.08
@@ -141,7 +142,9 @@ class BenchMPCConfig(StrictModel):
     motion respects the model's rate limit (linear constraints). The input bias (servo
     calibration error, gravity sag) is learned from the sensors while the model is at
     rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
-    to ``bias_limit_deg``.
+    to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
+    ``rest_step`` (the default) it is learned in whole steps at rest instead
+    (``rest_step_*``, ``flexctl.hw.strategies``).
     """
 
     np_: Annotated[int, Field(ge=2, le=100, alias="np")] = 25
@@ -158,6 +161,20 @@ class BenchMPCConfig(StrictModel):
     bias_carry: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
         1.0, description="At a new target the bias restarts from its persistent part, which "
                          "moves this fraction of the way to the current bias (1: keep it all)")
+
+    rest_step: bool = Field(
+        True, description="With an identified servo model (lag or dead time): learn the bias in "
+                          "whole steps at rest, each followed by a wait for the servo's answer, "
+                          "instead of bias_gain per period and the deadband re-signing")
+    rest_step_model_deg_s: PositiveFinite = Field(
+        2.0, description="Rest step: the model must be slower than this")
+    rest_step_measured_deg_s: PositiveFinite = Field(
+        3.0, description="Rest step: the measured joint must be slower than this (over 5 periods)")
+    rest_step_tol_deg: PositiveFinite = Field(
+        0.04, description="Rest step: innovations smaller than this are left alone (sensor noise)")
+    rest_step_wait: NonNegativeFinite = Field(
+        1.0, description="Rest step: wait the model's delay plus this many (lag + time constant) "
+                         "plus a rest window before the next step")
 
     model_config = StrictModel.model_config | {"populate_by_name": True}
 
