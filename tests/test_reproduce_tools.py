@@ -7,9 +7,13 @@ import json
 import numpy as np
 from scipy import sparse
 
+from flexctl.config.schema import load_config
 from flexctl.core.qp import _box_matrix, _upper_csc
+from flexctl.experiments.reproduce import reproduce
 from flexctl.io.check import compare_trees
 from flexctl.io.report import md_table
+from flexctl.io.reproduction import write_reproduction
+from tests.conftest import PAPER_CFG
 
 
 def _tree(root, files: dict) -> None:
@@ -95,3 +99,14 @@ def test_plot_plan_study_and_bench_folders(tmp_path, cli):
     assert r.returncode == 0 and len(list((plan_dir / "figures").glob("*.png"))) == 3
     r = cli("plot", str(study_dir))
     assert r.returncode == 0 and (study_dir / "figures" / "convergence.png").exists()
+
+
+def test_a_partial_reproduction_writes_each_case_section_on_its_own(tmp_path):
+    """``--section noise`` (or ``disturbance``) alone writes its own files; the report sets them side by side only with both."""
+    cfg = load_config(PAPER_CFG, ["sim.k_max=20", "cases.noise.seeds=1", "compare.strategies=[pd, feedforward]"])
+    for section, other in (("noise", "disturbance"), ("disturbance", "noise")):
+        stage = tmp_path / section
+        write_reproduction(stage, reproduce(cfg, (section,), workers=1), meta={"flexctl_version": "test",
+                                                                              "git_commit": None})
+        assert (stage / section / "compare.json").is_file()
+        assert not (stage / other).exists()

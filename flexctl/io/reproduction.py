@@ -94,7 +94,7 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict) -> list[st
         parts.append(report.table6_section(rep.table6.to_dict(), literal))
         figures.plot_terminal(runs, figs, 9, 10, "terminal trajectories (nominal), paper.yaml")
         figures.plot_joint_angles(runs, figs)
-    if rep.noise is not None and rep.disturbance is not None:
+    if rep.noise is not None:
         nd = rep.noise.to_dict()
         write_json(stage / "noise" / "compare.json", {**nd, "scenario": rep.scenario})
         write_csv(stage / "noise" / "compare.csv", *rep.noise.mean_table().rows())
@@ -106,10 +106,13 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict) -> list[st
         if runs:
             figures.plot_terminal(runs, figs / "case1_noise", 17, 17, "Case 1, noise (first seed), paper.yaml")
         figures.plot_seed_spread(nd, figs / "case1_noise" / "seed_spread.png", "Case 1, noise, paper.yaml")
+    if rep.disturbance is not None:
         runs = _write_comparison(stage / "disturbance", rep.disturbance, rep.disturbance_runs, scratch,
                                  rep.scenario)
         figures.plot_terminal(runs, figs / "case2_disturbance", 18, 18, "Case 2, measurement offset, paper.yaml",
                               figures.case_window(rep.disturbance.case))
+    if rep.noise is not None and rep.disturbance is not None:  # the report sets the two cases side by side
+        nd = rep.noise.to_dict()
         parts.append(report.baselines_section(rep.table6.to_dict(), nd, rep.disturbance.to_dict())
                      if rep.table6 is not None else "")
         parts.append(report.cases_section(nd, rep.disturbance.to_dict()))
