@@ -217,17 +217,18 @@ class DeviationKalman:
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
 
-    def disturbance_offsets(self, z: np.ndarray, B: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def disturbance_offsets(self, z: np.ndarray, B: np.ndarray, accel: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray | None]:
         """Per-sample effect of the estimated disturbances: constant part (4n,), rotor part (m, 4n).
 
         ``accel`` (m, n) are the planned motor accelerations (rad/s^2, averaged over each
-        sample) of the next ``m`` samples; the rotor part is zero without ``rotor_inertia``.
+        sample) of the next ``m`` samples; the rotor part is None without ``rotor_inertia``.
         """
         n = self.n
         d = z[4 * n:6 * n]
         const = B @ -d[n:] if self.offsets else self.E @ d
         if not self.nb:
-            return const, np.zeros((accel.shape[0], 4 * n))
+            return const, None
         return const, (accel * -z[6 * n:]) @ self.E[:, n:].T
 
     def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None
