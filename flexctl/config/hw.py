@@ -176,6 +176,18 @@ class BenchMPCConfig(StrictModel):
         1.0, description="Rest step: wait the model's delay plus this many (lag + time constant) "
                          "plus a rest window before the next step")
 
+    landing: bool = Field(
+        True, description="With an identified servo model with a motor lag and a deadband: at rest, "
+                          "simulate the deadband servo and choose the set point (whole pulse steps) "
+                          "that lands the joint closest to its target (flexctl.hw.landing)")
+    landing_tol_deg: PositiveFinite = Field(
+        0.05, description="Landing: joints resting within this of their target are left alone")
+    landing_capture_deg: PositiveFinite = Field(
+        0.7, description="Landing: take a moving joint over from the MPC once holding its set point "
+                         "lets the simulated joint rest within this of the target")
+    landing_capture_speed_deg_s: PositiveFinite = Field(
+        40.0, description="Landing: ... and the simulated joint is slower than this")
+
     model_config = StrictModel.model_config | {"populate_by_name": True}
 
     @property

@@ -429,7 +429,8 @@ class Bench:
         q_model = q0.copy()
         periods, segments, targets = self._schedule(q0)
         self.strategy.reset(BenchContext(T, periods - 1, targets, q0.copy(), self.model, self.calib.lower.copy(),
-                                         self.calib.upper.copy(), self.measured.copy()))
+                                         self.calib.upper.copy(), self.measured.copy(),
+                                         1.0 / self.calib.us_per_rad))
         t0 = self.clock()
         deadline = t0
         k = 0

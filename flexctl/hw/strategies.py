@@ -70,6 +70,7 @@ from flexctl.config.hw import BenchMPCConfig, HwConfig
 from flexctl.control.mpc import MPCSettings, SetpointMPC
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import Command, Observation, PDStrategy, Strategy
+from flexctl.hw.landing import Landing
 
 __all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "HierarchicalStrategy", "BENCH_STRATEGIES",
            "make_strategy", "servo_model", "REST_WINDOW"]
@@ -98,6 +99,8 @@ class BenchContext:
         Joint limits (rad) the set points are clamped to.
     measured : ndarray (6,) bool
         Joints whose angle the sensors measure.
+    pulse_step : ndarray (6,), optional
+        The set-point change of one pulse microsecond per joint (rad); None if unknown.
     """
 
     dt_s: float
@@ -108,6 +111,7 @@ class BenchContext:
     lower: np.ndarray
     upper: np.ndarray
     measured: np.ndarray
+    pulse_step: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,19 @@ class BiasEstimator:
         """One period of the model under the set points ``u`` (rad) actually sent."""
         self._x_prev = self.x
         self.z = self.model.advance(self.z, np.asarray(u, dtype=float), self.bias)
+
+    def observe(self, q_est: np.ndarray) -> np.ndarray:
+        """Record this period's estimate without learning; return the MPC state (:meth:`ServoModel.state`)."""
+        self._q_hist = self._q_hist[1:] + [q_est.copy()]
+        return self.model.state(self.z, self.bias)
+
+    def rest_mean(self) -> np.ndarray:
+        """The estimate averaged over the last :data:`REST_WINDOW` periods (rad)."""
+        return np.mean(self._q_hist[1:], axis=0)
+
+    def measured_speed(self) -> np.ndarray:
+        """The estimate's speed over the last :data:`REST_WINDOW` periods (rad/s)."""
+        return np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * self.model.period_s)
 
     def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
         """Learn from this period's estimate; return the model state for the MPC (:meth:`ServoModel.state`)."""
@@ -240,19 +257,74 @@ class HierarchicalStrategy:
         self.estimator = BiasEstimator(ctx.servo, self.cfg, ctx.q0)
         self.u_prev = np.array(ctx.q0, dtype=float)
         self.last_ok = True
+        self.landing = None
+        if self.cfg.landing and ctx.pulse_step is not None:
+            landing = Landing(ctx.servo, ctx.pulse_step, ctx.q0, tol_rad=np.radians(self.cfg.landing_tol_deg))
+            landing.active &= np.asarray(ctx.measured, bool)
+            if np.any(landing.active):
+                self.landing = landing
+                self._wait = np.zeros(ctx.servo.n, dtype=int)
+                self._target = np.array(ctx.target_q[0], dtype=float)
+                self._seen = 0
 
     def command(self, obs: BenchObservation) -> Command:
         if obs.k > 0:
             self.estimator.advance(obs.applied)
+            if self.landing is not None:
+                self.landing.advance(obs.applied)
         self.u_prev = np.array(obs.applied, dtype=float)
         target = self.ctx.target_q[obs.k]
-        state = self.estimator.update(target, np.asarray(obs.q, dtype=float), np.asarray(obs.measured, bool))
+        q = np.asarray(obs.q, dtype=float)
+        measured = np.asarray(obs.measured, bool)
+        if self.landing is None:
+            state = self.estimator.update(target, q, measured)
+        else:
+            state = self._land(target, q, measured)
         step = self.mpc.step(state, np.tile(target, (self.cfg.np_, 1)), self.u_prev)
         self.last_ok = not step.fallback
-        return Command(np.array(step.u0, dtype=float))
+        u = np.array(step.u0, dtype=float)
+        if self.landing is not None:
+            u = np.where(np.isnan(self.landing.hold), u, self.landing.hold)
+        return Command(u)
+
+    def _land(self, target: np.ndarray, q: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Capture and rest events of the landing (:mod:`flexctl.hw.landing`); returns the MPC state.
+
+        The landed joints' MPC state is the landing simulation's (angle, speed, offset as
+        the input bias), which follows the sensors during a move; the others' the estimator's.
+        """
+        lan, est, cfg = self.landing, self.estimator, self.cfg
+        state = est.observe(q)
+        lan.track(q, measured)
+        changed = target != self._target
+        self._target = np.array(target, dtype=float)
+        lan.release(changed)
+        # a new target: the joint cannot count as at rest before the MPC's move is under way
+        self._wait = np.where(changed, est._settle, np.maximum(self._wait - 1, 0))
+        self._seen += 1
+        if self._seen > REST_WINDOW:
+            took = lan.capture((self._wait == 0) & (np.abs(lan.v) < np.radians(cfg.landing_capture_speed_deg_s)),
+                               target, self.u_prev, np.radians(cfg.landing_capture_deg))
+            self._wait = np.where(took, lan.busy + REST_WINDOW, self._wait)
+            rest = (measured & lan.active & (self._wait == 0)
+                    & (np.abs(lan.v) < np.radians(cfg.rest_step_model_deg_s))
+                    & (est.measured_speed() < np.radians(cfg.rest_step_measured_deg_s)))
+            if np.any(rest):
+                moved = lan.at_rest(rest, est.rest_mean(), target, self.u_prev)
+                self._wait = np.where(moved, lan.busy + REST_WINDOW, np.where(rest, REST_WINDOW, self._wait))
+        n = self.ctx.servo.n
+        on = lan.active
+        state = state.copy()
+        state[:n] = np.where(on, lan.p, state[:n])
+        state[n:2 * n] = np.where(on, lan.v, state[n:2 * n])
+        state[2 * n:3 * n] = np.where(on, lan.o, state[2 * n:3 * n])
+        return state
 
     def extras(self) -> list[float]:
-        return [*np.degrees(self.estimator.bias).tolist(), 1.0 if self.last_ok else 0.0]
+        bias = self.estimator.bias
+        if self.landing is not None:
+            bias = np.where(self.landing.active, self.landing.o, bias)
+        return [*np.degrees(bias).tolist(), 1.0 if self.last_ok else 0.0]
 
     def stats(self) -> dict:
         return {"mpc": self.mpc.stats()}

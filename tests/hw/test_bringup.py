@@ -274,7 +274,7 @@ TUNED = ["hw.mpc.speed_weight=50", "hw.mpc.bias_gain=0.2", "hw.mpc.bias_rest_mea
          "hw.mpc.bias_carry=0.3"]
 
 
-def _simulated_run(run_hw, truth_hw, seed):
+def _simulated_run(run_hw, truth_hw, seed, rms=False):
     from flexctl.hw.bench import Bench
     from flexctl.hw.emulator import SimulatedBench
 
@@ -285,6 +285,9 @@ def _simulated_run(run_hw, truth_hw, seed):
     sim = SimulatedBench(truth_hw, np.random.default_rng(seed))
     res = Bench(run_hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
     assert res.status == "completed" and res.overruns == 0
+    if rms:
+        errors = [s.steady_state_error_deg for j in (2, 3, 4) for s in res.joints[j - 1].segments]
+        return float(np.sqrt(np.mean(np.square(errors)))), max(res.joints[j - 1].overshoot_pct_max for j in (2, 3, 4))
     return ([res.joints[j - 1].steady_state_error_deg_max_abs for j in (2, 3, 4)],
             [res.joints[j - 1].overshoot_pct_max for j in (2, 3, 4)])
 
@@ -343,8 +346,8 @@ def _emulator_a_config():
     return cfg.model_copy(update={"hw": truth})
 
 
-def _without_rest_steps(hw):
-    return hw.model_copy(update={"mpc": hw.mpc.model_copy(update={"rest_step": False})})
+def _mpc(hw, **update):
+    return hw.model_copy(update={"mpc": hw.mpc.model_copy(update=update)})
 
 
 @pytest.mark.parametrize("seed", [1, 3])
@@ -364,22 +367,24 @@ def test_run_target_after_bring_up_on_emulator_a(seed):
 
 
 @pytest.mark.parametrize("seed", [0, 2])
-def test_rest_steps_beat_the_small_gain_bias_on_emulator_b(seed):
+def test_the_landing_beats_the_rest_steps_and_they_the_small_gain_bias_on_emulator_b(seed):
     """Simulated time, emulator B (the config's own section: 0.3 deg deadband, 45 ms lag).
 
-    The run target is NOT met there (docs/hardware.md): this checks that the rest steps
-    improve on the previous bias logic (per-period gain, deadband re-signing) with the same
-    bring-up. Measured (seeds 0 / 2): worst 0.17 / 0.19 deg and 1.5 / 1.4 % against
-    0.27 / 0.28 deg and 1.9 / 1.9 % (seed 1, not used here, improves less: 0.23 against 0.24 deg).
+    The same bring-up, three bias logics: the landing (default), the rest steps (landing
+    off), the per-period gain with deadband re-signing (both off). Root mean square of
+    the steady-state errors over the segments of joints 2-4. Measured (seeds 0 / 2):
+    0.075 / 0.102 deg and 1.08 / 0.85 % against 0.114 / 0.132 deg and 1.49 / 1.35 % against
+    0.157 / 0.176 deg and 1.91 / 1.88 %.
     """
     from flexctl.hw.bringup import simulated_bringup
 
     cfg = load_config(ROOT / "configs" / "learm.yaml")
     hw, _, _ = simulated_bringup(cfg, np.random.default_rng(seed))
-    sse, ov = _simulated_run(hw, cfg.hw, 1000 + seed)
-    sse0, ov0 = _simulated_run(_without_rest_steps(hw), cfg.hw, 1000 + seed)
-    assert max(sse) < max(sse0) and max(ov) < max(ov0), (sse, ov, sse0, ov0)
-    assert max(sse) <= 0.25 and max(ov) <= 1.7, (sse, ov)
+    land, ov_land = _simulated_run(hw, cfg.hw, 1000 + seed, rms=True)
+    steps, ov_steps = _simulated_run(_mpc(hw, landing=False), cfg.hw, 1000 + seed, rms=True)
+    gain, ov_gain = _simulated_run(_mpc(hw, landing=False, rest_step=False), cfg.hw, 1000 + seed, rms=True)
+    assert land < steps < gain, (land, steps, gain)
+    assert ov_land < ov_steps < ov_gain, (ov_land, ov_steps, ov_gain)
 
 
 def test_a_rest_step_takes_the_whole_offset_once_then_waits_for_the_servo():

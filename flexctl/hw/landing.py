@@ -1,0 +1,252 @@
+"""Deadband-aware landing: the last fraction of a degree of a bench move.
+
+A hobby servo does not drive while its error is inside its deadband ``db``; leaving the
+band its drive jumps to ``gain * db`` and the motor/load lag ``L`` carries the joint on
+after the drive stops. A joint at rest therefore sits anywhere up to ``db`` from its
+command, where it sits depends on how it came, and a command change smaller than the
+band moves nothing while a slightly larger one moves the joint by much more than the
+change (a step of ``db + eps`` from the band's edge lands about
+``eps + sqrt(2 gain db L eps)`` further on). A linear model with an input bias cannot
+describe that; this module simulates the identified servo itself (``hw identify``:
+``gain = 1 / time_constant_s``, ``rate_limit_deg_s``, ``motor_lag_s``, ``deadband_deg``,
+``dead_time_s``)::
+
+    e = c + o - p,   v_drive = 0 if |e| < db else clip(gain e, +-rate),
+    L v' = v_drive - v,   p' = v
+
+with ``c`` the set point sent (reaching the servo the model's delay later), ``o`` the
+joint's offset (calibration residual, gravity sag) and ``p`` the joint angle.
+
+:class:`Landing` runs that simulation alongside the bench on the set points actually
+sent. When a sensed joint has come to rest (the simulation slow, the measured joint
+slow over :data:`~flexctl.hw.strategies.REST_WINDOW` periods) it re-anchors the
+simulation on the measured angle (``o`` and ``p`` move by the innovation together, so
+where the joint sits inside its band stays what the simulation predicts), and if the
+joint rests farther than ``landing_tol_deg`` from its target it picks, among the set
+points a whole number of pulse steps (one microsecond) away from the one held, the one
+whose simulated landing from rest is closest to the target. That set point is held (the
+MPC's output for the joint is overridden) until the joint is at rest again; a new
+target hands the joint back to the MPC.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexctl.control.servo_model import ServoModel
+
+__all__ = ["simulate_servo", "Landing"]
+
+
+def simulate_servo(p: np.ndarray, v: np.ndarray, c: np.ndarray, gain: np.ndarray, rate: np.ndarray,
+                   lag: np.ndarray, deadband: np.ndarray, dt_s: float, steps: int,
+                   still_rad_s: float | None = None) -> tuple[np.ndarray, ...]:
+    """The deadband servo (module docstring) under a constant command for ``steps`` sub-steps.
+
+    Parameters
+    ----------
+    p, v : ndarray (...)
+        Joint angle (rad) and speed (rad/s); any shape, broadcast with the others.
+    c : ndarray (...)
+        What the servo sees, offset included (rad).
+    gain, rate, lag, deadband : ndarray (...)
+        Position-loop gain (1/s), top speed (rad/s), motor lag (s, > 0), deadband (rad).
+    dt_s : float
+        Sub-step (s); semi-implicit Euler like the emulator.
+    steps : int
+
+    still_rad_s : float, optional
+        Also return the number of sub-steps after which the speed stays below this.
+
+    Returns
+    -------
+    p, v : ndarray
+        After ``steps * dt_s`` seconds.
+    moving : ndarray of int, only with ``still_rad_s``
+    """
+    p, v = np.array(p, dtype=float), np.array(v, dtype=float)
+    k = np.minimum(1.0, dt_s / lag)
+    moving = np.zeros(np.broadcast(p, v, c).shape, dtype=int)
+    for i in range(steps):
+        e = c - p
+        drive = np.where(np.abs(e) < deadband, 0.0, np.clip(gain * e, -rate, rate))
+        v = v + (drive - v) * k
+        p = p + v * dt_s
+        if still_rad_s is not None:
+            moving = np.where(np.abs(v) >= still_rad_s, i + 1, moving)
+    return (p, v) if still_rad_s is None else (p, v, moving)
+
+
+class Landing:
+    """The deadband servo simulated on the sent set points, re-anchored and landed at rest.
+
+    Parameters
+    ----------
+    model : ServoModel
+        The identified servo (``lag_s`` > 0 and ``deadband`` > 0 on the joints it lands).
+    pulse_step : ndarray (n,)
+        The set-point change of one pulse step per joint (rad).
+    q0 : ndarray (n,)
+        Start at rest here (rad), set point ``q0`` held.
+    tol_rad : float
+        Joints resting within this of their target are left alone.
+    search : int
+        Candidates ``-search .. search`` pulse steps around the held set point.
+    settle_s : float
+        Simulated time a candidate gets to come to rest.
+    dt_s : float
+        Simulation sub-step (s).
+    track_gain : float
+        Share of the measured difference taken per period while a joint moves (:meth:`track`).
+    track_speed_rad_s : float
+        :meth:`track` acts only while the simulated joint is faster than this.
+    """
+
+    def __init__(self, model: ServoModel, pulse_step: np.ndarray, q0: np.ndarray, *, tol_rad: float,
+                 search: int = 12, settle_s: float = 0.4, dt_s: float = 0.002, track_gain: float = 0.1,
+                 track_speed_rad_s: float = np.radians(5.0)) -> None:
+        self.model = model
+        T = model.period_s
+        self.sub = max(1, int(round(T / dt_s)))
+        self.dt = T / self.sub
+        self.gain = -np.log(model.a) / T
+        self.rate = model.rate
+        self.lag = np.maximum(model.lag_s, 1e-6)
+        self.deadband = model.deadband
+        self.active = (model.lag_s > 0.0) & (model.deadband > 0.0)
+        self.step = np.asarray(pulse_step, dtype=float)
+        self.tol = float(tol_rad)
+        self.search = int(search)
+        self.settle_steps = int(round(settle_s / self.dt))
+        self.track_gain = float(track_gain)
+        self.track_speed = float(track_speed_rad_s)
+        n = model.n
+        q0 = np.array(q0, dtype=float)
+        self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
+        dmax = int(model.delay.max()) if model.delay.size else 0
+        self._queue = [q0.copy() for _ in range(dmax + 1)]  # set points sent, newest first
+        self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
+        self._last = np.full((n, 3), np.nan)  # the last move from rest: rest angle, set point held, new set point
+        self.still = np.radians(0.2)  # rad/s: a simulated joint slower than this has landed
+        self.busy = np.zeros(n, dtype=int)  # periods the last landing move needs (delay included)
+
+    def _input(self) -> np.ndarray:
+        return np.array([self._queue[d][j] for j, d in enumerate(self.model.delay)])
+
+    def advance(self, u: np.ndarray) -> None:
+        """One period of the simulation; ``u`` (rad) the set points sent this period."""
+        self._queue = [np.array(u, dtype=float)] + self._queue[:-1]
+        self.p, self.v = simulate_servo(self.p, self.v, self._input() + self.o, self.gain, self.rate, self.lag,
+                                        self.deadband, self.dt, self.sub)
+
+    def track(self, q: np.ndarray, measured: np.ndarray) -> None:
+        """Pull the simulated joints towards the measured ``q`` (rad) while they move.
+
+        By ``track_gain`` of the difference per period, on the sensed joints the
+        simulation has faster than ``track_speed_rad_s``: over a long move the simulation
+        drifts from the servo (timing, the model's errors), and where it enters the band
+        sets where it rests. At rest the difference is left to :meth:`at_rest`.
+        """
+        on = measured & self.active & (np.abs(self.v) > self.track_speed)
+        self.p = np.where(on, self.p + self.track_gain * (q - self.p), self.p)
+
+    def release(self, mask: np.ndarray) -> None:
+        """Hand the joints in ``mask`` back to the MPC (a new target)."""
+        self.hold = np.where(mask, np.nan, self.hold)
+        self._last[mask] = np.nan
+
+    def at_rest(self, rest: np.ndarray, q_rest: np.ndarray, target: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """Re-anchor the joints in ``rest`` on ``q_rest`` (rad); return those given a new landing set point.
+
+        ``held`` (n,) is the set point the servos hold now (rad); the new ones are in :attr:`hold`.
+        """
+        rest = rest & self.active
+        innov = np.where(rest, q_rest - self.p, 0.0)
+        self.o = self.o + innov
+        self.p = self.p + innov
+        self._explain(rest, q_rest)
+        self.v = np.where(rest, 0.0, self.v)
+        self.hold = np.where(rest, held, self.hold)  # at rest the joint keeps its set point
+        far = rest & (np.abs(target - self.p) > self.tol)
+        new = self._choose(far, target, held, np.abs(target - self.p))
+        self._last[new] = np.stack([self.p[new], held[new], self.hold[new]], axis=1)
+        return new
+
+    def capture(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, within_rad: float) -> np.ndarray:
+        """Take over the joints in ``mask`` still moving towards their target, if the landing is near.
+
+        When holding ``held`` (rad) lets the simulated joint rest within ``within_rad`` of
+        its target, the set point with the closest simulated landing from the current
+        (moving) state is held from now on. Returns the joints taken over.
+        """
+        idx = np.flatnonzero(mask & self.active & np.isnan(self.hold))
+        if idx.size == 0:
+            return np.zeros_like(mask)
+        p_hold, _, _ = self._predict(idx, held[idx][None, :])
+        near = np.zeros_like(mask)
+        near[idx] = np.abs(p_hold[0] - target[idx]) < within_rad
+        self.hold = np.where(near, held, self.hold)
+        self._choose(near, target, held, np.full(held.shape, np.inf))
+        return near
+
+    def _predict(self, idx: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Rest angle, final speed and sub-steps in motion of joints ``idx`` under held set points ``cand`` (m, k).
+
+        From the simulation's current state; the set points already sent reach the servo
+        first (the model's delay), then each candidate is held.
+        """
+        p, v = self.p[idx], self.v[idx]
+        delay = self.model.delay[idx]
+        c_all = cand + self.o[idx]
+        p = np.broadcast_to(p, c_all.shape).copy()
+        v = np.broadcast_to(v, c_all.shape).copy()
+        args = (self.gain[idx], self.rate[idx], self.lag[idx], self.deadband[idx], self.dt)
+        for i in range(int(delay.max()) if delay.size else 0):
+            sent = np.array([self._queue[d - 1 - i][j] if i < d else np.nan for j, d in zip(idx, delay)])
+            c = np.where(np.isnan(sent), c_all, sent + self.o[idx])
+            p, v = simulate_servo(p, v, c, *args, self.sub)
+        p, v, moving = simulate_servo(p, v, c_all, *args, self.settle_steps, still_rad_s=self.still)
+        return p, v, moving
+
+    def _choose(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, now: np.ndarray) -> np.ndarray:
+        """For the joints in ``mask``: hold the candidate set point whose simulated landing is closest to target.
+
+        Candidates are ``held`` plus ``-search .. search`` pulse steps; only a landing
+        closer than ``now`` (rad, the miss without a move) is taken. Returns the joints given a new set point.
+        """
+        new = np.zeros_like(mask)
+        idx = np.flatnonzero(mask)
+        if idx.size == 0:
+            return new
+        n = np.arange(-self.search, self.search + 1, dtype=float)[:, None]  # (m, 1)
+        cand = held[idx] + n * self.step[idx]  # (m, joints)
+        p_end, _, moving = self._predict(idx, cand)
+        miss = np.abs(p_end - target[idx]) + 1e-9 * np.abs(n)  # ties: the smaller change
+        best = np.argmin(miss, axis=0)
+        cols = np.arange(idx.size)
+        better = miss[best, cols] < now[idx]
+        moved = idx[better]
+        new[moved] = True
+        self.hold[moved] = cand[best[better], cols[better]]
+        self.busy[moved] = np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self.model.delay[moved]
+        return new
+
+    def _explain(self, rest: np.ndarray, q_rest: np.ndarray, grid: int = 61) -> None:
+        """After a landing move: the offset that explains where it ended (the move's outcome).
+
+        A move from rest shows where the joint sat inside its band before it (the
+        displacement grows with how far past the band's edge the new set point reached);
+        the offset is chosen on a grid over that position, then the simulation is put at
+        rest on the measured angle.
+        """
+        done = rest & ~np.isnan(self._last[:, 0])
+        for j in np.flatnonzero(done):
+            p0, held, new = self._last[j]
+            db = self.deadband[j]
+            o = p0 - held + np.linspace(-db, db, grid)  # in-band position e0 = held + o - p0
+            p_end, _ = simulate_servo(np.full(grid, p0), 0.0, new + o, self.gain[j], self.rate[j], self.lag[j],
+                                      db, self.dt, self.settle_steps)
+            i = int(np.argmin(np.abs(p_end - q_rest[j]) + 1e-9 * np.abs(o - self.o[j])))
+            self.o[j] = o[i] + (q_rest[j] - p_end[i])
+            self.p[j] = q_rest[j]
+        self._last[done] = np.nan
