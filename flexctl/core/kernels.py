@@ -64,7 +64,7 @@ def notify_compiles(callback: Callable[[str], None]) -> None:
 
 __all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "cholesky_resolve", "cholesky_factor", "spd_solve", "block_toeplitz",
            "toeplitz_apply", "modal_prep", "modal_substep", "closed_loop_sample", "kalman_step",
-           "condense_affine", "condensed_qp", "unconstrained_qp"]
+           "condense_affine", "condensed_qp", "unconstrained_qp", "deadband_servo"]
 
 
 @njit(cache=True)
@@ -999,3 +999,33 @@ _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesk
                      block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
                      modal_substep, kalman_step, _spd_solve_rows,
                      _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp])
+
+
+@njit(cache=True)
+def deadband_servo(p, v, c, gain, rate, k, deadband, dt, steps, still):
+    """A deadband servo under constant commands for ``steps`` sub-steps (flexctl.hw.landing).
+
+    Per element ``i`` (all arrays (m,), float64): ``e = c - p``; drive 0 inside the
+    deadband, else ``clip(gain e, +-rate)``; ``v += (drive - v) k``; ``p += v dt``
+    (semi-implicit Euler, ``k = min(1, dt / lag)``). ``p`` and ``v`` are updated in place.
+    Returns (m,) int64: the number of sub-steps after which ``|v|`` stays below ``still``.
+    """
+    m = p.size
+    moving = np.zeros(m, np.int64)
+    for i in range(m):
+        pi, vi, ci, g, r, ki, db = p[i], v[i], c[i], gain[i], rate[i], k[i], deadband[i]
+        last = 0
+        for s in range(steps):
+            e = ci - pi
+            if abs(e) < db:
+                drive = 0.0
+            else:
+                drive = min(max(g * e, -r), r)
+            vi = vi + (drive - vi) * ki
+            pi = pi + vi * dt
+            if abs(vi) >= still:
+                last = s + 1
+        p[i] = pi
+        v[i] = vi
+        moving[i] = last
+    return moving

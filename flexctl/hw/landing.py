@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexctl.control.servo_model import ServoModel
+from flexctl.core.kernels import deadband_servo
 
 __all__ = ["simulate_servo", "Landing"]
 
@@ -64,17 +65,13 @@ def simulate_servo(p: np.ndarray, v: np.ndarray, c: np.ndarray, gain: np.ndarray
         After ``steps * dt_s`` seconds.
     moving : ndarray of int, only with ``still_rad_s``
     """
-    p, v = np.array(p, dtype=float), np.array(v, dtype=float)
-    k = np.minimum(1.0, dt_s / lag)
-    moving = np.zeros(np.broadcast(p, v, c).shape, dtype=int)
-    for i in range(steps):
-        e = c - p
-        drive = np.where(np.abs(e) < deadband, 0.0, np.clip(gain * e, -rate, rate))
-        v = v + (drive - v) * k
-        p = p + v * dt_s
-        if still_rad_s is not None:
-            moving = np.where(np.abs(v) >= still_rad_s, i + 1, moving)
-    return (p, v) if still_rad_s is None else (p, v, moving)
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (p, v, c, gain, rate, lag, deadband)))
+    shape = arrays[0].shape
+    p, v, c, gain, rate, lag, deadband = (np.ascontiguousarray(x, dtype=float).ravel().copy() for x in arrays)
+    moving = deadband_servo(p, v, c, gain, rate, np.minimum(1.0, dt_s / lag), deadband, float(dt_s), int(steps),
+                            -1.0 if still_rad_s is None else float(still_rad_s))
+    p, v = p.reshape(shape), v.reshape(shape)
+    return (p, v) if still_rad_s is None else (p, v, moving.reshape(shape))
 
 
 class Landing:
