@@ -144,7 +144,9 @@ class BenchMPCConfig(StrictModel):
     rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
     to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
     ``rest_step`` (the default) it is learned in whole steps at rest instead
-    (``rest_step_*``, ``flexctl.hw.strategies``).
+    (``rest_step_*``, ``flexctl.hw.strategies``); with a motor lag and a deadband and
+    ``landing`` (the default) the sensed joints are landed by a simulation of the
+    deadband servo (``landing_*``, ``flexctl.hw.landing``).
     """
 
     np_: Annotated[int, Field(ge=2, le=100, alias="np")] = 25

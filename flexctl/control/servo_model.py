@@ -26,8 +26,9 @@ The rate limit is not in the affine model; the MPC keeps the predicted motion wi
 with linear constraints (``MPCSettings.dy_max``, leaving out the first moves of a dead
 time, which no decision reaches); :meth:`ServoModel.advance` (the estimator's open-loop
 model) clips the motion of each period to it. The identified deadband (``deadband``) is
-not in the dynamics either; the bench strategy's estimator uses it, with its rest steps
-off, for the share of the input bias that depends on the way a joint came
+not in the dynamics either; the bench strategy's landing simulates it
+(:mod:`flexctl.hw.landing`), and with the landing and the rest steps off its estimator
+uses it for the share of the input bias that depends on the way a joint came
 (:class:`flexctl.hw.strategies.BiasEstimator`).
 """
 

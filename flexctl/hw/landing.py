@@ -18,15 +18,30 @@ with ``c`` the set point sent (reaching the servo the model's delay later), ``o`
 joint's offset (calibration residual, gravity sag) and ``p`` the joint angle.
 
 :class:`Landing` runs that simulation alongside the bench on the set points actually
-sent. When a sensed joint has come to rest (the simulation slow, the measured joint
-slow over :data:`~flexctl.hw.strategies.REST_WINDOW` periods) it re-anchors the
-simulation on the measured angle (``o`` and ``p`` move by the innovation together, so
-where the joint sits inside its band stays what the simulation predicts), and if the
-joint rests farther than ``landing_tol_deg`` from its target it picks, among the set
-points a whole number of pulse steps (one microsecond) away from the one held, the one
-whose simulated landing from rest is closest to the target. That set point is held (the
-MPC's output for the joint is overridden) until the joint is at rest again; a new
-target hands the joint back to the MPC.
+sent, and for the sensed joints:
+
+* **tracks** the sensors while a joint moves (``track_gain`` of the difference per
+  period): over a long move the simulation drifts from the servo, and where the joint
+  enters its band decides where it rests;
+* **captures** a joint near the end of its move: once holding the set point sent last
+  would let the simulated joint rest within ``landing_capture_deg`` of the target (and
+  it is slower than ``landing_capture_speed_deg_s``), the MPC's output for that joint is
+  replaced by the set point, among those a whole number of pulse steps (one microsecond)
+  away, whose simulated landing is closest to the target, held from then on;
+* **at rest** (the simulation slow, the measured joint slow over
+  :data:`~flexctl.hw.strategies.REST_WINDOW` periods) re-anchors the simulation on the
+  measured angle (``o`` and ``p`` move by the innovation together, so where the joint sits
+  inside its band stays what the simulation predicts); after a move of its own it first
+  takes the offset that explains where that move ended (the displacement of a move from
+  rest shows where the joint sat in its band before it); and if the joint rests farther
+  than ``landing_tol_deg`` from its target it holds the pulse-grid set point whose
+  simulated landing from rest is closest;
+* gives the MPC its state (angle, speed, and the offset as the input bias), so the
+  plan of the next move starts where the joint really is.
+
+A new target hands the joint back to the MPC. The accuracy this buys depends on the
+identified deadband and lag: on the emulator with its true servo the segment errors
+were within 0.1 deg in 60 of 60 segments (docs/hardware.md).
 """
 
 from __future__ import annotations

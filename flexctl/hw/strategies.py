@@ -55,8 +55,16 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     constant, and a rest window) before the next step. The way-dependent share is learned
     by the steps themselves: on the emulator a joint that came from below often stops
     *above* its command (it coasts through the band), so a fixed re-signing by the
-    deadband has the wrong size and even sign there. A failed solve continues
-    the previous plan (its next move, then the target) and is counted (never a silent guess).
+    deadband has the wrong size and even sign there.
+
+    With an identified servo model that has a motor lag and a deadband, and
+    ``landing`` (the default), the sensed joints are landed instead
+    (:mod:`flexctl.hw.landing`): a simulation of the deadband servo itself follows the
+    sensors, gives the MPC its state, takes each joint over near the end of its move with
+    the pulse-grid set point that lands it closest to the target, and corrects from rest
+    in whole pulse steps; the rest steps then serve the joints without a deadband only.
+    A failed solve continues the previous plan (its next move, then the target) and is
+    counted (never a silent guess).
 """
 
 from __future__ import annotations
