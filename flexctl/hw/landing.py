@@ -115,8 +115,8 @@ class Landing:
     """
 
     def __init__(self, model: ServoModel, pulse_step: np.ndarray, q0: np.ndarray, *, tol_rad: float,
-                 search: int = 12, settle_s: float = 0.4, dt_s: float = 0.002, track_gain: float = 0.1,
-                 track_speed_rad_s: float = np.radians(5.0)) -> None:
+                 rest_rad_s: float, window: int, search: int = 12, settle_s: float = 0.4, dt_s: float = 0.002,
+                 track_gain: float = 0.1, track_speed_rad_s: float = np.radians(5.0)) -> None:
         self.model = model
         T = model.period_s
         self.sub = max(1, int(round(T / dt_s)))
@@ -128,6 +128,8 @@ class Landing:
         self.active = (model.lag_s > 0.0) & (model.deadband > 0.0)
         self.step = np.asarray(pulse_step, dtype=float)
         self.tol = float(tol_rad)
+        self.still = float(rest_rad_s)
+        self.window = int(window)
         self.search = int(search)
         self.settle_steps = int(round(settle_s / self.dt))
         self.track_gain = float(track_gain)
@@ -137,10 +139,10 @@ class Landing:
         self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
         dmax = int(model.delay.max()) if model.delay.size else 0
         self._queue = [q0.copy() for _ in range(dmax + 1)]  # set points sent, newest first
+        self._p_hist = [q0.copy() for _ in range(self.window)]  # simulated angles of the last periods
         self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
-        self._last = np.full((n, 3), np.nan)  # the last move from rest: rest angle, set point held, new set point
-        self.still = np.radians(0.2)  # rad/s: a simulated joint slower than this has landed
-        self.busy = np.zeros(n, dtype=int)  # periods the last landing move needs (delay included)
+        self._last = np.full((n, 3), np.nan)  # the last move from rest: predicted rest, set point held, new one
+        self.busy = np.zeros(n, dtype=int)  # periods the last move needs to slow below rest_rad_s (delay included)
 
     def _input(self) -> np.ndarray:
         return np.array([self._queue[d][j] for j, d in enumerate(self.model.delay)])
@@ -152,36 +154,45 @@ class Landing:
                                         self.deadband, self.dt, self.sub)
 
     def track(self, q: np.ndarray, measured: np.ndarray) -> None:
-        """Pull the simulated joints towards the measured ``q`` (rad) while they move.
+        """This period's measured ``q`` (rad): pull the simulated joints towards it while they move.
 
         By ``track_gain`` of the difference per period, on the sensed joints the
         simulation has faster than ``track_speed_rad_s``: over a long move the simulation
         drifts from the servo (timing, the model's errors), and where it enters the band
-        sets where it rests. At rest the difference is left to :meth:`at_rest`.
+        sets where it rests. Slower, the difference is left to :meth:`at_rest`.
         """
         on = measured & self.active & (np.abs(self.v) > self.track_speed)
         self.p = np.where(on, self.p + self.track_gain * (q - self.p), self.p)
+        self._p_hist = self._p_hist[1:] + [self.p.copy()]
 
     def release(self, mask: np.ndarray) -> None:
         """Hand the joints in ``mask`` back to the MPC (a new target)."""
         self.hold = np.where(mask, np.nan, self.hold)
         self._last[mask] = np.nan
 
-    def at_rest(self, rest: np.ndarray, q_rest: np.ndarray, target: np.ndarray, held: np.ndarray) -> np.ndarray:
-        """Re-anchor the joints in ``rest`` on ``q_rest`` (rad); return those given a new landing set point.
+    def at_rest(self, rest: np.ndarray, q_mean: np.ndarray, target: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """Joints ``rest`` (nearly) at rest: re-anchor, learn from the last move, correct; return those moved.
 
-        ``held`` (n,) is the set point the servos hold now (rad); the new ones are in :attr:`hold`.
+        ``q_mean`` (n,) is the measured angle averaged over the last ``window`` periods
+        (rad): the simulation moves (with its offset) by its difference from the
+        simulated angles over the same periods, so a joint still creeping the last
+        hundredths of a degree can be judged already. ``held`` (n,) is the set point
+        the servos hold now (rad); a new one is in :attr:`hold`.
         """
         rest = rest & self.active
-        innov = np.where(rest, q_rest - self.p, 0.0)
+        innov = np.where(rest, q_mean - np.mean(self._p_hist, axis=0), 0.0)
         self.o = self.o + innov
         self.p = self.p + innov
-        self._explain(rest, q_rest)
-        self.v = np.where(rest, 0.0, self.v)
+        self._p_hist = [p + innov for p in self._p_hist]
+        self._explain(rest)
         self.hold = np.where(rest, held, self.hold)  # at rest the joint keeps its set point
-        far = rest & (np.abs(target - self.p) > self.tol)
-        new = self._choose(far, target, held, np.abs(target - self.p))
-        self._last[new] = np.stack([self.p[new], held[new], self.hold[new]], axis=1)
+        final = self.p.copy()
+        idx = np.flatnonzero(rest)
+        if idx.size:
+            final[idx] = self._predict(idx, held[idx][None, :])[0][0]
+        far = rest & (np.abs(target - final) > self.tol)
+        new = self._choose(far, target, held, np.abs(target - final))
+        self._last[new] = np.stack([final[new], held[new], self.hold[new]], axis=1)
         return new
 
     def capture(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, within_rad: float) -> np.ndarray:
@@ -243,22 +254,22 @@ class Landing:
         self.busy[moved] = np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self.model.delay[moved]
         return new
 
-    def _explain(self, rest: np.ndarray, q_rest: np.ndarray, grid: int = 61) -> None:
-        """After a landing move: the offset that explains where it ended (the move's outcome).
+    def _explain(self, rest: np.ndarray, grid: int = 61) -> None:
+        """After a move of its own from rest: the offset that explains where it ends.
 
-        A move from rest shows where the joint sat inside its band before it (the
-        displacement grows with how far past the band's edge the new set point reached);
-        the offset is chosen on a grid over that position, then the simulation is put at
-        rest on the measured angle.
+        How far a move from rest goes shows where the joint sat inside its band before it
+        (the displacement grows with how far past the band's edge the new set point
+        reached): the offset is chosen on a grid over that position so that the move,
+        simulated from its start, ends where the re-anchored simulation now says it ends.
         """
         done = rest & ~np.isnan(self._last[:, 0])
         for j in np.flatnonzero(done):
             p0, held, new = self._last[j]
+            ends = self._predict(np.array([j]), np.array([[new]]))[0][0, 0]
             db = self.deadband[j]
             o = p0 - held + np.linspace(-db, db, grid)  # in-band position e0 = held + o - p0
             p_end, _ = simulate_servo(np.full(grid, p0), 0.0, new + o, self.gain[j], self.rate[j], self.lag[j],
                                       db, self.dt, self.settle_steps)
-            i = int(np.argmin(np.abs(p_end - q_rest[j]) + 1e-9 * np.abs(o - self.o[j])))
-            self.o[j] = o[i] + (q_rest[j] - p_end[i])
-            self.p[j] = q_rest[j]
+            i = int(np.argmin(np.abs(p_end - ends) + 1e-9 * np.abs(o - self.o[j])))
+            self.o[j] = o[i] + (ends - p_end[i])
         self._last[done] = np.nan

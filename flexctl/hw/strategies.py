@@ -267,7 +267,8 @@ class HierarchicalStrategy:
         self.last_ok = True
         self.landing = None
         if self.cfg.landing and ctx.pulse_step is not None:
-            landing = Landing(ctx.servo, ctx.pulse_step, ctx.q0, tol_rad=np.radians(self.cfg.landing_tol_deg))
+            landing = Landing(ctx.servo, ctx.pulse_step, ctx.q0, tol_rad=np.radians(self.cfg.landing_tol_deg),
+                              rest_rad_s=np.radians(self.cfg.rest_step_model_deg_s), window=REST_WINDOW)
             landing.active &= np.asarray(ctx.measured, bool)
             if np.any(landing.active):
                 self.landing = landing
