@@ -255,12 +255,23 @@ class IdentifyConfig(StrictModel):
     response: time constant, motor lag), a large step ``large_step_deg`` (the rate limit),
     a ramp back at ``ramp_speed_deg_s`` and a hold; each level is held ``hold_s``. The large
     step goes the way the joint limits leave room for, and shrinks to fit them.
+
+    Then the deadband experiment, towards the same side: a staircase over
+    ``2 * deadband_span_deg`` in steps of about ``deadband_step_deg`` (2 us on the LeArm),
+    each held ``deadband_dwell_s``, up and the same way back down. Going up the servo stops
+    up to a deadband short of its command, going down up to a deadband past it, so the
+    hysteresis holds the band's width. ``deadband_span_deg`` must well exceed the deadband
+    (the default suits a hobby servo's 0.1-0.5 deg); it shrinks to fit the joint limits.
+    About 4 s per joint with the defaults.
     """
 
     small_step_deg: Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False)] = 6.0
     large_step_deg: Annotated[float, Field(gt=0.0, le=90.0, allow_inf_nan=False)] = 35.0
     ramp_speed_deg_s: Annotated[float, Field(gt=0.0, le=500.0, allow_inf_nan=False)] = 100.0
     hold_s: Annotated[float, Field(ge=0.2, le=5.0, allow_inf_nan=False)] = 0.6
+    deadband_span_deg: Annotated[float, Field(gt=0.0, le=5.0, allow_inf_nan=False)] = 1.0
+    deadband_step_deg: Annotated[float, Field(gt=0.0, le=2.0, allow_inf_nan=False)] = 0.18
+    deadband_dwell_s: Annotated[float, Field(ge=0.04, le=2.0, allow_inf_nan=False)] = 0.16
 
 
 class _CalibratedServo(StrictModel):

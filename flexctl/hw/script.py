@@ -19,7 +19,11 @@ Identification program (``hw.identify``)
     One sensed joint after the other (the others hold): a baseline hold, a small step and
     back, a large step (towards the side the joint limits leave more room on, shrunk to fit
     them with a 2 deg margin), a ramp back at ``ramp_speed_deg_s``, each level held
-    ``hold_s``. Rows of joint ``j`` are labelled ``10 j + phase`` (phase 0..4).
+    ``hold_s``. Then the deadband staircase, towards the same side: a step to its bottom
+    (phase 5), up over ``2 deadband_span_deg`` in steps of about ``deadband_step_deg``
+    each held ``deadband_dwell_s`` (phase 6), the same way back down (phase 7) and a step
+    back to the start angle (phase 8); the span shrinks to fit the limits. Rows of joint
+    ``j`` are labelled ``10 j + phase`` (phase 0..8).
 """
 
 from __future__ import annotations
@@ -135,6 +139,18 @@ def identification_program(cfg: IdentifyConfig, period_s: float, joints: list[in
         prog.step(np.zeros(6)).hold(cfg.hold_s, 10 * j + 2)
         prog.step(large * e).hold(cfg.hold_s, 10 * j + 3)
         prog.ramp(np.zeros(6), math.radians(cfg.ramp_speed_deg_s), 10 * j + 4).hold(cfg.hold_s, 10 * j + 4)
+        # the deadband staircase: from the start angle towards the large step's side
+        span = min(math.radians(cfg.deadband_span_deg), 0.5 * (up[i] + down[i]))
+        centre = min(max(direction * span, span - down[i]), up[i] - span)
+        n = max(1, int(round(2.0 * span / math.radians(cfg.deadband_step_deg))))
+        unit = np.zeros(6)
+        unit[i] = 1.0
+        prog.step((centre - span) * unit).hold(2.0 * cfg.deadband_dwell_s, 10 * j + 5)
+        for phase, way in ((6, 1.0), (7, -1.0)):
+            for k in range(1, n + 1):
+                prog.step((centre + way * span * (2.0 * k / n - 1.0)) * unit)
+                prog.hold(cfg.deadband_dwell_s, 10 * j + phase)
+        prog.step(np.zeros(6)).hold(cfg.deadband_dwell_s, 10 * j + 8)
     return prog.arrays()
 
 
