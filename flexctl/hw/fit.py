@@ -34,6 +34,18 @@ Servo model (:func:`fit_servo_model`)
     residual is more than 3 times the median segment's (and above 0.5 deg) is dropped and
     the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
     ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
+
+    The deadband: where a joint stops after a step is set mostly by how fast it coasts into
+    its band, so the steps hardly tell the band's width (a fit over them leaves it near its
+    start). It comes from the program's slow staircase up and back down instead (phases
+    5-8): going up the joint stops up to a deadband below its command, going down up to a
+    deadband above it. That experiment is simulated as one segment with the gain and top
+    speed of a first-order fit of the steps, the offset between command and angle (the
+    calibration's residual error) projected out, and the deadband (and, as a nuisance, the
+    dead time) searched on a grid (:func:`_deadband_from_staircase`); the steps are then
+    fitted with that deadband held, and the staircase search repeated with the model kept
+    (lag included). A log without the staircase (an older program) fits the deadband with
+    the steps, as before.
 """
 
 from __future__ import annotations
@@ -57,6 +69,8 @@ LAG_STARTS_S = (0.02, 0.05, 0.1)
 #: or a late sensor packet must not steer the fit.
 ROBUST_SCALE_RAD = math.radians(0.5)
 _DT = 0.002
+#: Deadbands tried by the deadband experiment's fit (from 0 to the staircase's half span).
+DEADBAND_GRID = 61
 
 
 def _chain_pitch(q: np.ndarray, chain: list[int]) -> np.ndarray:
@@ -295,6 +309,59 @@ def _drop_outlier_segments(prob: _Problem, x: np.ndarray) -> int:
     return int(bad.sum())
 
 
+def _deadband_problem(t_all: np.ndarray, label: np.ndarray, pulses: np.ndarray, q: np.ndarray,
+                      valid: np.ndarray, calib: Calibration, period_s: float, j: int,
+                      start: int) -> tuple[_Problem, np.ndarray, float] | None:
+    """Joint ``j``'s deadband experiment (phases 5-8) as one segment from rest at row ``start``.
+
+    Returns ``(problem, rows of the staircase up and down, half its span in rad)``, or None
+    when the log has no usable deadband experiment for the joint.
+    """
+    rows = np.flatnonzero(label // 10 == j)
+    rows = rows[rows >= start]
+    phase = label[rows] % 10
+    if np.count_nonzero(phase >= 5) < 10:
+        return None
+    cmd = np.array([calib.to_angle(p)[j - 1] for p in pulses[rows]])
+    prob = _Problem(t_all[rows], cmd, q[rows, j - 1], (phase >= 5).astype(int), period_s, valid[rows])
+    ph = phase[prob.rows]
+    use = ((ph == 6) | (ph == 7)) & prob.keep
+    span = 0.5 * float(np.ptp(cmd[phase >= 5]))
+    if use.sum() < 10 or span <= 0.0:
+        return None
+    return prob, use, span
+
+
+def _deadband_from_staircase(prob: _Problem, use: np.ndarray, span_rad: float, x: np.ndarray) -> float:
+    """The deadband (rad) that best explains the deadband experiment.
+
+    ``prob``, ``use``, ``span_rad`` from :func:`_deadband_problem`. Gain, top speed and lag
+    stay those of ``x``; deadband (``[0, span_rad]``) and dead time (``x``'s +-25 ms, a
+    nuisance here: a delay looks like a deadband while the command moves) are searched on
+    a grid (the simulation is not smooth in the deadband: a creep starts or not), the
+    deadband refined by a parabola through the best point and its neighbours.
+    The unknown command offset (the calibration's and the sag's share) is projected out:
+    after the first leg the servo's response to a shifted command is the shifted
+    response, so the best offset is the mean residual.
+    """
+    d_grid = np.linspace(0.0, span_rad, DEADBAND_GRID)
+    t_grid = np.clip(x[4] + np.linspace(-0.025, 0.025, 11), 0.0, None)
+    X = np.tile(x, (t_grid.size * d_grid.size, 1))
+    X[:, 4] = np.repeat(t_grid, d_grid.size)
+    X[:, 3] = np.tile(d_grid, t_grid.size)
+    r = prob.y[prob.rows][use] - prob.simulate(X)[:, use]
+    r -= r.mean(axis=1, keepdims=True)
+    sse = np.sum(r ** 2, axis=1).reshape(t_grid.size, d_grid.size)
+    it, idx = np.unravel_index(int(np.argmin(sse)), sse.shape)
+    d = d_grid[idx]
+    if 0 < idx < d_grid.size - 1:
+        lo_, mid, hi_ = sse[it, idx - 1:idx + 2]
+        curv = lo_ - 2.0 * mid + hi_
+        if curv > 0.0:
+            d += 0.5 * (lo_ - hi_) / curv * (d_grid[1] - d_grid[0])
+    return float(d)
+
+
 def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calibration,
                     period_s: float, guess_time_constant_s: np.ndarray,
                     guess_rate_deg_s: np.ndarray) -> list[JointModelFit]:
@@ -330,7 +397,7 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
     valid_all = fresh & gap
     out = []
     for j in joints:
-        rows = np.flatnonzero(label // 10 == j)
+        rows = np.flatnonzero((label // 10 == j) & (label % 10 <= 4))
         if rows.size < 20:
             raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
         i = j - 1
@@ -351,14 +418,23 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
                     for lag in LAG_STARTS_S]
             return min(fits, key=lambda f: f[1])
 
+        staircase = _deadband_problem(t_all, label, pulses, q, valid_all, calib, period_s, j, rows[-3])
         x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
+        if staircase is not None:
+            # the steps hardly move the deadband (where a joint stops is set by its coast):
+            # take it from the staircase and fit the rest with it held
+            x0[3] = x0_1[3] = _deadband_from_staircase(*staircase, x1)
+            free1[3] = every[3] = False
+            x1, rms1 = _fit(prob, x0_1, lo, hi, free1)
         x2, rms2 = with_lag(x0)
         dropped = _drop_outlier_segments(prob, x2)
         if dropped:  # a segment the model cannot follow (a stall at its step): fit without it
             x1, rms1 = _fit(prob, x1, lo, hi, free1)
             x2, rms2 = with_lag(x2)
         keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
-        x = x2 if keep else x1
+        x = (x2 if keep else x1).copy()
+        if staircase is not None:
+            x[3] = _deadband_from_staircase(*staircase, x)
         pred = np.full(rows.size, math.nan)
         pred[prob.rows] = prob.simulate(x)[0]
         out.append(JointModelFit(
