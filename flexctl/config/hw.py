@@ -185,7 +185,7 @@ class BenchMPCConfig(StrictModel):
     landing_tol_deg: PositiveFinite = Field(
         0.05, description="Landing: joints resting within this of their target are left alone")
     landing_capture_deg: PositiveFinite = Field(
-        0.7, description="Landing: take a moving joint over from the MPC once holding its set point "
+        0.5, description="Landing: take a moving joint over from the MPC once holding its set point "
                          "lets the simulated joint rest within this of the target")
     landing_capture_speed_deg_s: PositiveFinite = Field(
         40.0, description="Landing: ... and the simulated joint is slower than this")
