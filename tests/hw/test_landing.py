@@ -53,17 +53,21 @@ def test_a_step_just_past_the_band_lands_by_the_closed_form():
         assert abs(v) < 1e-6 and abs(p - expected) < 0.05 * expected, (eps, p, expected)
 
 
+def _landing(p_rest: float) -> Landing:
+    return Landing(_model(), np.full(6, STEP), np.full(6, p_rest), tol_rad=math.radians(0.05),
+                   rest_rad_s=math.radians(2.0), window=5)
+
+
+REST = np.array([True] + [False] * 5)
+
+
 def test_the_landing_set_point_is_the_best_one_the_emulators_servo_has():
     """A joint resting off its target: the chosen set point against every candidate run on the truth."""
     for c0, p_start, r in ((0.0, math.radians(-0.1), math.radians(0.35)), (0.0, math.radians(0.2), math.radians(-0.4)),
                            (0.01, 0.01 + math.radians(0.25), 0.01 - math.radians(0.2))):
-        servo = _truth(p_start)
-        p_rest = _run_truth(servo, c0, 0.5)  # at rest inside the band (nothing moves)
-        lan = Landing(_model(), np.full(6, STEP), np.full(6, p_rest), tol_rad=math.radians(0.05))
-        lan.o[:] = 0.0
-        lan.p[:] = p_rest
-        rest = np.array([True] + [False] * 5)
-        moved = lan.at_rest(rest, np.full(6, p_rest), np.full(6, r), np.full(6, c0))
+        p_rest = _run_truth(_truth(p_start), c0, 0.5)  # at rest inside the band (nothing moves)
+        lan = _landing(p_rest)  # offset 0: the simulation is the truth
+        moved = lan.at_rest(REST, np.full(6, p_rest), np.full(6, r), np.full(6, c0))
         assert moved[0]
         chosen = _run_truth(_truth(p_rest), lan.hold[0], 0.6)
         outcomes = [abs(_run_truth(_truth(p_rest), c0 + n * STEP, 0.6) - r) for n in range(-12, 13)]
@@ -72,20 +76,29 @@ def test_the_landing_set_point_is_the_best_one_the_emulators_servo_has():
 
 
 def test_a_landing_move_shows_where_the_joint_sat_in_its_band():
-    """The simulation's offset wrong by 0.12 deg: after one move, its in-band position is the truth's."""
+    """The simulation's offset wrong by 0.2 deg: after one move, its in-band position is the truth's.
+
+    The bench's sequence: a rest event chooses a move, the simulation runs on the set point
+    period by period while the servo (the emulator's) moves, the next rest event compares the
+    measured angles over the window with the simulated ones.
+    """
     c0 = 0.0
-    p_rest = _run_truth(_truth(math.radians(0.05)), c0, 0.3)  # truth: e = c0 - p = -0.05 deg
-    lan = Landing(_model(), np.full(6, STEP), np.full(6, p_rest), tol_rad=math.radians(0.05))
-    lan.o[:] = math.radians(0.12)  # believes e = +0.07 deg
-    lan.p[:] = p_rest
-    rest = np.array([True] + [False] * 5)
-    target = np.full(6, p_rest + math.radians(0.45))
-    lan.at_rest(rest, np.full(6, p_rest), target, np.full(6, c0))
-    servo = _truth(p_rest)
-    p1 = _run_truth(servo, lan.hold[0], 0.6)
+    servo = _truth(math.radians(0.05))
+    p_rest = _run_truth(servo, c0, 0.3)  # truth: e = c0 - p = -0.05 deg
+    lan = _landing(p_rest)
+    lan.o[:] = math.radians(0.2)  # believes e = +0.15 deg
+    lan.at_rest(REST, np.full(6, p_rest), np.full(6, p_rest + math.radians(0.45)), np.full(6, c0))
     held = float(lan.hold[0])
-    lan.at_rest(rest, np.full(6, p1), np.full(6, p1), np.full(6, held))  # at rest again, now on target
+    seen = []
+    for _ in range(30):  # 0.6 s of 20 ms periods
+        p = _run_truth(servo, held, 0.02)
+        lan.advance(np.full(6, held))
+        lan.track(np.full(6, p), REST)
+        seen.append(p)
+    belief = held + lan.o[0] - lan.p[0]  # the in-band position the simulation had reached by itself
+    lan.at_rest(REST, np.full(6, np.mean(seen[-5:])), np.full(6, seen[-1]), np.full(6, held))
     e_sim = held + lan.o[0] - lan.p[0]
-    e_true = held - p1
-    assert abs(lan.p[0] - p1) < 1e-12
+    e_true = held - servo.p[0]
+    assert abs(lan.p[0] - servo.p[0]) < math.radians(0.005)
     assert abs(e_sim - e_true) < math.radians(0.02), (math.degrees(e_sim), math.degrees(e_true))
+    assert abs(belief - e_true) > math.radians(0.05)  # re-anchoring alone would have kept it wrong
