@@ -28,20 +28,21 @@ sent, and for the sensed joints:
   it is slower than ``landing_capture_speed_deg_s``), the MPC's output for that joint is
   replaced by the set point, among those a whole number of pulse steps (one microsecond)
   away, whose simulated landing is closest to the target, held from then on;
-* **at rest** (the simulation slow, the measured joint slow over
-  :data:`~flexctl.hw.strategies.REST_WINDOW` periods) re-anchors the simulation on the
-  measured angle (``o`` and ``p`` move by the innovation together, so where the joint sits
-  inside its band stays what the simulation predicts); after a move of its own it first
-  takes the offset that explains where that move ended (the displacement of a move from
-  rest shows where the joint sat in its band before it); and if the joint rests farther
-  than ``landing_tol_deg`` from its target it holds the pulse-grid set point whose
-  simulated landing from rest is closest;
+* **at rest** (the simulation slower than the rest speed, the measured joint slow over
+  :data:`~flexctl.hw.strategies.REST_WINDOW` periods) re-anchors the simulation by the
+  difference between the measured and the simulated angles averaged over that window
+  (``o`` and ``p`` move together, so where the joint sits inside its band stays what the
+  simulation predicts; a joint still creeping its last hundredths is judged already);
+  after a move of its own it first takes the offset that explains where that move ends
+  (how far a move from rest goes shows where the joint sat inside its band before it);
+  and if the joint's predicted rest is farther than ``landing_tol_deg`` from its target
+  it holds the pulse-grid set point whose simulated landing is closest;
 * gives the MPC its state (angle, speed, and the offset as the input bias), so the
   plan of the next move starts where the joint really is.
 
 A new target hands the joint back to the MPC. The accuracy this buys depends on the
-identified deadband and lag: on the emulator with its true servo the segment errors
-were within 0.1 deg in 60 of 60 segments (docs/hardware.md).
+identified deadband, lag and dead time; on the bench emulator after ``hw calibrate`` and
+``hw identify`` every segment of five seeded runs settled within 0.1 deg (docs/hardware.md).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def simulate_servo(p: np.ndarray, v: np.ndarray, c: np.ndarray, gain: np.ndarray
 
 
 class Landing:
-    """The deadband servo simulated on the sent set points, re-anchored and landed at rest.
+    """The deadband servo simulated on the sent set points: tracked, captured, landed (module docstring).
 
     Parameters
     ----------
@@ -102,6 +103,10 @@ class Landing:
         Start at rest here (rad), set point ``q0`` held.
     tol_rad : float
         Joints resting within this of their target are left alone.
+    rest_rad_s : float
+        A simulated joint slower than this counts as landed (the end of a move's ``busy``).
+    window : int
+        Periods the rest comparison averages over (:meth:`at_rest`).
     search : int
         Candidates ``-search .. search`` pulse steps around the held set point.
     settle_s : float
