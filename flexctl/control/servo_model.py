@@ -17,10 +17,12 @@ on ``s = [x, b]`` (:meth:`ServoModel.at`, the contract of
 With what ``flexctl hw identify`` measures (``motor_lag_s`` L > 0, ``dead_time_s``) the
 model is the identified servo itself: the position loop drives a velocity through the
 motor/load lag, ``x' = v``, ``L v' = (u_in + b - x) / tau - v``, discretised exactly
-(zero-order hold over T), and the set point reaches the servo ``D`` periods late,
-``u_in(k) = u(k - D)`` with ``D`` the dead time plus half a period (the board ramps a
-move over one period) in whole periods. The state is then
-``s = [x, v, b, u(k-1), .., u(k-Dmax)]``; the model is still constant and affine.
+(zero-order hold over T), and the set point reaches the servo the dead time plus half a
+period late (the board ramps a move over one period: it takes effect at the ramp's
+middle), ``D`` whole periods and a fraction ``f``: in period ``k`` the servo gets
+``u(k - D - 1)`` for the first ``f T`` and ``u(k - D)`` after, both discretised exactly.
+The state is then ``s = [x, v, b, u(k-1), .., u(k-Dmax)]``; the model is still constant
+and affine.
 
 The rate limit is not in the affine model; the MPC keeps the predicted motion within it
 with linear constraints (``MPCSettings.dy_max``, leaving out the first moves of a dead
@@ -64,7 +66,10 @@ class ServoModel:
     lag_s : ndarray (n,)
         Motor/load velocity lag L (s); 0 = first order.
     delay : ndarray (n,) of int
-        Periods between a set point and its effect (0 = none).
+        Whole periods between a set point and its effect (0 = none).
+    frac : ndarray (n,)
+        The rest of the delay as a fraction of a period, in [0, 1): in period ``k`` the
+        servo gets ``u(k - D - 1)`` for the first ``frac T`` and ``u(k - D)`` after.
     deadband : ndarray (n,)
         The servo's deadband (rad): it stops up to this short of its command; 0 = none.
     """
@@ -75,20 +80,24 @@ class ServoModel:
     lag_s: np.ndarray = field(default_factory=lambda: np.zeros(6))
     delay: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=int))
     deadband: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    frac: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @classmethod
     def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float, n: int = 6, *,
                     motor_lag_s=0.0, dead_time_s=0.0, deadband_deg=0.0) -> "ServoModel":
         """From time constant (s), rate limit (deg/s), lag (s), dead time (s), deadband (deg); scalars or per joint.
 
-        A positive dead time counts with half a period for the board's ramp; no dead time
+        A positive dead time counts with half a period for the board's ramp (the set point
+        takes effect at its middle), split into whole periods and a fraction; no dead time
         means none (the first-order model of the config).
         """
         tau = _vec(time_constant_s, n)
         dead = _vec(dead_time_s, n)
-        delay = np.where(dead > 0.0, np.floor((dead + 0.5 * period_s) / period_s + 0.5), 0).astype(int)
+        periods = np.where(dead > 0.0, (dead + 0.5 * period_s) / period_s, 0.0)
+        periods = np.where(np.abs(periods - np.rint(periods)) < 1e-9, np.rint(periods), periods)
+        delay = np.floor(periods).astype(int)
         return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s, n)), float(period_s),
-                   _vec(motor_lag_s, n), delay, np.radians(_vec(deadband_deg, n)))
+                   _vec(motor_lag_s, n), delay, np.radians(_vec(deadband_deg, n)), periods - delay)
 
     @property
     def n(self) -> int:
@@ -97,7 +106,7 @@ class ServoModel:
     @property
     def first_order(self) -> bool:
         """True without lag and delay: the state is ``[x, b]``."""
-        return not (np.any(self.lag_s > 0.0) or np.any(self.delay > 0))
+        return not (np.any(self.lag_s > 0.0) or np.any(self.delay > 0) or np.any(self.frac > 0.0))
 
     @property
     def max_move(self) -> np.ndarray:
@@ -113,25 +122,31 @@ class ServoModel:
     # --- the dynamic state z: x, then (not first order) v and the queue u(k-1) .. u(k-Dmax) -------
     @cached_property
     def _dmax(self) -> int:
-        return int(self.delay.max()) if self.delay.size else 0
+        return int((self.delay + (self.frac > 0.0)).max()) if self.delay.size else 0
 
     @cached_property
-    def _zoh(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per joint ``[x, v]+ = Ad [x, v] + Bd u_in``: Ad (n, 2, 2), Bd (n, 2)."""
+    def _zoh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per joint ``[x, v]+ = Ad [x, v] + Bn u_new + Bo u_old``: Ad (n, 2, 2), Bn, Bo (n, 2).
+
+        ``u_old`` acts over the first ``frac T`` of the period, ``u_new`` over the rest
+        (``Bn + Bo`` is the whole period's input matrix).
+        """
         n, T = self.n, self.period_s
-        Ad, Bd = np.zeros((n, 2, 2)), np.zeros((n, 2))
+        Ad, Bn, Bo = np.zeros((n, 2, 2)), np.zeros((n, 2)), np.zeros((n, 2))
         for j in range(n):
-            L, a = self.lag_s[j], self.a[j]
-            if L <= 0.0:
-                Ad[j, 0, 0], Bd[j, 0] = a, 1.0 - a
-                continue
+            L, a, f = self.lag_s[j], self.a[j], self.frac[j]
             g = -np.log(a) / T  # 1 / tau
+            if L <= 0.0:
+                Ad[j, 0, 0], Bn[j, 0] = a, 1.0 - np.exp(-g * (1.0 - f) * T)
+                Bo[j, 0] = 1.0 - a - Bn[j, 0]
+                continue
             M = np.zeros((3, 3))
             M[0, 1] = 1.0
             M[1, 0], M[1, 1], M[1, 2] = -g / L, -1.0 / L, g / L
             E = expm(M * T)
-            Ad[j], Bd[j] = E[:2, :2], E[:2, 2]
-        return Ad, Bd
+            Ad[j], Bn[j] = E[:2, :2], expm(M * (1.0 - f) * T)[:2, 2]
+            Bo[j] = E[:2, 2] - Bn[j]
+        return Ad, Bn, Bo
 
     def initial(self, q0: np.ndarray) -> np.ndarray:
         """The dynamic state at rest at ``q0`` (rad), set point ``q0`` held."""
@@ -144,10 +159,13 @@ class ServoModel:
         """The joint angles (n,) of a dynamic state."""
         return z[:self.n]
 
-    def _input(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _input(self, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The set points the servo gets this period: ``u(k - D)`` and (fraction) ``u(k - D - 1)``."""
         n = self.n
-        queue = z[2 * n:].reshape(self._dmax, n)
-        return np.array([u[j] if d == 0 else queue[d - 1, j] for j, d in enumerate(self.delay)])
+        queue = np.vstack([u, z[2 * n:].reshape(self._dmax, n)])  # u(k), u(k-1), ..
+        new = np.array([queue[d, j] for j, d in enumerate(self.delay)])
+        old = np.array([queue[d + 1, j] if f > 0.0 else queue[d, j] for j, (d, f) in enumerate(zip(self.delay, self.frac))])
+        return new, old
 
     def advance(self, z: np.ndarray, u: np.ndarray, bias: np.ndarray) -> np.ndarray:
         """One period from dynamic state ``z`` under set point ``u`` (rad) with input bias ``bias``."""
@@ -156,10 +174,10 @@ class ServoModel:
             return self.step(z, u, bias)
         n = self.n
         x, v = z[:n], z[n:2 * n]
-        Ad, Bd = self._zoh
-        w = self._input(z, u) + bias
-        x1 = Ad[:, 0, 0] * x + Ad[:, 0, 1] * v + Bd[:, 0] * w
-        v1 = Ad[:, 1, 0] * x + Ad[:, 1, 1] * v + Bd[:, 1] * w
+        Ad, Bn, Bo = self._zoh
+        new, old = self._input(z, u)
+        x1 = Ad[:, 0, 0] * x + Ad[:, 0, 1] * v + Bn[:, 0] * (new + bias) + Bo[:, 0] * (old + bias)
+        v1 = Ad[:, 1, 0] * x + Ad[:, 1, 1] * v + Bn[:, 1] * (new + bias) + Bo[:, 1] * (old + bias)
         lim = self.max_move
         dx = np.clip(x1 - x, -lim, lim)
         v1 = np.where(dx != x1 - x, np.clip(v1, -self.rate, self.rate), v1)
@@ -188,17 +206,19 @@ class ServoModel:
         D = self._dmax
         N = n * (3 + D)
         A, B = np.zeros((N, N)), np.zeros((N, n))
-        Ad, Bd = self._zoh
+        Ad, Bn, Bo = self._zoh
         X, V, Bi, Q = 0, n, 2 * n, 3 * n  # offsets of x, v, b, queue
         for j in range(n):
             for r, row in ((0, X + j), (1, V + j)):
                 A[row, X + j], A[row, V + j] = Ad[j, r, 0], Ad[j, r, 1]
-                A[row, Bi + j] = Bd[j, r]  # the bias adds to the input
+                A[row, Bi + j] = Bn[j, r] + Bo[j, r]  # the bias adds to the input
                 d = int(self.delay[j])
                 if d == 0:
-                    B[row, j] = Bd[j, r]
+                    B[row, j] = Bn[j, r]
                 else:
-                    A[row, Q + (d - 1) * n + j] = Bd[j, r]
+                    A[row, Q + (d - 1) * n + j] = Bn[j, r]
+                if self.frac[j] > 0.0:  # u(k - d - 1) over the period's first part
+                    A[row, Q + d * n + j] += Bo[j, r]
         A[Bi:Bi + n, Bi:Bi + n] = np.eye(n)
         if D:
             B[Q:Q + n] = np.eye(n)  # u(k) enters the queue

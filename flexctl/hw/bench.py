@@ -302,14 +302,21 @@ class Bench:
         return None
 
     def poll_sensors(self, now: float) -> None:
+        """Read every sensor port; a sensor's angle is the mean of the angle packets read now.
+
+        At 100 Hz a sensor sends two packets per 20 ms period: their mean has half the
+        noise variance of the latest one, at 5 ms more mean age (the dead time ``hw
+        identify`` measures includes it). The mean is taken across the +-180 deg wrap.
+        """
         for s in self.sensors.values():
-            for pkt in s.parser.feed(s.port.read_available()):
-                if isinstance(pkt, witmotion.Angle):
-                    s.angle_packets += 1
-                    s.last_time = now
-                    s.axis_deg = self.estimator.sensor_axis_deg(s.name, pkt.roll_deg, pkt.pitch_deg,
-                                                                pkt.yaw_deg)
-                    s.pitch = self.estimator.link_pitch(s.name, s.axis_deg)
+            axes = [self.estimator.sensor_axis_deg(s.name, pkt.roll_deg, pkt.pitch_deg, pkt.yaw_deg)
+                    for pkt in s.parser.feed(s.port.read_available()) if isinstance(pkt, witmotion.Angle)]
+            if axes:
+                s.angle_packets += len(axes)
+                s.last_time = now
+                first = axes[0]
+                s.axis_deg = first + float(np.mean([(a - first + 180.0) % 360.0 - 180.0 for a in axes]))
+                s.pitch = self.estimator.link_pitch(s.name, s.axis_deg)
 
     def wait_first_packets(self) -> None:
         start = self.clock()

@@ -142,21 +142,35 @@ class Landing:
         n = model.n
         q0 = np.array(q0, dtype=float)
         self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
-        dmax = int(model.delay.max()) if model.delay.size else 0
+        self._delay = model.delay
+        self._split = np.rint(model.frac * self.sub).astype(int)  # sub-steps of a period on the older set point
+        dmax = int((self._delay + (self._split > 0)).max()) if model.delay.size else 0
         self._queue = [q0.copy() for _ in range(dmax + 1)]  # set points sent, newest first
         self._p_hist = [q0.copy() for _ in range(self.window)]  # simulated angles of the last periods
         self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
         self._last = np.full((n, 3), np.nan)  # the last move from rest: predicted rest, set point held, new one
         self.busy = np.zeros(n, dtype=int)  # periods the last move needs to slow below rest_rad_s (delay included)
 
-    def _input(self) -> np.ndarray:
-        return np.array([self._queue[d][j] for j, d in enumerate(self.model.delay)])
+    def _period(self, p: np.ndarray, v: np.ndarray, idx: np.ndarray, old: np.ndarray, new: np.ndarray,
+                args: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """One period of joints ``idx``: the older set point for the model's fraction of it, then the newer."""
+        split = self._split[idx]
+        for k in np.unique(split):
+            on = split == k
+            c_old, c_new = np.where(on, old, np.nan), np.where(on, new, np.nan)
+            p1, v1 = simulate_servo(p, v, c_old, *args, int(k)) if k else (p, v)
+            p1, v1 = simulate_servo(p1, v1, c_new, *args, self.sub - int(k))
+            p, v = np.where(on, p1, p), np.where(on, v1, v)
+        return p, v
 
     def advance(self, u: np.ndarray) -> None:
         """One period of the simulation; ``u`` (rad) the set points sent this period."""
         self._queue = [np.array(u, dtype=float)] + self._queue[:-1]
-        self.p, self.v = simulate_servo(self.p, self.v, self._input() + self.o, self.gain, self.rate, self.lag,
-                                        self.deadband, self.dt, self.sub)
+        idx = np.arange(self.model.n)
+        new = np.array([self._queue[d][j] for j, d in enumerate(self._delay)]) + self.o
+        old = np.array([self._queue[min(d + 1, len(self._queue) - 1)][j] for j, d in enumerate(self._delay)]) + self.o
+        self.p, self.v = self._period(self.p, self.v, idx, old, new,
+                                      (self.gain, self.rate, self.lag, self.deadband, self.dt))
 
     def track(self, q: np.ndarray, measured: np.ndarray) -> None:
         """This period's measured ``q`` (rad): pull the simulated joints towards it while they move.
@@ -224,17 +238,25 @@ class Landing:
         first (the model's delay), then each candidate is held.
         """
         p, v = self.p[idx], self.v[idx]
-        delay = self.model.delay[idx]
+        delay = self._delay[idx]
         c_all = cand + self.o[idx]
         p = np.broadcast_to(p, c_all.shape).copy()
         v = np.broadcast_to(v, c_all.shape).copy()
         args = (self.gain[idx], self.rate[idx], self.lag[idx], self.deadband[idx], self.dt)
-        for i in range(int(delay.max()) if delay.size else 0):
-            sent = np.array([self._queue[d - 1 - i][j] if i < d else np.nan for j, d in zip(idx, delay)])
-            c = np.where(np.isnan(sent), c_all, sent + self.o[idx])
-            p, v = simulate_servo(p, v, c, *args, self.sub)
+
+        def sent(i: int) -> np.ndarray:  # what the servo gets as "new" in future period i (the queue, then cand)
+            c = np.array([self._queue[d - 1 - i][j] if i < d else np.nan for j, d in zip(idx, delay)])
+            return np.where(np.isnan(c), c_all, c + self.o[idx])
+
+        for i in range(int((delay + (self._split[idx] > 0)).max()) if delay.size else 0):
+            p, v = self._period(p, v, idx, sent(i - 1) if i else self._old(idx, c_all), sent(i), args)
         p, v, moving = simulate_servo(p, v, c_all, *args, self.settle_steps, still_rad_s=self.still)
         return p, v, moving
+
+    def _old(self, idx: np.ndarray, c_all: np.ndarray) -> np.ndarray:
+        """The older set point of the next period (offset included): the one sent ``delay`` periods ago."""
+        c = np.array([self._queue[d][j] if d < len(self._queue) else np.nan for j, d in zip(idx, self._delay[idx])])
+        return np.where(np.isnan(c), c_all, c + self.o[idx])
 
     def _choose(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, now: np.ndarray) -> np.ndarray:
         """For the joints in ``mask``: hold the candidate set point whose simulated landing is closest to target.
@@ -256,7 +278,8 @@ class Landing:
         moved = idx[better]
         new[moved] = True
         self.hold[moved] = cand[best[better], cols[better]]
-        self.busy[moved] = np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self.model.delay[moved]
+        self.busy[moved] = (np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self._delay[moved]
+                            + (self._split[moved] > 0))
         return new
 
     def _explain(self, rest: np.ndarray, grid: int = 61) -> None:

@@ -94,6 +94,33 @@ def test_servo_model_lag_and_rate_limit():
     assert np.allclose(x, math.radians(100.0) * 0.02)  # rate limited
 
 
+@pytest.mark.parametrize(("lag", "dead"), [(0.04, 0.043), (0.0, 0.027), (0.03, 0.005), (0.035, 0.03)])
+def test_servo_model_with_a_fractional_dead_time_is_the_continuous_servo_sampled(lag, dead):
+    """Independent reference: the linear servo integrated at 0.1 ms, each set point switched in
+    exactly ``dead + T/2`` after it was sent (the model's convention); the model advanced period
+    by period must match it at the sampling instants (to integration error)."""
+    T, tau = 0.02, 0.08
+    model = ServoModel.from_params(tau, 1.0e4, T, n=1, motor_lag_s=lag, dead_time_s=dead)
+    assert model.delay[0] + model.frac[0] == pytest.approx((dead + T / 2) / T)
+    rng = np.random.default_rng(1)
+    u = np.radians(rng.uniform(-20, 20, 40))
+    z = model.initial(np.zeros(1))
+    h, x, v, t = 1e-4, 0.0, 0.0, 0.0
+    switch = dead + T / 2
+    for k in range(40):
+        z = model.advance(z, u[k:k + 1], np.zeros(1))
+        for _ in range(int(round(T / h))):
+            m = int(np.floor((t + 0.5 * h - switch) / T))  # the set point in force at mid-step
+            c = u[m] if m >= 0 else 0.0
+            if lag > 0.0:
+                v += h * ((c - x) / tau - v) / lag
+                x += h * v
+            else:
+                x += h * (c - x) / tau
+            t += h
+        assert abs(model.position(z)[0] - x) < 2e-3 * np.max(np.abs(u)), k
+
+
 def test_emulated_servo_overshoots_only_because_of_its_inertia():
     def peak(lag):
         s = EmulatedServos(np.full(6, 13.0), np.full(6, math.radians(220)), lag, 0.0, np.zeros(6))
