@@ -150,6 +150,8 @@ class Landing:
         self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
         self._last = np.full((n, 3), np.nan)  # the last move from rest: predicted rest, set point held, new one
         self.busy = np.zeros(n, dtype=int)  # periods the last move needs to slow below rest_rad_s (delay included)
+        # load the compiled kernel now, before the run's first period (0.1-0.2 s from numba's cache)
+        simulate_servo(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, self.dt, 1, still_rad_s=1.0)
 
     def _period(self, p: np.ndarray, v: np.ndarray, idx: np.ndarray, old: np.ndarray, new: np.ndarray,
                 args: tuple) -> tuple[np.ndarray, np.ndarray]:
