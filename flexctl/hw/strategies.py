@@ -210,8 +210,7 @@ class BiasEstimator:
         T = self.model.period_s
         rest = measured & (np.abs(self.x - self._x_prev) / T < np.radians(self.cfg.bias_rest_deg_s))
         if self.cfg.bias_rest_measured_deg_s is not None:
-            moving = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * T)
-            rest &= moving < np.radians(self.cfg.bias_rest_measured_deg_s)
+            rest &= self.measured_speed() < np.radians(self.cfg.bias_rest_measured_deg_s)
         innov = np.where(rest, q_est - self.x, 0.0)
         lim = np.radians(self.cfg.bias_limit_deg)
         self.bias = np.clip(self.bias + self.cfg.bias_gain * innov, -lim, lim)
@@ -225,10 +224,9 @@ class BiasEstimator:
         if self._seen <= REST_WINDOW:  # the window holds measurements only from now on
             return self.bias
         model_speed = np.abs(self.x - self._x_prev) / T
-        joint_speed = np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * T)
         rest = (measured & (self._wait == 0) & (model_speed < np.radians(self.cfg.rest_step_model_deg_s))
-                & (joint_speed < np.radians(self.cfg.rest_step_measured_deg_s)))
-        innov = np.mean(self._q_hist[1:], axis=0) - self.x
+                & (self.measured_speed() < np.radians(self.cfg.rest_step_measured_deg_s)))
+        innov = self.rest_mean() - self.x
         step = rest & (np.abs(innov) > np.radians(self.cfg.rest_step_tol_deg))
         self._wait = np.where(step, self._settle, self._wait)
         lim = np.radians(self.cfg.bias_limit_deg)
