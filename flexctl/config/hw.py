@@ -179,9 +179,10 @@ class BenchMPCConfig(StrictModel):
                          "plus a rest window before the next step")
 
     landing: bool = Field(
-        True, description="With an identified servo model with a motor lag and a deadband: at rest, "
-                          "simulate the deadband servo and choose the set point (whole pulse steps) "
-                          "that lands the joint closest to its target (flexctl.hw.landing)")
+        True, description="With an identified servo model with a motor lag and a deadband: simulate "
+                          "that servo, take each sensed joint over near the end of its move and correct "
+                          "it at rest with the set point (whole pulse steps) whose simulated landing is "
+                          "closest to its target (flexctl.hw.landing)")
     landing_tol_deg: PositiveFinite = Field(
         0.05, description="Landing: joints resting within this of their target are left alone")
     landing_capture_deg: PositiveFinite = Field(
