@@ -109,6 +109,11 @@ class ServoModel:
         return not (np.any(self.lag_s > 0.0) or np.any(self.delay > 0) or np.any(self.frac > 0.0))
 
     @property
+    def gain(self) -> np.ndarray:
+        """The position loop's gain ``1 / tau`` (n,), 1/s."""
+        return -np.log(self.a) / self.period_s
+
+    @property
     def max_move(self) -> np.ndarray:
         """The rate limit as the largest move per period (n,), rad."""
         return self.rate * self.period_s
@@ -134,8 +139,7 @@ class ServoModel:
         n, T = self.n, self.period_s
         Ad, Bn, Bo = np.zeros((n, 2, 2)), np.zeros((n, 2)), np.zeros((n, 2))
         for j in range(n):
-            L, a, f = self.lag_s[j], self.a[j], self.frac[j]
-            g = -np.log(a) / T  # 1 / tau
+            L, a, f, g = self.lag_s[j], self.a[j], self.frac[j], self.gain[j]
             if L <= 0.0:
                 Ad[j, 0, 0], Bn[j, 0] = a, 1.0 - np.exp(-g * (1.0 - f) * T)
                 Bo[j, 0] = 1.0 - a - Bn[j, 0]

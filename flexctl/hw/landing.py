@@ -126,7 +126,7 @@ class Landing:
         T = model.period_s
         self.sub = max(1, int(round(T / dt_s)))
         self.dt = T / self.sub
-        self.gain = -np.log(model.a) / T
+        self.gain = model.gain
         self.rate = model.rate
         self.lag = np.maximum(model.lag_s, 1e-6)
         self.deadband = model.deadband
@@ -144,8 +144,8 @@ class Landing:
         self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
         self._delay = model.delay
         self._split = np.rint(model.frac * self.sub).astype(int)  # sub-steps of a period on the older set point
-        dmax = int((self._delay + (self._split > 0)).max()) if model.delay.size else 0
-        self._queue = [q0.copy() for _ in range(dmax + 1)]  # set points sent, newest first
+        self._reach = self._delay + (self._split > 0)  # periods until a set point is all the servo gets
+        self._queue = [q0.copy() for _ in range(int(self._reach.max()) + 1)]  # set points sent, newest first
         self._p_hist = [q0.copy() for _ in range(self.window)]  # simulated angles of the last periods
         self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
         self._last = np.full((n, 3), np.nan)  # the last move from rest: predicted rest, set point held, new one
@@ -169,10 +169,19 @@ class Landing:
         """One period of the simulation; ``u`` (rad) the set points sent this period."""
         self._queue = [np.array(u, dtype=float)] + self._queue[:-1]
         idx = np.arange(self.model.n)
-        new = np.array([self._queue[d][j] for j, d in enumerate(self._delay)]) + self.o
-        old = np.array([self._queue[min(d + 1, len(self._queue) - 1)][j] for j, d in enumerate(self._delay)]) + self.o
-        self.p, self.v = self._period(self.p, self.v, idx, old, new,
+        self.p, self.v = self._period(self.p, self.v, idx, self._sent(idx, -2), self._sent(idx, -1),
                                       (self.gain, self.rate, self.lag, self.deadband, self.dt))
+
+    def _sent(self, idx: np.ndarray, i: int, later: np.ndarray | None = None) -> np.ndarray:
+        """The newer set point joints ``idx`` get in period ``i`` counted from the next (offset included).
+
+        The queue's entry ``delay - 1 - i`` while that is a set point already sent, ``later``
+        (offset included) after: ``i = -1`` is the period just sent's, as :meth:`advance` sees it.
+        """
+        top = len(self._queue) - 1
+        c = np.array([self._queue[min(d - 1 - i, top)][j] if i < d else np.nan
+                      for j, d in zip(idx, self._delay[idx])])
+        return c + self.o[idx] if later is None else np.where(np.isnan(c), later, c + self.o[idx])
 
     def track(self, q: np.ndarray, measured: np.ndarray) -> None:
         """This period's measured ``q`` (rad): pull the simulated joints towards it while they move.
@@ -240,25 +249,15 @@ class Landing:
         first (the model's delay), then each candidate is held.
         """
         p, v = self.p[idx], self.v[idx]
-        delay = self._delay[idx]
         c_all = cand + self.o[idx]
         p = np.broadcast_to(p, c_all.shape).copy()
         v = np.broadcast_to(v, c_all.shape).copy()
         args = (self.gain[idx], self.rate[idx], self.lag[idx], self.deadband[idx], self.dt)
 
-        def sent(i: int) -> np.ndarray:  # what the servo gets as "new" in future period i (the queue, then cand)
-            c = np.array([self._queue[d - 1 - i][j] if i < d else np.nan for j, d in zip(idx, delay)])
-            return np.where(np.isnan(c), c_all, c + self.o[idx])
-
-        for i in range(int((delay + (self._split[idx] > 0)).max()) if delay.size else 0):
-            p, v = self._period(p, v, idx, sent(i - 1) if i else self._old(idx, c_all), sent(i), args)
+        for i in range(int(self._reach[idx].max())):
+            p, v = self._period(p, v, idx, self._sent(idx, i - 1, c_all), self._sent(idx, i, c_all), args)
         p, v, moving = simulate_servo(p, v, c_all, *args, self.settle_steps, still_rad_s=self.still)
         return p, v, moving
-
-    def _old(self, idx: np.ndarray, c_all: np.ndarray) -> np.ndarray:
-        """The older set point of the next period (offset included): the one sent ``delay`` periods ago."""
-        c = np.array([self._queue[d][j] if d < len(self._queue) else np.nan for j, d in zip(idx, self._delay[idx])])
-        return np.where(np.isnan(c), c_all, c + self.o[idx])
 
     def _choose(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, now: np.ndarray) -> np.ndarray:
         """For the joints in ``mask``: hold the candidate set point whose simulated landing is closest to target.
@@ -280,8 +279,7 @@ class Landing:
         moved = idx[better]
         new[moved] = True
         self.hold[moved] = cand[best[better], cols[better]]
-        self.busy[moved] = (np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self._delay[moved]
-                            + (self._split[moved] > 0))
+        self.busy[moved] = np.ceil(moving[best[better], cols[better]] / self.sub).astype(int) + self._reach[moved]
         return new
 
     def _explain(self, rest: np.ndarray, grid: int = 61) -> None:

@@ -164,7 +164,7 @@ class BiasEstimator:
         self._rest_step = cfg.rest_step and not model.first_order
         self._wait = np.zeros(model.n, dtype=int)
         self._seen = 0
-        response = model.lag_s - model.period_s / np.log(model.a)  # lag + time constant (s)
+        response = model.lag_s + 1.0 / model.gain  # lag + time constant (s)
         self._settle = (model.delay + np.ceil(cfg.rest_step_wait * response / model.period_s).astype(int)
                         + REST_WINDOW)
 
