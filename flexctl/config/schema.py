@@ -25,6 +25,7 @@ from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
+from flexctl.config.suite import SuiteConfig
 from flexctl.errors import ConfigError
 
 __all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require", "config_mapping",
@@ -43,6 +44,7 @@ class FlexctlConfig(StrictModel):
     robust: RobustConfig = RobustConfig()
     sweep: SweepConfig = SweepConfig()
     compare: CompareConfig = CompareConfig()
+    suite: SuiteConfig = SuiteConfig()
     hw: HwConfig | None = None
     source_file: str | None = Field(None, exclude=True, description="Set by the loader.")
     overrides: tuple[str, ...] = Field((), exclude=True,

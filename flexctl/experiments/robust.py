@@ -32,20 +32,23 @@ from flexctl.experiments.scenario import Scenario, scenario_from_config, simulat
 from flexctl.experiments.strategies import check_strategy_names
 from flexctl.sim.disturbances import ExternalTorque
 
-__all__ = ["draw_parameters", "robust_task", "robust_job", "RobustStudy", "robust_study", "parameter_columns",
+__all__ = ["draw_distribution", "draw_parameters", "robust_task", "robust_job", "RobustStudy", "robust_study", "parameter_columns",
            "RobustnessStudy", "robustness_study", "REPORT_CASES", "DEFAULT_MC", "PRIOR_CASES", "PRIORS"]
 
 ConfigRef = str | FlexctlConfig
 
 
 # -- draws -----------------------------------------------------------------------------------
-def _draw(d: Distribution, rng: np.random.Generator, size: int | None, name: str) -> float | list[float]:
+def draw_distribution(d: Distribution, rng: np.random.Generator, size: int | None = None, *,
+                      nonnegative: bool = False) -> float | list[float]:
+    """One draw of ``d`` (``size`` values as a list, or a float): uniform, or normal truncated at
+    mean -+ 5 std; ``nonnegative`` clips at 0 (frictions, damping, payload)."""
     if d.uniform is not None:
         v = rng.uniform(d.uniform[0], d.uniform[1], size=size)
     else:
-        lo, hi = d.support()  # normal draws truncated at mean -+ 5 std
+        lo, hi = d.support()
         v = np.clip(rng.normal(d.normal.mean, d.normal.std, size=size), lo, hi)
-    if name not in SCALE_PARAMETERS:
+    if nonnegative:
         v = np.maximum(v, 0.0)
     return v.tolist() if size else float(v)
 
@@ -53,7 +56,8 @@ def _draw(d: Distribution, rng: np.random.Generator, size: int | None, name: str
 def draw_parameters(robust: RobustConfig, draw: int, seed: int | None = None, n: int = 6) -> dict[str, Any]:
     """The ``plant:`` values of draw ``draw``: name -> float, or a list of ``n`` for per-joint draws."""
     rng = np.random.default_rng(np.random.SeedSequence(robust.seed if seed is None else seed, spawn_key=(draw,)))
-    return {name: _draw(d, rng, n if d.per_joint else None, name) for name, d in robust.parameters.items()}
+    return {name: draw_distribution(d, rng, n if d.per_joint else None, nonnegative=name not in SCALE_PARAMETERS)
+            for name, d in robust.parameters.items()}
 
 
 def parameter_columns(robust: RobustConfig, n: int = 6) -> list[str]:

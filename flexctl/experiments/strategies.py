@@ -4,10 +4,14 @@ A strategy is a class following :class:`flexctl.sim.runner.Strategy`; it becomes
 available everywhere by one registration line here (or, for code outside flexctl,
 a call to :func:`register`)::
 
-    register("my-ctrl", lambda sc: MyStrategy(sc.target.derivatives), "one-line description")
+    register("my-ctrl", lambda sc: MyStrategy(sc.target.derivatives), "one-line description",
+             tunables=(*PD_TUNABLES, Tunable("control.my.gain", 0.1, 10.0, log=True)))
 
 A factory receives the :class:`~flexctl.experiments.scenario.Scenario` (config,
-nominal model, gains, target) and returns a fresh strategy for one run.
+nominal model, gains, target) and returns a fresh strategy for one run. The
+registration also says whether the strategy is a ``baseline`` or an ``mpc`` (the
+suite's "best baseline" is the best of the baselines) and which config values
+``flexctl tune`` may search, with their ranges (:class:`Tunable`).
 """
 
 from __future__ import annotations
@@ -24,27 +28,70 @@ if TYPE_CHECKING:  # this module stays light: the CLI lists the names without lo
     from flexctl.experiments.scenario import Scenario
     from flexctl.sim.runner import Strategy
 
-__all__ = ["StrategySpec", "register", "strategy_names", "strategy_specs", "make_strategy",
+__all__ = ["StrategySpec", "Tunable", "PD_TUNABLES", "FAMILIES", "register", "strategy_spec", "strategy_names", "strategy_specs", "make_strategy",
            "check_strategy_names", "mpc_settings", "estimator_settings"]
+
+
+FAMILIES = ("baseline", "mpc")
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """A config value ``flexctl tune`` searches: dotted ``key`` (as ``--set``) within [low, high].
+
+    ``log`` searches on a log scale; ``integer`` for whole numbers.
+    """
+
+    key: str
+    low: float
+    high: float
+    log: bool = False
+    integer: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.low < self.high or (self.log and self.low <= 0):
+            raise ValueError(f"tunable {self.key}: needs low < high (and low > 0 on a log scale)")
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "low": self.low, "high": self.high, "log": self.log, "integer": self.integer}
+
+
+PD_TUNABLES = (Tunable("control.pd.w_rad_s", 10.0, 80.0, log=True), Tunable("control.pd.zeta", 0.5, 2.0))
+"""The bottom layer's bandwidth and damping: tunable for every strategy."""
 
 
 @dataclass(frozen=True)
 class StrategySpec:
-    """A registered strategy: its name, factory and a one-line description for help texts."""
+    """A registered strategy: name, factory, one-line description, family and tunable settings."""
 
     name: str
     factory: Callable[[Scenario], Strategy]
     summary: str
+    family: str = "baseline"
+    tunables: tuple[Tunable, ...] = PD_TUNABLES
 
 
 _REGISTRY: dict[str, StrategySpec] = {}
 
 
-def register(name: str, factory: Callable[[Scenario], Strategy], summary: str) -> None:
-    """Make ``name`` available to every command; re-registering a name replaces it."""
-    if not name or any(c in name for c in " ,="):
-        raise ValueError(f"strategy names must be non-empty without spaces, commas or '=': {name!r}")
-    _REGISTRY[name] = StrategySpec(name, factory, summary)
+def register(name: str, factory: Callable[[Scenario], Strategy], summary: str, *, family: str = "baseline",
+             tunables: tuple[Tunable, ...] = PD_TUNABLES) -> None:
+    """Make ``name`` available to every command; re-registering a name replaces it.
+
+    ``family`` is ``baseline`` (no MPC) or ``mpc``; ``tunables`` are the settings
+    ``flexctl tune`` searches (default: the PD bandwidth and damping).
+    """
+    if not name or any(c in name for c in " ,=+"):
+        raise ValueError(f"strategy names must be non-empty without spaces, commas, '=' or '+': {name!r}")
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
+    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables))
+
+
+def strategy_spec(name: str) -> StrategySpec:
+    """The registration of ``name`` (:class:`InputError` if unknown)."""
+    check_strategy_names([name], "strategy")
+    return _REGISTRY[name]
 
 
 def strategy_names() -> tuple[str, ...]:
@@ -151,6 +198,11 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
 register("pd", _pd, "the paper's baseline: set point = target, no model")
 register("pd-gravity", _pd_gravity, "PD + gravity compensation and a deflection-corrected set point")
 register("feedforward", _feedforward, "PD + flatness-based inverse dynamics of the flexible-joint model")
-register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)")
+register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)", family="mpc",
+         tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
+                   Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,
-         "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter")
+         "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter", family="mpc",
+         tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
+                   Tunable("control.mpc_ff.torque_walk_std_nm", 1e-4, 1e-1, log=True),
+                   Tunable("control.mpc_ff.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))

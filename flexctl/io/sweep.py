@@ -103,13 +103,16 @@ class SweepTable:
 
 
 def open_sweep_dir(out: str | os.PathLike, header: Sequence[str], *, resume: bool = False,
-                   overwrite: bool = False, config: Mapping | None = None) -> tuple[Path, list[dict[str, str]]]:
+                   overwrite: bool = False, config: Mapping | None = None, command: str = "sweep",
+                   table: str = SWEEP_CSV, free: Sequence[str] = ("sweep",)) -> tuple[Path, list[dict[str, str]]]:
     """Claim the folder of a sweep; return it and the rows already done (``resume`` only).
 
     A new sweep needs an absent or empty folder (or ``overwrite``, see
     :func:`flexctl.io.results.prepare_run_dir`). ``resume`` needs a folder written by
     ``flexctl sweep`` whose table has ``header`` and, when given, whose manifest has
-    the same resolved ``config`` (the ``sweep`` section aside, so a grid may grow).
+    the same resolved ``config`` (the ``free`` sections aside, e.g. ``sweep``, so a grid may
+    grow). ``command`` and ``table`` name the command and its row table (``flexctl suite``
+    resumes its ``scenarios.csv`` the same way).
 
     Raises
     ------
@@ -119,27 +122,27 @@ def open_sweep_dir(out: str | os.PathLike, header: Sequence[str], *, resume: boo
     out = Path(out)
     if not resume:
         return prepare_run_dir(out, overwrite=overwrite), []
-    man_path, csv_path = out / MANIFEST, out / SWEEP_CSV
+    man_path, csv_path = out / MANIFEST, out / table
     try:
         man = json.loads(man_path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        raise OutputError(f"--resume: {out} has no readable {MANIFEST}; it is not a flexctl sweep folder "
-                          "(drop --resume to start a new sweep in an empty folder)") from None
-    if not isinstance(man, dict) or man.get("command") != "sweep":
+        raise OutputError(f"--resume: {out} has no readable {MANIFEST}; it is not a flexctl {command} folder "
+                          f"(drop --resume to start a new {command} in an empty folder)") from None
+    if not isinstance(man, dict) or man.get("command") != command:
         raise OutputError(f"--resume: {out} was written by `flexctl {man.get('command') if isinstance(man, dict) else '?'}`, "
-                          "not `flexctl sweep`")
+                          f"not `flexctl {command}`")
     if not csv_path.is_file():
-        raise OutputError(f"--resume: {out} has no {SWEEP_CSV}")
+        raise OutputError(f"--resume: {out} has no {table}")
     have, rows = read_sweep_csv(csv_path)
     if have != list(header):
-        raise OutputError(f"--resume: {csv_path} has the columns {', '.join(have)}; this sweep writes "
-                          f"{', '.join(header)} (same swept keys needed); use another --out")
+        raise OutputError(f"--resume: {csv_path} has the columns {', '.join(have)}; this {command} writes "
+                          f"{', '.join(header)}{' (same swept keys needed)' if command == 'sweep' else ''}; use another --out")
     if config is not None:
         def strip(c: Any) -> Any:
-            return {k: v for k, v in c.items() if k != "sweep"} if isinstance(c, dict) else c
+            return {k: v for k, v in c.items() if k not in free} if isinstance(c, dict) else c
 
         if strip(man.get("config")) != strip(json.loads(json.dumps(config))):
-            raise OutputError(f"--resume: {out} was swept with another config (see its {MANIFEST}); "
+            raise OutputError(f"--resume: {out} was run with another config (see its {MANIFEST}); "
                               "resume with the same config and --set values, or use another --out")
     return out, rows
 

@@ -1,0 +1,186 @@
+"""Fair tuning of a strategy on the suite's ``train`` split (``flexctl tune``, docs/suite.md).
+
+Every strategy declares its tunable settings and their ranges at its registration
+(:class:`flexctl.experiments.strategies.Tunable`). :func:`tune` searches them with
+Optuna's TPE sampler (an optional extra: ``pip install 'flexctl[tune]'``), seeded, in
+batches of trials whose runs go through the same executor as every multi-run command.
+The objective is the geometric mean of ``terminal SSE + eps`` over the train scenarios,
+a diverged or failed run counting as ``suite.divergence_cost_mm2``. The first trial is
+the strategy's defaults (the config's values, clipped into the ranges), so the result
+can only improve on them. Only ``train`` scenarios are ever drawn here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from flexctl.config.overrides import Override, parse_override
+from flexctl.config.schema import FlexctlConfig, config_from_mapping
+from flexctl.errors import InputError
+from flexctl.experiments.executor import ExecutorSpec, iter_tasks
+from flexctl.experiments.strategies import Tunable, strategy_spec
+from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
+
+__all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET"]
+
+OPTUNA_MISSING = "flexctl tune needs Optuna, which is not installed; install it with: pip install 'flexctl[tune]'"
+MAX_BUDGET = 10_000
+
+
+def _optuna():
+    try:
+        import optuna  # noqa: PLC0415 - optional dependency, loaded only by tune
+    except ImportError:
+        raise InputError(OPTUNA_MISSING) from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    return optuna
+
+
+def objective(rows: Sequence[Mapping[str, Any]], eps: float, divergence_cost: float) -> float:
+    """Geometric mean of ``SSE + eps`` (mm^2) over ``rows``; a run not ``ok`` counts as ``divergence_cost``."""
+    c = [float(r["terminal_sse_mm2"]) if r["status"] == "ok" else divergence_cost for r in rows]
+    return float(math.exp(np.mean(np.log(np.asarray(c) + eps))))
+
+
+def _get(cfg: FlexctlConfig, key: str) -> Any:
+    node: Any = cfg.resolved()
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def default_values(cfg: FlexctlConfig, tunables: Sequence[Tunable]) -> dict[str, float]:
+    """The config's own value of each tunable (scalars only), clipped into its range."""
+    out = {}
+    for t in tunables:
+        v = _get(cfg, t.key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[t.key] = float(min(max(v, t.low), t.high))
+    return out
+
+
+def _value(t: Tunable, v: float) -> float | int:
+    return int(round(v)) if t.integer else float(v)
+
+
+@dataclass
+class TuneResult:
+    """The search: every trial's values and objective, and the best as a config overlay."""
+
+    strategy: str
+    tunables: list[Tunable]
+    scenarios: int
+    budget: int
+    seed: int
+    trials: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    @property
+    def best(self) -> dict:
+        return min(self.trials, key=lambda tr: (tr["objective"], tr["trial"]))
+
+    @property
+    def default(self) -> dict:
+        return self.trials[0]
+
+    def overlay(self) -> dict[str, float | int]:
+        """The best trial's values: ``{dotted key: value}`` (a ``--set`` / ``--tuned`` overlay)."""
+        return dict(self.best["values"])
+
+    def overrides(self) -> list[str]:
+        return [Override(tuple(k.split(".")), v).to_text() for k, v in self.overlay().items()]
+
+    def to_dict(self) -> dict:
+        return {"strategy": self.strategy, "split": "train", "scenarios": self.scenarios, "budget": self.budget,
+                "seed": self.seed, "tunables": [t.to_dict() for t in self.tunables],
+                "objective": "geometric mean of (terminal SSE + suite.eps_mm2) over the train split, mm^2; "
+                             "a diverged or failed run counts as suite.divergence_cost_mm2",
+                "default": self.default, "best": self.best,
+                "improvement": self.default["objective"] / self.best["objective"],
+                "wall_s": self.wall_s}
+
+    def history(self) -> tuple[list[str], list[list]]:
+        """``history.csv``: one row per trial."""
+        keys = [t.key for t in self.tunables]
+        header = ["trial", *keys, "objective_mm2", "not_ok", "wall_s"]
+        rows = [[tr["trial"], *(tr["values"].get(k, "") for k in keys), tr["objective"], tr["not_ok"], tr["wall_s"]]
+                for tr in self.trials]
+        return header, rows
+
+
+def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, budget: int = 50,
+         scenarios: int | None = None, seed: int = 0, batch: int = 4, executor: ExecutorSpec | None = None,
+         source_file: str | None = None, progress: Callable[[int, int], None] | None = None) -> TuneResult:
+    """Tune ``strategy``'s declared settings on the train split.
+
+    Parameters
+    ----------
+    data : mapping
+        The raw config mapping (robot inline).
+    strategy : str
+        A registered name with tunables.
+    budget : int
+        Trials, the defaults included.
+    scenarios : int, optional
+        Train scenarios (default ``suite.train``).
+    seed : int
+        The sampler's seed.
+    batch : int
+        Trials evaluated together (their runs share the executor).
+
+    Raises
+    ------
+    InputError
+        Optuna missing, a bad budget or batch, a strategy without tunables.
+    """
+    optuna = _optuna()
+    if not 1 <= budget <= MAX_BUDGET:
+        raise InputError(f"--budget: got {budget}; expected 1 .. {MAX_BUDGET}")
+    if batch < 1:
+        raise InputError(f"--batch: got {batch}; expected a whole number >= 1")
+    spec = strategy_spec(strategy)
+    tunables = list(spec.tunables)
+    if not tunables:
+        raise InputError(f"--strategy: {strategy!r} declares no tunable settings")
+    base = config_from_mapping(dict(data), list(sets), source_file=source_file)
+    for t in tunables:  # every declared key must be a config value the strategy can take
+        config_from_mapping(dict(data), [*sets, parse_override(f"{t.key}={_value(t, t.low)}").to_text()],
+                            source_file=source_file)
+    train = suite_scenarios(base, "train", scenarios)
+    eps, cost = base.suite.eps_mm2, base.suite.divergence_cost_mm2
+    dists = {t.key: (optuna.distributions.IntDistribution(int(t.low), int(t.high), log=t.log) if t.integer else
+                     optuna.distributions.FloatDistribution(t.low, t.high, log=t.log)) for t in tunables}
+    sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=True, n_startup_trials=min(10, budget))
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    study.enqueue_trial(default_values(base, tunables))
+    result = TuneResult(strategy, tunables, len(train), budget, seed)
+    t0 = time.perf_counter()
+    done = 0
+    while done < budget:
+        trials = [study.ask(dists) for _ in range(min(batch, budget - done))]
+        values = [{t.key: _value(t, tr.params[t.key]) for t in tunables} for tr in trials]
+        entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy,
+                                 tuple(Override(tuple(k.split(".")), v).to_text() for k, v in vals.items()))
+                   for tr, vals in zip(trials, values)]
+        tasks = [SuiteTask(data, source_file, tuple(sets), sc, e) for e in entries for sc in train]
+        rows: list[dict | None] = [None] * len(tasks)
+        tb = time.perf_counter()
+        for i, row in iter_tasks(run_suite_task, tasks, executor=executor or ExecutorSpec()):
+            rows[i] = row
+        for k, (tr, vals) in enumerate(zip(trials, values)):
+            mine = [r for r in rows[k * len(train):(k + 1) * len(train)] if r is not None]
+            obj = objective(mine, eps, cost)
+            study.tell(tr, obj)
+            result.trials.append({"trial": tr.number, "values": vals, "objective": obj,
+                                  "not_ok": sum(r["status"] != "ok" for r in mine),
+                                  "wall_s": (time.perf_counter() - tb) / len(trials)})
+        done += len(trials)
+        if progress:
+            progress(done, budget)
+    result.wall_s = time.perf_counter() - t0
+    return result
