@@ -76,11 +76,17 @@ class MPCConfig(StrictModel):
 
 
 class BaselinesConfig(StrictModel):
-    """Settings of the model-based PD baselines ``pd-gravity`` and ``feedforward`` (docs/control.md)."""
+    """Settings of the model-based PD baselines (docs/control.md, "Baselines")."""
 
     reference_timing: Literal["mid_sample", "sample_instant"] = Field(
         "mid_sample", description="Where in each held sample the reference is evaluated: the middle of "
                                   "the hold (default, compensates the zero-order hold) or its start")
+    integral_gain_per_s: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = Field(
+        5.0, description="feedforward-i: integral gain k_I on the measured link error (1/s)")
+    integral_bound_rad: PositiveFinite = Field(
+        0.05, description="feedforward-i: anti-windup clamp of each joint's integral state (rad)")
+    torque_feedback_gain: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = Field(
+        0.5, description="torque-feedback: K_T, motor torque added per N m of measured spring-torque error")
 
 
 class TrackingConfig(StrictModel):

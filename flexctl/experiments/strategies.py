@@ -173,6 +173,21 @@ def _feedforward(sc: Scenario) -> Strategy:
     return FeedforwardStrategy(sc.target.derivatives, sc.cfg.control.baselines.reference_timing)
 
 
+def _feedforward_i(sc: Scenario) -> Strategy:
+    from flexctl.sim.strategies import FeedforwardIntegralStrategy
+
+    b = sc.cfg.control.baselines
+    return FeedforwardIntegralStrategy(sc.target.derivatives, b.reference_timing, b.integral_gain_per_s,
+                                       b.integral_bound_rad)
+
+
+def _torque_feedback(sc: Scenario) -> Strategy:
+    from flexctl.sim.strategies import TorqueFeedbackStrategy
+
+    b = sc.cfg.control.baselines
+    return TorqueFeedbackStrategy(sc.target.derivatives, b.reference_timing, b.torque_feedback_gain)
+
+
 def _hierarchical(sc: Scenario) -> Strategy:
     from flexctl.sim.strategies import HierarchicalStrategy
 
@@ -198,6 +213,11 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
 register("pd", _pd, "the paper's baseline: set point = target, no model")
 register("pd-gravity", _pd_gravity, "PD + gravity compensation and a deflection-corrected set point")
 register("feedforward", _feedforward, "PD + flatness-based inverse dynamics of the flexible-joint model")
+register("feedforward-i", _feedforward_i, "feedforward + clamped integral action on the measured link error",
+         tunables=(*PD_TUNABLES, Tunable("control.baselines.integral_gain_per_s", 0.1, 100.0, log=True)))
+register("torque-feedback", _torque_feedback,
+         "feedforward + sample-rate feedback of the measured spring torque K (theta - q)",
+         tunables=(*PD_TUNABLES, Tunable("control.baselines.torque_feedback_gain", 0.0, 3.0)))
 register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)", family="mpc",
          tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))

@@ -5,8 +5,9 @@
 and built from a scenario by the registry in :mod:`flexctl.experiments.strategies`.
 """
 
-from flexctl.sim.strategies.baselines import FeedforwardStrategy, GravityPDStrategy
+from flexctl.sim.strategies.baselines import (FeedforwardIntegralStrategy, FeedforwardStrategy, GravityPDStrategy,
+                                              TorqueFeedbackStrategy)
 from flexctl.sim.strategies.hierarchical import HierarchicalStrategy
 from flexctl.sim.strategies.tracking import FeedforwardMPCStrategy
 
-__all__ = ["FeedforwardStrategy", "GravityPDStrategy", "HierarchicalStrategy", "FeedforwardMPCStrategy"]
+__all__ = ["FeedforwardStrategy", "FeedforwardIntegralStrategy", "TorqueFeedbackStrategy", "GravityPDStrategy", "HierarchicalStrategy", "FeedforwardMPCStrategy"]

@@ -14,7 +14,20 @@ feed-forward torque), with ``theta_set`` and ``tau_ff`` held over the sample
     inverse dynamics (:mod:`flexctl.sim.strategies.reference`), so the PD term
     vanishes on the trajectory and only corrects deviations from it.
 
-Both use the controller's model (``StrategyContext.model``), never the simulated
+``feedforward-i``
+    ``feedforward`` plus integral action on the measured link error:
+    ``theta_set = theta_d + x_I``, ``x_I(k+1) = clip(x_I(k) + k_I T (q_d(k) - q_meas(k)), -b, b)``
+    (clamping anti-windup at ``b`` rad). A constant link torque ``tau_e`` is then
+    rejected exactly: at rest ``q = q_d`` needs ``x_I = tau_e (1/K + 1/Kp)``.
+``torque-feedback``
+    ``feedforward`` plus joint-torque feedback on the measured spring torque
+    ``tau_J = K (theta - q)`` (Albu-Schaeffer, Ott and Hirzinger, "A unified
+    passivity-based control framework for position, torque and impedance control of
+    flexible joint robots", 2007): ``tau_ff += K_T (tau_J,d - tau_J)``, which scales
+    the rotor inertia the link sees by ``1 / (1 + K_T)``. Here it acts once per sample
+    (the bottom layer is the fixed joint PD), not in a fast torque loop.
+
+All use the controller's model (``StrategyContext.model``), never the simulated
 plant, and evaluate the reference where the zero-order hold makes it count
 (:func:`~flexctl.sim.strategies.reference.hold_times`, default ``mid_sample``).
 """
@@ -26,7 +39,7 @@ import numpy as np
 from flexctl.sim.runner import Command, Observation, StrategyContext
 from flexctl.sim.strategies.reference import ReferenceFn, flat_reference, gravity_reference, hold_times
 
-__all__ = ["GravityPDStrategy", "FeedforwardStrategy"]
+__all__ = ["GravityPDStrategy", "FeedforwardStrategy", "FeedforwardIntegralStrategy", "TorqueFeedbackStrategy"]
 
 
 class _Precomputed:
@@ -74,3 +87,73 @@ class FeedforwardStrategy(_Precomputed):
         at_set = flat_reference(ctx.model, self.reference, t_set)
         at_tau = flat_reference(ctx.model, self.reference, t_tau)
         return at_set.theta, at_tau.tau + ctx.gains.kd * at_set.thetad
+
+
+class FeedforwardIntegralStrategy(FeedforwardStrategy):
+    """``feedforward`` plus a clamped integrator of the measured link error on the set point.
+
+    Parameters
+    ----------
+    reference, timing : as :class:`FeedforwardStrategy`
+    ki_per_s : float
+        Integral gain ``k_I`` (1/s): the set point moves by ``k_I T e`` per sample for a
+        link error ``e`` (rad).
+    bound_rad : float
+        Anti-windup clamp of every joint's integral state (rad).
+    """
+
+    name = "feedforward-i"
+
+    def __init__(self, reference: ReferenceFn, timing: str = "mid_sample", ki_per_s: float = 5.0,
+                 bound_rad: float = 0.05) -> None:
+        super().__init__(reference, timing)
+        self.ki = float(ki_per_s)
+        self.bound = float(bound_rad)
+
+    def reset(self, ctx: StrategyContext) -> None:
+        super().reset(ctx)
+        self._qd = ctx.target_q
+        self._gain = self.ki * ctx.dt_s
+        self.x = np.zeros(ctx.target_q.shape[1])
+        self._peak = 0.0
+
+    def command(self, obs: Observation) -> Command:
+        cmd = Command(self._theta[obs.k] + self.x, self._tau[obs.k])
+        self.x = np.clip(self.x + self._gain * (self._qd[obs.k] - obs.q), -self.bound, self.bound)
+        self._peak = max(self._peak, float(np.max(np.abs(self.x))))
+        return cmd
+
+    def stats(self) -> dict:
+        return {**super().stats(), "ki_per_s": self.ki, "bound_rad": self.bound,
+                "integral_peak_rad": self._peak, "integral_final_rad": self.x.tolist()}
+
+
+class TorqueFeedbackStrategy(FeedforwardStrategy):
+    """``feedforward`` plus sample-rate feedback of the measured spring torque ``K (theta - q)``.
+
+    Parameters
+    ----------
+    reference, timing : as :class:`FeedforwardStrategy`
+    gain : float
+        ``K_T`` (dimensionless): the motor torque added per N m of spring-torque error.
+    """
+
+    name = "torque-feedback"
+
+    def __init__(self, reference: ReferenceFn, timing: str = "mid_sample", gain: float = 0.5) -> None:
+        super().__init__(reference, timing)
+        self.gain = float(gain)
+
+    def reset(self, ctx: StrategyContext) -> None:
+        super().reset(ctx)
+        k = np.arange(ctx.target_q.shape[0])
+        at_k = flat_reference(ctx.model, self.reference, k * ctx.dt_s)
+        self._K = ctx.model.K
+        self._tj = self._K * (at_k.theta - at_k.q)  # desired spring torque at the sample instants
+
+    def command(self, obs: Observation) -> Command:
+        err = self._tj[obs.k] - self._K * (obs.theta - obs.q)
+        return Command(self._theta[obs.k], self._tau[obs.k] + self.gain * err)
+
+    def stats(self) -> dict:
+        return {**super().stats(), "torque_gain": self.gain}
