@@ -23,9 +23,13 @@ feed-forward torque), with ``theta_set`` and ``tau_ff`` held over the sample
     ``feedforward`` plus joint-torque feedback on the measured spring torque
     ``tau_J = K (theta - q)`` (Albu-Schaeffer, Ott and Hirzinger, "A unified
     passivity-based control framework for position, torque and impedance control of
-    flexible joint robots", 2007): ``tau_ff += K_T (tau_J,d - tau_J)``, which scales
-    the rotor inertia the link sees by ``1 / (1 + K_T)``. Here it acts once per sample
-    (the bottom layer is the fixed joint PD), not in a fast torque loop.
+    flexible joint robots", 2007): ``u = J B^-1 u_n + (I - J B^-1) tau_J`` with the
+    feed-forward PD as ``u_n`` and the rotor inertia shaped to ``B = J / (1 + K_T)``,
+    i.e. ``u = u_n + K_T (u_n - tau_J)``. The bottom-layer PD supplies ``u_n``; the
+    torque loop ``K_T (u_n - tau_J)`` is added to ``tau_ff`` from the measurements at the
+    sample instant (the bottom layer is the fixed joint PD, so it acts once per sample,
+    not in a fast torque loop). At rest ``tau_J = u_n``: the static stiffness is the
+    feed-forward PD's whatever ``K_T``.
 
 All use the controller's model (``StrategyContext.model``), never the simulated
 plant, and evaluate the reference where the zero-order hold makes it count
@@ -129,13 +133,13 @@ class FeedforwardIntegralStrategy(FeedforwardStrategy):
 
 
 class TorqueFeedbackStrategy(FeedforwardStrategy):
-    """``feedforward`` plus sample-rate feedback of the measured spring torque ``K (theta - q)``.
+    """``feedforward`` plus sample-rate joint-torque feedback ``K_T (u_n - K (theta - q))``.
 
     Parameters
     ----------
     reference, timing : as :class:`FeedforwardStrategy`
     gain : float
-        ``K_T`` (dimensionless): the motor torque added per N m of spring-torque error.
+        ``K_T = J / B - 1`` (dimensionless, >= 0): how much the rotor inertia is shaped down.
     """
 
     name = "torque-feedback"
@@ -146,14 +150,14 @@ class TorqueFeedbackStrategy(FeedforwardStrategy):
 
     def reset(self, ctx: StrategyContext) -> None:
         super().reset(ctx)
-        k = np.arange(ctx.target_q.shape[0])
-        at_k = flat_reference(ctx.model, self.reference, k * ctx.dt_s)
         self._K = ctx.model.K
-        self._tj = self._K * (at_k.theta - at_k.q)  # desired spring torque at the sample instants
+        self._kp, self._kd = ctx.gains.kp, ctx.gains.kd
 
     def command(self, obs: Observation) -> Command:
-        err = self._tj[obs.k] - self._K * (obs.theta - obs.q)
-        return Command(self._theta[obs.k], self._tau[obs.k] + self.gain * err)
+        k = obs.k
+        u_n = self._kp * (self._theta[k] - obs.theta) - self._kd * obs.thetad + self._tau[k]
+        tau_j = self._K * (obs.theta - obs.q)
+        return Command(self._theta[k], self._tau[k] + self.gain * (u_n - tau_j))
 
     def stats(self) -> dict:
         return {**super().stats(), "torque_gain": self.gain}

@@ -1,0 +1,196 @@
+"""Generated suites: reproducible disjoint splits, exact-optimum trajectories, ratios and profiles
+recomputed from the table, tune on train only, and bad suite values rejected."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import PAPER_CFG, run_cli
+
+# short scenarios: small motions, a short hold (each run about 1-3 s simulated)
+SHORT = ["--set", "suite.trajectory.limit_fraction=0.05", "--set", "suite.trajectory.hold_s=0.3",
+         "--set", "suite.trajectory.v_max_rad_s={uniform: [1.5, 2.0]}", "--set", "suite.trajectory.min_travel_deg=2"]
+
+
+def _cfg(*sets: str):
+    from flexctl.config.schema import load_config
+
+    return load_config(PAPER_CFG, list(sets))
+
+
+def test_scenarios_are_reproducible_and_the_splits_disjoint() -> None:
+    from flexctl.experiments.suite import draw_scenario
+
+    cfg = _cfg()
+    train = [draw_scenario(cfg, "train", i) for i in range(20)]
+    test = [draw_scenario(cfg, "test", i) for i in range(20)]
+    again = [draw_scenario(cfg, "test", i) for i in reversed(range(20))][::-1]
+    assert [s.overrides for s in test] == [s.overrides for s in again]
+    assert not {s.overrides for s in train} & {s.overrides for s in test}
+    assert len({s.overrides for s in train + test}) == 40
+    # another seed gives other scenarios; the draws do not depend on how many are asked for
+    other = _cfg("suite.seed=1")
+    assert draw_scenario(other, "test", 3).overrides != test[3].overrides
+
+
+def test_changing_a_probability_moves_no_other_draw() -> None:
+    from flexctl.experiments.suite import draw_scenario
+
+    a = draw_scenario(_cfg("suite.sensing.noise_probability=0.0"), "test", 5)
+    b = draw_scenario(_cfg("suite.sensing.noise_probability=1.0"), "test", 5)
+    assert "noise" in b.cases and "noise" not in a.cases
+    same = [k for k in a.params if k not in ("noise_amplitude_rad",)]
+    assert [a.params[k] for k in same] == [b.params[k] for k in same]
+
+
+def _peak_speed(w_rad: np.ndarray, times: np.ndarray) -> float:
+    from flexctl.core.poly353 import Trajectory353
+
+    tr = Trajectory353(w_rad, np.asarray(times, dtype=float))
+    t = np.linspace(0.0, tr.duration_s, 20001)
+    return float(np.max(np.abs(tr.evaluate(t)[1])))
+
+
+def test_drawn_trajectories_are_within_limits_and_time_optimal() -> None:
+    """Within the limit fraction; the speed limit reached (not exceeded) at the exact times; and no
+    random split of the time among the segments, scaled to just feasible, is shorter."""
+    from flexctl.config.schema import config_from_mapping, config_mapping
+    from flexctl.experiments.suite import draw_scenario
+
+    cfg = _cfg()
+    frac = cfg.suite.trajectory.limit_fraction
+    rng = np.random.default_rng(7)
+    for i in range(4):
+        sc = draw_scenario(cfg, "train", i)
+        full = config_from_mapping(config_mapping(PAPER_CFG), list(sc.overrides), source_file=str(PAPER_CFG))
+        w = np.asarray(full.plan.waypoints_deg)
+        assert np.all(np.abs(w) <= 180.0 * frac + 1e-9)
+        times = np.asarray(full.sim.target.times_s)
+        v_max = full.plan.v_max_rad_s
+        peak = _peak_speed(np.radians(w), times)
+        assert peak <= v_max * (1 + 1e-6) and peak >= v_max * (1 - 1e-3)
+        total = times.sum()
+        for r in rng.dirichlet(np.ones(3), size=60):  # velocity scales as 1/s: s_min = peak(r) / v_max
+            s = _peak_speed(np.radians(w), r) / v_max
+            assert s >= total * (1 - 1e-4)
+        assert full.sim.k_max == math.ceil((total + cfg.suite.trajectory.hold_s) / full.sim.dt_s - 1e-9)
+
+
+def _suite(tmp: Path, *extra: str, name: str = "s") -> Path:
+    out = tmp / name
+    res = run_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i",
+                  *SHORT, "--out", str(out), "-q", *extra)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_suite_json_is_recomputed_from_scenarios_csv(tmp_path: Path) -> None:
+    out = _suite(tmp_path, "--workers", "1")
+    rows = list(csv.DictReader(open(out / "scenarios.csv", encoding="utf-8")))
+    summ = json.loads((out / "suite.json").read_text())["summary"]
+    eps = summ["eps_mm2"]
+    labels = ["pd", "feedforward", "feedforward-i"]
+    cost = {}
+    for r in rows:
+        cost.setdefault(r["scenario"], {})[r["strategy"]] = (float(r["terminal_sse_mm2"]) if r["status"] == "ok"
+                                                           else math.inf)
+    assert len(cost) == 3 and all(len(c) == 3 for c in cost.values())
+    for s in labels:
+        ratios = sorted((cost[p][s] + eps) / (min(cost[p].values()) + eps) for p in cost)
+        e = summ["strategies"][s]
+        assert e["ratio"]["median"] == pytest.approx(ratios[1], rel=1e-12)
+        assert e["ratio"]["worst"] == pytest.approx(ratios[-1], rel=1e-12)
+        assert e["win_rate"] == pytest.approx(sum(x <= 1.0 + 1e-9 for x in ratios) / 3)
+        for tau, rho in zip(summ["taus"], e["profile"]):
+            assert rho == pytest.approx(sum(x <= tau for x in ratios) / 3)
+    assert (out / "figures" / "suite_profiles.png").stat().st_size > 1000
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "complete" and "scenarios.csv" in man["files"]
+
+
+@pytest.mark.slow
+def test_same_files_for_one_and_two_workers_and_resume(tmp_path: Path) -> None:
+    one = _suite(tmp_path, "--workers", "1", name="one")
+    two = _suite(tmp_path, "--workers", "2", name="two")
+
+    def table(p: Path) -> list[tuple]:
+        rows = list(csv.DictReader(open(p / "scenarios.csv", encoding="utf-8")))
+        return sorted(tuple(v for k, v in r.items() if k != "wall_s") for r in rows)
+
+    assert table(one) == table(two)
+    s1, s2 = (json.loads((p / "suite.json").read_text()) for p in (one, two))
+    assert s1["summary"] == s2["summary"]
+    # a table cut to its first rows is completed by --resume, to the same summary
+    lines = (one / "scenarios.csv").read_text().splitlines(keepends=True)
+    (two / "scenarios.csv").write_text("".join(lines[:4]))
+    res = run_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i", *SHORT,
+                  "--out", str(two), "-q", "--resume")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((two / "manifest.json").read_text())["resumed"] is True
+    assert table(two) == table(one)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "suite.trajectory.limit_fraction=2"], "limit_fraction"),
+    (["--set", "suite.sensing.delay_s={uniform: [0, 5]}"], "delay_s"),
+    (["--set", "suite.plant.stiffness_scale={uniform: [0, 2]}"], "stiffness_scale"),
+    (["--split", "validation"], "--split"),
+    (["--strategies", "nope"], "nope"),
+])
+def test_bad_suite_values_exit_2(args: list[str], needle: str) -> None:
+    res = run_cli("suite", str(PAPER_CFG), "-n", "1", *args, "-q")
+    assert res.returncode == 2, res.stderr
+    assert needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_tuned_overlay_must_set_control_values(tmp_path: Path) -> None:
+    bad = tmp_path / "tuned.yaml"
+    bad.write_text("strategy: pd\noverrides: {plant.stiffness_scale: 2.0}\n")
+    res = run_cli("suite", str(PAPER_CFG), "-n", "1", "--tuned", str(bad), "-q")
+    assert res.returncode == 2 and "control.*" in res.stderr
+
+
+def test_tune_improves_on_the_defaults_and_reads_only_train(monkeypatch) -> None:
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments import suite as suite_mod
+    from flexctl.experiments import tune as tune_mod
+    from flexctl.experiments.executor import ExecutorSpec
+
+    seen: list[str] = []
+    real = suite_mod.draw_scenario
+
+    def spy(cfg, split, index):
+        seen.append(split)
+        return real(cfg, split, index)
+
+    monkeypatch.setattr(suite_mod, "draw_scenario", spy)
+    sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
+    res = tune_mod.tune(config_mapping(PAPER_CFG), "pd", sets, budget=6, scenarios=2, seed=0, batch=3,
+                        executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG))
+    assert set(seen) == {"train"}
+    assert res.default["values"] == {"control.pd.w_rad_s": 30.0, "control.pd.zeta": 1.0}
+    assert res.best["objective"] < res.default["objective"]
+    assert len(res.trials) == 6
+    lo, hi = 10.0, 80.0
+    assert all(lo <= t["values"]["control.pd.w_rad_s"] <= hi for t in res.trials)
+
+
+def test_every_declared_tunable_is_a_config_value() -> None:
+    from flexctl.config.schema import config_from_mapping, config_mapping
+    from flexctl.experiments.strategies import strategy_specs
+
+    data = config_mapping(PAPER_CFG)
+    for spec in strategy_specs():
+        for t in spec.tunables:
+            for v in (t.low, t.high):
+                cfg = config_from_mapping(data, [f"{t.key}={v}"])
+                node = cfg.resolved()
+                for part in t.key.split("."):
+                    node = node[part]
+                assert node == pytest.approx(v), (spec.name, t.key)
