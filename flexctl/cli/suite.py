@@ -117,19 +117,19 @@ def suite(
 
 
 def _render(summary: dict, split: str) -> None:
+    def ratio(x: float | None, n: int) -> str:
+        return f"{x:.3g}" if x is not None else ("inf" if n else "-")
+
     rows = []
     for label, e in summary["strategies"].items():
-        r = e["ratio"]
-        st = e["status"]
-        def ratio(x):
-            return fmt(x) if x is not None else ("inf" if e["scenarios"] else "-")
-
-        rows.append([label, fmt(e["win_rate"]), fmt(e["within_1_2"]), ratio(r["median"]), ratio(r["p90"]),
-                     ratio(r["worst"]),
-                     str(st["diverged"] + st["failed"] + st["error"]), fmt(e["geomean_sse_mm2"])])
-    console.print(table(f"{split} split, {summary['scenarios']} scenarios: terminal SSE ratio to the best",
-                        ["strategy", "wins", "<=1.2x", "median", "p90", "worst", "diverged", "geomean mm^2"],
-                        rows))
+        r, st, n = e["ratio"], e["status"], e["scenarios"]
+        rows.append([label, f"{e['win_rate']:.2f}", f"{e['within_1_2']:.2f}", ratio(r["median"], n),
+                     ratio(r["p90"], n), ratio(r["worst"], n), str(st["diverged"] + st["failed"] + st["error"])])
+    t = table(f"{split} split, {summary['scenarios']} scenarios: terminal SSE / best strategy's",
+              ["strategy", "wins", "<=1.2x", "median", "p90", "worst", "div."], rows)
+    t.columns[0].no_wrap = True
+    t.columns[0].min_width = max(len(r[0]) for r in rows)
+    console.print(t)
 
 
 @app.command()
