@@ -11,7 +11,8 @@ from flexctl.cli.app import app, console, say
 from flexctl.cli.common import OverwriteOpt, SetOpt, load, progress_bar, table
 from flexctl.errors import CheckError, InputError
 
-SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "bench")  # = experiments.reproduce.SECTIONS
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "generalisation",
+            "bench")  # = experiments.reproduce.SECTIONS
 DEFAULT_OUT = Path("results/paper")
 
 
@@ -21,6 +22,26 @@ def _reference() -> dict | None:
     from flexctl.io.reference import load_reference  # noqa: PLC0415
 
     return load_reference(Path(flexctl.__file__).resolve().parents[1] / "tests" / "data" / "paper_pd_reference.npz")
+
+
+def _suites(sets: list[str] | None) -> list:
+    """The packaged suites of the generalisation section with their packaged tuned overlays."""
+    from flexctl.cli.suite import read_tuned  # noqa: PLC0415
+    from flexctl.config.overrides import apply_overrides, parse_overrides  # noqa: PLC0415
+    from flexctl.config.schema import config_mapping  # noqa: PLC0415
+    from flexctl.experiments.reproduce import SuiteInput  # noqa: PLC0415
+    from flexctl.resources import SUITE_CONFIGS, configs_dir, tuned_files  # noqa: PLC0415
+
+    out = []
+    for name in SUITE_CONFIGS:
+        path = configs_dir() / name
+        data = config_mapping(path)
+        if sets:  # the same --set as the paper config, where they fit (a quick try, not a reproduction)
+            data = apply_overrides(data, parse_overrides(sets))
+        robot = data["robot"]["name"] if isinstance(data.get("robot"), dict) else str(data.get("robot"))
+        tuned = tuple((s, tuple(o)) for s, o in (read_tuned(f) for f in tuned_files(name)))
+        out.append(SuiteInput(robot, data, str(path), tuned))
+    return out
 
 
 def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, *, overwrite: bool,
@@ -48,7 +69,7 @@ def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, 
             upd(done, total + 1)
 
         rep = reproduce_sections(cfg, sections, workers=workers, reference=_reference(), bench=bench,
-                                 on_step=on_step)
+                                 suites=_suites(sets) if "generalisation" in sections else (), on_step=on_step)
         say("reproduce: REPORT.md and figures", "dim", err=True)
         write_reproduction(stage, rep, meta={"flexctl_version": __version__, "git_commit": git_commit()})
         upd(len(sections) + 1, len(sections) + 1)

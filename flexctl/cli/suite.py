@@ -14,7 +14,7 @@ from flexctl.errors import InputError
 TUNED_YAML = "tuned.yaml"
 
 
-def _read_tuned(folder: Path) -> tuple[str, list[str]]:
+def read_tuned(folder: Path) -> tuple[str, list[str]]:
     """(strategy, ``KEY=VALUE`` overrides) of a ``flexctl tune`` folder's ``tuned.yaml``."""
     from flexctl.config.loader import read_yaml  # noqa: PLC0415
     from flexctl.config.overrides import Override  # noqa: PLC0415
@@ -70,7 +70,7 @@ def suite(
         raise InputError("--resume needs --out: the folder of the suite to continue")
     spec = ExecutorSpec(executor.value, workers, scheduler)
     names = [s.strip() for s in strategies.split(",") if s.strip()] if strategies else None
-    overlays = [_read_tuned(Path(t)) for t in tuned or ()]
+    overlays = [read_tuned(Path(t)) for t in tuned or ()]
     plan = plan_suite(config_mapping(config), sets or (), split=split, scenarios=scenarios, strategies=names,
                       tuned=overlays, source_file=str(config))
     check_executor(spec)

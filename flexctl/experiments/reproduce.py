@@ -10,6 +10,8 @@ Sections (each optional so a caller can run a subset):
 * ``study``: a two-parameter study the paper does not have (PD bandwidth x MPC horizon, every strategy);
 * ``robustness``: robustness beyond the paper (plant mismatch, physical disturbances, the filter's
   prior, a Monte-Carlo; :func:`flexctl.experiments.robust.robustness_study`);
+* ``generalisation``: every strategy, at its defaults and tuned on the train split, on the test
+  split of each packaged suite (:func:`generalisation_study`);
 * ``bench``: the LeArm bench run on the emulator (paper 5.3).
 
 :func:`reproduce` runs the chosen sections in this order and returns one
@@ -21,7 +23,7 @@ the caller hands them in: a callable that runs the bench, and the loaded referen
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -39,9 +41,9 @@ from flexctl.sim.reference import accuracy, fingerprint
 from flexctl.sim.runner import SimResult
 
 __all__ = ["SECTIONS", "STEPS", "Reproduction", "reproduce", "reproduce_planning", "integrator_accuracy",
-           "ROBUSTNESS_SAMPLES"]
+           "ROBUSTNESS_SAMPLES", "GENERALISATION_SCENARIOS", "SuiteInput", "generalisation_study"]
 
-SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "bench")
+SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "generalisation", "bench")
 
 STEPS = {"planning": "planning: section 5.1 and Table 5",
          "table6": "simulation: Table 6, every strategy",
@@ -50,11 +52,49 @@ STEPS = {"planning": "planning: section 5.1 and Table 5",
          "sweep": "simulation: PD-gain sweep",
          "study": "simulation: PD bandwidth x MPC horizon",
          "robustness": "robustness beyond the paper (about 300 runs)",
+         "generalisation": "generalisation: held-out suites, defaults and tuned (about 1,400 runs per arm)",
          "bench": "bench on the emulator (real time, about 12 s)"}
 """What each section does, as progress text."""
 
 ROBUSTNESS_SAMPLES = 50
 """Monte-Carlo draws of the reproduction's robustness section."""
+
+GENERALISATION_SCENARIOS = 100
+"""Test scenarios of each suite in the reproduction (plus its named ones, e.g. the paper's)."""
+
+
+@dataclass(frozen=True)
+class SuiteInput:
+    """One suite of the generalisation section: a label (the arm), its raw config mapping and
+    file, and the tuned overlays ``(strategy, overrides)`` found for it."""
+
+    label: str
+    data: dict
+    source_file: str
+    tuned: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+
+def generalisation_study(suites: Sequence[SuiteInput], *, scenarios: int = GENERALISATION_SCENARIOS,
+                         workers: int | None = None) -> dict:
+    """Each suite's test split: every strategy at its defaults and each tuned overlay.
+
+    Returns ``{label: {"plan": ..., "summary": ..., "by_family": ..., "rows": [...]}}``
+    (rows without wall times, so that the result compares between runs).
+    """
+    from flexctl.experiments.executor import ExecutorSpec
+    from flexctl.experiments.suite import METRICS, plan_suite, run_suite, summarize_suite, tag_ratios
+
+    out = {}
+    for s in suites:
+        plan = plan_suite(s.data, split="test", scenarios=scenarios, tuned=s.tuned, source_file=s.source_file)
+        rows = run_suite(plan, ExecutorSpec("local", workers, None))
+        summary = summarize_suite(rows, plan.strategies, plan.eps_mm2)
+        tags = {sc.name: sc.tags for sc in plan.scenarios}
+        keep = ["scenario", "strategy", "status", *(m for m in METRICS if m != "wall_s")]
+        out[s.label] = {"config": s.source_file, "plan": plan.to_dict(), "summary": summary,
+                        "by_family": tag_ratios(rows, [e.label for e in plan.strategies], plan.eps_mm2, tags),
+                        "rows": [{k: r.get(k) for k in keep} | {"tags": list(tags[r["scenario"]])} for r in rows]}
+    return out
 
 
 @dataclass
@@ -74,6 +114,7 @@ class Reproduction:
     bench: Any = None
     study: dict | None = None
     robustness: RobustnessStudy | None = None
+    generalisation: dict | None = None
     fk_table4_mm: np.ndarray | None = None
     integrator: dict | None = None
 
@@ -157,6 +198,7 @@ def integrator_accuracy(sc: Scenario, pd_run: SimResult | None, reference: dict 
 
 def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, workers: int | None = None,
               reference: dict | None = None, bench: Callable[[], Any] | None = None,
+              suites: Sequence[SuiteInput] = (),
               on_step: Callable[[int, int, str], None] | None = None) -> Reproduction:
     """Run ``sections`` of the reproduction of ``cfg`` (the paper's config), in :data:`SECTIONS` order.
 
@@ -173,10 +215,13 @@ def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, worke
     bench : callable, optional
         Runs the bench section and returns its result (stored as ``Reproduction.bench``);
         without it the ``bench`` section is skipped.
+    suites : sequence of SuiteInput
+        The suites of the ``generalisation`` section (skipped without any).
     on_step : callable, optional
         ``on_step(done, total, text)`` before each section and once at the end.
     """
-    steps = [s for s in SECTIONS if s in sections and (s != "bench" or bench is not None)]
+    steps = [s for s in SECTIONS if s in sections and (s != "bench" or bench is not None)
+             and (s != "generalisation" or suites)]
     tell = on_step or (lambda _i, _n, _t: None)
     sc = build_scenario(cfg)
     rep = Reproduction(scenario=sc.describe())
@@ -188,6 +233,8 @@ def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, worke
             rep.bench = bench()
         elif name == "robustness":
             rep.robustness = robustness_study(cfg, samples=ROBUSTNESS_SAMPLES, workers=workers)
+        elif name == "generalisation":
+            rep.generalisation = generalisation_study(suites, workers=workers)
         else:
             _simulation_section(rep, cfg, sc, name, workers)
     tell(len(steps), len(steps), "done")

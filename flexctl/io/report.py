@@ -9,7 +9,8 @@ import numpy as np
 from flexctl import paper
 
 __all__ = ["md_table", "kinematics_section", "table6_section", "baselines_section", "strategy_table", "cases_section", "sweep_section",
-           "integrator_section", "study_section", "robustness_section", "header_section", "model_notes_section"]
+           "integrator_section", "study_section", "robustness_section", "header_section", "model_notes_section",
+           "generalisation_section"]
 
 
 def _f(x: Any, digits: int = 4) -> str:
@@ -547,3 +548,70 @@ def planning_section(study: dict, ga_plan: dict) -> str:
               "over the two free time ratios and reaches the optimum to about 1e-8 %. Figures: `fig03-05` (the "
               "paper's PSO times), `fig06-08` (the paper's GA times: joint 4 above the V_max line) and "
               "`fig06-08_optimum` (the exact optimum); `convergence.png`.\n")
+
+
+def _r(x: float | None) -> str:
+    return "inf" if x is None else f"{x:.3g}"
+
+
+def generalisation_section(study: dict) -> str:
+    """Every strategy at its defaults and tuned on train, on each suite's test split (ratios to the best)."""
+    text = ["## 6d. Generalisation: held-out scenarios\n",
+            "Every verdict above is measured on the paper's own trajectory, the one the controllers were "
+            "developed on; they hold for that scenario only. Here each strategy runs on generated scenarios it "
+            "was never tuned on (`flexctl suite`, docs/suite.md): random reachable waypoints within a fraction "
+            "of the joint limits, a random speed limit and the exact time-optimal segment times, then a 2 s "
+            "hold; a simulated arm drawn from the design box; noise, encoder quantisation and a compute delay "
+            "each in about a third of the scenarios; a torque pulse, a true-state step or a payload change in a "
+            "third. `NAME+tuned` is the strategy with its declared settings tuned by `flexctl tune` on the "
+            "train split (disjoint from the test split). The ratio is each strategy's terminal SSE over the "
+            "best strategy's on the same scenario, with a floor eps added to both (a divergence is inf); "
+            "\"vs best baseline\" divides by the best non-MPC strategy instead (defaults and tuned), "
+            "\"vs feedforward\" by the plain feed-forward's.\n"]
+    for label, res in study.items():
+        summ = res["summary"]
+        strategies = summ["strategies"]
+        rows = []
+        for name, e in strategies.items():
+            r = e["ratio"]
+            st = e["status"]
+            vb = e.get("vs_best_baseline") or {}
+            vf = e.get("vs_feedforward") or {}
+            rows.append([f"`{name}`", f"{e['win_rate']:.2f}", f"{e['within_1_2']:.2f}", _r(r["median"]),
+                         _r(r["p90"]), _r(r["worst"]), st["diverged"] + st["failed"] + st["error"],
+                         _r(vb.get("median")), f"{vb.get('within_1_2', 0):.2f}", _r(vf.get("worst"))])
+        tuned = {k: v["overrides"] for k, v in strategies.items() if v["overrides"]}
+        text.append(f"### {label}: {summ['scenarios']} test scenarios (`{res['config'].split('/')[-1]}`, "
+                    f"eps {summ['eps_mm2']:g} mm^2)\n")
+        text.append(md_table(["strategy", "wins", "within 1.2x", "median ratio", "p90", "worst", "diverged",
+                              "vs best baseline: median", "within 1.2x", "vs feedforward: worst"], rows))
+        if tuned:
+            text.append("Tuned values (train split): " + "; ".join(
+                f"`{k}`: " + ", ".join(f"`{o}`" for o in v) for k, v in tuned.items()) + ".\n")
+        text.append(f"Performance profiles: `figures/generalisation_{label}_suite_profiles.png`; median ratio by "
+                    f"scenario family: `figures/generalisation_{label}_suite_families.png`.\n")
+        text.append(_generalisation_verdict(strategies))
+    return "\n".join(text) + "\n"
+
+
+def _generalisation_verdict(strategies: dict) -> str:
+    """What the table says, in words computed from it."""
+    best = max(strategies, key=lambda k: (strategies[k]["win_rate"], -(strategies[k]["ratio"]["median"] or 1e300)))
+    e = strategies[best]
+    out = [f"**What it says.** The most frequent winner is `{best}` (best on {e['win_rate']:.0%} of the scenarios, "
+           f"within 1.2x of the best on {e['within_1_2']:.0%}, median ratio {_r(e['ratio']['median'])})."]
+    for name, m in strategies.items():
+        if m["family"] != "mpc":
+            continue
+        vb = m.get("vs_best_baseline") or {}
+        vf = m.get("vs_feedforward") or {}
+        st = m["status"]
+        div = st["diverged"] + st["failed"] + st["error"]
+        lead = ("leads the best baseline" if (vb.get("median") or 1e300) < 1.0 else "does not lead the best baseline")
+        harm = ""
+        if vf:
+            harm = (f"; against the plain feed-forward its worst ratio is {_r(vf.get('worst'))} "
+                    f"({vf.get('within_1_2', 0):.0%} of scenarios within 1.2x)")
+        out.append(f"`{name}` {lead} (median ratio to it {_r(vb.get('median'))}, within 1.2x on "
+                   f"{vb.get('within_1_2', 0):.0%}){harm}; {div} runs diverged or failed.")
+    return " ".join(out) + "\n"

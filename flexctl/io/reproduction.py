@@ -75,6 +75,23 @@ def write_bench(stage: Path, runs: dict) -> str:
     return report.bench_section(summaries)
 
 
+def write_generalisation(stage: Path, study: dict) -> str:
+    """Per suite: ``suite.json`` (compared by ``--check``), ``scenarios.csv`` (the runs) and figures."""
+    from flexctl.experiments.suite import METRICS  # noqa: PLC0415
+    from flexctl.io.suite import plot_suite  # noqa: PLC0415
+
+    for label, res in study.items():
+        folder = stage / "generalisation" / label
+        write_json(folder / "suite.json", {k: res[k] for k in ("config", "plan", "summary", "by_family")})
+        cols = ["scenario", "strategy", "status", *(m for m in METRICS if m != "wall_s"), "tags"]
+        write_csv(folder / "scenarios.csv", cols,
+                  [[r.get(c) if c != "tags" else " ".join(r["tags"]) for c in cols] for r in res["rows"]])
+        for p in plot_suite(folder, res["summary"], res["by_family"], f"{label}, test split"):
+            p.replace(stage / "figures" / f"generalisation_{label}_{p.name}")
+        (folder / "figures").rmdir()
+    return report.generalisation_section(study)
+
+
 def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict) -> list[str]:
     """Write everything into ``stage``; return the report's sections (markdown)."""
     figs = stage / "figures"
@@ -129,6 +146,8 @@ def write_reproduction(stage: Path, rep: Reproduction, *, meta: dict) -> list[st
         write_robustness_study(stage / "robustness", rep.robustness)
         parts.append(report.robustness_section(rep.robustness.to_dict(), *rep.robustness.rows(),
                                                *rep.robustness.prior_rows()))
+    if rep.generalisation is not None:
+        parts.append(write_generalisation(stage, rep.generalisation))
     if rep.integrator is not None:
         write_json(stage / "integrator" / "accuracy.json", rep.integrator)
     parts.append(report.integrator_section(rep.integrator))

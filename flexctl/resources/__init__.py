@@ -1,7 +1,9 @@
 """Files that ship inside the flexctl package: the example configs and robot models.
 
 ``flexctl/resources/configs/`` holds ``paper.yaml`` (the paper's simulation study),
-``learm.yaml`` (the LeArm bench) and ``robots/*.yaml`` (the robot models they name).
+``learm.yaml`` (the LeArm bench), ``suite.yaml`` (the generalisation suite) and
+``robots/*.yaml`` (the robot models they name); ``flexctl/resources/tuned/<suite>/`` the
+``flexctl tune`` overlays the reproduction's generalisation section uses.
 A source checkout shows the same folder as ``configs/`` (a symbolic link, so there is
 one copy). They are read through :mod:`importlib.resources`, so an installed wheel
 finds them from any folder; ``flexctl init DIR`` copies them into a folder to edit.
@@ -13,9 +15,10 @@ import shutil
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["configs_dir", "robots_dir", "example_config", "EXAMPLE_CONFIGS", "init_folder"]
+__all__ = ["configs_dir", "robots_dir", "example_config", "EXAMPLE_CONFIGS", "SUITE_CONFIGS", "init_folder",
+           "tuned_files"]
 
-EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml")
+EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml", "suite.yaml")
 """The example configs ``flexctl init`` copies (with every robot file under ``robots/``)."""
 
 
@@ -35,6 +38,16 @@ def example_config(name: str) -> Path:
     if name not in EXAMPLE_CONFIGS:
         raise ValueError(f"unknown example config {name!r}; expected one of {EXAMPLE_CONFIGS}")
     return configs_dir() / name
+
+
+SUITE_CONFIGS = ("suite.yaml",)
+"""The suites of the reproduction's generalisation section (one per arm)."""
+
+
+def tuned_files(suite_config: str) -> list[Path]:
+    """The packaged ``tuned.yaml`` overlays of a suite config (``tuned/<stem>/<strategy>.yaml``), sorted."""
+    folder = Path(str(resources.files("flexctl.resources"))) / "tuned" / Path(suite_config).stem
+    return sorted(folder.glob("*.yaml")) if folder.is_dir() else []
 
 
 def init_folder(target: Path) -> tuple[list[Path], list[Path]]:
