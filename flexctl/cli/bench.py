@@ -118,10 +118,13 @@ def bench(
                                  "figure beside it as a ratio now / before.", show_default=False),
     processes: bool = typer.Option(True, "--processes/--no-processes",
                                    help="Also time whole processes (start-up, `simulate -q` per strategy)."),
+    suite: int = typer.Option(8, "--suite-scenarios", min=0, max=1000,
+                              help="Test scenarios of the packaged suite.yaml for the suite figures (0: skip)."),
     sets: list[str] = SetOpt,
 ) -> None:
     """Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."""
-    from flexctl.experiments.bench import bench_planning, bench_simulation, compare_rows, simulated_time_s
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments.bench import bench_planning, bench_simulation, bench_suite, compare_rows, simulated_time_s
     from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
     from flexctl.resources import example_config
 
@@ -137,6 +140,10 @@ def bench(
         if processes:
             status.update("bench: whole processes")
             rows += process_rows(config, simulated_time_s(cfg), repeats, sets)
+        if suite:
+            suite_cfg = example_config("suite.yaml")
+            rows += bench_suite(config_mapping(suite_cfg), str(suite_cfg), scenarios=suite,
+                                progress=lambda m: status.update(f"bench: {m}"))
     info = machine_info()
     cmp_rows = None if before is None else compare_rows(before, rows)
     with staged_run_dir(folder, overwrite=overwrite) as stage:

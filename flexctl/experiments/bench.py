@@ -24,7 +24,7 @@ from flexctl.planning.exact import exact_optimum
 from flexctl.planning.planner import PlanSettings, plan
 from flexctl.planning.search import GA_PRESETS
 
-__all__ = ["bench_simulation", "bench_planning", "BenchRow", "TARGETS", "bench_row", "compare_rows",
+__all__ = ["bench_simulation", "bench_planning", "bench_suite", "BenchRow", "TARGETS", "bench_row", "compare_rows",
            "simulated_time_s"]
 
 BenchRow = dict
@@ -40,7 +40,13 @@ TARGETS: dict[str, tuple[str, float]] = {
     "startup": ("<=", 0.5),  # s, `flexctl --version`
     "exact_optimum": ("<=", 50.0),  # ms
     "ga_paper": ("<=", 0.5),  # s
+    "suite_report_2w": ("<=", 300.0),  # s, the REPORT's suite (100 test scenarios x every strategy), 2 workers
+    "suite_speedup": (">=", 1.7),  # 2 workers against 1
 }
+
+
+HIGHER_IS_BETTER = ("x real time", "sim s / CPU s", "x")
+"""Units whose larger values are improvements (the rest are times)."""
 
 
 def bench_row(name: str, value: float, unit: str, note: str, target: str | None = None) -> BenchRow:
@@ -58,7 +64,7 @@ def compare_rows(before: list[BenchRow], now: list[BenchRow]) -> list[dict]:
 
     Returns dicts with ``name``, ``unit``, ``before``, ``now``, ``ratio`` (now / before, None
     when the figure is new or zero before) and ``better`` (True when the change is an
-    improvement: higher for "x real time", lower for times; None without a ratio).
+    improvement: higher for :data:`HIGHER_IS_BETTER` units, lower for times; None without a ratio).
     """
     old = {r["name"]: r for r in before}
     out = []
@@ -66,7 +72,7 @@ def compare_rows(before: list[BenchRow], now: list[BenchRow]) -> list[dict]:
         b = old.get(r["name"])
         bv = None if b is None else b.get("value")
         ratio = None if not isinstance(bv, (int, float)) or bv == 0 else r["value"] / bv
-        better = None if ratio is None else (ratio > 1.0 if r["unit"] == "x real time" else ratio < 1.0)
+        better = None if ratio is None else (ratio > 1.0 if r["unit"] in HIGHER_IS_BETTER else ratio < 1.0)
         out.append({"name": r["name"], "unit": r["unit"], "before": bv, "now": r["value"], "ratio": ratio,
                     "better": better, "target": r.get("target"), "met": r.get("met")})
     return out
@@ -175,4 +181,52 @@ def bench_planning(cfg: FlexctlConfig, repeats: int = 3,
         res = plan(problem, s, optimum=opt)
         rows.append(bench_row(f"one {label} run", t, "s",
                               f"{res.evaluations:,} time triples, gap {res.gap_to_optimum_pct:.3g} %", target))
+    return rows
+
+
+def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenarios: int = 100,
+                progress: Callable[[str], None] | None = None) -> list[BenchRow]:
+    """Suite throughput by strategy (simulated s per CPU s, in process) and the suite's wall time.
+
+    The wall time of ``scenarios`` test scenarios x every strategy is measured on 1 and 2 local
+    workers; the REPORT's suite (``report_scenarios`` scenarios) is that scaled by the count
+    (each scenario is drawn independently, so the mean cost per scenario carries over).
+    """
+    from flexctl.experiments.executor import ExecutorSpec  # noqa: PLC0415
+    from flexctl.experiments.suite import plan_suite, run_suite, run_suite_task  # noqa: PLC0415
+
+    say = progress or (lambda _msg: None)
+    plan = plan_suite(data, split="test", scenarios=scenarios, source_file=source_file)
+    plan.tasks = [t for t in plan.tasks if t.scenario.index >= 0]  # named scenarios (paper) aside
+    rows: list[BenchRow] = []
+    sim = {}
+    for sc in plan.scenarios:
+        if sc.index >= 0:
+            sim[sc.name] = next(float(o.partition("=")[2]) for o in sc.overrides if o.startswith("sim.k_max="))
+    dt = plan.base["sim"]["dt_s"]
+    for e in plan.strategies:
+        say(f"suite throughput: {e.label}")
+        tasks = [t for t in plan.tasks if t.strategy.label == e.label]
+        t0 = time.process_time()
+        for t in tasks:
+            run_suite_task(t)
+        cpu = time.process_time() - t0
+        simulated = sum(sim[t.scenario.name] * dt for t in tasks)
+        rows.append(bench_row(f"suite throughput: {e.label}", simulated / cpu, "sim s / CPU s",
+                              f"{len(tasks)} test scenarios, {simulated:.0f} s simulated in {cpu:.1f} s CPU"))
+    walls = {}
+    for w in (1, 2):
+        say(f"suite on {w} worker(s)")
+        t0 = time.perf_counter()
+        run_suite(plan, ExecutorSpec("local", w))
+        walls[w] = time.perf_counter() - t0
+    n = len(plan.tasks)
+    scale = report_scenarios / scenarios
+    for w in (1, 2):
+        rows.append(bench_row(f"REPORT suite ({report_scenarios} test scenarios x {len(plan.strategies)} strategies), "
+                              f"{w} worker{'s' if w > 1 else ''}", walls[w] * scale, "s",
+                              f"measured {walls[w]:.1f} s on {scenarios} scenarios ({n} runs), scaled",
+                              "suite_report_2w" if w == 2 else None))
+    rows.append(bench_row("suite: 2 workers against 1", walls[1] / walls[2], "x", "same tasks, wall time ratio",
+                          "suite_speedup"))
     return rows
