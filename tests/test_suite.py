@@ -136,6 +136,18 @@ def test_same_files_for_one_and_two_workers_and_resume(tmp_path: Path) -> None:
     assert table(two) == table(one)
 
 
+@pytest.mark.slow
+def test_dask_gives_the_same_table(tmp_path: Path) -> None:
+    local = _suite(tmp_path, "--workers", "2", name="local")
+    dask = _suite(tmp_path, "--executor", "dask", "--workers", "2", name="dask")
+
+    def table(p: Path) -> list[tuple]:
+        rows = list(csv.DictReader(open(p / "scenarios.csv", encoding="utf-8")))
+        return sorted(tuple(v for k, v in r.items() if k != "wall_s") for r in rows)
+
+    assert table(local) == table(dask)
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--set", "suite.trajectory.limit_fraction=2"], "limit_fraction"),
     (["--set", "suite.sensing.delay_s={uniform: [0, 5]}"], "delay_s"),
