@@ -13,6 +13,10 @@ __all__ = ["md_table", "kinematics_section", "table6_section", "baselines_sectio
            "generalisation_section"]
 
 
+PAPER_ONLY = ("*Paper scenario only: measured on the paper's trajectory, the one the controllers were "
+              "developed on; section 6d judges every strategy on held-out scenarios.*\n\n")
+
+
 def _f(x: Any, digits: int = 4) -> str:
     if x is None:
         return "-"
@@ -189,6 +193,7 @@ against PD with gravity compensation and against a flatness-based feed-forward P
 def baselines_section(nominal: dict, noise: dict | None, dist: dict | None) -> str:
     """Every strategy in the nominal, noise and disturbance cases, with what each result says."""
     text = ("## 4. Against standard baselines\n\n"
+            + PAPER_ONLY +
             "The paper measures the hierarchy against a PD without any model. A control engineer would deploy "
             "a model-based PD instead; both baselines below drive the same PD bottom layer with the same gains "
             "(docs/control.md, \"Baselines\"):\n\n"
@@ -291,6 +296,7 @@ def study_section(study: dict) -> str:
     kw, kn = study["keys"]
     ws, nps = study["grid"][kw], study["grid"][kn]
     text = ("## 6b. Two-parameter study: PD bandwidth x MPC horizon (not in the paper)\n\n"
+            + PAPER_ONLY +
             "The nominal run at every combination of the PD bandwidth w (Kp, Kd by the same rule) and the MPC "
             "horizon np (nc = 5), every strategy; terminal SSE in mm^2 (`flexctl sweep` with "
             f"`--grid {kw}=...` `--grid {kn}=...` gives the same table for any keys). Strategies without an MPC "
@@ -394,6 +400,7 @@ def robustness_section(study: dict, header: Sequence[str], rows: Sequence[Sequen
     mc = study["monte_carlo"]
     ext, step = cs.get("external_torque", {}), cs.get("state_step", {})
     text = ("## 6c. Robustness beyond the paper\n\n"
+            + PAPER_ONLY +
             "The paper tests its hierarchy only on the very model it was designed with. Here the simulated arm "
             "differs from the model (`plant:`; the controllers, their models, filters and PD gains keep the "
             "nominal robot) or is pushed physically (`cases:`), one change at a time, then all at once in a "
