@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from flexctl.config.planfile import read_plan_file
 from flexctl.core.poly353 import Trajectory353
-from flexctl.errors import InputError
 from flexctl.io.results import write_csv, write_json
 from flexctl.planning.planner import PlanResult
 

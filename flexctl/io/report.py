@@ -299,7 +299,7 @@ def study_section(study: dict) -> str:
         cell = {(r[kw], r[kn]): (r["terminal_sse_mm2"] if r["status"] == "ok" else r["status"])
                 for r in study["rows"] if r["strategy"] == name}
         rows = [[w, *(cell.get((w, n)) for n in nps)] for w in ws]
-        text += f"\n`{name}`:\n\n" + md_table([f"w (rad/s) \\ np", *map(str, nps)], rows)
+        text += f"\n`{name}`:\n\n" + md_table(["w (rad/s) \\ np", *map(str, nps)], rows)
         ok = {k: v for k, v in cell.items() if not isinstance(v, str)}
         if ok:
             best[name] = min(ok, key=ok.get)
@@ -370,7 +370,7 @@ def _pulse_recovery_text(study: dict, aim_deg: float = 0.01) -> str:
     if not res:
         return ""
     bound = next(iter(res.values()))["pulse_ringing_bound_deg"]
-    text = (f"\n\n**After the torque pulse.** Largest link error per joint from 1 s after the pulse's end (deg): "
+    text = ("\n\n**After the torque pulse.** Largest link error per joint from 1 s after the pulse's end (deg): "
             + "; ".join(f"`{s}` {_vec(r['after_pulse_max_deg'])}" for s, r in res.items())
             + f". An undamped spring mode of the model can keep ringing by up to 2 tau / K = {_vec(bound)} "
               "whatever the controller (a torque step on a link whose motor hardly moves leaves an oscillation of "

@@ -220,7 +220,10 @@ def test_overshoot_reduction_needs_the_unmodelled_inertia():
     assert pd[:, 1].max() <= 30.0 + 1.0 + 1e-6  # + the 1 deg calibration offset
     pd_real = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]])
     h = _simulate(HierarchicalStrategy(hw.mpc), hw, [[0, 0, 0], [30, 30, 30]])
-    ov = lambda q, off: (q[50:, 1].max() - (30 + off)) / 30 * 100
+
+    def ov(q, off):
+        return (q[50:, 1].max() - (30 + off)) / 30 * 100
+
     assert ov(h, 0.0) < ov(pd_real, 1.0)
 
 
