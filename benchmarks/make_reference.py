@@ -1,4 +1,4 @@
-"""Regenerate tests/data/paper_pd_reference.npz: the full paper PD run by solve_ivp (DOP853, rtol 1e-10).
+"""Regenerate flexctl/resources/reference/paper_pd_reference.npz (package data): the full paper PD run by solve_ivp (DOP853, rtol 1e-10).
 
 Usage: python benchmarks/make_reference.py [--k-end K]
 Takes several minutes (about 1e6 right-hand-side evaluations). The test suite checks
@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--k-end", type=int, default=None)
-    ap.add_argument("--out", type=Path, default=ROOT / "tests" / "data" / "paper_pd_reference.npz")
+    ap.add_argument("--out", type=Path, default=ROOT / "flexctl" / "resources" / "reference" / "paper_pd_reference.npz")
     args = ap.parse_args()
     sc = build_scenario(load_config(ROOT / "configs" / "paper.yaml"))
     ref = reference_pd_run(sc.plant, sc.gains, sc.target.evaluate, sc.settings, k_end=args.k_end,

@@ -32,14 +32,27 @@ def test_repository_configs_are_the_packaged_ones():
     assert configs_dir().resolve().is_relative_to((ROOT / "flexctl").resolve())
 
 
-def test_pyproject_ships_every_packaged_yaml():
+def test_pyproject_ships_every_packaged_resource():
+    """Every file under flexctl/resources/ (configs, robots, the integrator reference) and py.typed."""
     import tomllib
 
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     globs = data["tool"]["setuptools"]["package-data"]["flexctl"]
     pkg = ROOT / "flexctl"
     shipped = {p for g in globs for p in pkg.glob(g)}
-    assert {p for p in (pkg / "resources" / "configs").rglob("*.yaml")} <= shipped
+    resources = {p for p in (pkg / "resources").rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                 and p.suffix != ".py"}
+    assert (pkg / "resources" / "reference" / "paper_pd_reference.npz") in resources
+    assert resources | {pkg / "py.typed"} <= shipped
+
+
+def test_the_version_is_written_once():
+    """pyproject.toml takes the version from flexctl.__version__ (setuptools' dynamic version)."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" not in data["project"] and "version" in data["project"]["dynamic"]
+    assert data["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "flexctl.__version__"}
 
 
 def test_init_copies_examples_and_never_overwrites(tmp_path):

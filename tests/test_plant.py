@@ -16,7 +16,7 @@ from flexctl.sim.runner import PDStrategy, SimSettings, simulate
 from tests.conftest import PAPER_CFG, ROOT
 
 N = 6
-REF_FILE = ROOT / "tests" / "data" / "paper_pd_reference.npz"
+REF_FILE = ROOT / "flexctl" / "resources" / "reference" / "paper_pd_reference.npz"
 
 
 def _free_run(plant, s0, windows, h=0.02 / 30, m=30, tau=None):
@@ -114,7 +114,7 @@ def test_integrator_matches_stored_full_reference():
 
     Targets (issue 3): < 1e-5 rad on joints 1-3, < 1e-4 rad on joints 4-6, < 0.01 mm terminal.
     """
-    assert REF_FILE.exists(), "tests/data/paper_pd_reference.npz is missing: run benchmarks/make_reference.py"
+    assert REF_FILE.exists(), "flexctl/resources/reference/paper_pd_reference.npz is missing: run benchmarks/make_reference.py"
     stored = np.load(REF_FILE)
     sc = build_scenario(load_config(PAPER_CFG))
     assert str(stored["fingerprint"]) == fingerprint(sc.plant, sc.gains, stored["set_points"], sc.settings), \

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 from scipy import sparse
@@ -110,3 +111,31 @@ def test_a_partial_reproduction_writes_each_case_section_on_its_own(tmp_path):
                                                                               "git_commit": None})
         assert (stage / section / "compare.json").is_file()
         assert not (stage / other).exists()
+
+
+def test_the_integrator_reference_is_package_data_and_its_section_checks(tmp_path):
+    """``reproduce`` reads the solve_ivp reference from the package (what a wheel installs), and the
+    integrator section it gives matches the committed ``results/paper/integrator`` within ``--check``'s
+    tolerance; a partial ``--check --section table6`` compares that folder too (table6's PD run makes it)."""
+    import flexctl
+    from flexctl.cli.reproduce import _reference
+    from flexctl.experiments.reproduce import integrator_accuracy
+    from flexctl.experiments.runs import run_strategy
+    from flexctl.experiments.scenario import build_scenario
+    from flexctl.io.reference import packaged_reference_path
+    from flexctl.io.reproduction import section_folders
+    from flexctl.io.results import write_json
+    from flexctl.sim.runner import PDStrategy
+    from tests.conftest import ROOT
+
+    assert packaged_reference_path().resolve().is_relative_to(Path(flexctl.__file__).resolve().parent)
+    ref = _reference()
+    assert ref is not None and ref["method"] == "DOP853"
+    sc = build_scenario(load_config(PAPER_CFG))
+    acc = integrator_accuracy(sc, run_strategy(sc, PDStrategy()), ref)
+    assert acc is not None  # the stored run's fingerprint is this scenario's
+    write_json(tmp_path / "integrator" / "accuracy.json", acc)
+    problems, n = compare_trees(ROOT / "results" / "paper", tmp_path, only={"integrator"})
+    assert n == 1 and problems == [], problems
+    assert section_folders(("table6",)) == {"table6", "integrator"}
+    assert section_folders(("planning", "noise")) == {"planning", "noise"}

@@ -16,11 +16,10 @@ DEFAULT_OUT = Path("results/paper")
 
 
 def _reference() -> dict | None:
-    """The stored solve_ivp reference of a source checkout (absent from an installed wheel)."""
-    import flexctl  # noqa: PLC0415
-    from flexctl.io.reference import load_reference  # noqa: PLC0415
+    """The stored solve_ivp reference shipped in the package (None only if it was removed)."""
+    from flexctl.io.reference import load_reference, packaged_reference_path  # noqa: PLC0415
 
-    return load_reference(Path(flexctl.__file__).resolve().parents[1] / "tests" / "data" / "paper_pd_reference.npz")
+    return load_reference(packaged_reference_path())
 
 
 def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, *, overwrite: bool,
@@ -84,13 +83,14 @@ def reproduce(
         say(f"reproduction written to {out} (see {out / 'REPORT.md'})")
         return
     from flexctl.io.check import compare_trees  # noqa: PLC0415
+    from flexctl.io.reproduction import section_folders  # noqa: PLC0415
 
     if not out.is_dir():
         raise CheckError(f"--check: no committed reproduction at {out}")
     with tempfile.TemporaryDirectory(prefix="flexctl-reproduce-") as tmp:
         fresh = Path(tmp) / "paper"
         run_reproduction(fresh, sections, workers, overwrite=False, quiet=quiet)
-        problems, n = compare_trees(out, fresh, only=set(sections) if section else None)
+        problems, n = compare_trees(out, fresh, only=section_folders(sections) if section else None)
     if problems:
         console.print(table("reproduce --check: mismatches", ["file", "where", "committed", "fresh", "why"],
                             [[p.file, p.path, str(p.committed)[:40], str(p.fresh)[:40], p.why] for p in problems[:40]]))

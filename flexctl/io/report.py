@@ -468,7 +468,7 @@ def _dist_text(d: dict) -> str:
 
 def integrator_section(acc: dict | None) -> str:
     if not acc:
-        return ("## 7. Integrator accuracy\n\nThe stored solve_ivp reference (tests/data/paper_pd_reference.npz) "
+        return ("## 7. Integrator accuracy\n\nThe stored solve_ivp reference (flexctl/resources/reference/paper_pd_reference.npz) "
                 "was not available, so this section was skipped.\n")
     rows = [[f"joint {i + 1}", acc["max_abs_q_err_rad"][i], "1e-5" if i < 3 else "1e-4"] for i in range(6)]
     rows.append(["terminal (mm)", acc["max_terminal_err_mm"], "0.01"])

@@ -20,7 +20,15 @@ from flexctl.io.check import bench_headline
 from flexctl.io.robust import write_robustness_study
 from flexctl.io.runs import write_comparison, write_sim_run
 
-__all__ = ["write_reproduction", "write_planning", "write_bench"]
+__all__ = ["write_reproduction", "write_planning", "write_bench", "section_folders"]
+
+_EXTRA_FOLDERS = {"table6": ("integrator",)}
+"""Folders a section writes besides its own: the integrator's accuracy is measured on Table 6's PD run."""
+
+
+def section_folders(sections: tuple[str, ...] | list[str]) -> set[str]:
+    """The top-level folders of a reproduction that ``sections`` write (what a partial ``--check`` compares)."""
+    return {f for s in sections for f in (s, *_EXTRA_FOLDERS.get(s, ()))}
 
 
 def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
