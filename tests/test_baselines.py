@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 from flexctl.cli.app import main
 from flexctl.config.schema import load_config
 from flexctl.core.plant import FlexibleJointPlant, join_state
@@ -149,10 +149,10 @@ def test_a_registered_strategy_is_accepted_by_simulate_and_compare(tmp_path):
 
 
 def test_unknown_strategy_names_exit_2_naming_them():
-    r = run_cli("compare", str(PAPER_CFG), "--strategies", "pd,mpc-magic", "--no-sweep")
+    r = invoke_cli("compare", str(PAPER_CFG), "--strategies", "pd,mpc-magic", "--no-sweep")
     assert r.returncode == 2 and "mpc-magic" in r.stderr and "feedforward" in r.stderr
     assert "Traceback" not in r.stderr
-    r = run_cli("simulate", str(PAPER_CFG), "--strategy", "nope")
+    r = invoke_cli("simulate", str(PAPER_CFG), "--strategy", "nope")
     assert r.returncode == 2 and "nope" in r.stderr
     with pytest.raises(InputError, match="more than once"):
         registry.check_strategy_names(["pd", "pd"], "--strategies")

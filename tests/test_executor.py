@@ -104,15 +104,12 @@ def test_bad_choices_are_input_errors(monkeypatch) -> None:
     assert str(exc.value) == DASK_MISSING and "pip install 'flexctl[dask]'" in DASK_MISSING
 
 
-def test_missing_dask_exits_2_before_running(tmp_path: Path) -> None:
-    # a site folder whose `distributed` module fails to import, first on the path of the CLI
-    fake = tmp_path / "site"
-    fake.mkdir()
-    (fake / "distributed.py").write_text("raise ImportError('no dask here')\n")
-    env = {**os.environ, "PYTHONPATH": f"{fake}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    res = subprocess.run([sys.executable, "-m", "flexctl", "sweep", str(PAPER_CFG), "--grid", "sim.dt_s=0.02",
-                          "--executor", "dask", "--out", str(tmp_path / "out")],
-                         cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
+def test_missing_dask_exits_2_before_running(tmp_path: Path, monkeypatch) -> None:
+    from tests.conftest import invoke_cli
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed: import fails
+    res = invoke_cli("sweep", str(PAPER_CFG), "--grid", "sim.dt_s=0.02", "--executor", "dask",
+                     "--out", str(tmp_path / "out"))
     assert res.returncode == 2, res.stderr
     assert "pip install 'flexctl[dask]'" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()

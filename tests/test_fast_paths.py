@@ -30,7 +30,7 @@ from flexctl.core.robot import RobotModel
 from flexctl.experiments.bench import TARGETS, bench_row, compare_rows
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import build_scenario
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 from tests.test_architecture import MODULES, _imports
 
 RNG = np.random.default_rng(14)
@@ -293,7 +293,7 @@ def test_bench_compare_with_a_bad_file_is_an_input_error(tmp_path):
     bad = tmp_path / "bench.json"
     bad.write_text(json.dumps({"rows": [{"value": 1.0}]}))
     for target in (bad, tmp_path / "missing.json"):
-        res = run_cli("bench", "--compare", str(target), "--no-processes", "-o", str(tmp_path / "out"))
+        res = invoke_cli("bench", "--compare", str(target), "--no-processes", "-o", str(tmp_path / "out"))
         assert res.returncode == 2, res.stderr
         assert "--compare" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()

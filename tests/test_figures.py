@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from flexctl.io.figures import case_window
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 
 
 def test_case_window_from_paper_case2_and_from_combined_cases():
@@ -18,10 +18,10 @@ def test_case_window_from_paper_case2_and_from_combined_cases():
 
 def test_plot_of_a_noise_folder_draws_the_seed_spread(tmp_path):
     out = tmp_path / "noise"
-    r = run_cli("noise", str(PAPER_CFG), "--seeds", "2", "--strategies", "pd,feedforward", "--set", "sim.k_max=20",
+    r = invoke_cli("noise", str(PAPER_CFG), "--seeds", "2", "--strategies", "pd,feedforward", "--set", "sim.k_max=20",
                 "-q", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    r = run_cli("plot", str(out))
+    r = invoke_cli("plot", str(out))
     assert r.returncode == 0, r.stderr
     png = out / "figures" / "noise_seed_spread.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

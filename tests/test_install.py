@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.conftest import ROOT, run_cli
+from tests.conftest import ROOT, invoke_cli
 
 EXAMPLE = ROOT / "docs" / "api_example.py"
 
@@ -57,26 +57,26 @@ def test_the_version_is_written_once():
 
 def test_init_copies_examples_and_never_overwrites(tmp_path):
     target = tmp_path / "demo"
-    r = run_cli("init", str(target))
+    r = invoke_cli("init", str(target))
     assert r.returncode == 0, r.stderr
     src = ROOT / "flexctl" / "resources" / "configs"
     for rel in ("paper.yaml", "learm.yaml", "robots/paper-arm.yaml", "robots/learm.yaml"):
         assert (target / rel).read_bytes() == (src / rel).read_bytes()
     (target / "paper.yaml").write_text("# my edits\n")
-    r = run_cli("init", str(target))
+    r = invoke_cli("init", str(target))
     assert r.returncode == 0 and "kept" in r.stdout
     assert (target / "paper.yaml").read_text() == "# my edits\n"
     (tmp_path / "afile").write_text("x")
-    r = run_cli("init", str(tmp_path / "afile"))
+    r = invoke_cli("init", str(tmp_path / "afile"))
     assert r.returncode == 2 and "not a folder" in r.stderr
 
 
 def test_initialised_folder_runs_from_anywhere(tmp_path):
     """After `flexctl init`, the example configs work from their folder, robots from ./robots."""
-    run_cli("init", str(tmp_path))
-    r = run_cli("check", "paper.yaml", "--set", "sim.k_max=20", cwd=tmp_path)
+    invoke_cli("init", str(tmp_path))
+    r = invoke_cli("check", "paper.yaml", "--set", "sim.k_max=20", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    r = run_cli("plan", "paper.yaml", "--method", "exact", "--out", "p", cwd=tmp_path)
+    r = invoke_cli("plan", "paper.yaml", "--method", "exact", "--out", "p", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "p" / "manifest.json").read_text())["config_file"] == "paper.yaml"
 
@@ -117,13 +117,13 @@ def test_robot_lookup_order(tmp_path):
         else:
             os.environ["FLEXCTL_ROBOT_PATH"] = old
     cfg.write_text(f"robot: {ROOT / 'configs' / 'paper.yaml'}\n")
-    r = run_cli("check", str(cfg))
+    r = invoke_cli("check", str(cfg))
     assert r.returncode == 2 and "is a flexctl config, not a robot model" in r.stderr
 
 
 def test_api_example_runs_as_a_user_would(tmp_path):
     """The README's first Python example (docs/api_example.py), in a folder after `flexctl init`."""
-    assert run_cli("init", str(tmp_path)).returncode == 0
+    assert invoke_cli("init", str(tmp_path)).returncode == 0
     script = tmp_path / "api_example.py"
     script.write_text(EXAMPLE.read_text())
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True,

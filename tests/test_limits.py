@@ -1,6 +1,7 @@
-"""Bounded input through the real CLI: oversized, deep, hostile or physically impossible
+"""Bounded input through the CLI: oversized, deep, hostile or physically impossible
 configs exit 2 with a message naming the field, fast, without a traceback; messages print
-user text literally (no rich markup)."""
+user text literally (no rich markup). In process through the app's entry point, except the
+warnings test, which is about what a user's terminal shows (a real process)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import time
 import pytest
 import yaml
 
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli, run_cli
 
 
 def _paper() -> dict:
@@ -42,20 +43,20 @@ def test_alias_bomb_is_refused_fast(tmp_path):
     p = _write(tmp_path, _robot_line() + "\n".join(lines) + "\n")
     t0 = time.perf_counter()
     for cmd in ("check", "simulate"):
-        _exit2(run_cli(cmd, str(p), timeout=60), "alias", "values once aliases are expanded")
+        _exit2(invoke_cli(cmd, str(p)), "alias", "values once aliases are expanded")
     assert time.perf_counter() - t0 < 60  # a hang guard, not a speed measurement
 
 
 def test_deep_nesting_and_a_huge_integer(tmp_path):
     deep = _write(tmp_path, _robot_line() + "plan: " + "[" * 5000 + "]" * 5000 + "\n", "deep.yaml")
-    _exit2(run_cli("check", str(deep)), "nested deeper than")
+    _exit2(invoke_cli("check", str(deep)), "nested deeper than")
     big = _write(tmp_path, _robot_line() + "sim: {k_max: " + "7" * 5001 + "}\n", "big.yaml")
-    err = _exit2(run_cli("check", str(big)), "an integer of 5001 digits")
+    err = _exit2(invoke_cli("check", str(big)), "an integer of 5001 digits")
     assert "7777777777" * 10 not in err  # the value is not echoed whole
 
 
 def test_huge_run_is_refused_by_check_with_a_memory_estimate(tmp_path):
-    r = run_cli("check", str(PAPER_CFG), "--set", "sim.k_max=1000000000")
+    r = invoke_cli("check", str(PAPER_CFG), "--set", "sim.k_max=1000000000")
     _exit2(r, "sim.k_max", "1000000000", "GB")
 
 
@@ -71,7 +72,7 @@ def test_huge_run_is_refused_by_check_with_a_memory_estimate(tmp_path):
     ("sim", "{dt_s: 1.0e-9, target: {kind: times, times_s: [7.3, 2.5, 4.25]}}", ["sim.k_max", "samples"]),
 ])
 def test_every_length_and_count_is_bounded(key, value, needles):
-    _exit2(run_cli("check", str(PAPER_CFG), "--set", f"{key}={value}"), *needles)
+    _exit2(invoke_cli("check", str(PAPER_CFG), "--set", f"{key}={value}"), *needles)
 
 
 def _robot_variant(tmp_path, mutate) -> str:
@@ -100,8 +101,8 @@ def _robot_variant(tmp_path, mutate) -> str:
 ])
 def test_check_rejects_what_simulate_rejects(tmp_path, what, mutate, needles):
     p = _robot_variant(tmp_path, mutate)
-    _exit2(run_cli("check", p), *needles)
-    _exit2(run_cli("simulate", p, "--out", str(tmp_path / "run")))
+    _exit2(invoke_cli("check", p), *needles)
+    _exit2(invoke_cli("simulate", p, "--out", str(tmp_path / "run")))
     assert not (tmp_path / "run").exists()
 
 
@@ -110,7 +111,7 @@ def test_waypoints_outside_the_joint_limits(tmp_path):
     cfg["plan"]["waypoints_deg"][2][3] = 200.0  # paper-arm joint 4 is limited to [-180, 180]
     p = _write(tmp_path, yaml.safe_dump(cfg))
     for cmd in ("check", "simulate", "plan"):
-        _exit2(run_cli(cmd, str(p), "--out", str(tmp_path / cmd)) if cmd != "check" else run_cli(cmd, str(p)),
+        _exit2(invoke_cli(cmd, str(p), "--out", str(tmp_path / cmd)) if cmd != "check" else invoke_cli(cmd, str(p)),
                "waypoints_deg[2] joint 4 = 200.0 deg", "limits_deg")
 
 
@@ -123,7 +124,7 @@ def test_waypoints_outside_the_joint_limits(tmp_path):
       "--sensor-port", "forearm=[/]b", "--sensor-port", "hand=[/]c"], "/dev/[/]nothing"),
 ])
 def test_messages_print_user_text_literally(args, literal):
-    r = run_cli(*args)
+    r = invoke_cli(*args)
     assert r.returncode in (2, 6), (r.returncode, r.stderr)
     assert "Traceback" not in r.stdout + r.stderr and "MarkupError" not in r.stderr
     assert literal in r.stderr, r.stderr
@@ -131,7 +132,8 @@ def test_messages_print_user_text_literally(args, literal):
 
 def test_numpy_warnings_do_not_leak(tmp_path):
     # PD gains far beyond what the integrator can follow: the state overflows at once (numpy
-    # would warn "overflow encountered"); the user sees the divergence error only
+    # would warn "overflow encountered"); the user sees the divergence error only. A real process:
+    # in this one pytest records warnings instead of printing them, so the test could not fail
     cfg = _paper()
     cfg["robot"] = str(PAPER_CFG.parent / "robots" / "paper-arm.yaml")
     cfg["control"]["pd"]["w_rad_s"] = 1e5

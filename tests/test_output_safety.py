@@ -1,8 +1,10 @@
-"""Output folders through the real CLI: flexctl never deletes a file it did not write.
+"""Output folders through the CLI: flexctl never deletes a file it did not write.
 
 Each case of issue 10's list: a user's file in --out (with and without --overwrite),
 --overwrite of an earlier run, a file added to an earlier run, `.`/`..`/home/`/`,
 a symlinked --out, concurrent runs on one --out and a file dropped in during a run.
+The commands run in process through the app's entry point, except the concurrent ones
+(separate processes are the point there).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import PAPER_CFG, ROOT, run_cli
+from tests.conftest import PAPER_CFG, ROOT, invoke_cli
 
 PLAN = ("plan", str(PAPER_CFG), "--method", "exact")  # a full command that runs in well under a second
 
@@ -40,10 +42,10 @@ def test_a_users_file_survives_with_and_without_overwrite(tmp_path):
     out = tmp_path / "thesis"
     out.mkdir()
     (out / "thesis.tex").write_text("\\chapter{Results}\n")
-    _refused(run_cli(*PLAN, "--out", str(out)), "not empty")
-    _refused(run_cli(*PLAN, "--out", str(out), "--overwrite"), "no flexctl manifest.json", "nothing was deleted")
-    _refused(run_cli("reproduce", "--out", str(out), "--section", "planning"), "not empty")
-    _refused(run_cli("reproduce", "--out", str(out), "--section", "planning", "--overwrite"), "no flexctl manifest")
+    _refused(invoke_cli(*PLAN, "--out", str(out)), "not empty")
+    _refused(invoke_cli(*PLAN, "--out", str(out), "--overwrite"), "no flexctl manifest.json", "nothing was deleted")
+    _refused(invoke_cli("reproduce", "--out", str(out), "--section", "planning"), "not empty")
+    _refused(invoke_cli("reproduce", "--out", str(out), "--section", "planning", "--overwrite"), "no flexctl manifest")
     assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]
     assert (out / "thesis.tex").read_text() == "\\chapter{Results}\n"
     assert not list(tmp_path.glob(".thesis*")), "no stage left behind"
@@ -51,18 +53,18 @@ def test_a_users_file_survives_with_and_without_overwrite(tmp_path):
 
 def test_overwrite_replaces_an_earlier_run_but_not_a_file_added_to_it(tmp_path):
     out = tmp_path / "run"
-    _ok(run_cli(*PLAN, "--out", str(out)))
+    _ok(invoke_cli(*PLAN, "--out", str(out)))
     first = _manifest(out)
     assert set(first["files"]) == {"plan.json", "trajectory.csv"}
-    _refused(run_cli(*PLAN, "--out", str(out)), "not empty", "--overwrite")
-    _ok(run_cli(*PLAN, "--out", str(out), "--overwrite", "--set", "plan.seed=7"))
+    _refused(invoke_cli(*PLAN, "--out", str(out)), "not empty", "--overwrite")
+    _ok(invoke_cli(*PLAN, "--out", str(out), "--overwrite", "--set", "plan.seed=7"))
     second = _manifest(out)
     assert second["start_time"] != first["start_time"]
     assert second["overrides"] == ["plan.seed=7"]
     (out / "notes.txt").write_text("my notes")
     (out / "sub").mkdir()
     (out / "sub" / "data.csv").write_text("1,2\n")
-    _refused(run_cli(*PLAN, "--out", str(out), "--overwrite"), "did not write", "notes.txt", "sub/data.csv")
+    _refused(invoke_cli(*PLAN, "--out", str(out), "--overwrite"), "did not write", "notes.txt", "sub/data.csv")
     assert (out / "notes.txt").read_text() == "my notes"
     assert (out / "sub" / "data.csv").read_text() == "1,2\n"
     assert _manifest(out)["start_time"] == second["start_time"]
@@ -76,9 +78,7 @@ def test_current_parent_home_and_root_are_refused(tmp_path, where):
     keep.write_text("x")
     env_home = tmp_path / "work"
     out = {"home": str(env_home), ".": ".", "..": "..", "/": "/"}[where]
-    env = {**os.environ, "HOME": str(env_home), "FLEXCTL_DEBUG": "", "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "flexctl", *PLAN, "--out", out, "--overwrite"], cwd=cwd,
-                       capture_output=True, text=True, timeout=120, env=env)
+    r = invoke_cli(*PLAN, "--out", out, "--overwrite", cwd=cwd, env={"HOME": str(env_home)})
     _refused(r, "a run needs a folder of its own")
     assert keep.read_text() == "x"
     assert sorted(p.name for p in cwd.iterdir()) == ["keep.txt"]
@@ -90,10 +90,10 @@ def test_symlinked_out_folder_is_written_inside(tmp_path):
     real.mkdir()
     link = tmp_path / "link"
     link.symlink_to(real, target_is_directory=True)
-    _ok(run_cli(*PLAN, "--out", str(link)))
+    _ok(invoke_cli(*PLAN, "--out", str(link)))
     assert link.is_symlink() and link.resolve() == real.resolve()
     assert {"plan.json", "trajectory.csv", "manifest.json"} <= {p.name for p in real.iterdir()}
-    _ok(run_cli(*PLAN, "--out", str(link), "--overwrite"))  # an earlier run behind the link is replaced
+    _ok(invoke_cli(*PLAN, "--out", str(link), "--overwrite"))  # an earlier run behind the link is replaced
     assert link.is_symlink()
     assert not [p for p in real.iterdir() if p.name.startswith(".")], "no stage left inside"
 

@@ -14,7 +14,7 @@ from flexctl.experiments.compare import noise_study
 from flexctl.experiments.scenario import build_scenario
 from flexctl.sim.feedback import StepDisturbance, UniformNoise
 from flexctl.sim.runner import PDStrategy, SimSettings, simulate
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 
 
 def test_divergence_names_sample_and_joint():
@@ -32,7 +32,7 @@ def test_divergence_through_cli_leaves_no_result(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(cfg)
     out = tmp_path / "run"
-    r = run_cli("simulate", str(p), "--out", str(out), "-q")
+    r = invoke_cli("simulate", str(p), "--out", str(out), "-q")
     assert r.returncode == 4, r.stderr
     assert "diverged at sample" in r.stderr and "q4" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists() and not any(tmp_path.glob(".run.*"))
@@ -66,7 +66,7 @@ def cli_runs(tmp_path_factory):
                        ("noise", ["noise", str(PAPER_CFG), "--seeds", "3"]),
                        ("disturb", ["disturb", str(PAPER_CFG)])):
         folder = base / name
-        r = run_cli(*args, "--out", str(folder), "-q")
+        r = invoke_cli(*args, "--out", str(folder), "-q")
         assert r.returncode == 0, (name, r.stderr)
         out[name] = folder
     return out

@@ -14,7 +14,7 @@ from flexctl.experiments.compare import noise_study
 from flexctl.experiments.sweep import SweepTask, parse_grid, plan_sweep, run_sweep_task
 from flexctl.errors import ConfigError
 from flexctl.io.sweep import read_sweep_csv
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 
 SHORT = ("--set", "sim.k_max=20")
 GRID = ("--grid", "control.pd.w_rad_s=15,30", "--grid", "control.mpc.np=5,10")
@@ -22,7 +22,7 @@ PAIR = ("--strategies", "pd,hierarchical")
 
 
 def _sweep(out: Path, *extra: str) -> list[dict[str, str]]:
-    res = run_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--quiet", "--out", str(out), *extra)
+    res = invoke_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--quiet", "--out", str(out), *extra)
     assert res.returncode == 0, res.stderr
     return read_sweep_csv(out / "sweep.csv")[1]
 
@@ -92,13 +92,13 @@ def test_resume_runs_only_the_missing_rows(reference, tmp_path: Path) -> None:
     lines = (src / "sweep.csv").read_text().splitlines(keepends=True)
     kept = "".join(lines[:4])  # header + 3 finished rows
     (out / "sweep.csv").write_text(kept + lines[4][:25])  # and a row cut short by a kill
-    res = run_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--out", str(out), "--resume", "--workers", "2")
+    res = invoke_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--out", str(out), "--resume", "--workers", "2")
     assert res.returncode == 0, res.stderr
     assert "3 already done, 5 to run" in res.stdout
     text = (out / "sweep.csv").read_text()
     assert text.startswith(kept)
     assert _content(read_sweep_csv(out / "sweep.csv")[1]) == _content(rows)
-    again = run_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--out", str(out), "--resume")
+    again = invoke_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, *PAIR, "--out", str(out), "--resume")
     assert again.returncode == 0 and "8 already done, 0 to run" in again.stdout
     assert (out / "sweep.csv").read_text() == text
 
@@ -108,22 +108,22 @@ def test_resume_refuses_other_folders_and_configs(reference, tmp_path: Path) -> 
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("user file")
-    res = run_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, "--out", str(mine), "--resume")
+    res = invoke_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, "--out", str(mine), "--resume")
     assert res.returncode == 2 and "not a flexctl sweep folder" in res.stderr
-    res = run_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, "--out", str(mine))
+    res = invoke_cli("sweep", str(PAPER_CFG), *GRID, *SHORT, "--out", str(mine))
     assert res.returncode == 2 and "not empty" in res.stderr
     assert (mine / "notes.txt").read_text() == "user file"
     before = (src / "sweep.csv").read_text()
-    res = run_cli("sweep", str(PAPER_CFG), *GRID, "--set", "sim.k_max=21", *PAIR, "--out", str(src), "--resume")
+    res = invoke_cli("sweep", str(PAPER_CFG), *GRID, "--set", "sim.k_max=21", *PAIR, "--out", str(src), "--resume")
     assert res.returncode == 2 and "another config" in res.stderr
-    res = run_cli("sweep", str(PAPER_CFG), "--grid", "control.pd.w_rad_s=15,30", *SHORT, *PAIR,
+    res = invoke_cli("sweep", str(PAPER_CFG), "--grid", "control.pd.w_rad_s=15,30", *SHORT, *PAIR,
                   "--out", str(src), "--resume")
     assert res.returncode == 2 and "same swept keys" in res.stderr
     assert (src / "sweep.csv").read_text() == before
 
 
 def test_failing_points_are_rows_with_their_status(tmp_path: Path) -> None:
-    res = run_cli("sweep", str(PAPER_CFG), "--grid", "sim.angle_bound_deg=720,0.001",
+    res = invoke_cli("sweep", str(PAPER_CFG), "--grid", "sim.angle_bound_deg=720,0.001",
                   "--grid", "robot.joints.0.stiffness_nm_rad=10000.0,null", *SHORT, "--strategies", "pd",
                   "--workers", "1", "--quiet", "--out", str(tmp_path / "out"))
     assert res.returncode == 0, res.stderr
@@ -164,7 +164,7 @@ def test_bad_grids_are_refused_naming_them(grid: list[str], needles: list[str]) 
 @pytest.mark.parametrize("grid,needle", [("control.mpc.nq=1,2", "control.mpc.nq: unknown key"),
                                          ("sim.dt_s=0.01,-1", "--grid sim.dt_s=-1")])
 def test_bad_grids_exit_2_before_any_run(tmp_path: Path, grid: str, needle: str) -> None:
-    res = run_cli("sweep", str(PAPER_CFG), "--grid", grid, "--out", str(tmp_path / "out"))
+    res = invoke_cli("sweep", str(PAPER_CFG), "--grid", grid, "--out", str(tmp_path / "out"))
     assert res.returncode == 2, res.stderr
     assert needle in res.stderr and "Traceback" not in res.stderr + res.stdout
     assert not (tmp_path / "out").exists()
@@ -178,7 +178,7 @@ def test_other_bad_options_exit_2(tmp_path: Path) -> None:
                          (["--scheduler", "tcp://127.0.0.1:1", *grid, *out], "--scheduler"),
                          (["--resume", *grid], "--resume needs --out"),
                          (out, "nothing to sweep")):
-        res = run_cli("sweep", str(PAPER_CFG), *args)
+        res = invoke_cli("sweep", str(PAPER_CFG), *args)
         assert res.returncode == 2, (args, res.stderr)
         assert needle in res.stderr and "Traceback" not in res.stderr
         assert not (tmp_path / "o").exists()

@@ -237,13 +237,15 @@ def test_forbidden_port_is_a_clear_exit_6(bench_config, tmp_path, monkeypatch, c
 
 
 def test_bad_command_lines_exit_2(bench_config, tmp_path):
-    res = cli(["hw", str(bench_config), "--port", "/dev/null", "--sensor-port", "elbow=/dev/null"])
+    from tests.conftest import invoke_cli  # the contract of the command line: in process
+
+    res = invoke_cli("hw", str(bench_config), "--port", "/dev/null", "--sensor-port", "elbow=/dev/null")
     assert res.returncode == 2 and "unknown sensor(s) elbow" in res.stderr
-    res = cli(["hw", str(bench_config), "--port", "/dev/null"])
+    res = invoke_cli("hw", str(bench_config), "--port", "/dev/null")
     assert res.returncode == 2 and "--sensor-port" in res.stderr
-    res = cli(["hw", str(tmp_path / "nope.yaml"), "--port", "/dev/null"])
+    res = invoke_cli("hw", str(tmp_path / "nope.yaml"), "--port", "/dev/null")
     assert res.returncode == 2 and "file not found" in res.stderr
-    res = cli(["hw", "emulate", "--faults", "lightning"])
+    res = invoke_cli("hw", "emulate", "--faults", "lightning")
     assert res.returncode == 2 and "unknown fault" in res.stderr
 
 

@@ -232,14 +232,16 @@ def test_vanished_port_stops_calibrate_safely(truth_config, tmp_path):
 
 
 def test_bringup_command_lines_exit_2(truth_config, tmp_path):
-    res = cli(["hw", "calibrate", str(truth_config), "--port", "/dev/null",
-               "--sensor-port", "elbow=/dev/null"])
+    from tests.conftest import invoke_cli  # the contract of the command line: in process
+
+    res = invoke_cli("hw", "calibrate", str(truth_config), "--port", "/dev/null",
+                     "--sensor-port", "elbow=/dev/null")
     assert res.returncode == 2 and "unknown sensor(s) elbow" in res.stderr
-    res = cli(["hw", "identify", str(truth_config), "--port", "/dev/null", "--sensor-port", "hand=/x",
-               "--sensor-port", "forearm=/y", "--sensor-port", "upper_arm=/z",
-               "--calibration", str(tmp_path / "none.yaml")])
+    res = invoke_cli("hw", "identify", str(truth_config), "--port", "/dev/null", "--sensor-port", "hand=/x",
+                     "--sensor-port", "forearm=/y", "--sensor-port", "upper_arm=/z",
+                     "--calibration", str(tmp_path / "none.yaml"))
     assert res.returncode == 2 and "file not found" in res.stderr
-    res = cli(["hw", "probe", "--port", "/dev/flexctl-missing", "--sensor-port", "hand=/dev/flexctl-missing"])
+    res = invoke_cli("hw", "probe", "--port", "/dev/flexctl-missing", "--sensor-port", "hand=/dev/flexctl-missing")
     assert res.returncode == 6 and "does not exist" in res.stdout + res.stderr and "NOT ready" in res.stdout
     assert load_config(truth_config).hw.emulator.servo_gain_1_s == TRUTH["servo_gain_1_s"]
 
