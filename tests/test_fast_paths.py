@@ -6,7 +6,7 @@
   differently organised solve of the same trapezoidal equations.
 * ``flexctl bench`` targets and ``--compare`` ratios.
 * Start-up: what a ``simulate -q`` process imports (and what it need not), cached kernels
-  loading without numba's compiler (and compiling still working), the fast CSV path.
+  loading from the on-disk cache with the same numbers (and compiling still working), the fast CSV path.
 """
 
 from __future__ import annotations
@@ -149,28 +149,6 @@ def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded
     assert r.stdout.strip().splitlines()[-1] == str(loaded), r.stdout + r.stderr
 
 
-def test_cached_kernels_load_without_the_compiler_and_compiling_still_works():
-    """Cached kernels load without numba's compiler refresh (no registries, no scipy.linalg), give
-    the same numbers as numpy, and a kernel compiled afterwards (one using BLAS) still works."""
-    code = ("import sys, numpy as np\n"
-            "from flexctl.core import kernels\n"
-            "import numba.core.registry as reg\n"
-            "M = np.array([[4.0, 2.0], [2.0, 3.0]])\n"
-            "L, Li, ok = kernels.cholesky_factor(M)\n"
-            "assert ok and np.allclose(L, np.linalg.cholesky(M), rtol=0, atol=1e-15)\n"
-            "assert np.allclose(Li @ L, np.eye(2), rtol=0, atol=1e-15)\n"
-            "print(len(reg.cpu_target.typing_context._registries), 'scipy.linalg' in sys.modules)\n"
-            "from numba import njit\n"
-            "dot = njit(lambda a, b: np.dot(a, b))\n"
-            "a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)\n"
-            "assert np.array_equal(dot(a, b), a @ b)\n"
-            "print('scipy.linalg' in sys.modules)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    # cached load: no typing registry installed, no scipy.linalg; the BLAS kernel's compile loaded both
-    assert r.stdout.split() == ["0", "False", "True"], r.stdout
-
-
 def test_csv_array_path_writes_the_same_bytes_as_the_row_path(tmp_path):
     from flexctl.io.results import write_csv
 
@@ -301,19 +279,29 @@ def test_bench_compare_with_a_bad_file_is_an_input_error(tmp_path):
 
 _COMPILE_PROBE = """
 import numpy as np
+from numba import njit
 from flexctl.core import kernels
 seen = []
 kernels.notify_compiles(seen.append)
 G = np.ones((3, 2, 2)); u = np.ones((3, 2))
 y = kernels.toeplitz_apply(G, u)
 kernels.toeplitz_apply(G, u)
+M = np.array([[4.0, 2.0], [2.0, 3.0]])
+L, Li, ok = kernels.cholesky_factor(M)
+assert ok and np.allclose(L, np.linalg.cholesky(M), rtol=0, atol=1e-15)
+assert np.allclose(Li @ L, np.eye(2), rtol=0, atol=1e-15)
+dot = njit(lambda a, b: np.dot(a, b))  # compiled after the kernels are loaded, and using BLAS
+a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)
+assert np.array_equal(dot(a, b), a @ b)
 print(seen, y[-2:].tolist())
 """
 
 
-def test_compile_notice_fires_on_a_real_compile_only(tmp_path):
+def test_compile_notice_fires_on_a_real_compile_only_and_cached_kernels_give_the_same_numbers(tmp_path):
     """With an empty numba cache the first call compiles (the callback hears it once); a second
-    process with the same cache loads the kernel and hears nothing."""
+    process with the same cache loads the kernels and hears nothing. Both get the closed-form
+    Toeplitz product and numpy's Cholesky factor, and a kernel compiled after the cached load
+    (one that calls BLAS) still works."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     first = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)
     again = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)

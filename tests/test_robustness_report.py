@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -58,12 +60,21 @@ def test_report_section_states_the_numbers(study):
     for label, _, _ in REPORT_CASES:
         assert label in text
     assert f"The default is `{study.priors['default']}`" in text
-    # every terminal SSE of the fixed cases appears in the table, as the report formats it
-    from flexctl.io.report import _f
+    # the table read back as a reader would: one row per case, one column per strategy, each terminal SSE
+    # printed to 4 significant digits (so within 0.05 % of the study's number)
+    lines = text.splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("| case |"))
+    table = [line for line in itertools.takewhile(lambda x: x.startswith("|"), lines[first:]) if line.startswith("| ")]
+    columns = [h.strip() for h in table[0].strip("|").split("|")]
+    assert columns == ["case", "pd_terminal_sse_mm2", "hierarchical-ff_terminal_sse_mm2"]
+    cells = {row[0]: row[1:] for row in ([c.strip() for c in line.strip("|").split("|")] for line in table[1:])}
     for c in study.cases:
-        for r in c["results"].values():
+        for s, r in c["results"].items():
+            cell = cells[c["case"]][columns.index(f"{s}_terminal_sse_mm2") - 1]
             if r["status"] == "ok":
-                assert _f(r["terminal_sse_mm2"]) in text
+                assert float(cell.replace(",", "")) == pytest.approx(r["terminal_sse_mm2"], rel=5e-4), (c["case"], s)
+            else:
+                assert cell.startswith(r["status"]), (c["case"], s, cell)
 
 
 def test_the_pulse_case_reports_its_recovery_against_the_ringing_bound(study):

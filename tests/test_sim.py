@@ -118,14 +118,20 @@ def _check_compare_shape(d: dict) -> dict:
     """compare.json holds the baseline and one entry per strategy; returns the hierarchy's improvement."""
     assert d["baseline"] == "pd"
     assert list(d["strategies"]) == STRATEGIES
-    for s, e in d["strategies"].items():
+    for e in d["strategies"].values():
         assert len(e["joint_sse_deg2"]) == 6 and e["terminal_sse_mm2"] > 0
         assert len(e["improvement_pct"]["joints"]) == 6
     base = d["strategies"]["pd"]
-    for s, e in d["strategies"].items():  # improvement_pct is recomputable from the SSEs it sits beside
+    for e in d["strategies"].values():  # improvement_pct is recomputable from the SSEs it sits beside
         assert np.isclose(e["improvement_pct"]["terminal"],
                           100 * (base["terminal_sse_mm2"] - e["terminal_sse_mm2"]) / base["terminal_sse_mm2"])
-    assert d["paper_table6"]["improvement_pct"]["terminal"] == 33.70
+    # the paper's Table 6 as carried: its printed improvements follow from its printed SSEs (to its rounding)
+    paper = d["paper_table6"]
+    pd, hier = (paper["strategies"][s] for s in ("pd", "hierarchical"))
+    assert paper["improvement_pct"]["terminal"] == pytest.approx(
+        100 * (pd["terminal_sse"] - hier["terminal_sse"]) / pd["terminal_sse"], abs=0.01)
+    assert paper["improvement_pct"]["joints"] == pytest.approx(
+        [100 * (p - h) / p for p, h in zip(pd["joint_sse"], hier["joint_sse"])], abs=0.01)
     return d["strategies"]["hierarchical"]["improvement_pct"]
 
 

@@ -352,15 +352,23 @@ def _mpc(hw, **update):
     return hw.model_copy(update={"mpc": hw.mpc.model_copy(update=update)})
 
 
-@pytest.mark.parametrize(("emulator", "seed"), [("A", 1), ("A", 3), ("B", 0), ("B", 2)])
+_FAST_SUBSET = {("B", 0)}
+"""The one documented seed the fast tier runs (``-m "not slow"``); the full suite runs all ten."""
+
+
+@pytest.mark.parametrize(("emulator", "seed"), [
+    pytest.param(e, s, id=f"{e}-seed{s}" + ("-fast-subset" if (e, s) in _FAST_SUBSET else ""),
+                 marks=() if (e, s) in _FAST_SUBSET else pytest.mark.slow)
+    for e in ("A", "B") for s in range(5)])
 def test_run_target_after_bring_up(emulator, seed):
     """Simulated time: calibrate + identify on the emulator, then the default hierarchy (landing on).
 
     The run target of docs/hardware.md: steady-state error at most 0.1 deg and overshoot at
     most 1 % on joints 2-4 (A: emulator TRUTH; B: the config's own section, 0.3 deg deadband,
-    45 ms lag). Measured worst error / overshoot: A seed 1 0.048 deg / 0.58 %, seed 3
-    0.059 deg / 0.61 %; B seed 0 0.075 deg / 0.49 %, seed 2 0.086 deg / 0.54 %. The table in
-    docs/hardware.md has seeds 0-4: every seed of both emulators meets both.
+    45 ms lag), for every seed the table in docs/hardware.md documents (0-4 on both emulators,
+    ten runs: ``slow``, except one labelled ``fast-subset``). Measured worst error / overshoot,
+    for example: A seed 1 0.048 deg / 0.58 %, seed 3 0.059 deg / 0.61 %; B seed 0 0.075 deg / 0.49 %,
+    seed 2 0.086 deg / 0.54 %.
     """
     from flexctl.hw.bringup import simulated_bringup
 
