@@ -57,6 +57,7 @@ def _flexible_two_link():
     return FlexibleJointPlant(model)
 
 
+@pytest.mark.slow
 def test_flatness_torque_applied_continuously_tracks_the_target():
     """The plant under tau_d(t), integrated by DOP853 at rtol 1e-11, stays on q_d within 1e-6 rad."""
     plant = _flexible_two_link()
@@ -104,6 +105,7 @@ def paper_runs():
     return table
 
 
+@pytest.mark.slow
 def test_feedforward_on_the_paper_scenario(paper_runs):
     """Nominal terminal SSE of the flatness feed-forward PD at most 0.05 mm^2 (plain PD: ~3.3e4)."""
     ff = paper_runs.scores["feedforward"]

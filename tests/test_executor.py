@@ -64,7 +64,7 @@ def _alive(pids: set[int]) -> set[int]:
     return alive
 
 
-@pytest.mark.parametrize("executor,workers", [("local", 1), ("local", 2), ("dask", 2)])
+@pytest.mark.parametrize("executor,workers", [("local", 1), ("local", 2), pytest.param("dask", 2, marks=pytest.mark.slow)])
 def test_results_in_task_order_on_every_executor(executor: str, workers: int) -> None:
     seen = []
     out = run_tasks(slow_square, list(range(12)), executor=executor, workers=workers,
@@ -78,11 +78,13 @@ def test_results_in_task_order_on_every_executor(executor: str, workers: int) ->
         assert os.getpid() not in pids and 1 <= len(pids) <= workers
 
 
+@pytest.mark.slow
 def test_completion_order_is_reported_with_the_task_index() -> None:
     order = [i for i, _ in iter_tasks(slow_square, list(range(6)), workers=2)]
     assert sorted(order) == list(range(6))
 
 
+@pytest.mark.slow
 def test_a_failing_task_raises_and_stops_the_pool() -> None:
     before = _children(os.getpid())
     with pytest.raises(ZeroDivisionError, match="task 3"):
@@ -136,6 +138,7 @@ def _wait_for_workers(proc: subprocess.Popen, n: int) -> set[int]:
     raise AssertionError("the pool workers did not start")
 
 
+@pytest.mark.slow
 def test_sigkill_of_the_cli_leaves_no_worker(tmp_path: Path) -> None:
     proc = _start_sweep(tmp_path / "out")  # full-length runs: seconds each
     kids = _wait_for_workers(proc, 2)
@@ -148,6 +151,7 @@ def test_sigkill_of_the_cli_leaves_no_worker(tmp_path: Path) -> None:
     assert not _alive(kids), f"orphan workers: {_alive(kids)}"
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly_and_resume_completes_without_recomputing(tmp_path: Path) -> None:
     from flexctl.io.sweep import read_sweep_csv
 

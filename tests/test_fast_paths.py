@@ -67,6 +67,7 @@ def _run_recording(monkeypatch, overrides: list[str]) -> list[dict]:
     return steps
 
 
+@pytest.mark.slow
 def test_shortcut_equals_clarabel_on_the_paper_run(monkeypatch):
     steps = _run_recording(monkeypatch, [])
     assert len(steps) == 706
@@ -75,6 +76,7 @@ def test_shortcut_equals_clarabel_on_the_paper_run(monkeypatch):
     assert err < 1e-9, err
 
 
+@pytest.mark.slow
 def test_shortcut_equals_clarabel_with_active_setpoint_bounds(monkeypatch):
     """Set-point bounds of +-140 deg bind on joints 4 and 6 near the end (targets -140.7 and 145.7 deg)."""
     steps = _run_recording(monkeypatch, ["control.mpc.setpoint_bounds_deg=[-140, 140]"])
@@ -89,6 +91,7 @@ def test_shortcut_equals_clarabel_with_active_setpoint_bounds(monkeypatch):
     assert all(np.all(s["fast"] >= s["lo"] - 1e-9) and np.all(s["fast"] <= s["hi"] + 1e-9) for s in clar)
 
 
+@pytest.mark.slow
 def test_shortcut_is_optimal_and_feasible_under_a_rate_limit(monkeypatch):
     """With a rate limit the QP is flat along some moves, so Clarabel's set points are only
     determined to its objective tolerance (1e-4 rad differences between tol 1e-9 and 1e-12);
@@ -139,7 +142,7 @@ print(sorted(m for m in ("scipy.linalg", "scipy.sparse", "clarabel", "matplotlib
 """
 
 
-@pytest.mark.parametrize("strategy,loaded", [("pd", []), ("hierarchical", [])])
+@pytest.mark.parametrize("strategy,loaded", [("pd", []), pytest.param("hierarchical", [], marks=pytest.mark.slow)])
 def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded):
     """``simulate -q``: no plotting, no rich, no scipy.linalg (the undamped model needs no ``expm``), and
     no Clarabel/scipy.sparse while no bound binds."""
@@ -297,6 +300,7 @@ print(seen, y[-2:].tolist())
 """
 
 
+@pytest.mark.slow
 def test_compile_notice_fires_on_a_real_compile_only_and_cached_kernels_give_the_same_numbers(tmp_path):
     """With an empty numba cache the first call compiles (the callback hears it once); a second
     process with the same cache loads the kernels and hears nothing. Both get the closed-form

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from flexctl.io.figures import case_window
 from tests.conftest import PAPER_CFG, invoke_cli
 
@@ -16,6 +18,7 @@ def test_case_window_from_paper_case2_and_from_combined_cases():
     assert case_window({"kind": "nominal"}) is None and case_window(None) is None
 
 
+@pytest.mark.slow
 def test_plot_of_a_noise_folder_draws_the_seed_spread(tmp_path):
     out = tmp_path / "noise"
     r = invoke_cli("noise", str(PAPER_CFG), "--seeds", "2", "--strategies", "pd,feedforward", "--set", "sim.k_max=20",

@@ -121,6 +121,7 @@ def test_robot_lookup_order(tmp_path):
     assert r.returncode == 2 and "is a flexctl config, not a robot model" in r.stderr
 
 
+@pytest.mark.slow
 def test_api_example_runs_as_a_user_would(tmp_path):
     """The README's first Python example (docs/api_example.py), in a folder after `flexctl init`."""
     assert invoke_cli("init", str(tmp_path)).returncode == 0

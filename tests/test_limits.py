@@ -130,6 +130,7 @@ def test_messages_print_user_text_literally(args, literal):
     assert literal in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_numpy_warnings_do_not_leak(tmp_path):
     # PD gains far beyond what the integrator can follow: the state overflows at once (numpy
     # would warn "overflow encountered"); the user sees the divergence error only. A real process:

@@ -107,6 +107,7 @@ def _popen(*args: str) -> subprocess.Popen:
 SIM = ("plan", str(PAPER_CFG), "--study", "table5", "--runs", "2")
 
 
+@pytest.mark.slow
 def test_concurrent_runs_on_one_out_keep_every_result(tmp_path):
     out = tmp_path / "shared"
     procs = [_popen(*SIM, "--out", str(out)) for _ in range(3)]
@@ -125,6 +126,7 @@ def test_concurrent_runs_on_one_out_keep_every_result(tmp_path):
     assert not list(tmp_path.glob(".shared*")), "no stage left behind"
 
 
+@pytest.mark.slow
 def test_file_dropped_in_during_a_run_survives_and_results_are_kept(tmp_path):
     out = tmp_path / "run"
     proc = _popen("simulate", str(PAPER_CFG), "--quiet", "--strategy", "hierarchical", "--out", str(out))

@@ -69,6 +69,7 @@ def test_trajectory_evaluate_holds_end_and_matches_segments():
     assert np.allclose(q, W_PAPER[1:3], atol=1e-9)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(times_st, st.lists(way_st, min_size=3, max_size=3))
 def test_exact_peaks_against_sampling(times, ws):
@@ -124,6 +125,7 @@ def _brute_force(pb: PlanningProblem, n: int = 400) -> float:
     return float(tot.min())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_exact_optimum_matches_brute_force(seed):
     rng = np.random.default_rng(seed)
@@ -140,6 +142,7 @@ def test_exact_optimum_matches_brute_force(seed):
     assert np.all(sv <= pb.v_max_rad_s[:, None] * (1 + 1e-9))
 
 
+@pytest.mark.slow
 def test_plans_reported_feasible_are_feasible():
     pb = PlanningProblem(W_PAPER, 1.0)
     for method, mode, preset in (("ga", "paper", "paper"), ("ga", "sync", "default"), ("pso", "sync", "paper")):
@@ -151,6 +154,7 @@ def test_plans_reported_feasible_are_feasible():
         assert r.gap_to_optimum_pct >= -1e-9
 
 
+@pytest.mark.slow
 def test_default_ga_reaches_the_optimum_and_is_deterministic():
     pb = PlanningProblem(W_PAPER, 1.0)
     opt = exact_optimum(pb)
@@ -197,6 +201,7 @@ def test_plan_command_outputs(tmp_path, cli):
     assert s["samples"] == int(np.ceil(d["total_time_s"] / 0.02 - 1e-9))
 
 
+@pytest.mark.slow
 def test_table5_study_command(tmp_path, cli):
     out = tmp_path / "study"
     r = cli("plan", str(PAPER_CFG), "--study", "table5", "--runs", "3", "--out", str(out))

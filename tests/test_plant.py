@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from flexctl.config.schema import load_config
@@ -90,6 +91,7 @@ def test_stiff_limit_approaches_rigid_arm(paper_model):
     assert errs[2] < 1e-4
 
 
+@pytest.mark.slow
 def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     """Live check: the first 0.5 s of the paper PD run against DOP853 at rtol 1e-10."""
     sc = build_scenario(load_config(PAPER_CFG))
@@ -109,6 +111,7 @@ def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     assert np.allclose(stored[:, 2 * N:], S[:, 2 * N:], rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_integrator_matches_stored_full_reference():
     """The full paper PD run (705 samples) against the stored DOP853 reference (rtol 1e-10).
 

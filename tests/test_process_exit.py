@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from flexctl import __version__
 from tests.conftest import PAPER_CFG, ROOT
 
@@ -29,6 +31,7 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
+@pytest.mark.slow
 def test_a_simulate_process_writes_the_same_results_as_a_normal_exit(tmp_path):
     fast = _flexctl("simulate", str(PAPER_CFG), "--strategy", "hierarchical", *_SHORT, "-o", str(tmp_path / "fast"))
     slow = _flexctl("simulate", str(PAPER_CFG), "--strategy", "hierarchical", *_SHORT, "-o", str(tmp_path / "slow"),
@@ -42,6 +45,7 @@ def test_a_simulate_process_writes_the_same_results_as_a_normal_exit(tmp_path):
     assert len(a["timeseries.csv"].decode().splitlines()) == 1 + 21  # header + samples 0..20
 
 
+@pytest.mark.slow
 def test_exit_codes_and_messages_are_kept(tmp_path):
     assert _flexctl("--version").stdout == f"flexctl {__version__}\n"
     for debug in (False, True):
@@ -111,6 +115,7 @@ main()
 """
 
 
+@pytest.mark.slow
 def test_the_cli_skips_pydantic_plugin_discovery_unless_the_user_sets_it(tmp_path):
     for value, scanned in ((None, "False"), ("0", "True")):
         env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}

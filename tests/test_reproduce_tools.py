@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy import sparse
 
 from flexctl.config.schema import load_config
@@ -77,6 +78,7 @@ def test_upper_csc_is_what_clarabel_expects():
     assert np.array_equal(B, np.vstack([np.eye(4), -np.eye(4)]))
 
 
+@pytest.mark.slow
 def test_plot_command(tmp_path, cli):
     out = tmp_path / "sim"
     r = cli("simulate", "configs/paper.yaml", "--out", str(out), "-q")
@@ -92,6 +94,7 @@ def test_plot_command(tmp_path, cli):
     assert r.returncode == 2 and "nothing flexctl can plot" in r.stderr
 
 
+@pytest.mark.slow
 def test_plot_plan_study_and_bench_folders(tmp_path, cli):
     plan_dir, study_dir = tmp_path / "plan", tmp_path / "study"
     assert cli("plan", "configs/paper.yaml", "--out", str(plan_dir)).returncode == 0
@@ -102,6 +105,7 @@ def test_plot_plan_study_and_bench_folders(tmp_path, cli):
     assert r.returncode == 0 and (study_dir / "figures" / "convergence.png").exists()
 
 
+@pytest.mark.slow
 def test_a_partial_reproduction_writes_each_case_section_on_its_own(tmp_path):
     """``--section noise`` (or ``disturbance``) alone writes its own files; the report sets them side by side only with both."""
     cfg = load_config(PAPER_CFG, ["sim.k_max=20", "cases.noise.seeds=1", "compare.strategies=[pd, feedforward]"])

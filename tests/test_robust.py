@@ -46,6 +46,7 @@ def test_draws_come_from_the_seed_and_draw_index_only(tmp_path):
     assert all(0.8 <= d["stiffness_scale"] <= 1.25 for d in a)
 
 
+@pytest.mark.slow
 def test_robust_files_identical_for_one_and_two_workers(tmp_path, cli):
     cfg = _cfg(tmp_path)
     outs = []

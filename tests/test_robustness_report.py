@@ -13,6 +13,8 @@ from flexctl.experiments.scenario import scenario_from_config
 from flexctl.io.report import robustness_section
 from tests.conftest import PAPER_CFG
 
+pytestmark = pytest.mark.slow  # the study below: about 300 short runs (25-60 s here)
+
 
 @pytest.fixture(scope="module")
 def study():

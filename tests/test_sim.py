@@ -47,6 +47,7 @@ def test_noise_and_disturbance_corrupt_measurement_only():
     assert np.allclose(d[:, 0, 1], [0, 0.005, 0.005, 0.005, 0]) and np.all(d[:, :, 0] == 0)
 
 
+@pytest.mark.slow
 def test_same_seed_same_table_different_seed_different():
     cfg = load_config(PAPER_CFG)
     cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"k_max": 60})})
@@ -72,6 +73,7 @@ def cli_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_simulate_outputs(cli_runs):
     folder = cli_runs["simulate"]
     with open(folder / "timeseries.csv", newline="") as fh:
@@ -97,6 +99,7 @@ def test_simulate_outputs(cli_runs):
         assert key in man
 
 
+@pytest.mark.slow
 def test_sse_recomputed_from_timeseries(cli_runs):
     """summary.json's SSE equals eq. 15 recomputed from the written time series."""
     from flexctl.io.runs import read_timeseries
@@ -135,6 +138,7 @@ def _check_compare_shape(d: dict) -> dict:
     return d["strategies"]["hierarchical"]["improvement_pct"]
 
 
+@pytest.mark.slow
 def test_nominal_targets(cli_runs):
     """Terminal SSE >= 99 % lower with the hierarchy than with plain PD, every joint >= 95 % lower."""
     d = json.loads((cli_runs["compare"] / "compare.json").read_text())
@@ -146,6 +150,7 @@ def test_nominal_targets(cli_runs):
         assert (cli_runs["compare"] / s / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_compare_csv_is_long_form_with_units(cli_runs):
     with open(cli_runs["compare"] / "compare.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -159,6 +164,7 @@ def test_compare_csv_is_long_form_with_units(cli_runs):
     assert ("pd", "improvement_pct", "terminal") not in ours  # the baseline has no improvement over itself
 
 
+@pytest.mark.slow
 def test_noise_targets_every_seed(cli_runs):
     d = json.loads((cli_runs["noise"] / "compare.json").read_text())
     _check_compare_shape(d)
@@ -175,6 +181,7 @@ def test_noise_targets_every_seed(cli_runs):
         assert len(list(csv.DictReader(fh))) == 3 * len(STRATEGIES)
 
 
+@pytest.mark.slow
 def test_disturbance_targets(cli_runs):
     d = json.loads((cli_runs["disturb"] / "compare.json").read_text())
     imp = _check_compare_shape(d)

@@ -38,6 +38,7 @@ def reference(tmp_path_factory) -> tuple[Path, list[dict[str, str]]]:
     return out, _sweep(out, "--workers", "1")
 
 
+@pytest.mark.slow
 def test_table_is_the_same_on_every_executor(reference, tmp_path: Path) -> None:
     _, one = reference
     two = _sweep(tmp_path / "two", "--workers", "2")
@@ -47,6 +48,7 @@ def test_table_is_the_same_on_every_executor(reference, tmp_path: Path) -> None:
     assert _content(dask) == _content(one)
 
 
+@pytest.mark.slow
 def test_rows_are_the_runs_of_their_point(reference) -> None:
     """Each row equals a direct run at its point (the config with the point's values set)."""
     from flexctl.experiments.runs import make_strategy, run_strategy
@@ -63,6 +65,7 @@ def test_rows_are_the_runs_of_their_point(reference) -> None:
     assert row["seed"] == "" and row["reason"] == ""
 
 
+@pytest.mark.slow
 def test_summary_and_figures(reference) -> None:
     out, rows = reference
     summary = json.loads((out / "sweep.json").read_text())
@@ -84,6 +87,7 @@ def test_summary_and_figures(reference) -> None:
     assert man["command"] == "sweep" and man["status"] == "complete"
 
 
+@pytest.mark.slow
 def test_resume_runs_only_the_missing_rows(reference, tmp_path: Path) -> None:
     src, rows = reference
     out = tmp_path / "cut"
@@ -103,6 +107,7 @@ def test_resume_runs_only_the_missing_rows(reference, tmp_path: Path) -> None:
     assert (out / "sweep.csv").read_text() == text
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_folders_and_configs(reference, tmp_path: Path) -> None:
     src, _ = reference
     mine = tmp_path / "mine"

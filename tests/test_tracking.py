@@ -45,6 +45,7 @@ def test_nominal_run_is_the_feedforward_itself():
     assert hf.strategy_stats["estimator"]["jump_updates"] == 0
 
 
+@pytest.mark.slow
 def test_offset_free_at_rest_under_a_constant_link_torque():
     """A constant torque on every link at a static pose: the PD settles at ``tau (1/K + 1/Kp)``, the hierarchy at 0.
 
@@ -73,6 +74,7 @@ def test_offset_free_at_rest_under_a_constant_link_torque():
     assert np.mean(late) < np.mean(np.abs(d[500:750].mean(axis=0)))  # still shrinking: integral action
 
 
+@pytest.mark.slow
 def test_torque_pulse_recovery_and_sse():
     """A 1 s link torque pulse sized to 0.005 rad of plain-PD deflection on every joint.
 
@@ -95,6 +97,7 @@ def test_torque_pulse_recovery_and_sse():
     assert runs["hierarchical-ff"].metrics["terminal_sse_mm2"] < best
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("prior", ["torque", "measurement_offset"])
 def test_the_offset_versus_displacement_prior_is_a_setting(prior):
     """The same measurements, two priors: each wins the case it assumes.
@@ -118,6 +121,7 @@ def test_the_offset_versus_displacement_prior_is_a_setting(prior):
 CORNERS = list(itertools.product([0.5, 2.0], [0.8, 1.2], [0.7, 1.5], [0.0, 1.0]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stiffness,mass,rotor,friction", CORNERS)
 def test_bounded_on_the_corner_plants(stiffness, mass, rotor, friction):
     """Every corner of the box (stiffness 0.5-2x, link masses 0.8-1.2x, rotors 0.7-1.5x, friction 0-1 N m s/rad).
@@ -138,6 +142,7 @@ SINGLE = [("plant.stiffness_scale", 0.5), ("plant.stiffness_scale", 2.0), ("plan
           ("plant.viscous_friction_nm_s_rad", 1.0)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key,value", SINGLE)
 def test_each_single_perturbation_within_1_2x_of_the_best_baseline(key, value):
     """Terminal SSE at most 1.2x the best of ``pd-gravity`` and ``feedforward`` on the same wrong plant.
@@ -150,6 +155,7 @@ def test_each_single_perturbation_within_1_2x_of_the_best_baseline(key, value):
     assert sse["hierarchical-ff"] <= 1.2 * min(sse["pd-gravity"], sse["feedforward"]), sse
 
 
+@pytest.mark.slow
 def test_under_measurement_noise_the_mean_over_ten_seeds_is_no_higher_than_the_feedforward():
     """Paper Case 1 (uniform +-1e-3 rad on every measured angle), seeds 0-9, as ``flexctl noise`` runs it."""
     cfg = load_config(PAPER_CFG)
@@ -227,6 +233,7 @@ def test_the_rotor_states_learn_an_inertia_error_from_the_planned_acceleration()
     assert abs(z[5]) < 0.02 * dJ
 
 
+@pytest.mark.slow
 def test_encoder_feedback_with_differenced_speeds():
     """4096-count encoders, speeds differenced over one PD update (``cases.encoder``).
 

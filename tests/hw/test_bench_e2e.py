@@ -51,6 +51,7 @@ def _joints(summary):
     return {j["joint"]: j for j in summary["joints"]}
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("strategy, tol_deg", [("pd", 3.0), ("hierarchical", 0.6)])
 def test_both_strategies_reach_the_targets(runs, strategy, tol_deg):
     res, out, em = runs[strategy]
@@ -72,6 +73,7 @@ def test_both_strategies_reach_the_targets(runs, strategy, tol_deg):
     assert "bench summary" in res.stdout and "overshoot" in res.stdout
 
 
+@pytest.mark.realtime
 def test_both_strategies_run_through_the_shared_strategy_interface(runs):
     """pd is the simulation's PDStrategy (set point = target), hierarchical the simulation's SetpointMPC."""
     _, rows = read_log(runs["pd"][1] / "log.csv")
@@ -90,6 +92,7 @@ def test_both_strategies_run_through_the_shared_strategy_interface(runs):
     assert any(abs(float(r["set2_deg"]) - float(r["target2_deg"])) > 1.0 for r in moving)  # not the target
 
 
+@pytest.mark.realtime
 def test_hierarchical_overshoots_less_than_pd_on_joints_2_to_4(runs):
     pd = _joints(read_summary(runs["pd"][1]))
     hi = _joints(read_summary(runs["hierarchical"][1]))
@@ -99,6 +102,7 @@ def test_hierarchical_overshoots_less_than_pd_on_joints_2_to_4(runs):
     assert all(pd[j]["overshoot_pct_max"] > 2.0 for j in SENSED)
 
 
+@pytest.mark.realtime
 def test_log_has_every_documented_column(runs):
     header, rows = read_log(runs["hierarchical"][1] / "log.csv")
     for col in ["t_s", "target2_deg", "set2_deg", "pulse2_us", "sent2",
@@ -112,6 +116,7 @@ def test_log_has_every_documented_column(runs):
     assert '"command": "hw"' in manifest
 
 
+@pytest.mark.realtime
 def test_stream_faults_are_skipped_counted_and_survived(bench_config, tmp_path_factory):
     res, out, em = _run(bench_config, tmp_path_factory, "hierarchical",
                         Faults(boot_text=True, garbage=True, bad_checksum=True))
@@ -139,6 +144,7 @@ def _assert_safe_stop(res, out, em, needle):
     assert all(len(r) == len(header) and None not in r.values() for r in rows)  # intact rows
 
 
+@pytest.mark.realtime
 def test_silent_sensor_stops_the_arm(bench_config, tmp_path_factory):
     res, out, em = _run(bench_config, tmp_path_factory, "hierarchical",
                         Faults(silent_after_s=1.2, silent_sensor="forearm"))
@@ -149,6 +155,7 @@ def test_silent_sensor_stops_the_arm(bench_config, tmp_path_factory):
     assert float(rows[-1]["sensor_forearm_age_ms"]) > 150.0  # it had gone quiet before the stop
 
 
+@pytest.mark.realtime
 def test_ctrl_c_stops_the_arm_and_keeps_the_log(bench_config, tmp_path):
     out = tmp_path / "run"
     em = start_emulator(bench_config)
@@ -172,6 +179,7 @@ def test_ctrl_c_stops_the_arm_and_keeps_the_log(bench_config, tmp_path):
     assert read_summary(out)["status"] == "interrupted"
 
 
+@pytest.mark.realtime
 def test_dry_run_never_writes_to_the_arm(bench_config, tmp_path):
     em = start_emulator(bench_config)
     try:
@@ -187,6 +195,7 @@ def test_dry_run_never_writes_to_the_arm(bench_config, tmp_path):
     assert any(r["sent2"] == "1" for r in rows)  # what would have been sent is logged
 
 
+@pytest.mark.realtime
 def test_missing_arm_port_is_a_clear_exit_6(bench_config, tmp_path):
     em = start_emulator(bench_config)
     try:
@@ -199,6 +208,7 @@ def test_missing_arm_port_is_a_clear_exit_6(bench_config, tmp_path):
     assert not (tmp_path / "x").exists()  # no run folder for a run that never started
 
 
+@pytest.mark.realtime
 def test_busy_sensor_port_is_a_clear_exit_6(bench_config, tmp_path):
     em = start_emulator(bench_config)
     holder = serial.Serial(em.ports["sensors"]["hand"], 115200, exclusive=True)
@@ -263,6 +273,7 @@ def test_hw_group_dispatches_run_and_emulate():
     assert r.exit_code == 0 and "--sensor-port" in r.output and "--dry-run" in r.output
 
 
+@pytest.mark.realtime
 def test_emulate_prints_ports_first_and_speaks_the_protocol():
     import json
 
@@ -293,6 +304,7 @@ def test_emulate_prints_ports_first_and_speaks_the_protocol():
     assert '"event": "exit"' in out
 
 
+@pytest.mark.realtime
 def test_lsc6_board_generation_end_to_end(bench_config, tmp_path):
     """The older LSC-6 board: battery query instead of version/read-back (in-process run)."""
     import yaml

@@ -121,6 +121,7 @@ def test_output_move_limits_hold_and_the_qp_shortcut_stays_exact():
         assert (worst > 0.999 * dy_max[0]) == active
 
 
+@pytest.mark.slow
 def test_identified_servo_model_matches_the_emulators_servo_physics():
     """Lag + dead time: the exact discretisation against a fine integration of the same servo."""
     from flexctl.hw.servo import EmulatedServos

@@ -125,6 +125,7 @@ def pipeline(truth_config, tmp_path_factory):
     return {"probe": probe, "cal": cal, "id": ident, "run": run, "out": out, "em": em}
 
 
+@pytest.mark.realtime
 def test_probe_finds_board_sensors_and_links(pipeline):
     import json
 
@@ -137,6 +138,7 @@ def test_probe_finds_board_sensors_and_links(pipeline):
         assert d["links"][name]["detected"] == link and d["links"][name]["suggested_sign"] == 1
 
 
+@pytest.mark.realtime
 def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
     res = pipeline["cal"]
     assert res.returncode == 0, res.stderr
@@ -153,6 +155,7 @@ def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
     assert pipeline["em"].counts["stops"] == 0
 
 
+@pytest.mark.realtime
 def test_identify_recovers_time_constant_and_rate_limit(pipeline):
     res = pipeline["id"]
     assert res.returncode == 0, res.stderr
@@ -173,6 +176,7 @@ def test_identify_recovers_time_constant_and_rate_limit(pipeline):
     assert "predicted3_deg" in header and len(rows) > 50
 
 
+@pytest.mark.realtime
 def test_run_uses_calibration_and_identified_model(pipeline):
     import json
 
@@ -188,6 +192,7 @@ def test_run_uses_calibration_and_identified_model(pipeline):
     assert m["config"]["hw"]["servos"][1]["centre_us"] == cal["servos"][0]["centre_us"]
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("command", ["calibrate", "identify"])
 def test_silent_sensor_stops_calibrate_and_identify(truth_config, tmp_path, command):
     em = start_emulator(truth_config, Faults(silent_after_s=1.5, silent_sensor="hand"))
@@ -205,6 +210,7 @@ def test_silent_sensor_stops_calibrate_and_identify(truth_config, tmp_path, comm
     assert len(rows) > 20 and all(None not in r.values() for r in rows)
 
 
+@pytest.mark.realtime
 def test_vanished_port_stops_calibrate_safely(truth_config, tmp_path):
     em = start_emulator(truth_config)
     out = tmp_path / "x"
@@ -294,6 +300,7 @@ def _simulated_run(run_hw, truth_hw, seed, rms=False):
             [res.joints[j - 1].overshoot_pct_max for j in (2, 3, 4)])
 
 
+@pytest.mark.slow
 def test_with_the_true_calibration_and_model_the_tuned_hierarchy_settles_closer_and_overshoots_less():
     """Simulated time (deterministic): the emulator's own hidden parameters as calibration and model.
 
@@ -318,6 +325,7 @@ def test_with_the_true_calibration_and_model_the_tuned_hierarchy_settles_closer_
         assert max(sse0) > 0.2 and max(ov0) > 2.0, (seed, sse0, ov0)
 
 
+@pytest.mark.slow
 def test_the_identified_servo_model_beats_the_first_order_one_after_bring_up():
     """Simulated time: calibrate + identify on emulator TRUTH, then the default hierarchy twice.
 
@@ -352,21 +360,15 @@ def _mpc(hw, **update):
     return hw.model_copy(update={"mpc": hw.mpc.model_copy(update=update)})
 
 
-_FAST_SUBSET = {("B", 0)}
-"""The one documented seed the fast tier runs (``-m "not slow"``); the full suite runs all ten."""
-
-
-@pytest.mark.parametrize(("emulator", "seed"), [
-    pytest.param(e, s, id=f"{e}-seed{s}" + ("-fast-subset" if (e, s) in _FAST_SUBSET else ""),
-                 marks=() if (e, s) in _FAST_SUBSET else pytest.mark.slow)
-    for e in ("A", "B") for s in range(5)])
+@pytest.mark.slow
+@pytest.mark.parametrize(("emulator", "seed"), [(e, s) for e in ("A", "B") for s in range(5)])
 def test_run_target_after_bring_up(emulator, seed):
     """Simulated time: calibrate + identify on the emulator, then the default hierarchy (landing on).
 
     The run target of docs/hardware.md: steady-state error at most 0.1 deg and overshoot at
     most 1 % on joints 2-4 (A: emulator TRUTH; B: the config's own section, 0.3 deg deadband,
     45 ms lag), for every seed the table in docs/hardware.md documents (0-4 on both emulators,
-    ten runs: ``slow``, except one labelled ``fast-subset``). Measured worst error / overshoot,
+    ten runs of 6-11 s here, so ``slow``). Measured worst error / overshoot,
     for example: A seed 1 0.048 deg / 0.58 %, seed 3 0.059 deg / 0.61 %; B seed 0 0.075 deg / 0.49 %,
     seed 2 0.086 deg / 0.54 %.
     """
@@ -378,6 +380,7 @@ def test_run_target_after_bring_up(emulator, seed):
     assert max(sse) <= 0.1 and max(ov) <= 1.0, (sse, ov)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 2])
 def test_the_landing_beats_the_deadband_re_signing_and_both_the_rest_steps_on_emulator_b(seed):
     """Simulated time, emulator B (the config's own section: 0.3 deg deadband, 45 ms lag).

@@ -61,6 +61,7 @@ def _synthetic_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, dead_s, offset
     return cols, cal, period
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("deadband_deg, offset_deg", [(0.35, 0.25), (0.15, -0.2)])
 def test_the_fit_recovers_a_synthetic_servos_deadband(deadband_deg, offset_deg):
     truth = {"gain": 11.0, "rate_deg_s": 190.0, "lag_s": 0.04, "deadband_deg": deadband_deg, "dead_s": 0.04}
@@ -100,6 +101,7 @@ def _emulator_config(update: dict):
     return cfg.model_copy(update={"hw": hw})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("name, update", [("B", {}), ("A", TRUTH), ("C", EMULATOR_C)])
 def test_identify_recovers_the_emulators_deadband(name, update, seed):

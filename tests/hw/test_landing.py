@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from flexctl.control.servo_model import ServoModel
 from flexctl.hw.landing import Landing, simulate_servo
@@ -61,6 +62,7 @@ def _landing(p_rest: float) -> Landing:
 REST = np.array([True] + [False] * 5)
 
 
+@pytest.mark.slow
 def test_the_landing_set_point_is_the_best_one_the_emulators_servo_has():
     """A joint resting off its target: the chosen set point against every candidate run on the truth."""
     for c0, p_start, r in ((0.0, math.radians(-0.1), math.radians(0.35)), (0.0, math.radians(0.2), math.radians(-0.4)),

@@ -93,6 +93,7 @@ frames_to_board = st.one_of(
                      learm.encode_read_back(), learm.encode_battery_query()]))
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(st.binary(max_size=20).filter(lambda b: b"\x55" not in b), frames_to_board),
                 max_size=8), st.integers(1, 17))

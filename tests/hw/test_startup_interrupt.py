@@ -9,10 +9,13 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from hw_bench_helpers import ROOT, port_args, read_summary, start_emulator
 
 
 
+@pytest.mark.realtime
 def test_ctrl_c_during_start_up_aborts_at_once(bench_config, tmp_path):
     out = tmp_path / "run"
     em = start_emulator(bench_config)

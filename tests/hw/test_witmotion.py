@@ -90,6 +90,7 @@ def _valid_windows(stream: bytes) -> set[int]:
             and sum(stream[i:i + 10]) & 0xFF == stream[i + 10]}
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(garbage, packets), max_size=10), garbage, st.integers(1, 23))
 def test_parser_recovers_every_packet_embedded_in_garbage(items, tail, chunk):

@@ -76,6 +76,7 @@ def _problem(kind: int, seed: int) -> PlanningProblem:
 CASES = [(0, 0), (0, 1), (1, 0), (2, 0), (3, 0), (3, 1), (4, 0), (5, 0), (6, 0)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,seed", CASES)
 def test_exact_optimum_never_worse_than_brute_force(kind, seed):
     pb = _problem(kind, seed)
@@ -119,6 +120,7 @@ def test_impossible_upper_bound_is_an_input_error():
         exact_optimum(tight)
 
 
+@pytest.mark.slow
 def test_active_upper_bound_gives_the_constrained_optimum():
     pb = _problem(0, 0)
     free = exact_optimum(pb)

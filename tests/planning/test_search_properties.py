@@ -78,6 +78,7 @@ CONFIGS = [("ga", "paper", "paper"), ("ga", "sync", "paper"), ("ga", "sync", "de
            ("pso", "sync", "paper"), ("pso", "paper", "paper")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method,mode,preset", CONFIGS)
 def test_no_feasible_run_beats_the_exact_optimum(method, mode, preset):
     rng = np.random.default_rng(7)
@@ -92,6 +93,7 @@ def test_no_feasible_run_beats_the_exact_optimum(method, mode, preset):
             assert _sampled_ok(pb, r.times_s)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["ga", "pso"])
 def test_paper_mode_step8_is_the_per_segment_maximum(method):
     pb = PlanningProblem(W_PAPER, 1.0)
@@ -103,6 +105,7 @@ def test_paper_mode_step8_is_the_per_segment_maximum(method):
         assert pb.joint(j).evaluate(per_joint[j]).feasible
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method,mode,preset", [("ga", "paper", "paper"), ("pso", "sync", "paper")])
 def test_same_seed_same_run_other_seed_other_run(method, mode, preset):
     pb = PlanningProblem(W_PAPER, 1.0)
