@@ -21,7 +21,7 @@ _API = frozenset(__all__) - {"__version__"}
 
 def __getattr__(name: str) -> Any:
     if name in _API:
-        from flexctl import api  # noqa: PLC0415 - lazy: numpy, scipy, pydantic load on first use
+        from flexctl import api  # lazy: numpy, scipy, pydantic load on first use
 
         return getattr(api, name)
     raise AttributeError(f"module 'flexctl' has no attribute {name!r}")

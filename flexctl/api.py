@@ -52,14 +52,14 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> "FlexctlConf
     flexctl.errors.ConfigError
         Naming the file, the field, the value and what was expected.
     """
-    from flexctl.config.schema import load_config as _load  # noqa: PLC0415
+    from flexctl.config.schema import load_config as _load
 
     return _load(path, list(overrides))
 
 
 def strategy_names() -> tuple[str, ...]:
     """The strategy names :func:`simulate` and :func:`compare` accept."""
-    from flexctl.experiments import runs  # noqa: PLC0415
+    from flexctl.experiments import runs
 
     names = getattr(runs, "strategy_names", None)
     return tuple(names()) if callable(names) else tuple(runs.STRATEGIES)
@@ -75,15 +75,15 @@ def plan(cfg: "FlexctlConfig", method: str | None = None, mode: str | None = Non
         ``times_s`` (3,) segment times in s, ``total_time_s``, ``feasible``, the exact
         ``optimum`` and ``gap_to_optimum_pct``; ``to_dict()`` for JSON.
     """
-    from flexctl.experiments.planning import plan_settings, problem_from_config  # noqa: PLC0415
-    from flexctl.planning.planner import plan as _plan  # noqa: PLC0415
+    from flexctl.experiments.planning import plan_settings, problem_from_config
+    from flexctl.planning.planner import plan as _plan
 
     return _plan(problem_from_config(cfg), plan_settings(cfg, method, mode, seed))
 
 
 def _run(sc, name: str, progress: Callable[[int, int], None] | None):
-    from flexctl.errors import InputError  # noqa: PLC0415
-    from flexctl.experiments.runs import make_strategy, run_strategy  # noqa: PLC0415
+    from flexctl.errors import InputError
+    from flexctl.experiments.runs import make_strategy, run_strategy
 
     if name not in strategy_names():
         raise InputError(f"strategy: got {name!r}; expected one of {list(strategy_names())}")
@@ -101,7 +101,7 @@ def simulate(cfg: "FlexctlConfig", strategy: str = "pd",
         ``tau`` (K, n) in rad, rad/s and N m; ``terminal_mm`` (K, 3); ``metrics`` (SSE);
         ``to_dict()`` is the run's ``summary.json``.
     """
-    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
+    from flexctl.experiments.scenario import scenario_from_config
 
     return _run(scenario_from_config(cfg), strategy, progress)
 
@@ -145,8 +145,8 @@ def compare(cfg: "FlexctlConfig", strategies: Sequence[str] = ("pd", "hierarchic
 
     ``progress(name, done, total)`` is called as each run advances.
     """
-    from flexctl.errors import InputError  # noqa: PLC0415
-    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
+    from flexctl.errors import InputError
+    from flexctl.experiments.scenario import scenario_from_config
 
     names = list(strategies)
     if not names or len(set(names)) != len(names):

@@ -112,7 +112,7 @@ class _LazyConsole:
     @property
     def real(self) -> "Console":
         if self._real is None:
-            from rich.console import Console  # noqa: PLC0415 - see the class doc
+            from rich.console import Console  # see the class doc
 
             self._real = Console(**self._options)
         return self._real
@@ -127,14 +127,14 @@ console = _LazyConsole(highlight=False, markup=False)
 
 def say(text: str, style: str | None = None, *, err: bool = False) -> None:
     """Print ``text`` literally (never as markup), optionally in one rich ``style``."""
-    from rich.text import Text  # noqa: PLC0415 - rich only when something is printed
+    from rich.text import Text  # rich only when something is printed
 
     (err_console if err else console).print(Text(text, style=style or ""), soft_wrap=True)
 
 
 def say_error(label: str, text: str) -> None:
     """``label: text`` on stderr, the label in bold red, the text literally."""
-    from rich.text import Text  # noqa: PLC0415
+    from rich.text import Text
 
     err_console.print(Text.assemble((f"{label}:", "bold red"), " ", text), soft_wrap=True)
 

@@ -27,7 +27,7 @@ def init(
     An existing file is never overwritten. Then, for example: `flexctl simulate paper.yaml`,
     `flexctl plan paper.yaml`, `flexctl compare paper.yaml --no-sweep`.
     """
-    from flexctl.resources import init_folder  # noqa: PLC0415
+    from flexctl.resources import init_folder
 
     if folder.exists() and not folder.is_dir():
         raise InputError(f"DIR: {folder} exists and is not a folder")
@@ -51,7 +51,7 @@ def check(config: Path = ConfigArg, sets: list[str] = SetOpt) -> None:
     limits, a feasible plan, the run's size against its bounds, and the simulation's
     strategies built and run for their first samples; exit code 2 names the field otherwise.
     """
-    from flexctl.experiments.validate import check_config  # noqa: PLC0415
+    from flexctl.experiments.validate import check_config
 
     cfg = load(config, sets)
     done = check_config(cfg)
@@ -64,8 +64,8 @@ def check(config: Path = ConfigArg, sets: list[str] = SetOpt) -> None:
 @app.command()
 def schema(out: Path = typer.Option(None, "--out", "-o", help="Write the schema to this file.")) -> None:
     """Print the JSON Schema of config files (for editor completion and checking)."""
-    from flexctl.config.schema import json_schema  # noqa: PLC0415
-    from flexctl.io.results import atomic_write_text  # noqa: PLC0415
+    from flexctl.config.schema import json_schema
+    from flexctl.io.results import atomic_write_text
 
     text = json.dumps(json_schema(), indent=2)
     if out is None:
@@ -76,7 +76,7 @@ def schema(out: Path = typer.Option(None, "--out", "-o", help="Write the schema 
 
 
 def _angles(model_n: int, deg: tuple[float, ...]):
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
     q = np.radians(np.asarray(deg, dtype=float))
     if q.size != model_n or not np.all(np.isfinite(q)):
@@ -95,8 +95,8 @@ def fk_cmd(
 
     For the paper arm the terminal point is the wrist centre (origin of frame 6).
     """
-    from flexctl.config.schema import load_robot  # noqa: PLC0415
-    from flexctl.core.kinematics import fk  # noqa: PLC0415
+    from flexctl.config.schema import load_robot
+    from flexctl.core.kinematics import fk
 
     model = load_robot(robot, base=Path.cwd()).to_model()
     q = _angles(model.n, deg)
@@ -123,10 +123,10 @@ def ik_cmd(
     as_json: bool = JsonOpt,
 ) -> None:
     """Position inverse kinematics by damped least squares (joints not used are held)."""
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
-    from flexctl.config.schema import load_robot  # noqa: PLC0415
-    from flexctl.core.kinematics import ik_position  # noqa: PLC0415
+    from flexctl.config.schema import load_robot
+    from flexctl.core.kinematics import ik_position
 
     model = load_robot(robot, base=Path.cwd()).to_model()
     target = np.asarray(mm, dtype=float) / 1e3

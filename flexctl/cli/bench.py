@@ -45,7 +45,7 @@ def machine_info() -> dict:
 
 def _timed_process(args: list[str]) -> tuple[float, float]:
     """Wall and CPU time (s; user + system) of ``python -m flexctl ARGS`` as a fresh process (start-up included)."""
-    import resource  # noqa: PLC0415 - POSIX only, like the rest of bench's process timing
+    import resource  # POSIX only, like the rest of bench's process timing
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

@@ -58,15 +58,15 @@ WorkersOpt = typer.Option(None, "--workers", "-j", min=1,
 
 def load(path: Path, sets: list[str] | None = None) -> "FlexctlConfig":
     """Load and validate a config with ``--set`` overrides (errors become exit code 2)."""
-    from flexctl.config.schema import load_config  # noqa: PLC0415 - pydantic only when a command runs
+    from flexctl.config.schema import load_config  # pydantic only when a command runs
 
     return load_config(path, sets or ())
 
 
 def compile_notice() -> None:
     """Say on stderr when this run first has to compile the numerical kernels (once per install)."""
-    from flexctl.cli.app import say  # noqa: PLC0415
-    from flexctl.core.kernels import notify_compiles  # noqa: PLC0415 - numba; every caller runs kernels
+    from flexctl.cli.app import say
+    from flexctl.core.kernels import notify_compiles  # numba; every caller runs kernels
 
     notify_compiles(lambda name: say("compiling flexctl's numerical kernels for this machine (once after an "
                                      "install or upgrade, about 15-60 s; later runs load them from the cache)",
@@ -75,7 +75,7 @@ def compile_notice() -> None:
 
 def resolve_out(out: Path | None, command: str) -> Path:
     """``--out`` or a fresh ``results/runs/<command>/<timestamp>/``."""
-    from flexctl.io.results import default_out_dir  # noqa: PLC0415
+    from flexctl.io.results import default_out_dir
 
     return out if out is not None else default_out_dir(command)
 
@@ -98,7 +98,7 @@ def fmt(x: Any, digits: int = 4) -> str:
 
 def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], caption: str | None = None) -> "Table":
     """A rich table of ``rows`` (numbers through :func:`fmt`), first column left-aligned."""
-    from rich.table import Table  # noqa: PLC0415
+    from rich.table import Table
 
     t = Table(title=title, caption=caption, show_lines=False, header_style="bold")
     for i, c in enumerate(columns):
@@ -110,7 +110,7 @@ def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], cap
 
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (machine-readable output)."""
-    from flexctl.io.results import to_jsonable  # noqa: PLC0415
+    from flexctl.io.results import to_jsonable
 
     typer.echo(json.dumps(to_jsonable(obj)))
 
@@ -125,7 +125,7 @@ def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator
     if not enabled:
         yield lambda done, tot: None
         return
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,  # noqa: PLC0415
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
 
     with Progress(TextColumn("{task.description}", style="bold", markup=False), BarColumn(),

@@ -123,8 +123,8 @@ def run(
     longer than hw.sensor_timeout_s, or Ctrl-C, sends Stop (Cmd 7), keeps the
     log and exits with code 7. A missing, busy or forbidden port exits with 6.
     """
-    from flexctl.config.schema import require  # noqa: PLC0415
-    from flexctl.hw.session import BenchSession, run_session, sensor_ports  # noqa: PLC0415
+    from flexctl.config.schema import require
+    from flexctl.hw.session import BenchSession, run_session, sensor_ports
 
     cfg = load(config, sets)
     hw = require(cfg, "hw", "hw")
@@ -170,11 +170,11 @@ def emulate(
     sag: deliberately not the controller's model) and streams BWT901CL packets
     computed from the emulated joints, with noise and latency.
     """
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
-    from flexctl.config.hw import HwConfig  # noqa: PLC0415
-    from flexctl.config.schema import require  # noqa: PLC0415
-    from flexctl.hw.emulator import BenchEmulator, parse_faults  # noqa: PLC0415
+    from flexctl.config.hw import HwConfig
+    from flexctl.config.schema import require
+    from flexctl.hw.emulator import BenchEmulator, parse_faults
 
     hw = require(load(config), "hw", "hw emulate") if config is not None else HwConfig()
     fl = parse_faults(faults, list(hw.sensors))

@@ -29,7 +29,7 @@ class Study(str, Enum):
 
 
 def render_study(study) -> None:
-    from flexctl import paper  # noqa: PLC0415
+    from flexctl import paper
 
     opt = study.optimum.total_time_s
     rows = []
@@ -73,13 +73,13 @@ def plan_cmd(
     sets: list[str] = SetOpt,
 ) -> None:
     """Plan the time-optimal 3-5-3: writes plan.json and trajectory.csv (or the Table 5 study)."""
-    from flexctl.config.schema import require  # noqa: PLC0415
-    from flexctl.experiments.planning import plan_settings, problem_from_config  # noqa: PLC0415
-    from flexctl.io.planio import write_plan  # noqa: PLC0415
-    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json  # noqa: PLC0415
-    from flexctl.planning.exact import exact_optimum  # noqa: PLC0415
-    from flexctl.planning.planner import plan as run_plan  # noqa: PLC0415
-    from flexctl.planning.planner import table5_study  # noqa: PLC0415
+    from flexctl.config.schema import require
+    from flexctl.experiments.planning import plan_settings, problem_from_config
+    from flexctl.io.planio import write_plan
+    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+    from flexctl.planning.exact import exact_optimum
+    from flexctl.planning.planner import plan as run_plan
+    from flexctl.planning.planner import table5_study
 
     cfg = load(config, sets)
     require(cfg, "plan", "plan")

@@ -17,7 +17,7 @@ DEFAULT_OUT = Path("results/paper")
 
 def _reference() -> dict | None:
     """The stored solve_ivp reference shipped in the package (None only if it was removed)."""
-    from flexctl.io.reference import load_reference, packaged_reference_path  # noqa: PLC0415
+    from flexctl.io.reference import load_reference, packaged_reference_path
 
     return load_reference(packaged_reference_path())
 
@@ -25,20 +25,20 @@ def _reference() -> dict | None:
 def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, *, overwrite: bool,
                      sets: list[str] | None = None, quiet: bool = False) -> None:
     """Reproduce ``sections`` into ``out`` (staged; ``overwrite`` replaces only an earlier flexctl run)."""
-    import shutil  # noqa: PLC0415
+    import shutil
 
-    from flexctl import __version__  # noqa: PLC0415
-    from flexctl.experiments.reproduce import reproduce as reproduce_sections  # noqa: PLC0415
-    from flexctl.io.reproduction import write_reproduction  # noqa: PLC0415 - matplotlib
-    from flexctl.io.results import Manifest, git_commit, staged_run_dir  # noqa: PLC0415
-    from flexctl.resources import example_config  # noqa: PLC0415
+    from flexctl import __version__
+    from flexctl.experiments.reproduce import reproduce as reproduce_sections
+    from flexctl.io.reproduction import write_reproduction  # matplotlib
+    from flexctl.io.results import Manifest, git_commit, staged_run_dir
+    from flexctl.resources import example_config
 
     cfg = load(example_config("paper.yaml"), sets)
     man = Manifest.for_config("reproduce", cfg, extra={"sections": list(sections)})
     with staged_run_dir(out, overwrite=overwrite) as stage, \
             progress_bar("reproduce", len(sections) + 1, enabled=not quiet) as upd:
         def bench():
-            from flexctl.hw.session import emulated_runs  # noqa: PLC0415 - pty machinery only when asked
+            from flexctl.hw.session import emulated_runs  # pty machinery only when asked
 
             return emulated_runs(load(example_config("learm.yaml")), stage / "_bench_runs", on_event=None)
 
@@ -82,8 +82,8 @@ def reproduce(
         run_reproduction(out, sections, workers, overwrite=overwrite, sets=sets, quiet=quiet)
         say(f"reproduction written to {out} (see {out / 'REPORT.md'})")
         return
-    from flexctl.io.check import compare_trees  # noqa: PLC0415
-    from flexctl.io.reproduction import section_folders  # noqa: PLC0415
+    from flexctl.io.check import compare_trees
+    from flexctl.io.reproduction import section_folders
 
     if not out.is_dir():
         raise CheckError(f"--check: no committed reproduction at {out}")

@@ -27,11 +27,11 @@ def robust(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ) -> None:
     """Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws."""
-    from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
-    from flexctl.experiments.robust import robust_study  # noqa: PLC0415
-    from flexctl.experiments.strategies import check_strategy_names  # noqa: PLC0415
-    from flexctl.io.results import Manifest, staged_run_dir  # noqa: PLC0415
-    from flexctl.io.robust import write_robust  # noqa: PLC0415
+    from flexctl.experiments.executor import ExecutorSpec, check_executor
+    from flexctl.experiments.robust import robust_study
+    from flexctl.experiments.strategies import check_strategy_names
+    from flexctl.io.results import Manifest, staged_run_dir
+    from flexctl.io.robust import write_robust
 
     cfg = load(config, sets)
     given = None if strategies is None else [t.strip() for t in strategies.split(",") if t.strip()]

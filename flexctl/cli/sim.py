@@ -258,7 +258,7 @@ def plot(
     out: Path = typer.Option(None, "--out", "-o", help="Where to put the PNGs (default RUN_DIR/figures)."),
 ) -> None:
     """Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."""
-    from flexctl.io.figures import plot_run_dir  # noqa: PLC0415 - matplotlib import is slow
+    from flexctl.io.figures import plot_run_dir  # matplotlib import is slow
 
     if not run_dir.is_dir():
         raise InputError(f"RUN_DIR: {run_dir} is not a folder")

@@ -40,11 +40,11 @@ def sweep(
     command with --resume runs only what is missing. A diverged or failed run is a
     row with that status and the reason.
     """
-    from flexctl.config.schema import config_mapping  # noqa: PLC0415 - keep `flexctl --help` fast
-    from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
-    from flexctl.experiments.sweep import plan_sweep, row_key, run_sweep, summarize  # noqa: PLC0415
-    from flexctl.io.results import Manifest  # noqa: PLC0415
-    from flexctl.io.sweep import (SWEEP_CSV, SweepTable, done_keys, open_sweep_dir, plot_sweep_study,  # noqa: PLC0415
+    from flexctl.config.schema import config_mapping  # keep `flexctl --help` fast
+    from flexctl.experiments.executor import ExecutorSpec, check_executor
+    from flexctl.experiments.sweep import plan_sweep, row_key, run_sweep, summarize
+    from flexctl.io.results import Manifest
+    from flexctl.io.sweep import (SWEEP_CSV, SweepTable, done_keys, open_sweep_dir, plot_sweep_study,
                                   read_sweep_csv, write_sweep_json)
 
     if resume and out is None:

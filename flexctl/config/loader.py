@@ -259,7 +259,7 @@ def robot_search_dirs(config_dir: Path | None = None) -> list[Path]:
     with flexctl. The config's own folder is not searched, so a config is never taken
     for a robot file.
     """
-    from flexctl.resources import robots_dir  # noqa: PLC0415 - importlib.resources only when needed
+    from flexctl.resources import robots_dir  # importlib.resources only when needed
 
     dirs: list[Path] = []
     if config_dir is not None:

@@ -114,7 +114,7 @@ class ClosedLoopModel:
             aug[:N, :N] = Ac
             aug[:N, N:N + n] = Bc
             aug[:N, -1] = cc
-            from scipy.linalg import expm  # noqa: PLC0415 - only the damped model; ~0.3 s of start-up otherwise
+            from scipy.linalg import expm  # only the damped model; ~0.3 s of start-up otherwise
 
             E = expm(aug * h)
             return E[:N, :N], E[:N, N:N + n], E[:N, -1]

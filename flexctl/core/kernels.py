@@ -46,7 +46,7 @@ def notify_compiles(callback: Callable[[str], None]) -> None:
     not in the on-disk cache, i.e. the first run after an install or upgrade); loading a
     cached kernel calls nothing.
     """
-    from numba.core import event  # noqa: PLC0415
+    from numba.core import event
 
     class _Once(event.Listener):
         fired = False
@@ -974,7 +974,7 @@ def _spd_solve_rows(M, X):
 def _lean_cache_loading(dispatchers: list) -> None:
     """Load the cached machine code of ``dispatchers`` without numba's compiler refresh (module doc)."""
     try:
-        from numba.core.runtime import nrt  # noqa: PLC0415
+        from numba.core.runtime import nrt
     except ImportError:  # pragma: no cover - another numba layout: numba's own loader stays
         return
     for disp in dispatchers:
@@ -988,7 +988,7 @@ def _lean_cache_loading(dispatchers: list) -> None:
                 nrt.rtsys.initialize(target_context)
                 with cache._guard_against_spurious_io_errors():
                     cres = cache._load_overload(sig, target_context)
-            except Exception:  # noqa: BLE001 - any doubt: numba's own loader decides
+            except Exception:  # any doubt: numba's own loader decides
                 cres = None
             return cres if cres is not None else full(sig, target_context)
 

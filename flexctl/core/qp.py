@@ -104,7 +104,7 @@ class QPResult:
 
 @lru_cache(maxsize=8)
 def _settings(tol: float, max_iter: int) -> "clarabel.DefaultSettings":
-    import clarabel  # noqa: PLC0415 - see the module doc
+    import clarabel  # see the module doc
 
     s = clarabel.DefaultSettings()
     s.verbose = False
@@ -126,7 +126,7 @@ def _triu_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _upper_csc(P: np.ndarray) -> "sparse.csc_matrix":
     """The upper triangle of the symmetric dense ``P`` as CSC (what Clarabel expects)."""
-    from scipy import sparse  # noqa: PLC0415 - see the module doc
+    from scipy import sparse  # see the module doc
 
     n = P.shape[0]
     rows, cols, indptr = _triu_pattern(n)
@@ -136,7 +136,7 @@ def _upper_csc(P: np.ndarray) -> "sparse.csc_matrix":
 @lru_cache(maxsize=16)
 def _box_matrix(n: int) -> "sparse.csc_matrix":
     """``[I; -I]`` (2n, n) in CSC: the constraint matrix of finite two-sided simple bounds."""
-    from scipy import sparse  # noqa: PLC0415 - see the module doc
+    from scipy import sparse  # see the module doc
 
     data = np.tile([1.0, -1.0], n)
     indices = np.ravel(np.column_stack([np.arange(n), n + np.arange(n)]))
@@ -227,8 +227,8 @@ def solve_qp(
             return res
     elif not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
         return QPResult(None, "InvalidData", False, float("nan"), 0, 0.0, time.perf_counter() - t0, _INVALID)
-    import clarabel  # noqa: PLC0415 - see the module doc
-    from scipy import sparse  # noqa: PLC0415
+    import clarabel  # see the module doc
+    from scipy import sparse
 
     Ps = _upper_csc(P)
     box_only = (G is None and lb is not None and ub is not None

@@ -89,7 +89,7 @@ def check_executor(spec: ExecutorSpec) -> None:
 
 def _import_dask():
     try:
-        import distributed  # noqa: PLC0415 - optional dependency, loaded only when chosen
+        import distributed  # optional dependency, loaded only when chosen
     except ImportError:
         raise InputError(DASK_MISSING) from None
     return distributed
@@ -157,7 +157,7 @@ def _iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Itera
 def _iter_dask(fn: Callable[[T], R], tasks: Sequence[T], workers: int | None,
                scheduler: str | None) -> Iterator[tuple[int, R]]:
     distributed = _import_dask()
-    import logging  # noqa: PLC0415
+    import logging
 
     cluster = None
     try:

@@ -187,7 +187,7 @@ def resolve_target(cfg: FlexctlConfig) -> dict:
         return {"target": Trajectory353(data["waypoints_rad"], data["times_s"]),
                 "target_source": {"kind": "plan_file", "path": str(path),
                                   "method": data.get("method"), "seed": data.get("seed")}}
-    from flexctl.experiments.planning import plan_from_config, target_from_plan  # noqa: PLC0415 - planners only when planning
+    from flexctl.experiments.planning import plan_from_config, target_from_plan  # planners only when planning
 
     traj, source = target_from_plan(plan_from_config(cfg))
     return {"target": traj, "target_source": source}

@@ -160,7 +160,7 @@ def run_sweep_task(task: SweepTask) -> dict[str, Any]:
         status, reason = "diverged", str(exc)
     except FlexctlError as exc:
         status, reason = "failed", str(exc)
-    except Exception as exc:  # noqa: BLE001 - one broken point must not abort a long study
+    except Exception as exc:  # one broken point must not abort a long study
         status, reason = "error", f"{type(exc).__name__}: {exc}"
     row["status"] = status
     row["terminal_sse_mm2"] = None if metrics is None else metrics["terminal_sse_mm2"]

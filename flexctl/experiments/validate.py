@@ -35,10 +35,10 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
         Exit code 2, naming the field; a planning or solver failure on a config that
         validates is reported as an :class:`InputError` naming the section.
     """
-    from flexctl.experiments.planning import problem_from_config  # noqa: PLC0415
-    from flexctl.experiments.runs import make_strategy, run_strategy, strategy_names  # noqa: PLC0415
-    from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
-    from flexctl.planning.exact import exact_optimum  # noqa: PLC0415
+    from flexctl.experiments.planning import problem_from_config
+    from flexctl.experiments.runs import make_strategy, run_strategy, strategy_names
+    from flexctl.experiments.scenario import scenario_from_config
+    from flexctl.planning.exact import exact_optimum
 
     done: list[str] = []
     model = cfg.robot.to_model()

@@ -350,7 +350,7 @@ def simulated_bringup(cfg: FlexctlConfig, rng: np.random.Generator) -> tuple[HwC
     Returns ``(hw with both results applied, calibration content, servo-model content)``;
     :class:`ValueError` if a run does not complete or a fit fails.
     """
-    from flexctl.hw.emulator import SimulatedBench  # noqa: PLC0415 - the emulator only when asked
+    from flexctl.hw.emulator import SimulatedBench  # the emulator only when asked
 
     hw = require(cfg, "hw", "hw")
     cal = _limits(hw, cfg)

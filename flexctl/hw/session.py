@@ -132,7 +132,7 @@ def emulated_runs(cfg: FlexctlConfig, out_dir: Path, strategies: tuple[str, ...]
     Each strategy gets a fresh emulator (same seed) so both start from the same state;
     the sessions go through real pyserial on the emulator's pseudo-terminals.
     """
-    from flexctl.hw.emulator import BenchEmulator  # noqa: PLC0415 - pty machinery only when asked
+    from flexctl.hw.emulator import BenchEmulator  # pty machinery only when asked
 
     hw = require(cfg, "hw", "reproduce")
     out: dict[str, tuple[BenchResult, Path]] = {}

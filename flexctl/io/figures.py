@@ -14,10 +14,10 @@ from typing import Sequence
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from flexctl.io.results import atomic_write_bytes, read_csv_columns  # noqa: E402
+from flexctl.io.results import atomic_write_bytes, read_csv_columns
 
 __all__ = ["plot_servo_fit", "plot_plan_curves", "plot_terminal", "plot_joint_angles", "plot_sweep",
            "plot_convergence", "plot_bench_joints", "plot_run_dir", "plot_seed_spread", "case_window", "STYLE", "style"]

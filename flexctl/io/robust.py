@@ -36,12 +36,12 @@ def plot_robust(study, out_dir: Path) -> list[Path]:
 
     Diverged runs are drawn as crosses above the finished ones and counted in the labels.
     """
-    import matplotlib  # noqa: PLC0415
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
-    from flexctl.io.figures import save_png  # noqa: PLC0415
+    from flexctl.io.figures import save_png
 
     out_dir = Path(out_dir)
     rows = study.rows

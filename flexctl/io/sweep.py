@@ -156,7 +156,7 @@ def write_sweep_json(folder: Path, obj: Any) -> Path:
 # -- figures -----------------------------------------------------------------------------------
 def _axis(texts: Sequence[str]) -> tuple[list[float], bool]:
     """Numeric positions of grid values (their numbers, or 0, 1, ... when not all numeric)."""
-    import yaml  # noqa: PLC0415
+    import yaml
 
     vals = [yaml.safe_load(t) for t in texts]
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
@@ -172,13 +172,13 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
     the line is the median over the other keys' points and the band their range.
     Points that did not finish ``ok`` on every seed are left out (grey in heat maps).
     """
-    import matplotlib  # noqa: PLC0415 - slow import, only when drawing
+    import matplotlib  # slow import, only when drawing
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
+    import matplotlib.pyplot as plt
+    import numpy as np
 
-    from flexctl.io.figures import STYLE, save_png  # noqa: PLC0415
+    from flexctl.io.figures import STYLE, save_png
 
     keys = list(grid)
     out_dir = Path(folder) / "figures"
