@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 from flexctl.cli.app import main
 from flexctl.config.schema import load_config
 from flexctl.core.plant import FlexibleJointPlant, join_state
@@ -57,6 +57,7 @@ def _flexible_two_link():
     return FlexibleJointPlant(model)
 
 
+@pytest.mark.slow
 def test_flatness_torque_applied_continuously_tracks_the_target():
     """The plant under tau_d(t), integrated by DOP853 at rtol 1e-11, stays on q_d within 1e-6 rad."""
     plant = _flexible_two_link()
@@ -104,6 +105,7 @@ def paper_runs():
     return table
 
 
+@pytest.mark.slow
 def test_feedforward_on_the_paper_scenario(paper_runs):
     """Nominal terminal SSE of the flatness feed-forward PD at most 0.05 mm^2 (plain PD: ~3.3e4)."""
     ff = paper_runs.scores["feedforward"]
@@ -149,10 +151,10 @@ def test_a_registered_strategy_is_accepted_by_simulate_and_compare(tmp_path):
 
 
 def test_unknown_strategy_names_exit_2_naming_them():
-    r = run_cli("compare", str(PAPER_CFG), "--strategies", "pd,mpc-magic", "--no-sweep")
+    r = invoke_cli("compare", str(PAPER_CFG), "--strategies", "pd,mpc-magic", "--no-sweep")
     assert r.returncode == 2 and "mpc-magic" in r.stderr and "feedforward" in r.stderr
     assert "Traceback" not in r.stderr
-    r = run_cli("simulate", str(PAPER_CFG), "--strategy", "nope")
+    r = invoke_cli("simulate", str(PAPER_CFG), "--strategy", "nope")
     assert r.returncode == 2 and "nope" in r.stderr
     with pytest.raises(InputError, match="more than once"):
         registry.check_strategy_names(["pd", "pd"], "--strategies")

@@ -64,7 +64,7 @@ def _alive(pids: set[int]) -> set[int]:
     return alive
 
 
-@pytest.mark.parametrize("executor,workers", [("local", 1), ("local", 2), ("dask", 2)])
+@pytest.mark.parametrize("executor,workers", [("local", 1), ("local", 2), pytest.param("dask", 2, marks=pytest.mark.slow)])
 def test_results_in_task_order_on_every_executor(executor: str, workers: int) -> None:
     seen = []
     out = run_tasks(slow_square, list(range(12)), executor=executor, workers=workers,
@@ -78,11 +78,13 @@ def test_results_in_task_order_on_every_executor(executor: str, workers: int) ->
         assert os.getpid() not in pids and 1 <= len(pids) <= workers
 
 
+@pytest.mark.slow
 def test_completion_order_is_reported_with_the_task_index() -> None:
     order = [i for i, _ in iter_tasks(slow_square, list(range(6)), workers=2)]
     assert sorted(order) == list(range(6))
 
 
+@pytest.mark.slow
 def test_a_failing_task_raises_and_stops_the_pool() -> None:
     before = _children(os.getpid())
     with pytest.raises(ZeroDivisionError, match="task 3"):
@@ -104,15 +106,12 @@ def test_bad_choices_are_input_errors(monkeypatch) -> None:
     assert str(exc.value) == DASK_MISSING and "pip install 'flexctl[dask]'" in DASK_MISSING
 
 
-def test_missing_dask_exits_2_before_running(tmp_path: Path) -> None:
-    # a site folder whose `distributed` module fails to import, first on the path of the CLI
-    fake = tmp_path / "site"
-    fake.mkdir()
-    (fake / "distributed.py").write_text("raise ImportError('no dask here')\n")
-    env = {**os.environ, "PYTHONPATH": f"{fake}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    res = subprocess.run([sys.executable, "-m", "flexctl", "sweep", str(PAPER_CFG), "--grid", "sim.dt_s=0.02",
-                          "--executor", "dask", "--out", str(tmp_path / "out")],
-                         cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
+def test_missing_dask_exits_2_before_running(tmp_path: Path, monkeypatch) -> None:
+    from tests.conftest import invoke_cli
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed: import fails
+    res = invoke_cli("sweep", str(PAPER_CFG), "--grid", "sim.dt_s=0.02", "--executor", "dask",
+                     "--out", str(tmp_path / "out"))
     assert res.returncode == 2, res.stderr
     assert "pip install 'flexctl[dask]'" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()
@@ -139,6 +138,7 @@ def _wait_for_workers(proc: subprocess.Popen, n: int) -> set[int]:
     raise AssertionError("the pool workers did not start")
 
 
+@pytest.mark.slow
 def test_sigkill_of_the_cli_leaves_no_worker(tmp_path: Path) -> None:
     proc = _start_sweep(tmp_path / "out")  # full-length runs: seconds each
     kids = _wait_for_workers(proc, 2)
@@ -151,6 +151,7 @@ def test_sigkill_of_the_cli_leaves_no_worker(tmp_path: Path) -> None:
     assert not _alive(kids), f"orphan workers: {_alive(kids)}"
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly_and_resume_completes_without_recomputing(tmp_path: Path) -> None:
     from flexctl.io.sweep import read_sweep_csv
 

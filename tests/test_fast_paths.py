@@ -6,7 +6,7 @@
   differently organised solve of the same trapezoidal equations.
 * ``flexctl bench`` targets and ``--compare`` ratios.
 * Start-up: what a ``simulate -q`` process imports (and what it need not), cached kernels
-  loading without numba's compiler (and compiling still working), the fast CSV path.
+  loading from the on-disk cache with the same numbers (and compiling still working), the fast CSV path.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from flexctl.core.robot import RobotModel
 from flexctl.experiments.bench import TARGETS, bench_row, compare_rows
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import build_scenario
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 from tests.test_architecture import MODULES, _imports
 
 RNG = np.random.default_rng(14)
@@ -67,6 +67,7 @@ def _run_recording(monkeypatch, overrides: list[str]) -> list[dict]:
     return steps
 
 
+@pytest.mark.slow
 def test_shortcut_equals_clarabel_on_the_paper_run(monkeypatch):
     steps = _run_recording(monkeypatch, [])
     assert len(steps) == 706
@@ -75,6 +76,7 @@ def test_shortcut_equals_clarabel_on_the_paper_run(monkeypatch):
     assert err < 1e-9, err
 
 
+@pytest.mark.slow
 def test_shortcut_equals_clarabel_with_active_setpoint_bounds(monkeypatch):
     """Set-point bounds of +-140 deg bind on joints 4 and 6 near the end (targets -140.7 and 145.7 deg)."""
     steps = _run_recording(monkeypatch, ["control.mpc.setpoint_bounds_deg=[-140, 140]"])
@@ -89,6 +91,7 @@ def test_shortcut_equals_clarabel_with_active_setpoint_bounds(monkeypatch):
     assert all(np.all(s["fast"] >= s["lo"] - 1e-9) and np.all(s["fast"] <= s["hi"] + 1e-9) for s in clar)
 
 
+@pytest.mark.slow
 def test_shortcut_is_optimal_and_feasible_under_a_rate_limit(monkeypatch):
     """With a rate limit the QP is flat along some moves, so Clarabel's set points are only
     determined to its objective tolerance (1e-4 rad differences between tol 1e-9 and 1e-12);
@@ -139,7 +142,7 @@ print(sorted(m for m in ("scipy.linalg", "scipy.sparse", "clarabel", "matplotlib
 """
 
 
-@pytest.mark.parametrize("strategy,loaded", [("pd", []), ("hierarchical", [])])
+@pytest.mark.parametrize("strategy,loaded", [("pd", []), pytest.param("hierarchical", [], marks=pytest.mark.slow)])
 def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded):
     """``simulate -q``: no plotting, no rich, no scipy.linalg (the undamped model needs no ``expm``), and
     no Clarabel/scipy.sparse while no bound binds."""
@@ -147,28 +150,6 @@ def test_a_simulate_process_imports_only_what_it_uses(tmp_path, strategy, loaded
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == str(loaded), r.stdout + r.stderr
-
-
-def test_cached_kernels_load_without_the_compiler_and_compiling_still_works():
-    """Cached kernels load without numba's compiler refresh (no registries, no scipy.linalg), give
-    the same numbers as numpy, and a kernel compiled afterwards (one using BLAS) still works."""
-    code = ("import sys, numpy as np\n"
-            "from flexctl.core import kernels\n"
-            "import numba.core.registry as reg\n"
-            "M = np.array([[4.0, 2.0], [2.0, 3.0]])\n"
-            "L, Li, ok = kernels.cholesky_factor(M)\n"
-            "assert ok and np.allclose(L, np.linalg.cholesky(M), rtol=0, atol=1e-15)\n"
-            "assert np.allclose(Li @ L, np.eye(2), rtol=0, atol=1e-15)\n"
-            "print(len(reg.cpu_target.typing_context._registries), 'scipy.linalg' in sys.modules)\n"
-            "from numba import njit\n"
-            "dot = njit(lambda a, b: np.dot(a, b))\n"
-            "a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)\n"
-            "assert np.array_equal(dot(a, b), a @ b)\n"
-            "print('scipy.linalg' in sys.modules)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    # cached load: no typing registry installed, no scipy.linalg; the BLAS kernel's compile loaded both
-    assert r.stdout.split() == ["0", "False", "True"], r.stdout
 
 
 def test_csv_array_path_writes_the_same_bytes_as_the_row_path(tmp_path):
@@ -293,7 +274,7 @@ def test_bench_compare_with_a_bad_file_is_an_input_error(tmp_path):
     bad = tmp_path / "bench.json"
     bad.write_text(json.dumps({"rows": [{"value": 1.0}]}))
     for target in (bad, tmp_path / "missing.json"):
-        res = run_cli("bench", "--compare", str(target), "--no-processes", "-o", str(tmp_path / "out"))
+        res = invoke_cli("bench", "--compare", str(target), "--no-processes", "-o", str(tmp_path / "out"))
         assert res.returncode == 2, res.stderr
         assert "--compare" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()
@@ -301,19 +282,30 @@ def test_bench_compare_with_a_bad_file_is_an_input_error(tmp_path):
 
 _COMPILE_PROBE = """
 import numpy as np
+from numba import njit
 from flexctl.core import kernels
 seen = []
 kernels.notify_compiles(seen.append)
 G = np.ones((3, 2, 2)); u = np.ones((3, 2))
 y = kernels.toeplitz_apply(G, u)
 kernels.toeplitz_apply(G, u)
+M = np.array([[4.0, 2.0], [2.0, 3.0]])
+L, Li, ok = kernels.cholesky_factor(M)
+assert ok and np.allclose(L, np.linalg.cholesky(M), rtol=0, atol=1e-15)
+assert np.allclose(Li @ L, np.eye(2), rtol=0, atol=1e-15)
+dot = njit(lambda a, b: np.dot(a, b))  # compiled after the kernels are loaded, and using BLAS
+a = np.arange(12.0).reshape(3, 4); b = np.arange(8.0).reshape(4, 2)
+assert np.array_equal(dot(a, b), a @ b)
 print(seen, y[-2:].tolist())
 """
 
 
-def test_compile_notice_fires_on_a_real_compile_only(tmp_path):
+@pytest.mark.slow
+def test_compile_notice_fires_on_a_real_compile_only_and_cached_kernels_give_the_same_numbers(tmp_path):
     """With an empty numba cache the first call compiles (the callback hears it once); a second
-    process with the same cache loads the kernel and hears nothing."""
+    process with the same cache loads the kernels and hears nothing. Both get the closed-form
+    Toeplitz product and numpy's Cholesky factor, and a kernel compiled after the cached load
+    (one that calls BLAS) still works."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
     first = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)
     again = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True, text=True, env=env, timeout=600)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.conftest import ROOT, run_cli
+from tests.conftest import ROOT, invoke_cli
 
 EXAMPLE = ROOT / "docs" / "api_example.py"
 
@@ -32,38 +32,51 @@ def test_repository_configs_are_the_packaged_ones():
     assert configs_dir().resolve().is_relative_to((ROOT / "flexctl").resolve())
 
 
-def test_pyproject_ships_every_packaged_yaml():
+def test_pyproject_ships_every_packaged_resource():
+    """Every file under flexctl/resources/ (configs, robots, the integrator reference) and py.typed."""
     import tomllib
 
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     globs = data["tool"]["setuptools"]["package-data"]["flexctl"]
     pkg = ROOT / "flexctl"
     shipped = {p for g in globs for p in pkg.glob(g)}
-    assert {p for p in (pkg / "resources" / "configs").rglob("*.yaml")} <= shipped
+    resources = {p for p in (pkg / "resources").rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                 and p.suffix != ".py"}
+    assert (pkg / "resources" / "reference" / "paper_pd_reference.npz") in resources
+    assert resources | {pkg / "py.typed"} <= shipped
+
+
+def test_the_version_is_written_once():
+    """pyproject.toml takes the version from flexctl.__version__ (setuptools' dynamic version)."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" not in data["project"] and "version" in data["project"]["dynamic"]
+    assert data["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "flexctl.__version__"}
 
 
 def test_init_copies_examples_and_never_overwrites(tmp_path):
     target = tmp_path / "demo"
-    r = run_cli("init", str(target))
+    r = invoke_cli("init", str(target))
     assert r.returncode == 0, r.stderr
     src = ROOT / "flexctl" / "resources" / "configs"
     for rel in ("paper.yaml", "learm.yaml", "robots/paper-arm.yaml", "robots/learm.yaml"):
         assert (target / rel).read_bytes() == (src / rel).read_bytes()
     (target / "paper.yaml").write_text("# my edits\n")
-    r = run_cli("init", str(target))
+    r = invoke_cli("init", str(target))
     assert r.returncode == 0 and "kept" in r.stdout
     assert (target / "paper.yaml").read_text() == "# my edits\n"
     (tmp_path / "afile").write_text("x")
-    r = run_cli("init", str(tmp_path / "afile"))
+    r = invoke_cli("init", str(tmp_path / "afile"))
     assert r.returncode == 2 and "not a folder" in r.stderr
 
 
 def test_initialised_folder_runs_from_anywhere(tmp_path):
     """After `flexctl init`, the example configs work from their folder, robots from ./robots."""
-    run_cli("init", str(tmp_path))
-    r = run_cli("check", "paper.yaml", "--set", "sim.k_max=20", cwd=tmp_path)
+    invoke_cli("init", str(tmp_path))
+    r = invoke_cli("check", "paper.yaml", "--set", "sim.k_max=20", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    r = run_cli("plan", "paper.yaml", "--method", "exact", "--out", "p", cwd=tmp_path)
+    r = invoke_cli("plan", "paper.yaml", "--method", "exact", "--out", "p", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "p" / "manifest.json").read_text())["config_file"] == "paper.yaml"
 
@@ -104,13 +117,14 @@ def test_robot_lookup_order(tmp_path):
         else:
             os.environ["FLEXCTL_ROBOT_PATH"] = old
     cfg.write_text(f"robot: {ROOT / 'configs' / 'paper.yaml'}\n")
-    r = run_cli("check", str(cfg))
+    r = invoke_cli("check", str(cfg))
     assert r.returncode == 2 and "is a flexctl config, not a robot model" in r.stderr
 
 
+@pytest.mark.slow
 def test_api_example_runs_as_a_user_would(tmp_path):
     """The README's first Python example (docs/api_example.py), in a folder after `flexctl init`."""
-    assert run_cli("init", str(tmp_path)).returncode == 0
+    assert invoke_cli("init", str(tmp_path)).returncode == 0
     script = tmp_path / "api_example.py"
     script.write_text(EXAMPLE.read_text())
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True,

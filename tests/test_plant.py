@@ -17,7 +17,7 @@ from flexctl.sim.runner import PDStrategy, SimSettings, simulate
 from tests.conftest import PAPER_CFG, ROOT
 
 N = 6
-REF_FILE = ROOT / "tests" / "data" / "paper_pd_reference.npz"
+REF_FILE = ROOT / "flexctl" / "resources" / "reference" / "paper_pd_reference.npz"
 
 
 def _free_run(plant, s0, windows, h=0.02 / 30, m=30, tau=None):
@@ -91,6 +91,7 @@ def test_stiff_limit_approaches_rigid_arm(paper_model):
     assert errs[2] < 1e-4
 
 
+@pytest.mark.slow
 def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     """Live check: the first 0.5 s of the paper PD run against DOP853 at rtol 1e-10."""
     sc = build_scenario(load_config(PAPER_CFG))
@@ -110,12 +111,13 @@ def test_integrator_matches_solve_ivp_on_a_segment(paper_plant):
     assert np.allclose(stored[:, 2 * N:], S[:, 2 * N:], rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_integrator_matches_stored_full_reference():
     """The full paper PD run (705 samples) against the stored DOP853 reference (rtol 1e-10).
 
     Targets (issue 3): < 1e-5 rad on joints 1-3, < 1e-4 rad on joints 4-6, < 0.01 mm terminal.
     """
-    assert REF_FILE.exists(), "tests/data/paper_pd_reference.npz is missing: run benchmarks/make_reference.py"
+    assert REF_FILE.exists(), "flexctl/resources/reference/paper_pd_reference.npz is missing: run benchmarks/make_reference.py"
     stored = np.load(REF_FILE)
     sc = build_scenario(load_config(PAPER_CFG))
     assert str(stored["fingerprint"]) == fingerprint(sc.plant, sc.gains, stored["set_points"], sc.settings), \

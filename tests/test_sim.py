@@ -14,7 +14,7 @@ from flexctl.experiments.compare import noise_study
 from flexctl.experiments.scenario import build_scenario
 from flexctl.sim.feedback import StepDisturbance, UniformNoise
 from flexctl.sim.runner import PDStrategy, SimSettings, simulate
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 
 
 def test_divergence_names_sample_and_joint():
@@ -32,7 +32,7 @@ def test_divergence_through_cli_leaves_no_result(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(cfg)
     out = tmp_path / "run"
-    r = run_cli("simulate", str(p), "--out", str(out), "-q")
+    r = invoke_cli("simulate", str(p), "--out", str(out), "-q")
     assert r.returncode == 4, r.stderr
     assert "diverged at sample" in r.stderr and "q4" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists() and not any(tmp_path.glob(".run.*"))
@@ -47,6 +47,7 @@ def test_noise_and_disturbance_corrupt_measurement_only():
     assert np.allclose(d[:, 0, 1], [0, 0.005, 0.005, 0.005, 0]) and np.all(d[:, :, 0] == 0)
 
 
+@pytest.mark.slow
 def test_same_seed_same_table_different_seed_different():
     cfg = load_config(PAPER_CFG)
     cfg = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"k_max": 60})})
@@ -66,12 +67,13 @@ def cli_runs(tmp_path_factory):
                        ("noise", ["noise", str(PAPER_CFG), "--seeds", "3"]),
                        ("disturb", ["disturb", str(PAPER_CFG)])):
         folder = base / name
-        r = run_cli(*args, "--out", str(folder), "-q")
+        r = invoke_cli(*args, "--out", str(folder), "-q")
         assert r.returncode == 0, (name, r.stderr)
         out[name] = folder
     return out
 
 
+@pytest.mark.slow
 def test_simulate_outputs(cli_runs):
     folder = cli_runs["simulate"]
     with open(folder / "timeseries.csv", newline="") as fh:
@@ -97,6 +99,7 @@ def test_simulate_outputs(cli_runs):
         assert key in man
 
 
+@pytest.mark.slow
 def test_sse_recomputed_from_timeseries(cli_runs):
     """summary.json's SSE equals eq. 15 recomputed from the written time series."""
     from flexctl.io.runs import read_timeseries
@@ -118,17 +121,24 @@ def _check_compare_shape(d: dict) -> dict:
     """compare.json holds the baseline and one entry per strategy; returns the hierarchy's improvement."""
     assert d["baseline"] == "pd"
     assert list(d["strategies"]) == STRATEGIES
-    for s, e in d["strategies"].items():
+    for e in d["strategies"].values():
         assert len(e["joint_sse_deg2"]) == 6 and e["terminal_sse_mm2"] > 0
         assert len(e["improvement_pct"]["joints"]) == 6
     base = d["strategies"]["pd"]
-    for s, e in d["strategies"].items():  # improvement_pct is recomputable from the SSEs it sits beside
+    for e in d["strategies"].values():  # improvement_pct is recomputable from the SSEs it sits beside
         assert np.isclose(e["improvement_pct"]["terminal"],
                           100 * (base["terminal_sse_mm2"] - e["terminal_sse_mm2"]) / base["terminal_sse_mm2"])
-    assert d["paper_table6"]["improvement_pct"]["terminal"] == 33.70
+    # the paper's Table 6 as carried: its printed improvements follow from its printed SSEs (to its rounding)
+    paper = d["paper_table6"]
+    pd, hier = (paper["strategies"][s] for s in ("pd", "hierarchical"))
+    assert paper["improvement_pct"]["terminal"] == pytest.approx(
+        100 * (pd["terminal_sse"] - hier["terminal_sse"]) / pd["terminal_sse"], abs=0.01)
+    assert paper["improvement_pct"]["joints"] == pytest.approx(
+        [100 * (p - h) / p for p, h in zip(pd["joint_sse"], hier["joint_sse"])], abs=0.01)
     return d["strategies"]["hierarchical"]["improvement_pct"]
 
 
+@pytest.mark.slow
 def test_nominal_targets(cli_runs):
     """Terminal SSE >= 99 % lower with the hierarchy than with plain PD, every joint >= 95 % lower."""
     d = json.loads((cli_runs["compare"] / "compare.json").read_text())
@@ -140,6 +150,7 @@ def test_nominal_targets(cli_runs):
         assert (cli_runs["compare"] / s / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_compare_csv_is_long_form_with_units(cli_runs):
     with open(cli_runs["compare"] / "compare.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -153,6 +164,7 @@ def test_compare_csv_is_long_form_with_units(cli_runs):
     assert ("pd", "improvement_pct", "terminal") not in ours  # the baseline has no improvement over itself
 
 
+@pytest.mark.slow
 def test_noise_targets_every_seed(cli_runs):
     d = json.loads((cli_runs["noise"] / "compare.json").read_text())
     _check_compare_shape(d)
@@ -169,6 +181,7 @@ def test_noise_targets_every_seed(cli_runs):
         assert len(list(csv.DictReader(fh))) == 3 * len(STRATEGIES)
 
 
+@pytest.mark.slow
 def test_disturbance_targets(cli_runs):
     d = json.loads((cli_runs["disturb"] / "compare.json").read_text())
     imp = _check_compare_shape(d)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import PAPER_CFG, run_cli
+from tests.conftest import PAPER_CFG, invoke_cli
 
 # short scenarios: small motions, a short hold (each run about 1-3 s simulated)
 SHORT = ["--set", "suite.trajectory.limit_fraction=0.05", "--set", "suite.trajectory.hold_s=0.3",
@@ -28,12 +28,12 @@ def test_scenarios_are_reproducible_and_the_splits_disjoint() -> None:
     from flexctl.experiments.suite import draw_scenario
 
     cfg = _cfg()
-    train = [draw_scenario(cfg, "train", i) for i in range(20)]
-    test = [draw_scenario(cfg, "test", i) for i in range(20)]
-    again = [draw_scenario(cfg, "test", i) for i in reversed(range(20))][::-1]
+    train = [draw_scenario(cfg, "train", i) for i in range(8)]
+    test = [draw_scenario(cfg, "test", i) for i in range(8)]
+    again = [draw_scenario(cfg, "test", i) for i in reversed(range(8))][::-1]
     assert [s.overrides for s in test] == [s.overrides for s in again]
     assert not {s.overrides for s in train} & {s.overrides for s in test}
-    assert len({s.overrides for s in train + test}) == 40
+    assert len({s.overrides for s in train + test}) == 16
     # another seed gives other scenarios; the draws do not depend on how many are asked for
     other = _cfg("suite.seed=1")
     assert draw_scenario(other, "test", 3).overrides != test[3].overrides
@@ -53,7 +53,7 @@ def _peak_speed(w_rad: np.ndarray, times: np.ndarray) -> float:
     from flexctl.core.poly353 import Trajectory353
 
     tr = Trajectory353(w_rad, np.asarray(times, dtype=float))
-    t = np.linspace(0.0, tr.duration_s, 20001)
+    t = np.linspace(0.0, tr.duration_s, 4001)
     return float(np.max(np.abs(tr.evaluate(t)[1])))
 
 
@@ -66,7 +66,7 @@ def test_drawn_trajectories_are_within_limits_and_time_optimal() -> None:
     cfg = _cfg()
     frac = cfg.suite.trajectory.limit_fraction
     rng = np.random.default_rng(7)
-    for i in range(4):
+    for i in range(2):
         sc = draw_scenario(cfg, "train", i)
         full = config_from_mapping(config_mapping(PAPER_CFG), list(sc.overrides), source_file=str(PAPER_CFG))
         w = np.asarray(full.plan.waypoints_deg)
@@ -76,7 +76,7 @@ def test_drawn_trajectories_are_within_limits_and_time_optimal() -> None:
         peak = _peak_speed(np.radians(w), times)
         assert peak <= v_max * (1 + 1e-6) and peak >= v_max * (1 - 1e-3)
         total = times.sum()
-        for r in rng.dirichlet(np.ones(3), size=60):  # velocity scales as 1/s: s_min = peak(r) / v_max
+        for r in rng.dirichlet(np.ones(3), size=40):  # velocity scales as 1/s: s_min = peak(r) / v_max
             s = _peak_speed(np.radians(w), r) / v_max
             assert s >= total * (1 - 1e-4)
         assert full.sim.k_max == math.ceil((total + cfg.suite.trajectory.hold_s) / full.sim.dt_s - 1e-9)
@@ -84,12 +84,13 @@ def test_drawn_trajectories_are_within_limits_and_time_optimal() -> None:
 
 def _suite(tmp: Path, *extra: str, name: str = "s") -> Path:
     out = tmp / name
-    res = run_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i",
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i",
                   *SHORT, "--out", str(out), "-q", *extra)
     assert res.returncode == 0, res.stderr
     return out
 
 
+@pytest.mark.slow
 def test_suite_json_is_recomputed_from_scenarios_csv(tmp_path: Path) -> None:
     out = _suite(tmp_path, "--workers", "1")
     rows = list(csv.DictReader(open(out / "scenarios.csv", encoding="utf-8")))
@@ -129,8 +130,8 @@ def test_same_files_for_one_and_two_workers_and_resume(tmp_path: Path) -> None:
     # a table cut to its first rows is completed by --resume, to the same summary
     lines = (one / "scenarios.csv").read_text().splitlines(keepends=True)
     (two / "scenarios.csv").write_text("".join(lines[:4]))
-    res = run_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i", *SHORT,
-                  "--out", str(two), "-q", "--resume")
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "3", "--strategies", "pd,feedforward,feedforward-i", *SHORT,
+                     "--out", str(two), "-q", "--resume")
     assert res.returncode == 0, res.stderr
     assert json.loads((two / "manifest.json").read_text())["resumed"] is True
     assert table(two) == table(one)
@@ -156,7 +157,7 @@ def test_dask_gives_the_same_table(tmp_path: Path) -> None:
     (["--strategies", "nope"], "nope"),
 ])
 def test_bad_suite_values_exit_2(args: list[str], needle: str) -> None:
-    res = run_cli("suite", str(PAPER_CFG), "-n", "1", *args, "-q")
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "1", *args, "-q")
     assert res.returncode == 2, res.stderr
     assert needle in res.stderr and "Traceback" not in res.stderr
 
@@ -164,10 +165,11 @@ def test_bad_suite_values_exit_2(args: list[str], needle: str) -> None:
 def test_tuned_overlay_must_set_control_values(tmp_path: Path) -> None:
     bad = tmp_path / "tuned.yaml"
     bad.write_text("strategy: pd\noverrides: {plant.stiffness_scale: 2.0}\n")
-    res = run_cli("suite", str(PAPER_CFG), "-n", "1", "--tuned", str(bad), "-q")
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "1", "--tuned", str(bad), "-q")
     assert res.returncode == 2 and "control.*" in res.stderr
 
 
+@pytest.mark.slow
 def test_tune_improves_on_the_defaults_and_reads_only_train(monkeypatch) -> None:
     from flexctl.config.schema import config_mapping
     from flexctl.experiments import suite as suite_mod

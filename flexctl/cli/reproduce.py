@@ -17,20 +17,19 @@ DEFAULT_OUT = Path("results/paper")
 
 
 def _reference() -> dict | None:
-    """The stored solve_ivp reference of a source checkout (absent from an installed wheel)."""
-    import flexctl  # noqa: PLC0415
-    from flexctl.io.reference import load_reference  # noqa: PLC0415
+    """The stored solve_ivp reference shipped in the package (None only if it was removed)."""
+    from flexctl.io.reference import load_reference, packaged_reference_path
 
-    return load_reference(Path(flexctl.__file__).resolve().parents[1] / "tests" / "data" / "paper_pd_reference.npz")
+    return load_reference(packaged_reference_path())
 
 
 def _suites(sets: list[str] | None) -> list:
     """The packaged suites of the generalisation section with their packaged tuned overlays."""
-    from flexctl.cli.suite import read_tuned  # noqa: PLC0415
-    from flexctl.config.overrides import apply_overrides, parse_overrides  # noqa: PLC0415
-    from flexctl.config.schema import config_mapping  # noqa: PLC0415
-    from flexctl.experiments.reproduce import SuiteInput  # noqa: PLC0415
-    from flexctl.resources import SUITE_CONFIGS, configs_dir, tuned_files  # noqa: PLC0415
+    from flexctl.cli.suite import read_tuned
+    from flexctl.config.overrides import apply_overrides, parse_overrides
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments.reproduce import SuiteInput
+    from flexctl.resources import SUITE_CONFIGS, configs_dir, tuned_files
 
     out = []
     for name in SUITE_CONFIGS:
@@ -47,20 +46,20 @@ def _suites(sets: list[str] | None) -> list:
 def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, *, overwrite: bool,
                      sets: list[str] | None = None, quiet: bool = False) -> None:
     """Reproduce ``sections`` into ``out`` (staged; ``overwrite`` replaces only an earlier flexctl run)."""
-    import shutil  # noqa: PLC0415
+    import shutil
 
-    from flexctl import __version__  # noqa: PLC0415
-    from flexctl.experiments.reproduce import reproduce as reproduce_sections  # noqa: PLC0415
-    from flexctl.io.reproduction import write_reproduction  # noqa: PLC0415 - matplotlib
-    from flexctl.io.results import Manifest, git_commit, staged_run_dir  # noqa: PLC0415
-    from flexctl.resources import example_config  # noqa: PLC0415
+    from flexctl import __version__
+    from flexctl.experiments.reproduce import reproduce as reproduce_sections
+    from flexctl.io.reproduction import write_reproduction  # matplotlib
+    from flexctl.io.results import Manifest, git_commit, staged_run_dir
+    from flexctl.resources import example_config
 
     cfg = load(example_config("paper.yaml"), sets)
     man = Manifest.for_config("reproduce", cfg, extra={"sections": list(sections)})
     with staged_run_dir(out, overwrite=overwrite) as stage, \
             progress_bar("reproduce", len(sections) + 1, enabled=not quiet) as upd:
         def bench():
-            from flexctl.hw.session import emulated_runs  # noqa: PLC0415 - pty machinery only when asked
+            from flexctl.hw.session import emulated_runs  # pty machinery only when asked
 
             return emulated_runs(load(example_config("learm.yaml")), stage / "_bench_runs", on_event=None)
 
@@ -104,14 +103,15 @@ def reproduce(
         run_reproduction(out, sections, workers, overwrite=overwrite, sets=sets, quiet=quiet)
         say(f"reproduction written to {out} (see {out / 'REPORT.md'})")
         return
-    from flexctl.io.check import compare_trees  # noqa: PLC0415
+    from flexctl.io.check import compare_trees
+    from flexctl.io.reproduction import section_folders
 
     if not out.is_dir():
         raise CheckError(f"--check: no committed reproduction at {out}")
     with tempfile.TemporaryDirectory(prefix="flexctl-reproduce-") as tmp:
         fresh = Path(tmp) / "paper"
         run_reproduction(fresh, sections, workers, overwrite=False, quiet=quiet)
-        problems, n = compare_trees(out, fresh, only=set(sections) if section else None)
+        problems, n = compare_trees(out, fresh, only=section_folders(sections) if section else None)
     if problems:
         console.print(table("reproduce --check: mismatches", ["file", "where", "committed", "fresh", "why"],
                             [[p.file, p.path, str(p.committed)[:40], str(p.fresh)[:40], p.why] for p in problems[:40]]))

@@ -16,9 +16,9 @@ TUNED_YAML = "tuned.yaml"
 
 def read_tuned(folder: Path) -> tuple[str, list[str]]:
     """(strategy, ``KEY=VALUE`` overrides) of a ``flexctl tune`` folder's ``tuned.yaml``."""
-    from flexctl.config.loader import read_yaml  # noqa: PLC0415
-    from flexctl.config.overrides import Override  # noqa: PLC0415
-    from flexctl.errors import ConfigError  # noqa: PLC0415
+    from flexctl.config.loader import read_yaml
+    from flexctl.config.overrides import Override
+    from flexctl.errors import ConfigError
 
     path = folder / TUNED_YAML if folder.is_dir() else folder
     data = read_yaml(path)
@@ -59,12 +59,12 @@ def suite(
     command with --resume runs only what is missing. Results do not depend on the
     executor or the worker count.
     """
-    from flexctl.config.schema import config_mapping  # noqa: PLC0415 - keep `flexctl --help` fast
-    from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
-    from flexctl.experiments.suite import plan_suite, row_cells, run_suite, summarize_suite, tag_ratios  # noqa: PLC0415
-    from flexctl.io.results import Manifest  # noqa: PLC0415
-    from flexctl.io.suite import SCENARIOS_CSV, numeric_rows, plot_suite, write_suite_json  # noqa: PLC0415
-    from flexctl.io.sweep import SweepTable, open_sweep_dir, read_sweep_csv  # noqa: PLC0415
+    from flexctl.config.schema import config_mapping  # keep `flexctl --help` fast
+    from flexctl.experiments.executor import ExecutorSpec, check_executor
+    from flexctl.experiments.suite import plan_suite, row_cells, run_suite, summarize_suite, tag_ratios
+    from flexctl.io.results import Manifest
+    from flexctl.io.suite import SCENARIOS_CSV, numeric_rows, plot_suite, write_suite_json
+    from flexctl.io.sweep import SweepTable, open_sweep_dir, read_sweep_csv
 
     if resume and out is None:
         raise InputError("--resume needs --out: the folder of the suite to continue")
@@ -149,12 +149,12 @@ def tune(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ) -> None:
     """Tune a strategy's declared settings on the suite's train split; write tuned.yaml and the history."""
-    import yaml  # noqa: PLC0415
+    import yaml
 
-    from flexctl.config.schema import config_mapping  # noqa: PLC0415
-    from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
-    from flexctl.experiments.tune import tune as run_tune  # noqa: PLC0415
-    from flexctl.io.results import Manifest, atomic_write_text, staged_run_dir, write_csv, write_json  # noqa: PLC0415
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments.executor import ExecutorSpec, check_executor
+    from flexctl.experiments.tune import tune as run_tune
+    from flexctl.io.results import Manifest, atomic_write_text, staged_run_dir, write_csv, write_json
 
     spec = ExecutorSpec(executor.value, workers, scheduler)
     check_executor(spec)

@@ -192,8 +192,8 @@ def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenari
     workers; the REPORT's suite (``report_scenarios`` scenarios) is that scaled by the count
     (each scenario is drawn independently, so the mean cost per scenario carries over).
     """
-    from flexctl.experiments.executor import ExecutorSpec  # noqa: PLC0415
-    from flexctl.experiments.suite import plan_suite, run_suite, run_suite_task  # noqa: PLC0415
+    from flexctl.experiments.executor import ExecutorSpec
+    from flexctl.experiments.suite import plan_suite, run_suite, run_suite_task
 
     say = progress or (lambda _msg: None)
     plan = plan_suite(data, split="test", scenarios=scenarios, source_file=source_file)

@@ -115,8 +115,8 @@ def _waypoints(rng: np.random.Generator, limits_deg: np.ndarray, frac: float, mi
 
 def _exact_times(cfg: FlexctlConfig, waypoints_deg: np.ndarray, v_max_rad_s: float) -> np.ndarray:
     """The exact time-optimal segment times of the drawn problem, with ``cfg.plan``'s other limits."""
-    from flexctl.planning.exact import exact_optimum  # noqa: PLC0415 - planners only when drawing
-    from flexctl.planning.problem import PlanningProblem  # noqa: PLC0415
+    from flexctl.planning.exact import exact_optimum  # planners only when drawing
+    from flexctl.planning.problem import PlanningProblem
 
     p = cfg.plan
     problem = PlanningProblem(np.radians(waypoints_deg), v_max_rad_s, p.a_max_rad_s2, p.j_max_rad_s3,
@@ -313,7 +313,7 @@ def run_suite_task(task: SuiteTask) -> dict[str, Any]:
         row.update(status="diverged", reason=str(exc))
     except (SolverError, FlexctlError) as exc:
         row.update(status="failed", reason=str(exc))
-    except Exception as exc:  # noqa: BLE001 - one broken run must not abort a long study
+    except Exception as exc:  # one broken run must not abort a long study
         row.update(status="error", reason=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - t0
     row["reason"] = " ".join(row["reason"].split())

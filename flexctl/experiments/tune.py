@@ -34,7 +34,7 @@ MAX_BUDGET = 10_000
 
 def _optuna():
     try:
-        import optuna  # noqa: PLC0415 - optional dependency, loaded only by tune
+        import optuna  # optional dependency, loaded only by tune
     except ImportError:
         raise InputError(OPTUNA_MISSING) from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -306,7 +306,7 @@ def study_section(study: dict) -> str:
         cell = {(r[kw], r[kn]): (r["terminal_sse_mm2"] if r["status"] == "ok" else r["status"])
                 for r in study["rows"] if r["strategy"] == name}
         rows = [[w, *(cell.get((w, n)) for n in nps)] for w in ws]
-        text += f"\n`{name}`:\n\n" + md_table([f"w (rad/s) \\ np", *map(str, nps)], rows)
+        text += f"\n`{name}`:\n\n" + md_table(["w (rad/s) \\ np", *map(str, nps)], rows)
         ok = {k: v for k, v in cell.items() if not isinstance(v, str)}
         if ok:
             best[name] = min(ok, key=ok.get)
@@ -377,7 +377,7 @@ def _pulse_recovery_text(study: dict, aim_deg: float = 0.01) -> str:
     if not res:
         return ""
     bound = next(iter(res.values()))["pulse_ringing_bound_deg"]
-    text = (f"\n\n**After the torque pulse.** Largest link error per joint from 1 s after the pulse's end (deg): "
+    text = ("\n\n**After the torque pulse.** Largest link error per joint from 1 s after the pulse's end (deg): "
             + "; ".join(f"`{s}` {_vec(r['after_pulse_max_deg'])}" for s, r in res.items())
             + f". An undamped spring mode of the model can keep ringing by up to 2 tau / K = {_vec(bound)} "
               "whatever the controller (a torque step on a link whose motor hardly moves leaves an oscillation of "
@@ -476,7 +476,7 @@ def _dist_text(d: dict) -> str:
 
 def integrator_section(acc: dict | None) -> str:
     if not acc:
-        return ("## 7. Integrator accuracy\n\nThe stored solve_ivp reference (tests/data/paper_pd_reference.npz) "
+        return ("## 7. Integrator accuracy\n\nThe stored solve_ivp reference (flexctl/resources/reference/paper_pd_reference.npz) "
                 "was not available, so this section was skipped.\n")
     rows = [[f"joint {i + 1}", acc["max_abs_q_err_rad"][i], "1e-5" if i < 3 else "1e-4"] for i in range(6)]
     rows.append(["terminal (mm)", acc["max_terminal_err_mm"], "0.01"])

@@ -26,7 +26,7 @@ def write_suite_json(folder: Path, obj: Any) -> Path:
 
 def numeric_rows(rows: Sequence[Mapping[str, str]]) -> list[dict[str, Any]]:
     """Rows of ``scenarios.csv`` as read (text) with the metric cells as floats (None if empty)."""
-    from flexctl.experiments.suite import METRICS  # noqa: PLC0415
+    from flexctl.experiments.suite import METRICS
 
     out = []
     for r in rows:
@@ -41,13 +41,13 @@ def plot_suite(folder: Path, summary: Mapping[str, Any], by_tag: Mapping[str, Ma
                title: str) -> list[Path]:
     """Performance profiles (share of scenarios within tau of the best, log tau) and the median
     ratio to the best per scenario family."""
-    import matplotlib  # noqa: PLC0415 - slow import, only when drawing
+    import matplotlib  # slow import, only when drawing
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
+    import matplotlib.pyplot as plt
+    import numpy as np
 
-    from flexctl.io.figures import save_png, style  # noqa: PLC0415
+    from flexctl.io.figures import save_png, style
 
     out_dir = Path(folder) / "figures"
     taus = summary["taus"]
