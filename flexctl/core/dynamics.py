@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexctl.core.kernels import rigid_body_terms
-from flexctl.core.kinematics import dh_basis, link_transforms
+from flexctl.core.kinematics import joint_basis, link_transforms
 from flexctl.core.robot import RobotModel
 
 __all__ = ["Dynamics"]
@@ -56,9 +56,8 @@ class Dynamics:
         self._inertia = np.ascontiguousarray(model.inertia, dtype=float)
         self._g = np.ascontiguousarray(model.gravity, dtype=float)
         self._no_g = np.zeros(3)
-        self._dh = tuple(np.ascontiguousarray(C) for C in dh_basis(model))
+        self._basis = tuple(np.ascontiguousarray(C) for C in joint_basis(model))
         self._offset = np.ascontiguousarray(model.offset, dtype=float)
-        self._modified = model.convention == "modified"
 
     def _terms(self, q: np.ndarray, qd, qdd, g: np.ndarray, want_h: bool) -> tuple[np.ndarray, np.ndarray]:
         """``(H, H qdd + C qd + G)`` with shapes (..., n, n), (..., n); ``qd``/``qdd`` None = zero."""
@@ -81,9 +80,9 @@ class Dynamics:
                 x = np.broadcast_to(x, q.shape)
             return _plain(x.reshape(-1, n))
 
-        C0, C1, C2 = self._dh
+        C0, C1, C2, ax, pt = self._basis
         H, tau = rigid_body_terms(q2, flat(qd), flat(qdd), g, want_h, C0, C1, C2, self._offset,
-                                  self._modified, self._mass, self._com, self._inertia)
+                                  ax, pt, self._mass, self._com, self._inertia)
         return H.reshape(lead + (n, n)), tau.reshape(lead + (n,))
 
     # -- public API --------------------------------------------------------------------

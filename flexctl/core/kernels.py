@@ -1,4 +1,4 @@
-"""Compiled inner loops (numba): rigid-body terms of a DH arm and the trapezoidal sub-step sweep.
+"""Compiled inner loops (numba): rigid-body terms of a serial arm and the trapezoidal sub-step sweep.
 
 Why compiled
 ------------
@@ -73,7 +73,7 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @njit(cache=True)
-def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, modified, mass, com, inertia):
+def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, ax, pt, mass, com, inertia):
     """Inverse dynamics ``H qdd + C qd + G`` and (if ``want_h``) ``H`` for a batch of states.
 
     Parameters
@@ -85,11 +85,12 @@ def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, modified, mass, 
     want_h : bool
         Also compute the inertia matrix (else ``H`` is left at zero).
     C0, C1, C2 : ndarray, shape (n, 4, 4)
-        DH basis: ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i`` (see kinematics).
+        Joint basis: ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i`` (see kinematics).
     offset : ndarray, shape (n,)
-        DH angle offsets (rad).
-    modified : bool
-        Modified (Craig) DH: joint i turns about z of frame i, else of frame i-1.
+        Joint angle offsets (rad).
+    ax, pt : ndarray, shape (n, 3)
+        Joint i's axis and a point on it in frame i (before the joint), see
+        :func:`flexctl.core.kinematics.joint_basis`.
     mass, com, inertia : ndarray, shapes (n,), (n, 3), (n, 3, 3)
         Link masses (kg), COM in the link frame (m), COM inertia in the link frame (kg m^2).
 
@@ -132,10 +133,9 @@ def rigid_body_terms(q, qd, qdd, g, want_h, C0, C1, C2, offset, modified, mass, 
                 o[i + 1, r] = R[i, r, 0] * A[0, 3] + R[i, r, 1] * A[1, 3] + R[i, r, 2] * A[2, 3] + o[i, r]
         # joint axes and points on them, COM positions and COM inertia in the base frame
         for i in range(n):
-            fr = i + 1 if modified else i
             for r in range(3):
-                z[i, r] = R[fr, r, 2]
-                p[i, r] = o[fr, r]
+                z[i, r] = R[i, r, 0] * ax[i, 0] + R[i, r, 1] * ax[i, 1] + R[i, r, 2] * ax[i, 2]
+                p[i, r] = R[i, r, 0] * pt[i, 0] + R[i, r, 1] * pt[i, 1] + R[i, r, 2] * pt[i, 2] + o[i, r]
                 c[i, r] = o[i + 1, r] + R[i + 1, r, 0] * com[i, 0] + R[i + 1, r, 1] * com[i, 1] \
                     + R[i + 1, r, 2] * com[i, 2]
             for r in range(3):

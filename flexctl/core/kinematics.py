@@ -1,7 +1,8 @@
-"""Batched forward kinematics, geometric Jacobian and position IK for DH arms.
+"""Batched forward kinematics, geometric Jacobian and position IK for serial arms.
 
-Conventions
------------
+Each joint is ``A_i = P_i Rot(k_i, theta_i) Q_i`` (:mod:`flexctl.core.robot`): a URDF joint
+has ``P`` = its origin, ``k`` = its axis and ``Q = I``; the DH conventions are that form too:
+
 Standard DH (frame i at the far end of link i, joint i turns about z_{i-1})::
 
     A_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)
@@ -10,7 +11,8 @@ Modified (Craig) DH (frame i at joint i, joint i turns about z_i)::
 
     A_i = Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(theta_i) Tz(d_i)
 
-with ``theta_i = q_i + offset_i``. Arrays are batched over any leading shape:
+with ``theta_i = q_i + offset_i``. Frame 0 is the base; the last frame gives the terminal
+point. Arrays are batched over any leading shape:
 ``q`` is (..., n) in rad, positions are in m.
 """
 
@@ -24,6 +26,7 @@ import numpy as np
 from flexctl.core.robot import RobotModel
 
 __all__ = [
+    "joint_basis",
     "link_transforms",
     "fk",
     "joint_axes",
@@ -34,33 +37,38 @@ __all__ = [
 
 
 @lru_cache(maxsize=32)
-def dh_basis(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Constant matrices with ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i``, each (n, 4, 4).
+def joint_basis(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Constants of the joint transforms: ``(C0, C1, C2, ax, pt)``.
 
-    Every entry of a DH transform is affine in (cos theta, sin theta), in both conventions.
+    ``A_i = C0_i + cos(theta_i) C1_i + sin(theta_i) C2_i`` (each (n, 4, 4)): with the joint form
+    ``A_i = P_i Rot(k_i, theta_i) Q_i`` of :mod:`flexctl.core.robot` and Rodrigues' formula
+    ``Rot(k, t) = k k' + cos t (I - k k') + sin t [k]x`` every entry is affine in (cos, sin).
+    ``ax`` and ``pt`` (n, 3) are joint i's axis direction and a point on it (the joint origin) in
+    frame i-1. For DH rows every product here multiplies by exact 0 and 1, so the basis equals
+    the closed-form DH basis exactly.
     """
-    ca, sa = np.cos(model.alpha), np.sin(model.alpha)
-    a, d = model.a, model.d
     n = model.n
     C0, C1, C2 = np.zeros((n, 4, 4)), np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
-    C0[:, 3, 3] = 1.0
-    if model.convention == "standard":
-        C1[:, 0, 0], C2[:, 0, 1], C2[:, 0, 2], C1[:, 0, 3] = 1.0, -ca, sa, a
-        C2[:, 1, 0], C1[:, 1, 1], C1[:, 1, 2], C2[:, 1, 3] = 1.0, ca, -sa, a
-        C0[:, 2, 1], C0[:, 2, 2], C0[:, 2, 3] = sa, ca, d
-    else:
-        C1[:, 0, 0], C2[:, 0, 1], C0[:, 0, 3] = 1.0, -1.0, a
-        C2[:, 1, 0], C1[:, 1, 1], C0[:, 1, 2], C0[:, 1, 3] = ca, ca, -sa, -sa * d
-        C2[:, 2, 0], C1[:, 2, 1], C0[:, 2, 2], C0[:, 2, 3] = sa, sa, ca, ca * d
-    for M in (C0, C1, C2):
+    for i in range(n):
+        k = model.axis[i]
+        kk = np.outer(k, k)
+        B0, B1, B2 = np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4))
+        B0[:3, :3], B0[3, 3] = kk, 1.0
+        B1[:3, :3] = np.eye(3) - kk
+        B2[:3, :3] = [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]]
+        for C, B in ((C0, B0), (C1, B1), (C2, B2)):
+            C[i] = model.origin[i] @ B @ model.post[i]
+    ax = np.einsum("nij,nj->ni", model.origin[:, :3, :3], model.axis)
+    pt = model.origin[:, :3, 3].copy()
+    for M in (C0, C1, C2, ax, pt):
         M.setflags(write=False)
-    return C0, C1, C2
+    return C0, C1, C2, ax, pt
 
 
 def _dh_matrices(model: RobotModel, q: np.ndarray) -> np.ndarray:
     """Per-joint homogeneous transforms A_i, shape (..., n, 4, 4)."""
     th = q + model.offset
-    C0, C1, C2 = dh_basis(model)
+    C0, C1, C2 = joint_basis(model)[:3]
     return C0 + np.cos(th)[..., None, None] * C1 + np.sin(th)[..., None, None] * C2
 
 
@@ -101,11 +109,12 @@ def joint_axes(model: RobotModel, T: np.ndarray) -> tuple[np.ndarray, np.ndarray
     Returns
     -------
     z, p : ndarray, shape (..., n, 3)
-        Unit axis of joint i and a point on it, base frame. Standard DH: frame i-1;
-        modified DH: frame i.
+        Unit axis of joint i and a point on it (the joint origin), base frame. Standard DH:
+        z and origin of frame i-1; modified DH: of frame i.
     """
-    frames = T[..., :-1, :, :] if model.convention == "standard" else T[..., 1:, :, :]
-    return frames[..., :3, 2], frames[..., :3, 3]
+    _, _, _, ax, pt = joint_basis(model)
+    R = T[..., :-1, :3, :3]
+    return (R @ ax[:, :, None])[..., 0], (R @ pt[:, :, None])[..., 0] + T[..., :-1, :3, 3]
 
 
 def jacobian(model: RobotModel, q: np.ndarray) -> np.ndarray:

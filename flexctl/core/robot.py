@@ -1,4 +1,12 @@
-"""Numeric robot model: DH geometry, link inertia and joint drives, SI units throughout."""
+"""Numeric robot model: serial-chain geometry, link inertia and joint drives, SI units throughout.
+
+Every joint is a revolute joint written as ``A_i = P_i Rot(k_i, theta_i) Q_i`` with constant
+homogeneous transforms ``P_i`` (the joint origin in the previous link frame), ``Q_i`` (from the
+joint frame to the link frame) and a unit axis ``k_i`` in the joint frame; ``theta_i = q_i +
+offset_i``. Both DH conventions are this form (:func:`dh_chain`); a URDF chain is the form with
+``Q_i = I`` (``P_i`` from ``origin xyz rpy``, ``k_i`` from ``axis``), the last ``Q_n`` the fixed
+joints up to the tip link.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RobotModel", "inertia_matrix"]
+__all__ = ["RobotModel", "inertia_matrix", "dh_chain", "rot_x", "rot_z", "transl", "rpy_matrix"]
 
 
 def inertia_matrix(values: np.ndarray) -> np.ndarray:
@@ -17,6 +25,51 @@ def inertia_matrix(values: np.ndarray) -> np.ndarray:
     return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
 
 
+def rot_x(t: float) -> np.ndarray:
+    """Homogeneous rotation about x by ``t`` rad, (4, 4)."""
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1.0, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+
+
+def rot_z(t: float) -> np.ndarray:
+    """Homogeneous rotation about z by ``t`` rad, (4, 4)."""
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1]])
+
+
+def transl(x: float, y: float, z: float) -> np.ndarray:
+    """Homogeneous translation (m), (4, 4)."""
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: ``Rz(yaw) Ry(pitch) Rx(roll)``, (3, 3)."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def dh_chain(convention: str, dh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """DH rows as the general joint form: ``(P, k, Q)`` with shapes (n, 4, 4), (n, 3), (n, 4, 4).
+
+    standard: ``A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha)``, so ``P = I``, ``k = z``, ``Q = Tz Tx Rx``;
+    modified: ``A_i = Rx(alpha) Tx(a) Rz(theta) Tz(d) = Rx(alpha) Tx(a) Tz(d) Rz(theta)``, so
+    ``P = Rx Tx Tz``, ``k = z``, ``Q = I``. ``dh`` is (n, 3) of (alpha rad, a m, d m).
+    """
+    dh = np.asarray(dh, dtype=float).reshape(-1, 3)
+    n = dh.shape[0]
+    P, Q = np.tile(np.eye(4), (n, 1, 1)), np.tile(np.eye(4), (n, 1, 1))
+    for i, (alpha, a, d) in enumerate(dh):
+        fixed = transl(0, 0, d) @ transl(a, 0, 0) @ rot_x(alpha) if convention == "standard" \
+            else rot_x(alpha) @ transl(a, 0, 0) @ transl(0, 0, d)
+        (Q if convention == "standard" else P)[i] = fixed
+    return P, np.tile([0.0, 0.0, 1.0], (n, 1)), Q
+
+
 @dataclass(frozen=True, eq=False)
 class RobotModel:
     """A serial arm of revolute joints, possibly with elastic joints (docs/model.md).
@@ -24,11 +77,13 @@ class RobotModel:
     Attributes
     ----------
     name : str
-    convention : {"standard", "modified"}
-        DH convention of ``alpha``, ``a``, ``d`` (see :mod:`flexctl.core.kinematics`).
-    alpha, a, d, offset : ndarray, shape (n,)
-        DH twist (rad), length (m), offset (m) and joint-angle offset (rad):
-        the DH angle is ``theta_i = q_i + offset_i``.
+    convention : {"standard", "modified", "general"}
+        How the chain was written: DH (``alpha``, ``a``, ``d``, see :mod:`flexctl.core.kinematics`)
+        or a general chain (URDF); the numbers the code uses are ``origin``, ``axis``, ``post``.
+    alpha, a, d : ndarray, shape (n,)
+        DH twist (rad), length (m), offset (m); NaN for a general chain.
+    offset : ndarray, shape (n,)
+        Joint-angle offset (rad): the joint turns by ``theta_i = q_i + offset_i``.
     limits : ndarray, shape (n, 2)
         Joint limits (rad).
     mass : ndarray, shape (n,)
@@ -46,6 +101,9 @@ class RobotModel:
         Spring damping (N m s/rad, acts on ``theta' - q'``) and viscous link friction.
     gravity : ndarray, shape (3,)
         Gravity acceleration in the base frame (m/s^2).
+    origin, axis, post : ndarray, shapes (n, 4, 4), (n, 3), (n, 4, 4)
+        The joint form ``A_i = origin_i Rot(axis_i, theta_i) post_i`` (module docstring); link
+        i's frame (the one ``com`` and ``inertia`` are given in) is the frame after ``post_i``.
     """
 
     name: str
@@ -63,11 +121,14 @@ class RobotModel:
     spring_damping: np.ndarray
     friction: np.ndarray
     gravity: np.ndarray
+    origin: np.ndarray
+    axis: np.ndarray
+    post: np.ndarray
 
     @property
     def n(self) -> int:
         """Number of joints."""
-        return int(self.alpha.size)
+        return int(self.axis.shape[0])
 
     @property
     def has_dynamics(self) -> bool:
@@ -94,9 +155,43 @@ class RobotModel:
     ) -> "RobotModel":
         """Build a model from arrays; ``dh`` is (n, 3) of (alpha rad, a m, d m)."""
         dh = np.asarray(dh, dtype=float).reshape(-1, 3)
-        n = dh.shape[0]
         if convention not in ("standard", "modified"):
             raise ValueError(f"convention must be 'standard' or 'modified', got {convention!r}")
+        return cls.from_chain(name, *dh_chain(convention, dh), convention=convention, dh=dh, offset=offset,
+                              limits=limits, mass=mass, com=com, inertia=inertia, motor_inertia=motor_inertia,
+                              stiffness=stiffness, spring_damping=spring_damping, friction=friction,
+                              gravity=gravity)
+
+    @classmethod
+    def from_chain(
+        cls,
+        name: str,
+        origin: np.ndarray,
+        axis: np.ndarray,
+        post: np.ndarray | None = None,
+        *,
+        convention: str = "general",
+        dh: np.ndarray | None = None,
+        offset: np.ndarray | None = None,
+        limits: np.ndarray | None = None,
+        mass: np.ndarray | None = None,
+        com: np.ndarray | None = None,
+        inertia: np.ndarray | None = None,
+        motor_inertia: np.ndarray | None = None,
+        stiffness: np.ndarray | None = None,
+        spring_damping: np.ndarray | None = None,
+        friction: np.ndarray | None = None,
+        gravity: np.ndarray | None = None,
+    ) -> "RobotModel":
+        """Build a model from the general joint form (``origin`` (n, 4, 4), unit ``axis`` (n, 3),
+        ``post`` (n, 4, 4), default identities); the other arrays as in :meth:`from_params`."""
+        origin = np.asarray(origin, dtype=float).reshape(-1, 4, 4).copy()
+        n = origin.shape[0]
+        axis = np.asarray(axis, dtype=float).reshape(n, 3).copy()
+        if not np.allclose(np.linalg.norm(axis, axis=1), 1.0, rtol=0, atol=1e-9):
+            raise ValueError(f"joint axes must be unit vectors, got norms {np.linalg.norm(axis, axis=1).tolist()}")
+        post = np.tile(np.eye(4), (n, 1, 1)) if post is None else np.asarray(post, dtype=float).reshape(n, 4, 4).copy()
+        dh = np.full((n, 3), np.nan) if dh is None else np.asarray(dh, dtype=float).reshape(n, 3)
 
         def vec(x: np.ndarray | None, default: float = 0.0) -> np.ndarray:
             return np.full(n, default) if x is None else np.asarray(x, dtype=float).reshape(n).copy()
@@ -105,6 +200,9 @@ class RobotModel:
         return cls(
             name=name,
             convention=convention,
+            origin=origin,
+            axis=axis,
+            post=post,
             alpha=dh[:, 0].copy(),
             a=dh[:, 1].copy(),
             d=dh[:, 2].copy(),
