@@ -1,29 +1,48 @@
-"""Robot model schema (``configs/robots/*.yaml``): kinematics, inertia, drives, joints."""
+"""Robot model schema (``configs/robots/*.yaml``): kinematics, inertia, drives, joints.
+
+A joint is written either as a DH row (``alpha_deg``, ``a_m``, ``d_m`` with the file's
+``dh_convention``) or in the general form a URDF uses (``origin_xyz_m``, ``origin_rpy_rad``,
+``axis``; a robot file that names a URDF is expanded into that form by
+:mod:`flexctl.config.urdf`). docs/model.md describes both.
+"""
 
 import math
 from typing import Annotated, Literal
 
 import numpy as np
 
-from pydantic import Field, model_validator
+from pydantic import Field, model_serializer, model_validator
 
 from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec3
-from flexctl.core.robot import RobotModel, inertia_matrix
+from flexctl.core.robot import RobotModel, inertia_matrix, pose_matrix
 
-__all__ = ["JointConfig", "RobotConfig"]
+__all__ = ["JointConfig", "RobotConfig", "UrdfRecord"]
+
+_GENERAL = ("origin_xyz_m", "origin_rpy_rad", "axis")
+_DH = ("alpha_deg", "a_m", "d_m")
 
 
 class JointConfig(StrictModel):
-    """One joint and the link it moves (DH row, inertial data, drive).
+    """One joint and the link it moves (geometry, inertial data, drive).
 
     DH columns follow ``RobotConfig.dh_convention``: for ``standard`` the row is
     (alpha_i, a_i, d_i) of frame i; for ``modified`` (Craig) it is (alpha_{i-1},
-    a_{i-1}, d_i). The joint variable enters as ``theta_i = q_i + offset``.
+    a_{i-1}, d_i). Without ``dh_convention`` the joint is ``origin_xyz_m`` /
+    ``origin_rpy_rad`` (the joint frame in the previous link frame, URDF ``<origin>``)
+    followed by a rotation about ``axis``; ``post_xyz_m`` / ``post_rpy_rad`` place the
+    link frame in the joint frame (used for the last joint: the tip link). The joint
+    variable enters as ``theta_i = q_i + offset``.
     """
 
-    alpha_deg: Finite
-    a_m: Finite
-    d_m: Finite
+    name: Annotated[str, Field(max_length=128)] = ""
+    alpha_deg: Finite | None = None
+    a_m: Finite | None = None
+    d_m: Finite | None = None
+    origin_xyz_m: Vec3 | None = None
+    origin_rpy_rad: Vec3 | None = None
+    axis: Vec3 | None = None
+    post_xyz_m: Vec3 | None = None
+    post_rpy_rad: Vec3 | None = None
     offset_deg: Finite = 0.0
     limits_deg: Annotated[list[Finite], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
     mass_kg: NonNegativeFinite = 0.0
@@ -56,7 +75,35 @@ class JointConfig(StrictModel):
                              f"{[float(f'{m:.6g}') for m in moments]} kg m^2")
         if self.gear_ratio == 0:
             raise ValueError("gear_ratio must not be 0 (the motor would not move the joint)")
+        if self.axis is not None and not np.linalg.norm(self.axis) > 1e-9:
+            raise ValueError(f"axis must be a non-zero direction, got {self.axis}")
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # the keys of the form not used (None) and an empty name are left out: a DH file dumps as before
+        out = handler(self)
+        for key in ("name", *_DH, *_GENERAL, "post_xyz_m", "post_rpy_rad"):
+            if out.get(key) in (None, ""):
+                out.pop(key, None)
+        return out
+
+    @property
+    def is_dh(self) -> bool:
+        """True for a DH row, False for the general (URDF) form."""
+        return self.alpha_deg is not None or self.a_m is not None or self.d_m is not None
+
+
+class UrdfRecord(StrictModel):
+    """Where a robot's chain came from when it was read from a URDF (set by the importer)."""
+
+    path: Annotated[str, Field(max_length=4096)]
+    sha256: Annotated[str, Field(max_length=64)]
+    robot: Annotated[str, Field(max_length=256)] = ""
+    base_link: Annotated[str, Field(max_length=256)]
+    tip_link: Annotated[str, Field(max_length=256)]
+    notes: Annotated[list[Annotated[str, Field(max_length=1024)]], Field(max_length=200)] = Field(
+        default_factory=list, description="Fixed joints merged and off-chain joints locked.")
 
 
 class RobotConfig(StrictModel):
@@ -64,20 +111,51 @@ class RobotConfig(StrictModel):
 
     name: Annotated[str, Field(min_length=1, max_length=64)]
     description: Annotated[str, Field(max_length=4096)] = ""
-    dh_convention: Literal["standard", "modified"]
+    dh_convention: Literal["standard", "modified"] | None = Field(
+        None, description="DH convention of the joints' alpha_deg/a_m/d_m; omit for joints in the "
+                          "general form (origin_xyz_m, origin_rpy_rad, axis)")
     gravity_m_s2: Vec3 = [0.0, 0.0, -9.81]
     joints: Annotated[list[JointConfig], Field(min_length=1, max_length=12)]
     sources: Annotated[dict[str, str], Field(max_length=100)] = Field(default_factory=dict,
                                     description="Where each parameter comes from (free text).")
+    from_urdf: UrdfRecord | None = None
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        out = handler(self)
+        for key in ("dh_convention", "from_urdf"):
+            if out.get(key) is None:
+                out.pop(key, None)
+        return out
+
+    @model_validator(mode="after")
+    def _form(self) -> "RobotConfig":
+        for i, j in enumerate(self.joints):
+            if self.dh_convention is not None:
+                missing = [k for k in _DH if getattr(j, k) is None]
+                extra = [k for k in _GENERAL if getattr(j, k) is not None]
+                if missing or extra:
+                    raise ValueError(f"joints[{i}]: with dh_convention {self.dh_convention!r} every joint "
+                                     f"needs {', '.join(_DH)}" + (f" (missing {', '.join(missing)})" if missing
+                                                                  else f", not {', '.join(extra)}"))
+            else:
+                missing = [k for k in _GENERAL if getattr(j, k) is None]
+                if j.is_dh:
+                    raise ValueError(f"joints[{i}]: a DH row (alpha_deg, a_m, d_m) needs dh_convention "
+                                     "(standard or modified) in the robot file")
+                if missing:
+                    raise ValueError(f"joints[{i}]: without dh_convention every joint needs "
+                                     f"{', '.join(_GENERAL)} (missing {', '.join(missing)})")
+            if self.dh_convention is not None and (j.post_xyz_m is not None or j.post_rpy_rad is not None):
+                raise ValueError(f"joints[{i}]: post_xyz_m / post_rpy_rad belong to the general form, "
+                                 "not to a DH row")
+        return self
 
     def to_model(self) -> RobotModel:
         """The numeric model (SI units, radians) used by the core."""
         js = self.joints
         stiff = [j.stiffness_nm_rad for j in js]
-        return RobotModel.from_params(
-            self.name,
-            self.dh_convention,
-            np.array([[math.radians(j.alpha_deg), j.a_m, j.d_m] for j in js]),
+        common = dict(
             offset=np.radians([j.offset_deg for j in js]),
             limits=np.radians([j.limits_deg for j in js]),
             mass=np.array([j.mass_kg for j in js]),
@@ -89,3 +167,14 @@ class RobotConfig(StrictModel):
             friction=np.array([j.viscous_friction_nms_rad for j in js]),
             gravity=np.array(self.gravity_m_s2),
         )
+        if self.dh_convention is not None:
+            return RobotModel.from_params(
+                self.name, self.dh_convention,
+                np.array([[math.radians(j.alpha_deg), j.a_m, j.d_m] for j in js]), **common)
+        axis = np.array([j.axis for j in js], dtype=float)
+        return RobotModel.from_chain(
+            self.name,
+            np.array([pose_matrix(j.origin_xyz_m, j.origin_rpy_rad) for j in js]),
+            axis / np.linalg.norm(axis, axis=1, keepdims=True),
+            np.array([pose_matrix(j.post_xyz_m or [0.0] * 3, j.post_rpy_rad or [0.0] * 3) for j in js]),
+            **common)

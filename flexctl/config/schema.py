@@ -24,6 +24,7 @@ from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_fi
 from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
+from flexctl.config.urdf import expand_urdf_robot, is_urdf_robot
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
@@ -106,7 +107,9 @@ def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line
     data = read_yaml(path)
     if is_config_mapping(data):
         raise ConfigError(file, [f"{field}: got {short(ref)}, but {path} is a flexctl config, not a robot "
-                                 "model (a robot file has name, dh_convention and joints)"])
+                                 "model (a robot file has name, dh_convention and joints, or urdf)"])
+    if is_urdf_robot(data):
+        data = expand_urdf_robot(data, path.parent, str(path))
     return validate(data, RobotConfig, str(path))
 
 
@@ -139,6 +142,8 @@ def config_mapping(path: str | Path) -> dict[str, Any]:
     robot = data.get("robot")
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=Path(path).parent, file=str(path)).model_dump()}
+    elif is_urdf_robot(robot):
+        data = {**data, "robot": expand_urdf_robot(robot, Path(path).parent, str(path))}
     return data
 
 
@@ -164,6 +169,8 @@ def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str
                                  "'paper-arm' or a path to a robot YAML)"])
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
+    elif is_urdf_robot(robot):
+        data = {**data, "robot": expand_urdf_robot(robot, base, file)}
     elif not isinstance(robot, dict):
         raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
     cfg = validate(data, FlexctlConfig, file)

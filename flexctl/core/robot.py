@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RobotModel", "inertia_matrix", "dh_chain", "rot_x", "rot_z", "transl", "rpy_matrix"]
+__all__ = ["RobotModel", "inertia_matrix", "dh_chain", "rot_x", "rot_z", "transl", "rpy_matrix", "pose_matrix", "matrix_rpy", "combine_bodies"]
 
 
 def inertia_matrix(values: np.ndarray) -> np.ndarray:
@@ -51,6 +51,56 @@ def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
                      [-sp, cp * sr, cp * cr]])
+
+
+def pose_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
+    """Homogeneous transform of a URDF ``<origin xyz rpy>``: translation, then ``rpy_matrix``, (4, 4)."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(rpy)
+    T[:3, 3] = np.asarray(xyz, dtype=float).reshape(3)
+    return T
+
+
+def matrix_rpy(R: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad) with ``rpy_matrix(matrix_rpy(R)) == R`` for a rotation ``R`` (3, 3).
+
+    Pitch is taken in [-pi/2, pi/2]; at pitch = +-pi/2 (gimbal lock) yaw is set to 0.
+    """
+    R = np.asarray(R, dtype=float)
+    cp = float(np.hypot(R[0, 0], R[1, 0]))
+    pitch = float(np.arctan2(-R[2, 0], cp))
+    if cp > 1e-12:
+        return np.array([np.arctan2(R[2, 1], R[2, 2]), pitch, np.arctan2(R[1, 0], R[0, 0])])
+    # R = Ry(+-pi/2) Rx(roll): R[0,1] = +-sin(roll), R[1,1] = cos(roll)
+    return np.array([np.arctan2(np.sign(-R[2, 0]) * R[0, 1], R[1, 1]), pitch, 0.0])
+
+
+def combine_bodies(mass: np.ndarray, com: np.ndarray, inertia: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """One rigid body from several in the same frame: total mass, COM and inertia about that COM.
+
+    Parameters
+    ----------
+    mass : ndarray, shape (k,)
+        Masses (kg).
+    com : ndarray, shape (k, 3)
+        Centres of mass (m).
+    inertia : ndarray, shape (k, 3, 3)
+        Inertia of each body about its own COM (kg m^2), same frame.
+
+    Returns
+    -------
+    (float, ndarray (3,), ndarray (3, 3))
+        Parallel-axis theorem; the COM is the origin when the total mass is 0.
+    """
+    m = np.asarray(mass, dtype=float).reshape(-1)
+    c = np.asarray(com, dtype=float).reshape(-1, 3)
+    inertia = np.asarray(inertia, dtype=float).reshape(-1, 3, 3)
+    total = float(m.sum())
+    centre = (m @ c) / total if total > 0 else np.zeros(3)
+    d = c - centre
+    shift = m[:, None, None] * (np.einsum("ki,ki->k", d, d)[:, None, None] * np.eye(3) - np.einsum("ki,kj->kij", d, d))
+    out = (inertia + shift).sum(axis=0)
+    return total, centre, 0.5 * (out + out.T)
 
 
 def dh_chain(convention: str, dh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
