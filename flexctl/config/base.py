@@ -17,6 +17,10 @@ __all__ = [
     "Vec3",
     "Vec6",
     "PosVec6",
+    "MAX_JOINTS",
+    "JointVec",
+    "PosJointVec",
+    "NonNegJointVec",
 ]
 
 
@@ -33,3 +37,9 @@ NonNegativeFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Vec6 = Annotated[list[Finite], Field(min_length=6, max_length=6)]
 PosVec6 = Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)]
+
+MAX_JOINTS = 12
+"""Most joints a robot may have; per-joint lists are checked against the robot's count when loaded."""
+JointVec = Annotated[list[Finite], Field(min_length=1, max_length=MAX_JOINTS)]
+PosJointVec = Annotated[list[PositiveFinite], Field(min_length=1, max_length=MAX_JOINTS)]
+NonNegJointVec = Annotated[list[NonNegativeFinite], Field(min_length=1, max_length=MAX_JOINTS)]

@@ -4,12 +4,11 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from flexctl.config.base import NonNegativeFinite, PositiveFinite, PosVec6, StrictModel
+from flexctl.config.base import NonNegJointVec, NonNegativeFinite, PositiveFinite, PosJointVec, StrictModel
 
 __all__ = ["PDConfig", "EstimatorConfig", "MPCConfig", "BaselinesConfig", "TrackingConfig", "ControlConfig"]
 
-NonNegVec6 = Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
-ScalarOrVec6 = PositiveFinite | PosVec6
+ScalarOrVec6 = PositiveFinite | PosJointVec  # one value per joint (checked against the robot)
 
 
 class PDConfig(StrictModel):
@@ -22,9 +21,9 @@ class PDConfig(StrictModel):
 
     w_rad_s: PositiveFinite = 30.0
     zeta: PositiveFinite = 1.0
-    kp: PosVec6 | None = None
-    kd: NonNegVec6 | None = None
-    torque_limit_nm: PosVec6 | None = None
+    kp: PosJointVec | None = None
+    kd: NonNegJointVec | None = None
+    torque_limit_nm: PosJointVec | None = None
 
     @model_validator(mode="after")
     def _check(self) -> "PDConfig":

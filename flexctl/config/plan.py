@@ -5,7 +5,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from flexctl.config.base import PositiveFinite, StrictModel, Vec3, Vec6
+from flexctl.config.base import JointVec, PositiveFinite, PosJointVec, StrictModel, Vec3
 from flexctl.config.limits import MAX_COUNT, MAX_DURATION_S, MAX_EVALUATIONS, MAX_SEED
 
 __all__ = ["GAConfig", "PSOConfig", "PlanConfig"]
@@ -46,8 +46,8 @@ class PSOConfig(StrictModel):
         return self
 
 
-Waypoints6 = Annotated[list[Vec6], Field(min_length=4, max_length=4,
-                                         description="Exactly four joint-space points (deg)")]
+Waypoints6 = Annotated[list[JointVec], Field(min_length=4, max_length=4,
+                                             description="Exactly four joint-space points (deg), one angle per joint")]
 Waypoints3 = Annotated[list[Vec3], Field(min_length=4, max_length=4,
                                          description="Exactly four Cartesian points (mm)")]
 
@@ -57,9 +57,9 @@ class PlanConfig(StrictModel):
 
     waypoints_deg: Waypoints6 | None = None
     waypoints_mm: Waypoints3 | None = None
-    v_max_rad_s: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] = 1.0
-    a_max_rad_s2: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] | None = None
-    j_max_rad_s3: PositiveFinite | Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)] | None = None
+    v_max_rad_s: PositiveFinite | PosJointVec = 1.0
+    a_max_rad_s2: PositiveFinite | PosJointVec | None = None
+    j_max_rad_s3: PositiveFinite | PosJointVec | None = None
     method: Literal["ga", "pso", "exact"] = "ga"
     mode: Literal["paper", "sync"] = "sync"
     time_bounds_s: Annotated[list[Annotated[float, Field(gt=0, le=MAX_DURATION_S, allow_inf_nan=False)]],
@@ -81,7 +81,7 @@ class PlanConfig(StrictModel):
     def _finite_limit(cls, value: Any) -> Any:
         # a non-finite scalar would otherwise be reported once per member of the union
         if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"a positive finite limit (one for all joints, or a list of 6), got {value}")
+            raise ValueError(f"a positive finite limit (one for all joints, or one per joint), got {value}")
         return value
 
     @model_validator(mode="after")

@@ -21,16 +21,14 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
+from flexctl.config.base import NonNegJointVec, NonNegativeFinite, PositiveFinite, PosJointVec, StrictModel
 from flexctl.config.sim import CaseName
 
 __all__ = ["PlantConfig", "Distribution", "NormalParams", "RobustConfig", "PLANT_PARAMETERS",
            "SCALE_PARAMETERS"]
 
-PosVec6 = Annotated[list[PositiveFinite], Field(min_length=6, max_length=6)]
-NonNegVec6 = Annotated[list[NonNegativeFinite], Field(min_length=6, max_length=6)]
-Scale = PositiveFinite | PosVec6
-Added = NonNegativeFinite | NonNegVec6
+Scale = PositiveFinite | PosJointVec  # one value, or one per joint (checked against the robot)
+Added = NonNegativeFinite | NonNegJointVec
 
 SCALE_PARAMETERS = ("stiffness_scale", "link_mass_scale", "motor_inertia_scale")
 """Multiplicative parameters (must stay > 0)."""
@@ -45,22 +43,22 @@ class PlantConfig(StrictModel):
 
     Attributes
     ----------
-    stiffness_scale : float or 6 floats
+    stiffness_scale : float or one float per joint
         Multiplies the joint stiffness K.
-    link_mass_scale : float or 6 floats
+    link_mass_scale : float or one float per joint
         Multiplies each link's mass and its inertia tensor about its centre of mass
         (centre-of-mass positions unchanged).
-    motor_inertia_scale : float or 6 floats
+    motor_inertia_scale : float or one float per joint
         Multiplies the reflected rotor inertia J.
-    viscous_friction_nm_s_rad : float or 6 floats
+    viscous_friction_nm_s_rad : float or one float per joint
         Viscous link friction added to the robot's (N m s/rad, on q').
-    coulomb_friction_nm : float or 6 floats
+    coulomb_friction_nm : float or one float per joint
         Coulomb link friction (N m), smoothed as ``Fc tanh(q' / coulomb_velocity_rad_s)``
         so that the right-hand side stays smooth for the integrator.
     coulomb_velocity_rad_s : float
         Smoothing velocity of the Coulomb term (rad/s): below it the friction torque
         is about proportional to the speed.
-    spring_damping_nm_s_rad : float or 6 floats
+    spring_damping_nm_s_rad : float or one float per joint
         Spring damping added to the robot's (N m s/rad, on theta' - q').
     payload_kg : float
         A point mass at the terminal point (the origin of the last link frame),

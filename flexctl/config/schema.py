@@ -32,6 +32,25 @@ __all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require
            "config_from_mapping"]
 
 
+PER_JOINT_FIELDS = (
+    "plan.v_max_rad_s", "plan.a_max_rad_s2", "plan.j_max_rad_s3",
+    "control.pd.kp", "control.pd.kd", "control.pd.torque_limit_nm",
+    "control.mpc.q_weight", "control.mpc.r_weight", "control.mpc.rate_limit_rad_s",
+    "plant.stiffness_scale", "plant.link_mass_scale", "plant.motor_inertia_scale",
+    "plant.viscous_friction_nm_s_rad", "plant.coulomb_friction_nm", "plant.spring_damping_nm_s_rad",
+    "cases.external_torque.torque_nm", "cases.state_step.amplitude_rad",
+)
+"""Config values that are one number or one per joint: a list must have the robot's joint count."""
+
+
+def _dotted(obj: Any, key: str) -> Any:
+    for part in key.split("."):
+        obj = getattr(obj, part, None)
+        if obj is None:
+            return None
+    return obj
+
+
 class FlexctlConfig(StrictModel):
     """A complete flexctl run configuration (robot resolved to its model)."""
 
@@ -67,6 +86,11 @@ class FlexctlConfig(StrictModel):
         for j in self.cases.disturbance.joints:
             if j > n:
                 raise ValueError(f"cases.disturbance.joints: joint {j} does not exist; the robot has {n}")
+        for key in PER_JOINT_FIELDS:
+            value = _dotted(self, key)
+            if isinstance(value, list) and len(value) != n:
+                raise ValueError(f"{key}: got {len(value)} values; the robot {self.robot.name!r} has {n} "
+                                 f"joints (give one value for all or {n})")
         if self.hw is not None:
             if n != 6:
                 raise ValueError(f"hw: the LeArm bench drives 6 joints; the robot {self.robot.name!r} has {n}")

@@ -4,7 +4,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
-from flexctl.config.base import NonNegativeFinite, PositiveFinite, StrictModel
+from flexctl.config.base import MAX_JOINTS, NonNegativeFinite, PositiveFinite, StrictModel
 from flexctl.config.limits import MAX_DURATION_S, MAX_SEED
 
 __all__ = ["TargetConfig", "SimConfig", "NoiseCase", "DisturbanceCase", "ExternalTorqueCase", "StateStepCase",
@@ -59,18 +59,19 @@ class DisturbanceCase(StrictModel):
     amplitude_rad: float = Field(0.005, ge=-10.0, le=10.0, allow_inf_nan=False)
     start_s: Annotated[float, Field(ge=0, le=MAX_DURATION_S, allow_inf_nan=False)] = 5.0
     duration_s: Annotated[float, Field(gt=0, le=MAX_DURATION_S, allow_inf_nan=False)] = 1.0
-    joints: Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)] = [1, 2, 3, 4, 5, 6]
+    joints: Annotated[list[Annotated[int, Field(ge=1, le=MAX_JOINTS)]], Field(min_length=1, max_length=MAX_JOINTS)] = [
+        1, 2, 3, 4, 5, 6]
 
 
-Joints = Annotated[list[Annotated[int, Field(ge=1, le=6)]], Field(min_length=1, max_length=6)]
+Joints = Annotated[list[Annotated[int, Field(ge=1, le=MAX_JOINTS)]], Field(min_length=1, max_length=MAX_JOINTS)]
 PerJoint = Annotated[float, Field(allow_inf_nan=False)] | Annotated[
-    list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=6, max_length=6)]
+    list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=1, max_length=MAX_JOINTS)]
 
 
 class ExternalTorqueCase(StrictModel):
     """A physical torque on the links (not a measurement error) during [start, start + duration).
 
-    ``torque_nm`` (one value for each of ``joints``, or 6 values of which those of
+    ``torque_nm`` (one value for each of ``joints``, or one value per joint of which those of
     ``joints`` act) enters the link equation ``H q'' + C q' + G = K (theta - q) + tau_ext``:
     a positive value pushes the link towards positive angles. Start and end are
     rounded to PD updates.

@@ -1,7 +1,9 @@
 """Files that ship inside the flexctl package: the example configs and robot models.
 
 ``flexctl/resources/configs/`` holds ``paper.yaml`` (the paper's simulation study),
-``learm.yaml`` (the LeArm bench) and ``robots/*.yaml`` (the robot models they name).
+``learm.yaml`` (the LeArm bench), ``panda.yaml`` and ``ur5.yaml`` (the same study on two
+published arms) and ``robots/`` (the robot models they name, with the URDFs the Panda and
+UR5 models read and their licence notes).
 A source checkout shows the same folder as ``configs/`` (a symbolic link, so there is
 one copy). They are read through :mod:`importlib.resources`, so an installed wheel
 finds them from any folder; ``flexctl init DIR`` copies them into a folder to edit.
@@ -48,7 +50,8 @@ def init_folder(target: Path) -> tuple[list[Path], list[Path]]:
         The files copied and the files left as they were.
     """
     src = configs_dir()
-    files = [src / n for n in EXAMPLE_CONFIGS] + sorted((src / "robots").glob("*.yaml"))
+    files = [src / n for n in EXAMPLE_CONFIGS] + sorted(
+        f for pattern in ("*.yaml", "*.urdf", "*.txt") for f in (src / "robots").glob(pattern))
     written: list[Path] = []
     skipped: list[Path] = []
     for f in files:
