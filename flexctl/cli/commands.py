@@ -37,6 +37,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
      "Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."),
     ("bench", "flexctl.cli.bench",
      "Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."),
+    ("robot", "flexctl.cli.robot",
+     "Robot models: `flexctl robot show NAME|PATH` prints the chain, its units and where each value came from; `flexctl robot export NAME|PATH --urdf OUT` or `--mjcf OUT` writes it for other tools."),
     ("check", "flexctl.cli.basic",
      "Validate CONFIG with every check a run makes, and print the resolved config (robot inline, defaults filled)."),
     ("schema", "flexctl.cli.basic",

@@ -178,3 +178,35 @@ class RobotConfig(StrictModel):
             axis / np.linalg.norm(axis, axis=1, keepdims=True),
             np.array([pose_matrix(j.post_xyz_m or [0.0] * 3, j.post_rpy_rad or [0.0] * 3) for j in js]),
             **common)
+
+
+def describe_robot(robot: RobotConfig, file: str = "") -> dict:
+    """What ``flexctl robot show`` prints: the chain in SI units (angles in deg) and where each value came from.
+
+    Returns
+    -------
+    dict
+        ``name``, ``joints`` (n), ``form`` (``standard DH``, ``modified DH`` or ``URDF chain``),
+        ``file``, ``from_urdf`` (or None), ``sources`` and ``chain`` (one dict per joint: geometry,
+        limits_deg, mass_kg, com_m, inertia_kg_m2, stiffness_nm_rad, reflected_inertia_kg_m2
+        = Jm G^2, spring_damping_nms_rad, viscous_friction_nms_rad).
+    """
+    model = robot.to_model()
+    rows = []
+    for i, j in enumerate(robot.joints):
+        geo = ({"alpha_deg": j.alpha_deg, "a_m": j.a_m, "d_m": j.d_m, "offset_deg": j.offset_deg} if j.is_dh else
+               {"origin_xyz_m": j.origin_xyz_m, "origin_rpy_deg": np.degrees(j.origin_rpy_rad).tolist(),
+                "axis": model.axis[i].tolist(), "offset_deg": j.offset_deg,
+                **({"post_xyz_m": j.post_xyz_m, "post_rpy_deg": np.degrees(j.post_rpy_rad).tolist()}
+                   if j.post_xyz_m is not None else {})})
+        rows.append({"joint": i + 1, "name": j.name or f"joint{i + 1}", **geo, "limits_deg": j.limits_deg,
+                     "mass_kg": j.mass_kg, "com_m": j.com_m, "inertia_kg_m2": j.inertia_kg_m2,
+                     "stiffness_nm_rad": j.stiffness_nm_rad, "motor_inertia_kg_m2": j.motor_inertia_kg_m2,
+                     "gear_ratio": j.gear_ratio, "reflected_inertia_kg_m2": float(model.motor_inertia[i]),
+                     "spring_damping_nms_rad": j.spring_damping_nms_rad,
+                     "viscous_friction_nms_rad": j.viscous_friction_nms_rad})
+    form = {"standard": "standard DH", "modified": "modified DH"}.get(robot.dh_convention or "", "URDF chain")
+    return {"name": robot.name, "joints": model.n, "form": form, "file": file,
+            "gravity_m_s2": robot.gravity_m_s2, "simulable": model.has_dynamics,
+            "from_urdf": None if robot.from_urdf is None else robot.from_urdf.model_dump(),
+            "sources": dict(robot.sources), "chain": rows}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 __all__ = ["configs_dir", "robots_dir", "example_config", "EXAMPLE_CONFIGS", "init_folder"]
 
-EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml")
+EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml", "panda.yaml", "ur5.yaml")
 """The example configs ``flexctl init`` copies (with every robot file under ``robots/``)."""
 
 
