@@ -231,8 +231,8 @@ def _per_joint(spec: dict, key: str, names: list[str], file: str) -> list[float]
     v = spec[key]
     if isinstance(v, bool) or v is None:
         raise ConfigError(file, [f"{field}: got {short(v)}; expected a number, a list or a mapping"])
-    if isinstance(v, (int, float)):
-        return [float(v)] * len(names)
+    if isinstance(v, (int, float, str)):  # a string is checked as a number by the schema (YAML reads 1.0e4 as text)
+        return [v] * len(names)
     if isinstance(v, list):
         if len(v) != len(names):
             raise ConfigError(file, [f"{field}: got {len(v)} values; the chain has {len(names)} joints "
