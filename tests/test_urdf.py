@@ -23,6 +23,12 @@ pin = pytest.importorskip("pinocchio")
 ARMS = {"panda": "panda_link8", "ur5": "tool0"}
 
 
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    # the parsed-chain cache of these tests lives in their tmp folder (also for the CLI subprocesses)
+    monkeypatch.setenv("FLEXCTL_CACHE_DIR", str(tmp_path / "cache"))
+
+
 def _pin_model(name: str, chain: list[str]):
     full = pin.buildModelFromUrdf(str(robots_dir() / f"{name}.urdf"))
     lock = [full.getJointId(j) for j in full.names[1:] if j not in chain]
@@ -124,7 +130,7 @@ def test_a_small_chain_loads_with_continuous_limits(tmp_path):
     assert cfg.robot.to_model().has_dynamics
 
 
-@pytest.mark.parametrize("case, urdf, elastic, expected", [
+REFUSALS = [
     ("loop", _urdf(GOOD + _rev("j3", "base", "l2")), ELASTIC, "link 'l2' has two parents"),
     ("prismatic", _urdf(_rev("j1", "base", "l1") + _rev("slide", "l1", "l2", kind="prismatic")), ELASTIC,
      "joint 'slide' is prismatic"),
@@ -143,7 +149,20 @@ def test_a_small_chain_loads_with_continuous_limits(tmp_path):
     ("no source", _urdf(GOOD), ELASTIC.replace("motor: test value, ", ""), "sources.motor: missing"),
     ("friction", _urdf(_rev("j1", "base", "l1", extra='<dynamics damping="0.1" friction="0.5"/>')
                        + _rev("j2", "l1", "l2")), ELASTIC, "joint 'j1' has <dynamics friction=0.5>"),
-])
+]
+
+
+@pytest.mark.parametrize("case, urdf, elastic, expected", REFUSALS)
+def test_refused_urdf_raises_a_config_error_naming_the_element(tmp_path, case, urdf, elastic, expected):
+    from flexctl.config.schema import load_config
+
+    with pytest.raises(ConfigError) as err:
+        load_config(_config(tmp_path, urdf, elastic))
+    assert expected in str(err.value)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case, urdf, elastic, expected", REFUSALS)
 def test_refused_urdf_exits_2_naming_the_element(tmp_path, cli, case, urdf, elastic, expected):
     cfg = _config(tmp_path, urdf, elastic)
     r = cli("check", str(cfg))
@@ -162,3 +181,23 @@ def test_tip_not_below_base_and_unknown_link(tmp_path):
                    + "cases: {disturbance: {joints: [1, 2]}}\n")
     with pytest.raises(ConfigError, match="'l1' is not below base_link 'l2'"):
         load_config(cfg)
+
+
+def test_the_chain_cache_is_keyed_by_the_file_content(tmp_path, monkeypatch):
+    from flexctl.config import urdf as urdf_mod
+    from flexctl.config.schema import load_config
+
+    cfg = _config(tmp_path, _urdf(GOOD))
+    first = load_config(cfg).robot
+    calls = []
+    real = urdf_mod.read_chain
+
+    def counting(*args):
+        calls.append(args)
+        return real(*args)
+
+    monkeypatch.setattr(urdf_mod, "read_chain", counting)
+    assert load_config(cfg).robot == first and calls == []  # served from the cache
+    (tmp_path / "arm.urdf").write_text(_urdf(GOOD.replace('xyz="0 0 0.1"', 'xyz="0 0 0.2"', 1)))
+    changed = load_config(cfg).robot
+    assert len(calls) == 1 and changed.joints[0].origin_xyz_m == [0.0, 0.0, 0.2]

@@ -31,7 +31,9 @@ when a URDF is read. The chain arithmetic (transforms, merged inertia) is
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -223,6 +225,47 @@ def read_chain(path: Path, base_link: str | None, tip_link: str, file: str) -> d
     return {"robot": robot.name or "", "base_link": base, "joints": out, "notes": notes}
 
 
+CHAIN_FORMAT = 1
+"""Version of :func:`read_chain`'s output; part of the cache key (bump it when the rules change)."""
+
+
+def _cache_dir() -> Path | None:
+    env = os.environ.get("FLEXCTL_CACHE_DIR")
+    if env == "":
+        return None  # FLEXCTL_CACHE_DIR= (empty) switches the cache off
+    root = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexctl"
+    return root / "urdf"
+
+
+def cached_chain(path: Path, data: bytes, base_link: str | None, tip_link: str, file: str) -> dict[str, Any]:
+    """:func:`read_chain` through an on-disk cache keyed by the URDF's bytes and the two links.
+
+    Reading a URDF with yourdfpy costs about a second (its import pulls in trimesh); the chain
+    it yields depends only on the file's content, the links and :data:`CHAIN_FORMAT`, so it is
+    kept as JSON under ``$FLEXCTL_CACHE_DIR`` (default ``~/.cache/flexctl``; empty: no cache).
+    Errors are never cached; an unreadable or unwritable cache is ignored.
+    """
+    key = hashlib.sha256(json.dumps([CHAIN_FORMAT, hashlib.sha256(data).hexdigest(), base_link, tip_link])
+                         .encode()).hexdigest()
+    folder = _cache_dir()
+    entry = None if folder is None else folder / f"{key}.json"
+    if entry is not None:
+        try:
+            return json.loads(entry.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            pass
+    chain = read_chain(path, base_link, tip_link, file)
+    if entry is not None:
+        try:
+            entry.parent.mkdir(parents=True, exist_ok=True)
+            tmp = entry.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(chain), encoding="utf-8")
+            os.replace(tmp, entry)
+        except OSError:
+            pass
+    return chain
+
+
 def _per_joint(spec: dict, key: str, names: list[str], file: str) -> list[float]:
     field = f"elastic.{key}"
     if key not in spec:
@@ -281,7 +324,8 @@ def expand_urdf_robot(data: dict[str, Any], base: Path | None, file: str) -> dic
             raise ConfigError(file, [f"{key}: got {short(data[key])}; expected a link name"])
     if "tip_link" not in data:
         raise ConfigError(file, ["tip_link: missing; name the URDF link whose origin is the terminal point"])
-    chain = read_chain(path, data.get("base_link"), data["tip_link"], file)
+    raw = path.read_bytes()
+    chain = cached_chain(path, raw, data.get("base_link"), data["tip_link"], file)
     names = [j["name"] for j in chain["joints"]]
     elastic = data.get("elastic")
     if not isinstance(elastic, dict):
@@ -299,7 +343,7 @@ def expand_urdf_robot(data: dict[str, Any], base: Path | None, file: str) -> dic
     if missing:
         raise ConfigError(file, [f"sources.{k}: missing; say where the elastic {k} data comes from"
                                  for k in missing])
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = hashlib.sha256(raw).hexdigest()
     joints = [{**j, **{k: values[k][i] for k in ELASTIC_KEYS}} for i, j in enumerate(chain["joints"])]
     src = {"kinematics": f"URDF {path.name} (sha256 {digest[:12]}): joint <origin>, <axis>, <limit>",
            "inertia": f"URDF {path.name}: link <inertial> (fixed links merged into the moving link)",

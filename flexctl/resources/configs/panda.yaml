@@ -25,6 +25,7 @@ control:
 sim:
   dt_s: 0.02
   pd_substeps: 30
+  k_max: 705                # 14.1 s as the paper run: the motion (about 7.8 s) and a hold in which settling counts
   target: {kind: plan}
 
 cases:
