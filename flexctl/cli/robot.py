@@ -21,6 +21,11 @@ robot_app = typer.Typer(
 )
 app.add_typer(robot_app, name="robot")
 
+
+@robot_app.callback()
+def robot_group() -> None:
+    """Robot models: show one or export it (subcommands show, export)."""
+
 RobotArg = typer.Argument(..., help="Robot name (./robots, $FLEXCTL_ROBOT_PATH, then the robots shipped with "
                                     "flexctl: paper-arm, learm, panda, ur5) or path to a robot YAML.",
                           show_default=False)
