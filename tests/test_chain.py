@@ -86,3 +86,23 @@ def test_general_axis_is_a_rotation_about_that_axis():
     H = Dynamics(m).mass_matrix(np.array([q]))
     np.testing.assert_allclose(H[0, 0], np.cross(kb, r) @ np.cross(kb, r) + kb @ Ib @ kb, rtol=1e-13)
     np.testing.assert_allclose(fk(m, np.array([q]))[0], P[:3, 3], atol=1e-14)
+
+
+def test_rpy_round_trip_including_gimbal_lock():
+    from flexctl.core.robot import matrix_rpy
+
+    rng = np.random.default_rng(5)
+    for rpy in [*rng.uniform(-3, 3, (20, 3)), [0.3, np.pi / 2, 0.0], [-1.0, -np.pi / 2, 0.0]]:
+        R = rpy_matrix(rpy)
+        np.testing.assert_allclose(rpy_matrix(matrix_rpy(R)), R, atol=1e-14)
+
+
+def test_combined_bodies_dumbbell():
+    from flexctl.core.robot import combine_bodies
+
+    # two point masses 1 kg and 3 kg on the x axis at 0 and 0.4 m: COM at 0.3 m,
+    # inertia about the COM m1 0.3^2 + m2 0.1^2 = 0.12 about y and z, 0 about x
+    m, c, inertia = combine_bodies(np.array([1.0, 3.0]), np.array([[0, 0, 0], [0.4, 0, 0]]), np.zeros((2, 3, 3)))
+    assert m == 4.0
+    np.testing.assert_allclose(c, [0.3, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(inertia, np.diag([0.0, 0.12, 0.12]), atol=1e-15)
