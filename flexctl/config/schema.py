@@ -24,7 +24,7 @@ from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_fi
 from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
-from flexctl.config.urdf import expand_urdf_robot, is_urdf_robot
+from flexctl.config.urdf import ELASTIC_KEYS, expand_urdf_robot, is_urdf_robot
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.errors import ConfigError
 
@@ -211,6 +211,23 @@ def require(cfg: FlexctlConfig, section: str, command: str) -> Any:
     return value
 
 
+URDF_ROBOT_SCHEMA = {
+    "type": "object", "required": ["urdf", "tip_link", "elastic", "sources"], "additionalProperties": False,
+    "description": "a robot read from a URDF plus its elastic-joint data (docs/model.md)",
+    "properties": {
+        "name": {"type": "string"}, "description": {"type": "string"},
+        "urdf": {"type": "string", "description": "URDF path (relative to the file)"},
+        "base_link": {"type": "string"}, "tip_link": {"type": "string"},
+        "gravity_m_s2": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        "elastic": {"type": "object", "additionalProperties": False, "properties": {
+            k: {"anyOf": [{"type": "number"}, {"type": "array", "items": {"type": "number"}},
+                          {"type": "object", "additionalProperties": {"type": "number"}}]}
+            for k in ELASTIC_KEYS}},
+        "sources": {"type": "object", "additionalProperties": {"type": "string"}},
+    },
+}
+
+
 def json_schema() -> dict[str, Any]:
     """JSON Schema of a config file as users write it (``robot`` may be a name)."""
     schema = FlexctlConfig.model_json_schema(by_alias=True)
@@ -219,6 +236,6 @@ def json_schema() -> dict[str, Any]:
     props.pop("overrides", None)
     if "robot" in props:
         props["robot"] = {"anyOf": [{"type": "string", "description": "robot name or YAML path"},
-                                    props["robot"]]}
+                                    props["robot"], URDF_ROBOT_SCHEMA]}
     schema["title"] = "flexctl config"
     return schema
