@@ -201,3 +201,17 @@ def test_the_chain_cache_is_keyed_by_the_file_content(tmp_path, monkeypatch):
     (tmp_path / "arm.urdf").write_text(_urdf(GOOD.replace('xyz="0 0 0.1"', 'xyz="0 0 0.2"', 1)))
     changed = load_config(cfg).robot
     assert len(calls) == 1 and changed.joints[0].origin_xyz_m == [0.0, 0.0, 0.2]
+
+
+@pytest.mark.parametrize("config, n", [("panda.yaml", 7), ("ur5.yaml", 6)])
+def test_example_configs_run_pd_and_the_hierarchy(config, n):
+    import flexctl
+    from tests.conftest import CONFIGS
+
+    cfg = flexctl.load_config(CONFIGS / config, overrides=["sim.k_max=40"])
+    for strategy in ("pd", "hierarchical"):
+        run = flexctl.simulate(cfg, strategy=strategy)
+        assert run.q.shape == (41, n) and np.all(np.isfinite(run.q))
+        # starts at rest at the first waypoint and follows the plan within a few hundredths of a rad
+        np.testing.assert_allclose(run.q[0], np.radians(cfg.plan.waypoints_deg[0]), atol=1e-12)
+        assert np.abs(run.q - run.target).max() < 0.05, (strategy, np.abs(run.q - run.target).max(axis=0))

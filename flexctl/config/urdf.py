@@ -150,8 +150,10 @@ def read_chain(path: Path, base_link: str | None, tip_link: str, file: str) -> d
         raise ConfigError(file, problems)
     notes: list[str] = []
 
-    def body(root_link: str, stop_joint) -> tuple[float, np.ndarray, np.ndarray]:
-        """Mass, COM and inertia (root link frame) of everything rigidly attached to ``root_link``."""
+    def body(joint, stop_joint) -> tuple[float, np.ndarray, np.ndarray]:
+        """Mass, COM and inertia (in ``joint``'s child link frame) of everything that moves rigidly with
+        that link: fixed children and joints off the chain (locked), up to ``stop_joint``."""
+        root_link = joint.child
         ms, cs, Is = [], [], []
         stack = [(root_link, np.eye(4))]
         while stack:
@@ -159,7 +161,7 @@ def read_chain(path: Path, base_link: str | None, tip_link: str, file: str) -> d
             inert = links[name].inertial
             if inert is None:
                 raise ConfigError(file, [f"{where}: link {name!r} has no <inertial>; it moves with joint "
-                                         f"{moving_name!r}, so its mass is needed (write <inertial> with "
+                                         f"{joint.name!r}, so its mass is needed (write <inertial> with "
                                          "mass 0 for a massless frame)"])
             Ti = T @ (np.eye(4) if inert.origin is None else np.asarray(inert.origin, dtype=float))
             ms.append(_float(inert.mass))
@@ -183,7 +185,6 @@ def read_chain(path: Path, base_link: str | None, tip_link: str, file: str) -> d
         if j.type == "fixed":
             pre = pre @ _origin(j)
             continue
-        moving_name = j.name
         T = pre @ _origin(j)
         pre = np.eye(4)
         axis = np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], dtype=float)
@@ -193,7 +194,7 @@ def read_chain(path: Path, base_link: str | None, tip_link: str, file: str) -> d
         # the next moving joint starts the next body; the chain's fixed joints up to it stay in this one
         later = [m for m in moving if path_joints.index(m) > k]
         nxt = later[0] if later else None
-        mass, com, inertia = body(j.child, nxt)
+        mass, com, inertia = body(j, nxt)
         if j.type == "continuous":
             limits = [-CONTINUOUS_LIMIT_DEG, CONTINUOUS_LIMIT_DEG]
             notes.append(f"continuous joint {j.name}: limits_deg +-{CONTINUOUS_LIMIT_DEG:g}")
