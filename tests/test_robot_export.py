@@ -122,3 +122,40 @@ def test_mjcf_export_reproduces_the_pd_run_in_mujoco():
     # solution (docs/model.md); MuJoCo's RK4 at h/40 is far closer, so this bounds the MJCF semantics
     assert np.all(err[:3] < 1e-5) and np.all(err[3:] < 1e-4), err
     assert np.all(err < 0.01 * np.maximum(moved, 1e-3)), (err, moved)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_mjcf_mass_matrix_is_the_flexible_joint_model(name):
+    """In MuJoCo's coordinates (theta, delta), q = theta + delta: M = [[H + J, H], [H, H]] (dof order).
+
+    (The paper arm is left out: its PUMA link-3 inertia is changed by MuJoCo's balanceinertia; the PD-run
+    test covers it with a physical one.)
+    """
+    mujoco = pytest.importorskip("mujoco")
+    from flexctl.core.dynamics import Dynamics
+    from flexctl.io.robot_export import TINY_INERTIA_KG_M2, mjcf_text
+
+    model = load_robot(name).to_model()
+    text, _ = mjcf_text(model)
+    m = mujoco.MjModel.from_xml_string(text)
+    d = mujoco.MjData(m)
+    n = model.n
+    rng = np.random.default_rng(7)
+    dyn = Dynamics(model)
+    for _ in range(5):
+        theta, delta = rng.uniform(-1, 1, n), rng.uniform(-0.05, 0.05, n)
+        d.qpos[0::2], d.qpos[1::2] = theta, delta
+        d.qvel[:] = 0
+        mujoco.mj_forward(m, d)
+        M = np.zeros((2 * n, 2 * n))
+        mujoco.mj_fullM(m, d, M)  # MuJoCo 4 signature
+        H = dyn.mass_matrix(theta + delta)
+        scale = np.abs(H).max()
+        # the rotors' 1e-12 kg m^2 placeholder inertia and 1e-9 kg masses are far below this tolerance
+        np.testing.assert_allclose(M[1::2, 1::2], H, rtol=0, atol=1e-9 * scale + 10 * TINY_INERTIA_KG_M2)
+        np.testing.assert_allclose(M[0::2, 1::2], H, rtol=0, atol=1e-9 * scale + 10 * TINY_INERTIA_KG_M2)
+        np.testing.assert_allclose(M[0::2, 0::2], H + np.diag(model.motor_inertia), rtol=0, atol=1e-8 * scale)
+        # gravity: MuJoCo's bias at rest is G(q) on both dofs of each joint, plus K delta on the spring dofs
+        G = dyn.gravity(theta + delta)
+        np.testing.assert_allclose(d.qfrc_bias[1::2], G, rtol=0, atol=1e-7 * max(1.0, np.abs(G).max()))
+        np.testing.assert_allclose(d.qfrc_passive[1::2], -model.stiffness * delta, rtol=1e-12, atol=1e-9)
