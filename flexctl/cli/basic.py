@@ -22,7 +22,7 @@ def init(
     folder: Path = typer.Argument(Path("."), help="Folder to put the example configs in (created if absent).",
                                   show_default=True),
 ) -> None:
-    """Copy the example configs (paper.yaml, learm.yaml) and robot files into DIR, ready to edit and run.
+    """Copy the example configs (paper.yaml, learm.yaml, panda.yaml, ur5.yaml) and robot files into DIR, ready to edit and run.
 
     An existing file is never overwritten. Then, for example: `flexctl simulate paper.yaml`,
     `flexctl plan paper.yaml`, `flexctl compare paper.yaml --no-sweep`.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("init", "flexctl.cli.basic",
-     "Copy the example configs (paper.yaml, learm.yaml) and robot files into DIR, ready to edit and run."),
+     "Copy the example configs (paper.yaml, learm.yaml, panda.yaml, ur5.yaml) and robot files into DIR, ready to edit and run."),
     ("plan", "flexctl.cli.planning",
      "Plan the time-optimal 3-5-3: writes plan.json and trajectory.csv (or the Table 5 study)."),
     ("simulate", "flexctl.cli.sim",
