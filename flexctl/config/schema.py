@@ -24,12 +24,32 @@ from flexctl.config.loader import is_config_mapping, read_yaml, resolve_named_fi
 from flexctl.config.plan import PlanConfig
 from flexctl.config.plant import PlantConfig, RobustConfig
 from flexctl.config.robot import RobotConfig
+from flexctl.config.urdf import ELASTIC_KEYS, expand_urdf_robot, is_urdf_robot
 from flexctl.config.sim import CasesConfig, CompareConfig, SimConfig, SweepConfig
 from flexctl.config.suite import SuiteConfig
 from flexctl.errors import ConfigError
 
 __all__ = ["FlexctlConfig", "load_config", "load_robot", "json_schema", "require", "config_mapping",
            "config_from_mapping"]
+
+
+PER_JOINT_FIELDS = (
+    "plan.v_max_rad_s", "plan.a_max_rad_s2", "plan.j_max_rad_s3",
+    "control.pd.kp", "control.pd.kd", "control.pd.torque_limit_nm",
+    "control.mpc.q_weight", "control.mpc.r_weight", "control.mpc.rate_limit_rad_s",
+    "plant.stiffness_scale", "plant.link_mass_scale", "plant.motor_inertia_scale",
+    "plant.viscous_friction_nm_s_rad", "plant.coulomb_friction_nm", "plant.spring_damping_nm_s_rad",
+    "cases.external_torque.torque_nm", "cases.state_step.amplitude_rad",
+)
+"""Config values that are one number or one per joint: a list must have the robot's joint count."""
+
+
+def _dotted(obj: Any, key: str) -> Any:
+    for part in key.split("."):
+        obj = getattr(obj, part, None)
+        if obj is None:
+            return None
+    return obj
 
 
 class FlexctlConfig(StrictModel):
@@ -68,6 +88,11 @@ class FlexctlConfig(StrictModel):
         for j in self.cases.disturbance.joints:
             if j > n:
                 raise ValueError(f"cases.disturbance.joints: joint {j} does not exist; the robot has {n}")
+        for key in PER_JOINT_FIELDS:
+            value = _dotted(self, key)
+            if isinstance(value, list) and len(value) != n:
+                raise ValueError(f"{key}: got {len(value)} values; the robot {self.robot.name!r} has {n} "
+                                 f"joints (give one value for all or {n})")
         if self.hw is not None:
             if n != 6:
                 raise ValueError(f"hw: the LeArm bench drives 6 joints; the robot {self.robot.name!r} has {n}")
@@ -108,7 +133,9 @@ def load_robot(ref: str, *, base: Path | None = None, file: str = "<command line
     data = read_yaml(path)
     if is_config_mapping(data):
         raise ConfigError(file, [f"{field}: got {short(ref)}, but {path} is a flexctl config, not a robot "
-                                 "model (a robot file has name, dh_convention and joints)"])
+                                 "model (a robot file has name, dh_convention and joints, or urdf)"])
+    if is_urdf_robot(data):
+        data = expand_urdf_robot(data, path.parent, str(path))
     return validate(data, RobotConfig, str(path))
 
 
@@ -141,6 +168,8 @@ def config_mapping(path: str | Path) -> dict[str, Any]:
     robot = data.get("robot")
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=Path(path).parent, file=str(path)).model_dump()}
+    elif is_urdf_robot(robot):
+        data = {**data, "robot": expand_urdf_robot(robot, Path(path).parent, str(path))}
     return data
 
 
@@ -166,6 +195,8 @@ def config_from_mapping(data: dict[str, Any], overrides: Sequence[Override | str
                                  "'paper-arm' or a path to a robot YAML)"])
     if isinstance(robot, str):
         data = {**data, "robot": load_robot(robot, base=base, file=file).model_dump()}
+    elif is_urdf_robot(robot):
+        data = {**data, "robot": expand_urdf_robot(robot, base, file)}
     elif not isinstance(robot, dict):
         raise ConfigError(file, [f"robot: got {short(robot)}; expected a robot name, a path or a mapping"])
     cfg = validate(data, FlexctlConfig, file)
@@ -182,6 +213,23 @@ def require(cfg: FlexctlConfig, section: str, command: str) -> Any:
     return value
 
 
+URDF_ROBOT_SCHEMA = {
+    "type": "object", "required": ["urdf", "tip_link", "elastic", "sources"], "additionalProperties": False,
+    "description": "a robot read from a URDF plus its elastic-joint data (docs/model.md)",
+    "properties": {
+        "name": {"type": "string"}, "description": {"type": "string"},
+        "urdf": {"type": "string", "description": "URDF path (relative to the file)"},
+        "base_link": {"type": "string"}, "tip_link": {"type": "string"},
+        "gravity_m_s2": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        "elastic": {"type": "object", "additionalProperties": False, "properties": {
+            k: {"anyOf": [{"type": "number"}, {"type": "array", "items": {"type": "number"}},
+                          {"type": "object", "additionalProperties": {"type": "number"}}]}
+            for k in ELASTIC_KEYS}},
+        "sources": {"type": "object", "additionalProperties": {"type": "string"}},
+    },
+}
+
+
 def json_schema() -> dict[str, Any]:
     """JSON Schema of a config file as users write it (``robot`` may be a name)."""
     schema = FlexctlConfig.model_json_schema(by_alias=True)
@@ -190,6 +238,6 @@ def json_schema() -> dict[str, Any]:
     props.pop("overrides", None)
     if "robot" in props:
         props["robot"] = {"anyOf": [{"type": "string", "description": "robot name or YAML path"},
-                                    props["robot"]]}
+                                    props["robot"], URDF_ROBOT_SCHEMA]}
     schema["title"] = "flexctl config"
     return schema
