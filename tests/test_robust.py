@@ -113,7 +113,7 @@ def test_a_run_straying_beyond_the_limit_counts_as_diverged(tmp_path):
 
 BAD = [
     ("plant.stiffness_scale=-1", ["plant.stiffness_scale", "greater than 0"]),
-    ("plant.link_mass_scale=[1, 2]", ["plant.link_mass_scale", "6 items"]),
+    ("plant.link_mass_scale=[1, 2]", ["plant.link_mass_scale", "got 2 values", "has 6 joints"]),
     ("plant.coulomb_velocity_rad_s=0", ["plant.coulomb_velocity_rad_s"]),
     ("robust.parameters.stiffness_scale={uniform: [0, 1]}", ["robust.parameters", "stiffness_scale", "> 0"]),
     ("robust.parameters.link_mass_scale={uniform: [1, 2], normal: {mean: 1, std: 0.1}}",
