@@ -122,6 +122,10 @@ class TrackingConfig(StrictModel):
     bias_cap_nm: PositiveFinite = Field(0.3, description="Under a persistent bias a torque's std may grow up to this (N m)")
     max_growth: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] = Field(
         100.0, description="Largest factor on a torque variance per sample under a persistent bias")
+    sensor_noise: Literal["declared", "estimated"] = Field(
+        "declared", description="The filter's measurement noise: the run's declared sensing (noise std, encoder "
+                                "counts with differenced speeds; 'declared', default), the estimation below only "
+                                "where nothing is declared; or always estimated ('estimated', hierarchical-ff-v1)")
     adapt_noise: bool = Field(
         True, description="Believe a sensor quieter than stated: estimate each measured angle's noise from its "
                           "roughness, between noise_floor_rel of the stated noise and the stated noise "

@@ -73,7 +73,7 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
+__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,10 @@ class TrackingSettings:
     the number of its own standard deviations that count as a persistent bias),
     ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
     (largest factor on a variance per sample).
+    ``sensor_noise``: ``"declared"`` (default): the filter's measurement noise is the run's declared
+    :class:`SensorModel` (floored at ``noise_floor_rel`` times the stated angle noise and at the stated
+    speed noise), the estimation below only where no sensor is declared; ``"estimated"``: always
+    estimate (``hierarchical-ff-v1``).
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -126,6 +130,7 @@ class TrackingSettings:
     bias_sigma: float = 4.5
     bias_cap_nm: float = 0.3
     max_growth: float = 100.0
+    sensor_noise: str = "declared"
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
@@ -133,6 +138,52 @@ class TrackingSettings:
     rotor_inertia: bool = True
     rotor_inertia_std_rel: float = 0.5
     rotor_inertia_walk_rel: float = 0.0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+V1_PRESET: dict = {"sensor_noise": "estimated"}
+"""The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What a run declares about its measurement, as the filter sees it at a sample instant (SI).
+
+    ``angle_noise_std_rad``: std of each measured angle's error; ``velocity_noise_std_rad_s``:
+    of each measured speed's; ``angle_velocity_corr``: correlation of an angle's error with its
+    own speed's (a speed differenced from the angles shares the newest angle's error);
+    ``compute_delay_s``: the delay from a sample instant until its command acts.
+    Built by :meth:`from_sensing` from the run's declared noise, encoder and delay.
+    """
+
+    angle_noise_std_rad: float = 0.0
+    velocity_noise_std_rad_s: float = 0.0
+    angle_velocity_corr: float = 0.0
+    compute_delay_s: float = 0.0
+
+    @classmethod
+    def from_sensing(cls, pd_update_s: float, noise_amplitude_rad: float | None = None,
+                     encoder_counts_per_rev: int | None = None, compute_delay_s: float = 0.0) -> "SensorModel":
+        """The sensor model of uniform noise ``+-noise_amplitude_rad`` (fresh at every PD update) on the
+        measured angles, then an encoder of ``encoder_counts_per_rev`` counts whose speeds are backward
+        differences over one PD update ``pd_update_s`` (docs/control.md, "Sensor model").
+
+        Uniform noise of amplitude a has variance a^2/3; rounding to counts of c rad adds c^2/12
+        (the rounding error is uniform over a count and independent of the noise when c is not
+        much larger than the motion per update). A speed ``(a_j - a_{j-1}) / h`` of two such angles
+        has error ``(eps_j - eps_{j-1}) / h``: variance ``2 s^2 / h^2``, correlated with the angle's
+        error ``eps_j`` by ``s^2 / h / (s * sqrt(2) s / h) = 1/sqrt(2)``. Without an encoder the
+        speeds are exact.
+        """
+        var = (noise_amplitude_rad or 0.0) ** 2 / 3.0
+        if encoder_counts_per_rev is None:
+            return cls(float(np.sqrt(var)), 0.0, 0.0, float(compute_delay_s))
+        c = 2.0 * np.pi / encoder_counts_per_rev
+        var += c * c / 12.0
+        return cls(float(np.sqrt(var)), float(np.sqrt(2.0 * var) / pd_update_s), float(1.0 / np.sqrt(2.0)),
+                   float(compute_delay_s))
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -176,9 +227,12 @@ class DeviationKalman:
     """
 
     def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
-                 link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None) -> None:
+                 link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None,
+                 sensor: SensorModel | None = None) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
+        if cfg.sensor_noise not in ("declared", "estimated"):
+            raise ValueError(f"sensor_noise must be 'declared' or 'estimated', got {cfg.sensor_noise!r}")
         self.cfg, self.n = cfg, n
         self.offsets = cfg.disturbance == "measurement_offset"
         nd = 2 * n
@@ -196,6 +250,10 @@ class DeviationKalman:
             v_link[fast] = np.maximum(v_link[fast], link_mode_rad_s[fast] * cfg.angle_noise_std_rad)
         self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2), v_link ** 2,
                                np.full(n, cfg.velocity_noise_std_rad_s ** 2)])
+        self.declared = sensor is not None and cfg.sensor_noise == "declared"
+        self.R_filter = self._declared_noise(sensor, v_link) if self.declared else self.R
+        # the jump and bias tests judge the innovations against the stated noise, or a larger declared one
+        self.R = np.diag(np.maximum(np.diag(self.R), np.diag(self.R_filter)))
         self.Hm = np.zeros((4 * n, self.N))
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
@@ -208,7 +266,7 @@ class DeviationKalman:
         self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
         self.since_jump = np.full(n, self.refractory)
         self._d_diag = np.arange(4 * n, 6 * n) * (self.N + 1)  # flat indices of the torque variances
-        self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise else 0.0
+        self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise and not self.declared else 0.0
         self.roughness = np.diag(self.R).copy()  # noise variance estimates, start as stated
         self._last: np.ndarray | None = None
         self._prev: np.ndarray | None = None
@@ -216,6 +274,18 @@ class DeviationKalman:
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
+
+    def _declared_noise(self, sensor: SensorModel, v_link_stated: np.ndarray) -> np.ndarray:
+        """The measurement covariance (4n, 4n) of the declared ``sensor``: angle and speed variances,
+        each angle's error correlated with its own speed's; floored (module doc, point 4)."""
+        cfg, n = self.cfg, self.n
+        sa = max(sensor.angle_noise_std_rad, cfg.noise_floor_rel * cfg.angle_noise_std_rad)
+        sv = np.maximum(sensor.velocity_noise_std_rad_s, np.r_[v_link_stated, np.full(n, cfg.velocity_noise_std_rad_s)])
+        R = np.diag(np.r_[np.full(2 * n, sa * sa), sv * sv])
+        cov = sensor.angle_velocity_corr * sensor.angle_noise_std_rad * sensor.velocity_noise_std_rad_s
+        i = np.arange(2 * n)
+        R[i, i + 2 * n] = R[i + 2 * n, i] = np.minimum(cov, 0.999 * np.sqrt(R[i, i] * R[i + 2 * n, i + 2 * n]))
+        return R
 
     def disturbance_offsets(self, z: np.ndarray, B: np.ndarray, accel: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -255,7 +325,7 @@ class DeviationKalman:
         """
         if self.z is None or model is None:
             self.z = np.concatenate([e_meas, np.zeros(self.nd + self.nb)])
-            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
+            self.P = np.diag(np.r_[np.diag(self.R_filter), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
                                    self.P_rotor0])
             return self.z.copy()
         F, G = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
@@ -297,7 +367,7 @@ class DeviationKalman:
         covariance, which the jump and bias tests raise (module doc, point 4).
         """
         if not self.noise_lam:
-            return self.R
+            return self.R_filter
         if self._last is not None:
             if self._prev is not None:
                 d2 = e_meas - 2.0 * self._last + self._prev

@@ -8,6 +8,7 @@ of the run. :func:`run_case` runs strategies under it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from flexctl.config.schema import FlexctlConfig
 from flexctl.config.sim import CASE_NAMES
+from flexctl.control.tracking import SensorModel
 from flexctl.core.perturb import per_joint
 from flexctl.errors import ConfigError
 from flexctl.experiments.runs import make_strategy, run_strategy
@@ -59,6 +61,13 @@ class CaseSetup:
         if not parts:
             return None
         return parts[0] if len(parts) == 1 else Combined(tuple(parts))
+
+    def sensor(self, dt_s: float, pd_substeps: int) -> SensorModel:
+        """The measurement these cases declare (noise, encoder, compute delay) for a loop of sample
+        ``dt_s`` with ``pd_substeps`` PD updates per sample."""
+        c = self.conditions
+        return SensorModel.from_sensing(dt_s / pd_substeps, self.noise_amplitude_rad, c.encoder_counts_per_rev,
+                                        c.compute_delay_s)
 
     def describe(self) -> dict:
         c = self.corruption()
@@ -133,7 +142,11 @@ def case_setup(cfg: FlexctlConfig, names: Sequence[str] | None = None, n: int = 
 
 def run_case(sc: Scenario, setup: CaseSetup, strategies: Sequence[str],
              progress: Callable[[str, int, int], None] | None = None) -> dict[str, SimResult]:
-    """Run each strategy on ``sc`` under ``setup`` (fresh, identical corruption draws for each)."""
+    """Run each strategy on ``sc`` under ``setup`` (fresh, identical corruption draws for each).
+
+    The strategies are made for ``sc`` with the sensing ``setup`` declares (``Scenario.sensor``).
+    """
+    sc = dataclasses.replace(sc, sensor=setup.sensor(sc.settings.dt_s, sc.settings.pd_substeps))
     out = {}
     for name in strategies:
         cb = None if progress is None else (lambda k, K, name=name: progress(name, k, K))

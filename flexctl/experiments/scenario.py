@@ -20,6 +20,7 @@ from flexctl.config.planfile import read_plan_file
 from flexctl.config.plant import PlantConfig
 from flexctl.config.schema import FlexctlConfig
 from flexctl.control.pd import PDGains, bandwidth_gains
+from flexctl.control.tracking import SensorModel
 from flexctl.core.perturb import per_joint, perturbed_model
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.core.poly353 import Trajectory353
@@ -37,7 +38,9 @@ class Scenario:
 
     ``model`` and ``plant`` are the nominal robot: what the controllers know (PD
     gains, MPC model, estimator, feed-forward). ``true_plant`` is the simulated arm
-    (``plant:`` section); it is ``plant`` itself unless the config changes it.
+    (``plant:`` section); it is ``plant`` itself unless the config changes it. ``sensor`` is the
+    measurement the run declares (noise, encoder, compute delay; set by
+    :func:`flexctl.experiments.cases.run_case`), None where nothing is declared.
     """
 
     cfg: FlexctlConfig
@@ -48,6 +51,7 @@ class Scenario:
     settings: SimSettings
     target_source: dict = field(default_factory=dict)
     true_plant: FlexibleJointPlant | None = None
+    sensor: SensorModel | None = None
 
     def __post_init__(self) -> None:
         if self.true_plant is None:

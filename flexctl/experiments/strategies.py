@@ -133,10 +133,10 @@ def _hierarchical(sc: Scenario) -> Strategy:
     return HierarchicalStrategy(mpc_settings(mpc, sc.model.n, sc.settings.dt_s), estimator_settings(mpc))
 
 
-def _tracking_settings(sc: Scenario):
+def _tracking_settings(sc: Scenario, preset: dict | None = None):
     from flexctl.control.tracking import TrackingSettings
 
-    return TrackingSettings(**sc.cfg.control.mpc_ff.model_dump())
+    return TrackingSettings(**{**sc.cfg.control.mpc_ff.model_dump(), **(preset or {})})
 
 
 def _hierarchical_ff(sc: Scenario) -> Strategy:
@@ -144,7 +144,17 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
 
     mpc = sc.cfg.control.mpc
     return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
-                                  _tracking_settings(sc), sc.cfg.control.baselines.reference_timing)
+                                  _tracking_settings(sc), sc.cfg.control.baselines.reference_timing, sc.sensor)
+
+
+def _hierarchical_ff_v1(sc: Scenario) -> Strategy:
+    from flexctl.control.tracking import V1_PRESET
+    from flexctl.sim.strategies import FeedforwardMPCStrategy
+
+    mpc = sc.cfg.control.mpc
+    return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
+                                  _tracking_settings(sc, V1_PRESET), sc.cfg.control.baselines.reference_timing,
+                                  sc.sensor, "hierarchical-ff-v1")
 
 
 # the built-in strategies (factories import their modules when called)
@@ -154,3 +164,5 @@ register("feedforward", _feedforward, "PD + flatness-based inverse dynamics of t
 register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)")
 register("hierarchical-ff", _hierarchical_ff,
          "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter")
+register("hierarchical-ff-v1", _hierarchical_ff_v1,
+         "hierarchical-ff as first built: noise estimated from the signal, no delay model, no trust bound")

@@ -21,7 +21,8 @@ import time
 import numpy as np
 
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings
-from flexctl.control.tracking import DeviationKalman, DeviationMPC, TrackingSettings, link_modes, torque_map
+from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel, TrackingSettings, link_modes,
+                                     torque_map)
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
 from flexctl.sim.strategies.reference import ReferenceFn
@@ -35,11 +36,13 @@ class FeedforwardMPCStrategy:
     name = "hierarchical-ff"
 
     def __init__(self, reference: ReferenceFn, mpc: MPCSettings, tracking: TrackingSettings,
-                 timing: str = "mid_sample") -> None:
+                 timing: str = "mid_sample", sensor: SensorModel | None = None, name: str = "hierarchical-ff") -> None:
         self.ff = FeedforwardStrategy(reference, timing)
         self.reference = reference
         self.mpc_settings = mpc
         self.tracking = tracking
+        self.sensor = sensor
+        self.name = name
 
     def reset(self, ctx: StrategyContext) -> None:
         n = ctx.model.n
@@ -52,7 +55,7 @@ class FeedforwardMPCStrategy:
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
-                                  link_modes(ctx.model, H0), ctx.model.J)
+                                  link_modes(ctx.model, H0), ctx.model.J, self.sensor)
         # planned motor acceleration over each sample (the rotor states' regressor), zero past the end
         self.accel = np.zeros((self.x_d.shape[0] + self.mpc_settings.np_, n))
         self.accel[:self.x_d.shape[0] - 1] = np.diff(nominal.thetad, axis=0) / ctx.dt_s
@@ -78,7 +81,8 @@ class FeedforwardMPCStrategy:
 
     def stats(self) -> dict:
         t = np.asarray(self._times) * 1e3
-        out = {"mpc": self.mpc.describe(), "estimator": self.kf.describe(), "reference_timing": self.ff.timing}
+        out = {"mpc": self.mpc.describe(), "estimator": self.kf.describe(), "reference_timing": self.ff.timing,
+               "declared_sensor": None if self.sensor is None else self.sensor.to_dict()}
         if t.size:
             out["mpc"] |= {"step_time_median_ms": float(np.median(t)), "step_time_p99_ms": float(np.percentile(t, 99)),
                            "step_time_includes": "deviation, filter, linearisation + exact discretisation, "
