@@ -73,7 +73,8 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
+__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "delay_model",
+           "torque_map", "link_modes"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,8 @@ class TrackingSettings:
     :class:`SensorModel` (floored at ``noise_floor_rel`` times the stated angle noise and at the stated
     speed noise), the estimation below only where no sensor is declared; ``"estimated"``: always
     estimate (``hierarchical-ff-v1``).
+    ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
+    predict with the corrections in flight as states (:func:`delay_model`; module doc, point 7).
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -131,6 +134,7 @@ class TrackingSettings:
     bias_cap_nm: float = 0.3
     max_growth: float = 100.0
     sensor_noise: str = "declared"
+    delay_model: bool = True
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
@@ -143,7 +147,7 @@ class TrackingSettings:
         return dict(self.__dict__)
 
 
-V1_PRESET: dict = {"sensor_noise": "estimated"}
+V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False}
 """The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
 
 
@@ -301,25 +305,24 @@ class DeviationKalman:
             return const, None
         return const, (accel * -z[6 * n:]) @ self.E[:, n:].T
 
-    def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None) -> np.ndarray:
         n, N = self.n, self.N
         F = np.eye(N)
         F[:4 * n, :4 * n] = A
-        G = np.zeros((N, n))
-        G[:4 * n] = B
         if self.offsets:
             F[:4 * n, 5 * n:6 * n] = -B  # the PD acts on theta + offset: as if the set point were lower
         else:
             F[:4 * n, 4 * n:6 * n] = self.E
         if self.nb and accel is not None:
             F[:4 * n, 6 * n:] = self.E[:, n:] * -accel  # motor torque -dJ a
-        return F, G
+        return F
 
     def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, ...] | None,
-               delta_prev: np.ndarray) -> np.ndarray:
-        """Predict with the last sample's model ``(A, B[, accel])`` and correction, fuse ``e_meas`` (4n,).
+               input_effect: np.ndarray) -> np.ndarray:
+        """Predict with the last sample's model ``(A, B[, accel])`` and corrections, fuse ``e_meas`` (4n,).
 
+        ``input_effect`` (4n,) is what the corrections acting over the last sample did to the state
+        (``B delta`` without a compute delay; with one, the delayed corrections' share of it).
         ``accel`` (n,) is that sample's planned motor acceleration (for the rotor states).
         Returns ``z_hat``. The first call (``model`` None) initialises the filter at the measurement.
         """
@@ -328,8 +331,9 @@ class DeviationKalman:
             self.P = np.diag(np.r_[np.diag(self.R_filter), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
                                    self.P_rotor0])
             return self.z.copy()
-        F, G = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
-        self.z = F @ self.z + G @ delta_prev
+        F = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
+        self.z = F @ self.z
+        self.z[:4 * self.n] += input_effect
         self.P = F @ self.P @ F.T + self.Qd
         HP = self.Hm @ self.P
         R = self._noise(e_meas)
@@ -430,6 +434,32 @@ class DeviationKalman:
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
+def delay_model(A: np.ndarray, B_early: np.ndarray, B_late: np.ndarray, i: int, lags: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The deviation model with the corrections in flight as states: ``(A_aug, B_aug)``.
+
+    A compute delay of ``i`` samples plus ``r`` PD updates makes the sample ``k`` see the
+    correction of sample ``k - i - 1`` over its first ``r`` updates (``B_early``, zero for
+    ``r = 0``) and that of ``k - i`` over the rest (``B_late``):
+    ``e(k+1) = A e(k) + B_early delta(k-i-1) + B_late delta(k-i)``. The state
+    ``[e, delta(k-1), ..., delta(k-lags)]`` (``lags = i + (r > 0)``) makes that a model with the
+    input ``delta(k)``: shapes (4n + lags n,) squared and (4n + lags n, n).
+    """
+    N, n = A.shape[0], B_late.shape[1]
+    nx = N + lags * n
+    Aa, Ba = np.zeros((nx, nx)), np.zeros((nx, n))
+    Aa[:N, :N] = A
+    for p, Bp in ((i, B_late), (i + 1, B_early)):  # delta(k - p) enters with Bp
+        if p == 0:
+            Ba[:N] += Bp
+        elif p <= lags:
+            Aa[:N, N + (p - 1) * n:N + p * n] += Bp
+    Ba[N:N + n] = np.eye(n)  # delta(k) becomes delta((k+1) - 1)
+    for p in range(1, lags):
+        Aa[N + p * n:N + (p + 1) * n, N + (p - 1) * n:N + p * n] = np.eye(n)
+    return Aa, Ba
+
+
 class DeviationMPC:
     """Condensed MPC on the deviation model: corrections ``delta`` (nc moves, then held).
 
@@ -450,12 +480,14 @@ class DeviationMPC:
              ) -> np.ndarray:
         """The correction to apply now (n,).
 
-        ``offset`` (4n,) is the disturbance's constant effect per sample, ``offset_varying``
-        (np_, 4n) an effect that changes along the horizon (the rotor term); its response
-        enters as a shifted reference.
+        ``offset`` (nx,) is the disturbance's constant effect per sample, ``offset_varying``
+        (np_, nx) an effect that changes along the horizon (the rotor term); its response
+        enters as a shifted reference. ``A`` (nx, nx), ``B`` (nx, n) and ``e_hat`` (nx,) are the
+        deviation model, ``nx = 4n`` or, with a compute delay, the deviation and the corrections
+        still in flight (:func:`delay_model`).
         """
         n = B.shape[1]
-        C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
+        C = np.hstack([np.eye(n), np.zeros((n, A.shape[0] - n))])
         pred = condense(AffineModel(A, B, offset, C), self.np_, self.nc)
         prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
         ref = np.zeros((self.np_, n))

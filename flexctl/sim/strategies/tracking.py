@@ -21,8 +21,9 @@ import time
 import numpy as np
 
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings
-from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel, TrackingSettings, link_modes,
-                                     torque_map)
+from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel, TrackingSettings, delay_model,
+                                     link_modes, torque_map)
+from flexctl.sim.disturbances import RunConditions, update_index
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
 from flexctl.sim.strategies.reference import ReferenceFn
@@ -37,21 +38,28 @@ class FeedforwardMPCStrategy:
 
     def __init__(self, reference: ReferenceFn, mpc: MPCSettings, tracking: TrackingSettings,
                  timing: str = "mid_sample", sensor: SensorModel | None = None, name: str = "hierarchical-ff") -> None:
-        self.ff = FeedforwardStrategy(reference, timing)
         self.reference = reference
         self.mpc_settings = mpc
         self.tracking = tracking
         self.sensor = sensor
         self.name = name
+        self.delay_s = sensor.compute_delay_s if sensor is not None and tracking.delay_model else 0.0
+        d = self.delay_s  # a command acts d after its sample instant: evaluate the plan d later
+        self.ff = FeedforwardStrategy(reference if not d else (lambda t, order: reference(t + d, order)), timing)
 
     def reset(self, ctx: StrategyContext) -> None:
         n = ctx.model.n
         nominal = simulate(ctx.model, ctx.gains, lambda t: tuple(self.reference(t, 2)), self.ff,
                            SimSettings(ctx.dt_s, ctx.pd_substeps, ctx.k_max, angle_bound_rad=np.inf,
-                                       horizon_pad=ctx.target_q.shape[0] - ctx.k_max - 1))
+                                       horizon_pad=ctx.target_q.shape[0] - ctx.k_max - 1),
+                           conditions=RunConditions(compute_delay_s=self.delay_s) if self.delay_s else None)
         self.x_d = np.hstack([nominal.q, nominal.theta, nominal.qd, nominal.thetad])
         self.ff.reset(ctx)
         self.model = ClosedLoopModel(ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
+        m = ctx.pd_substeps  # the delay in samples i and PD updates r, as the runner's hold rounds it
+        self.lag_i, r = divmod(update_index(self.delay_s, ctx.dt_s / m), m)
+        self.lags = self.lag_i + (r > 0)
+        self.late = ClosedLoopModel(ctx.model, ctx.gains, (m - r) * ctx.dt_s / m, m - r) if r else None
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
@@ -63,19 +71,48 @@ class FeedforwardMPCStrategy:
         self.mpc = DeviationMPC(s.np_, s.nc, np.asarray(s.q_weight, float), np.asarray(s.r_weight, float),
                                 np.asarray(s.u_lo, float), np.asarray(s.u_hi, float))
         self.delta = np.zeros(n)
-        self._AB: tuple[np.ndarray, np.ndarray] | None = None
+        self._sent: list[np.ndarray] = []  # the corrections sent, sample by sample
+        self._AB: tuple[np.ndarray, ...] | None = None
+        self._effect = np.zeros(4 * n)
         self._times: list[float] = []
+
+    def _sent_at(self, k: int) -> np.ndarray:
+        """The correction of sample ``k`` (the first one holds before it: the runner's hold)."""
+        return self._sent[min(max(k, 0), len(self._sent) - 1)] if self._sent else np.zeros_like(self.delta)
+
+    def _models(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B_early, B_late)`` of sample k on the reference state (module doc of the delay)."""
+        q, _, qd, _ = np.split(self.x_d[k], 4)
+        H0, b0 = self.model.plant.dyn.mass_and_bias(q, qd)
+        aff = self.model.from_terms(H0, b0)
+        if self.late is None:
+            return aff.A, np.zeros_like(aff.B), aff.B
+        B_late = self.late.from_terms(H0, b0).B
+        return aff.A, aff.B - B_late, B_late
 
     def command(self, obs: Observation) -> Command:
         t0 = time.perf_counter()
         k, n = obs.k, self.x_d.shape[1] // 4
         e_meas = obs.state - self.x_d[k]
-        z = self.kf.update(e_meas, self._AB, self.delta)
-        aff = self.model.at(self.x_d[k])
-        offset, varying = self.kf.disturbance_offsets(z, aff.B, self.accel[k:k + self.mpc.np_])
+        z = self.kf.update(e_meas, self._AB, self._effect)
+        A, B_early, B_late = self._models(k)
+        B = B_early + B_late
+        offset, varying = self.kf.disturbance_offsets(z, B, self.accel[k:k + self.mpc.np_])
         base = self.ff.command(obs)
-        self.delta = self.mpc.step(aff.A, aff.B, offset, z[:4 * n], self.delta, base.theta_set, varying)
-        self._AB = (aff.A, aff.B, self.accel[k])
+        x0 = z[:4 * n]
+        if self.lags:  # the corrections in flight as states
+            A_m, B_m = delay_model(A, B_early, B_late, self.lag_i, self.lags)
+            pad = self.lags * n
+            x0 = np.r_[x0, np.concatenate([self._sent_at(k - p) for p in range(1, self.lags + 1)])]
+            offset = np.r_[offset, np.zeros(pad)]
+            varying = None if varying is None else np.hstack([varying, np.zeros((varying.shape[0], pad))])
+        else:
+            A_m, B_m = A, B
+        self.delta = self.mpc.step(A_m, B_m, offset, x0, self.delta, base.theta_set, varying)
+        self._sent.append(self.delta.copy())
+        # what the corrections acting over this sample do to the next state (the filter's input)
+        self._effect = B_early @ self._sent_at(k - self.lag_i - 1) + B_late @ self._sent_at(k - self.lag_i)
+        self._AB = (A, B, self.accel[k])
         self._times.append(time.perf_counter() - t0)
         return Command(base.theta_set + self.delta, base.tau_ff)
 
