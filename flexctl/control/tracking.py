@@ -107,6 +107,11 @@ class TrackingSettings:
     estimate (``hierarchical-ff-v1``).
     ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
     predict with the corrections in flight as states (:func:`delay_model`; module doc, point 7).
+    ``rest_start``: start the filter at the measured rest state, the difference of its spring
+    deflection from the plan's taken as a spring torque error (module doc, point 8), weighted by
+    ``rest_prior_rad^2 / (rest_prior_rad^2 + 2 angle noise variance)`` (a noisy sensor's first
+    sample does not decide it);
+    ``startup_ramp_s``: the corrections are phased in linearly over this time from the start.
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -135,6 +140,9 @@ class TrackingSettings:
     max_growth: float = 100.0
     sensor_noise: str = "declared"
     delay_model: bool = True
+    rest_start: bool = True
+    rest_prior_rad: float = 1.0e-4
+    startup_ramp_s: float = 0.3
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
@@ -147,7 +155,7 @@ class TrackingSettings:
         return dict(self.__dict__)
 
 
-V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False}
+V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0}
 """The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
 
 
@@ -232,12 +240,13 @@ class DeviationKalman:
 
     def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
                  link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None,
-                 sensor: SensorModel | None = None) -> None:
+                 sensor: SensorModel | None = None, stiffness_nm_rad: np.ndarray | None = None) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
         if cfg.sensor_noise not in ("declared", "estimated"):
             raise ValueError(f"sensor_noise must be 'declared' or 'estimated', got {cfg.sensor_noise!r}")
         self.cfg, self.n = cfg, n
+        self.stiffness = None if stiffness_nm_rad is None else np.asarray(stiffness_nm_rad, dtype=float)
         self.offsets = cfg.disturbance == "measurement_offset"
         nd = 2 * n
         self.nb = n if (cfg.rotor_inertia and rotor_inertia_kg_m2 is not None) else 0
@@ -278,6 +287,31 @@ class DeviationKalman:
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
+
+    def _start(self, e_meas: np.ndarray) -> None:
+        """Initialise at the first measurement ``e_meas`` (4n,) (module doc, point 8).
+
+        With ``rest_start`` (torque prior) the arm is taken to be at rest: a measured spring
+        deflection ``dtheta - dq`` different from the plan's is a spring torque error
+        ``t = K (dtheta - dq)``, a torque ``-t`` on the link and ``+t`` on the motor, so the
+        measured state is an equilibrium of the model and the filter starts consistent with
+        it. The estimate is a linear map ``M`` of the measurement, so it starts with the
+        covariance ``M R M^T`` (plus the torques' prior); without it the torques start at zero.
+        """
+        n, N = self.n, self.N
+        M = np.zeros((N, 4 * n))
+        M[:4 * n] = np.eye(4 * n)
+        if self.cfg.rest_start and not self.offsets and self.stiffness is not None:
+            # one sample's deflection says something only where the sensor resolves it: the
+            # Bayesian weight of a measured deflection (variance of two angles) against the prior
+            prior = self.cfg.rest_prior_rad ** 2
+            g = prior / (prior + 2.0 * np.diag(self.R_filter)[:n])
+            M[4 * n:5 * n, :n] = np.diag(g * self.stiffness)   # link: -K (dtheta - dq)
+            M[4 * n:5 * n, n:2 * n] = -np.diag(g * self.stiffness)
+            M[5 * n:6 * n] = -M[4 * n:5 * n]                   # motor: +K (dtheta - dq)
+        self.z = M @ e_meas
+        self.P = M @ self.R_filter @ M.T
+        self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0])
 
     def _declared_noise(self, sensor: SensorModel, v_link_stated: np.ndarray) -> np.ndarray:
         """The measurement covariance (4n, 4n) of the declared ``sensor``: angle and speed variances,
@@ -327,9 +361,7 @@ class DeviationKalman:
         Returns ``z_hat``. The first call (``model`` None) initialises the filter at the measurement.
         """
         if self.z is None or model is None:
-            self.z = np.concatenate([e_meas, np.zeros(self.nd + self.nb)])
-            self.P = np.diag(np.r_[np.diag(self.R_filter), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
-                                   self.P_rotor0])
+            self._start(e_meas)
             return self.z.copy()
         F = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
         self.z = F @ self.z

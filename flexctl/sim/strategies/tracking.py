@@ -63,7 +63,8 @@ class FeedforwardMPCStrategy:
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
-                                  link_modes(ctx.model, H0), ctx.model.J, self.sensor)
+                                  link_modes(ctx.model, H0), ctx.model.J, self.sensor, ctx.model.K)
+        self.ramp = max(1, round(self.tracking.startup_ramp_s / ctx.dt_s))
         # planned motor acceleration over each sample (the rotor states' regressor), zero past the end
         self.accel = np.zeros((self.x_d.shape[0] + self.mpc_settings.np_, n))
         self.accel[:self.x_d.shape[0] - 1] = np.diff(nominal.thetad, axis=0) / ctx.dt_s
@@ -109,6 +110,8 @@ class FeedforwardMPCStrategy:
         else:
             A_m, B_m = A, B
         self.delta = self.mpc.step(A_m, B_m, offset, x0, self.delta, base.theta_set, varying)
+        if k < self.ramp:  # phased in over the first samples
+            self.delta = self.delta * (k + 1) / self.ramp
         self._sent.append(self.delta.copy())
         # what the corrections acting over this sample do to the next state (the filter's input)
         self._effect = B_early @ self._sent_at(k - self.lag_i - 1) + B_late @ self._sent_at(k - self.lag_i)
