@@ -73,7 +73,8 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "delay_model",
+__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "TrustMonitor",
+           "delay_model",
            "torque_map", "link_modes"]
 
 
@@ -112,6 +113,10 @@ class TrackingSettings:
     ``rest_prior_rad^2 / (rest_prior_rad^2 + 2 angle noise variance)`` (a noisy sensor's first
     sample does not decide it);
     ``startup_ramp_s``: the corrections are phased in linearly over this time from the start.
+    ``trust``: scale the corrections by a trust in [``trust_floor``, 1] that falls while the measured
+    terminal deviation is larger than the feed-forward's alone would have been (the measured one minus
+    the model's response to the corrections sent) and recovers while it is smaller, at the rate
+    ``1 / trust_time_s`` (:class:`TrustMonitor`; module doc, point 9).
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -143,6 +148,9 @@ class TrackingSettings:
     rest_start: bool = True
     rest_prior_rad: float = 1.0e-4
     startup_ramp_s: float = 0.3
+    trust: bool = True
+    trust_time_s: float = 0.5
+    trust_floor: float = 0.05
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
@@ -155,7 +163,8 @@ class TrackingSettings:
         return dict(self.__dict__)
 
 
-V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0}
+V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0,
+                   "trust": False}
 """The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
 
 
@@ -286,6 +295,7 @@ class DeviationKalman:
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
+        self.nis = 0.0  # the last update's normalised innovation squared
         self.updates = 0
 
     def _start(self, e_meas: np.ndarray) -> None:
@@ -382,6 +392,7 @@ class DeviationKalman:
             R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
             S = HP @ self.Hm.T + R
         K = np.linalg.solve(S, HP).T
+        self.nis = float(nu @ np.linalg.solve(S, nu))
         self.z = self.z + K @ nu
         IKH = np.eye(self.N) - K @ self.Hm
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
@@ -464,6 +475,47 @@ class DeviationKalman:
                 "final_rotor_inertia_error_kg_m2": None if self.z is None or not self.nb
                 else self.z[6 * self.n:].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
+
+
+class TrustMonitor:
+    """Do no harm: compare the loop with its corrections to the feed-forward alone, on the measurement.
+
+    The corrections' own effect on the state, ``c(k+1) = A c(k) + (effect of the corrections acting
+    over sample k)``, is the model's response to known inputs; ``e_meas - c`` is then what the
+    deviation would have been with the feed-forward alone (the measurement noise and every
+    disturbance are common to both, so they cancel from the comparison). With ``W`` the
+    terminal point's position Jacobian at the planned angles, the averaged squared terminal
+    deviations ``J_h = <|W e_q|^2>`` (with the corrections) and ``J_f = <|W (e - c)_q|^2>``
+    (without) move the trust ``beta`` by ``(J_f - J_h) / (J_f + J_h)`` per averaging time: down
+    while the corrections make the terminal point worse, up while they make it better.
+    """
+
+    def __init__(self, n: int, dt_s: float, time_s: float, floor: float) -> None:
+        self.n = n
+        self.lam = min(1.0, dt_s / time_s)
+        self.floor = floor
+        self.beta = 1.0
+        self.c = np.zeros(4 * n)
+        self.J = np.zeros(2)  # J_h, J_f
+        self.low = 1.0  # the lowest trust reached
+
+    def update(self, e_meas: np.ndarray, W: np.ndarray) -> float:
+        """Fuse the measured deviation ``e_meas`` (4n,) with the terminal Jacobian ``W`` (3, n); the trust."""
+        n, lam = self.n, self.lam
+        h, f = W @ e_meas[:n], W @ (e_meas[:n] - self.c[:n])
+        self.J = (1 - lam) * self.J + lam * np.array([h @ h, f @ f])
+        tot = self.J.sum()
+        if tot > 0:
+            self.beta = float(np.clip(self.beta + lam * (self.J[1] - self.J[0]) / tot, self.floor, 1.0))
+        self.low = min(self.low, self.beta)
+        return self.beta
+
+    def predict(self, A: np.ndarray, effect: np.ndarray) -> None:
+        """Advance the corrections' response over one sample: ``A`` (4n, 4n), ``effect`` (4n,)."""
+        self.c = A @ self.c + effect
+
+    def describe(self) -> dict:
+        return {"final_trust": self.beta, "lowest_trust": self.low}
 
 
 def delay_model(A: np.ndarray, B_early: np.ndarray, B_late: np.ndarray, i: int, lags: int

@@ -21,8 +21,9 @@ import time
 import numpy as np
 
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings
-from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel, TrackingSettings, delay_model,
-                                     link_modes, torque_map)
+from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel, TrackingSettings, TrustMonitor,
+                                     delay_model, link_modes, torque_map)
+from flexctl.core.kinematics import jacobian
 from flexctl.sim.disturbances import RunConditions, update_index
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
@@ -65,6 +66,9 @@ class FeedforwardMPCStrategy:
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
                                   link_modes(ctx.model, H0), ctx.model.J, self.sensor, ctx.model.K)
         self.ramp = max(1, round(self.tracking.startup_ramp_s / ctx.dt_s))
+        t = self.tracking
+        self.trust = TrustMonitor(n, ctx.dt_s, t.trust_time_s, t.trust_floor) if t.trust else None
+        self.W = jacobian(ctx.model.model, nominal.q)[:, :3] if t.trust else None  # (K, 3, n)
         # planned motor acceleration over each sample (the rotor states' regressor), zero past the end
         self.accel = np.zeros((self.x_d.shape[0] + self.mpc_settings.np_, n))
         self.accel[:self.x_d.shape[0] - 1] = np.diff(nominal.thetad, axis=0) / ctx.dt_s
@@ -96,6 +100,7 @@ class FeedforwardMPCStrategy:
         k, n = obs.k, self.x_d.shape[1] // 4
         e_meas = obs.state - self.x_d[k]
         z = self.kf.update(e_meas, self._AB, self._effect)
+        beta = 1.0 if self.trust is None else self.trust.update(e_meas, self.W[k])
         A, B_early, B_late = self._models(k)
         B = B_early + B_late
         offset, varying = self.kf.disturbance_offsets(z, B, self.accel[k:k + self.mpc.np_])
@@ -110,19 +115,22 @@ class FeedforwardMPCStrategy:
         else:
             A_m, B_m = A, B
         self.delta = self.mpc.step(A_m, B_m, offset, x0, self.delta, base.theta_set, varying)
-        if k < self.ramp:  # phased in over the first samples
-            self.delta = self.delta * (k + 1) / self.ramp
+        beta *= min(1.0, (k + 1) / self.ramp)  # phased in over the first samples
+        self.delta = beta * self.delta
         self._sent.append(self.delta.copy())
         # what the corrections acting over this sample do to the next state (the filter's input)
         self._effect = B_early @ self._sent_at(k - self.lag_i - 1) + B_late @ self._sent_at(k - self.lag_i)
         self._AB = (A, B, self.accel[k])
+        if self.trust is not None:
+            self.trust.predict(A, self._effect)
         self._times.append(time.perf_counter() - t0)
         return Command(base.theta_set + self.delta, base.tau_ff)
 
     def stats(self) -> dict:
         t = np.asarray(self._times) * 1e3
         out = {"mpc": self.mpc.describe(), "estimator": self.kf.describe(), "reference_timing": self.ff.timing,
-               "declared_sensor": None if self.sensor is None else self.sensor.to_dict()}
+               "declared_sensor": None if self.sensor is None else self.sensor.to_dict(),
+               "trust": None if self.trust is None else self.trust.describe()}
         if t.size:
             out["mpc"] |= {"step_time_median_ms": float(np.median(t)), "step_time_p99_ms": float(np.percentile(t, 99)),
                            "step_time_includes": "deviation, filter, linearisation + exact discretisation, "
