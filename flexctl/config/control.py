@@ -126,6 +126,26 @@ class TrackingConfig(StrictModel):
         "declared", description="The filter's measurement noise: the run's declared sensing (noise std, encoder "
                                 "counts with differenced speeds; 'declared', default), the estimation below only "
                                 "where nothing is declared; or always estimated ('estimated', hierarchical-ff-v1)")
+    rounding_corr_samples: Annotated[float, Field(ge=1.0, le=1e3, allow_inf_nan=False)] = Field(
+        4.0, description="Correlation time (samples) the filter gives an encoder's rounding error: its variance "
+                         "c^2/12 is taken this many times (the error stays while the angle stays in a count)")
+    delay_model: bool = Field(
+        True, description="With a declared compute delay: evaluate the feed-forward a delay later and predict with "
+                          "the corrections in flight as states of the MPC model (docs/control.md)")
+    rest_start: bool = Field(
+        True, description="Start the filter at the measured rest state: a spring deflection different from the "
+                          "plan's is a spring torque error (docs/control.md)")
+    rest_prior_rad: PositiveFinite = Field(
+        1.0e-4, description="Deflection difference (rad) the first sample must resolve to be believed at the start: "
+                            "its weight is prior^2 / (prior^2 + 2 angle noise variance)")
+    startup_ramp_s: NonNegativeFinite = Field(
+        0.3, description="The corrections are phased in linearly over this time from the start (s)")
+    trust: bool = Field(
+        True, description="Do no harm: scale the corrections down while the measured terminal deviation is larger "
+                          "than the feed-forward's alone would have been (docs/control.md)")
+    trust_time_s: PositiveFinite = Field(0.5, description="Averaging time and rate of the trust (s)")
+    trust_floor: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.05, description="Smallest trust: the corrections never vanish entirely, so the comparison goes on")
     adapt_noise: bool = Field(
         True, description="Believe a sensor quieter than stated: estimate each measured angle's noise from its "
                           "roughness, between noise_floor_rel of the stated noise and the stated noise "

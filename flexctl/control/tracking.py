@@ -105,7 +105,8 @@ class TrackingSettings:
     ``sensor_noise``: ``"declared"`` (default): the filter's measurement noise is the run's declared
     :class:`SensorModel` (floored at ``noise_floor_rel`` times the stated angle noise and at the stated
     speed noise), the estimation below only where no sensor is declared; ``"estimated"``: always
-    estimate (``hierarchical-ff-v1``).
+    estimate (``hierarchical-ff-v1``). ``rounding_corr_samples``: the correlation time (samples) the
+    filter gives an encoder's rounding error (:meth:`SensorModel.errors`).
     ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
     predict with the corrections in flight as states (:func:`delay_model`; module doc, point 7).
     ``rest_start``: start the filter at the measured rest state, the difference of its spring
@@ -144,6 +145,7 @@ class TrackingSettings:
     bias_cap_nm: float = 0.3
     max_growth: float = 100.0
     sensor_noise: str = "declared"
+    rounding_corr_samples: float = 4.0
     delay_model: bool = True
     rest_start: bool = True
     rest_prior_rad: float = 1.0e-4
@@ -170,41 +172,44 @@ V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_star
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What a run declares about its measurement, as the filter sees it at a sample instant (SI).
+    """What a run declares about its measurement (SI): the facts, not a filter's model of them.
 
-    ``angle_noise_std_rad``: std of each measured angle's error; ``velocity_noise_std_rad_s``:
-    of each measured speed's; ``angle_velocity_corr``: correlation of an angle's error with its
-    own speed's (a speed differenced from the angles shares the newest angle's error);
+    ``noise_std_rad``: std of the white noise on each measured angle (fresh at every PD update);
+    ``count_rad``: the encoder's count (0: angles not quantised, speeds exact); with an encoder
+    the speeds are backward differences of the quantised angles over one PD update ``pd_update_s``;
     ``compute_delay_s``: the delay from a sample instant until its command acts.
-    Built by :meth:`from_sensing` from the run's declared noise, encoder and delay.
     """
 
-    angle_noise_std_rad: float = 0.0
-    velocity_noise_std_rad_s: float = 0.0
-    angle_velocity_corr: float = 0.0
+    noise_std_rad: float = 0.0
+    count_rad: float = 0.0
+    pd_update_s: float = 0.0
     compute_delay_s: float = 0.0
 
     @classmethod
     def from_sensing(cls, pd_update_s: float, noise_amplitude_rad: float | None = None,
-                     encoder_counts_per_rev: int | None = None, compute_delay_s: float = 0.0) -> "SensorModel":
-        """The sensor model of uniform noise ``+-noise_amplitude_rad`` (fresh at every PD update) on the
-        measured angles, then an encoder of ``encoder_counts_per_rev`` counts whose speeds are backward
-        differences over one PD update ``pd_update_s`` (docs/control.md, "Sensor model").
+                     encoder_counts_per_rev: int | None = None, compute_delay_s: float = 0.0) -> SensorModel:
+        """Uniform noise ``+-noise_amplitude_rad`` (std a / sqrt(3)), then an encoder of
+        ``encoder_counts_per_rev`` counts (count ``2 pi / counts``), and a compute delay."""
+        return cls(float(noise_amplitude_rad or 0.0) / np.sqrt(3.0),
+                   0.0 if encoder_counts_per_rev is None else 2.0 * np.pi / encoder_counts_per_rev,
+                   float(pd_update_s), float(compute_delay_s))
 
-        Uniform noise of amplitude a has variance a^2/3; rounding to counts of c rad adds c^2/12
-        (the rounding error is uniform over a count and independent of the noise when c is not
-        much larger than the motion per update). A speed ``(a_j - a_{j-1}) / h`` of two such angles
-        has error ``(eps_j - eps_{j-1}) / h``: variance ``2 s^2 / h^2``, correlated with the angle's
-        error ``eps_j`` by ``s^2 / h / (s * sqrt(2) s / h) = 1/sqrt(2)``. Without an encoder the
+    def errors(self, rounding_corr_samples: float = 1.0) -> tuple[float, float, float]:
+        """``(angle std rad, speed std rad/s, their correlation)`` at a sample instant (docs/control.md).
+
+        Rounding to counts of c rad adds an error uniform over a count, variance ``c^2 / 12``,
+        independent of the noise; it is not white (it stays while the angle stays inside a count),
+        which a white model takes into account by the variance times its correlation time in
+        samples, ``rounding_corr_samples``. A speed ``(a_j - a_{j-1}) / h`` of two such angles has
+        the error ``(eps_j - eps_{j-1}) / h``: variance ``2 s^2 / h^2``, correlated with the angle's
+        error ``eps_j`` by ``s^2 / h / (s sqrt(2) s / h) = 1 / sqrt(2)``. Without an encoder the
         speeds are exact.
         """
-        var = (noise_amplitude_rad or 0.0) ** 2 / 3.0
-        if encoder_counts_per_rev is None:
-            return cls(float(np.sqrt(var)), 0.0, 0.0, float(compute_delay_s))
-        c = 2.0 * np.pi / encoder_counts_per_rev
-        var += c * c / 12.0
-        return cls(float(np.sqrt(var)), float(np.sqrt(2.0 * var) / pd_update_s), float(1.0 / np.sqrt(2.0)),
-                   float(compute_delay_s))
+        var = self.noise_std_rad ** 2
+        if not self.count_rad:
+            return float(np.sqrt(var)), 0.0, 0.0
+        var += rounding_corr_samples * self.count_rad ** 2 / 12.0
+        return float(np.sqrt(var)), float(np.sqrt(2.0 * var) / self.pd_update_s), float(1.0 / np.sqrt(2.0))
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -295,7 +300,6 @@ class DeviationKalman:
         self.z: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
-        self.nis = 0.0  # the last update's normalised innovation squared
         self.updates = 0
 
     def _start(self, e_meas: np.ndarray) -> None:
@@ -323,14 +327,23 @@ class DeviationKalman:
         self.P = M @ self.R_filter @ M.T
         self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0])
 
+    def true_deviation(self, e_meas: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The measured deviation (4n,) less the estimated measurement offsets (offset prior only)."""
+        if not self.offsets:
+            return e_meas
+        out = e_meas.copy()
+        out[:2 * self.n] -= z[4 * self.n:6 * self.n]
+        return out
+
     def _declared_noise(self, sensor: SensorModel, v_link_stated: np.ndarray) -> np.ndarray:
         """The measurement covariance (4n, 4n) of the declared ``sensor``: angle and speed variances,
         each angle's error correlated with its own speed's; floored (module doc, point 4)."""
         cfg, n = self.cfg, self.n
-        sa = max(sensor.angle_noise_std_rad, cfg.noise_floor_rel * cfg.angle_noise_std_rad)
-        sv = np.maximum(sensor.velocity_noise_std_rad_s, np.r_[v_link_stated, np.full(n, cfg.velocity_noise_std_rad_s)])
+        s_a, s_v, corr = sensor.errors(cfg.rounding_corr_samples)
+        sa = max(s_a, cfg.noise_floor_rel * cfg.angle_noise_std_rad)
+        sv = np.maximum(s_v, np.r_[v_link_stated, np.full(n, cfg.velocity_noise_std_rad_s)])
         R = np.diag(np.r_[np.full(2 * n, sa * sa), sv * sv])
-        cov = sensor.angle_velocity_corr * sensor.angle_noise_std_rad * sensor.velocity_noise_std_rad_s
+        cov = corr * s_a * s_v
         i = np.arange(2 * n)
         R[i, i + 2 * n] = R[i + 2 * n, i] = np.minimum(cov, 0.999 * np.sqrt(R[i, i] * R[i + 2 * n, i + 2 * n]))
         return R
@@ -392,7 +405,6 @@ class DeviationKalman:
             R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
             S = HP @ self.Hm.T + R
         K = np.linalg.solve(S, HP).T
-        self.nis = float(nu @ np.linalg.solve(S, nu))
         self.z = self.z + K @ nu
         IKH = np.eye(self.N) - K @ self.Hm
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form

@@ -100,7 +100,7 @@ class FeedforwardMPCStrategy:
         k, n = obs.k, self.x_d.shape[1] // 4
         e_meas = obs.state - self.x_d[k]
         z = self.kf.update(e_meas, self._AB, self._effect)
-        beta = 1.0 if self.trust is None else self.trust.update(e_meas, self.W[k])
+        beta = 1.0 if self.trust is None else self.trust.update(self.kf.true_deviation(e_meas, z), self.W[k])
         A, B_early, B_late = self._models(k)
         B = B_early + B_late
         offset, varying = self.kf.disturbance_offsets(z, B, self.accel[k:k + self.mpc.np_])
