@@ -61,6 +61,21 @@ changes what it optimises:
    nominal rotor inertia) whose torque along the *planned* acceleration enters the
    prediction and, over the horizon, the MPC's offset. Measured before/after in
    docs/control.md and docs/robustness.md.
+
+Points 7-10 make it do no harm off the paper case (docs/control.md, "Doing no harm"; all off in
+:data:`V1_PRESET`, the strategy ``hierarchical-ff-v1``):
+
+7. **Declared sensor.** The measurement noise is the run's declared :class:`SensorModel` (noise
+   std, encoder rounding c^2/12 with its correlation time, speeds differenced over a PD update:
+   variance 2 s^2 / h^2, correlated 1/sqrt(2) with the angle), the estimation of point 4 only where
+   nothing is declared.
+8. **Declared compute delay.** The feed-forward is evaluated a delay later, and the MPC predicts
+   with the corrections in flight as states (:func:`delay_model`).
+9. **Start-up.** The filter starts at the measured rest state, a deflection difference taken as a
+   spring torque error (weighted by what one sample resolves); the corrections are phased in.
+10. **Trust.** :class:`TrustMonitor` compares the measured terminal deviation with the one the
+   feed-forward alone would have left (the measurement less the model's response to the
+   corrections sent) and scales the corrections down while they make it worse.
 """
 
 from __future__ import annotations
@@ -108,16 +123,16 @@ class TrackingSettings:
     estimate (``hierarchical-ff-v1``). ``rounding_corr_samples``: the correlation time (samples) the
     filter gives an encoder's rounding error (:meth:`SensorModel.errors`).
     ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
-    predict with the corrections in flight as states (:func:`delay_model`; module doc, point 7).
+    predict with the corrections in flight as states (:func:`delay_model`; module doc, point 8).
     ``rest_start``: start the filter at the measured rest state, the difference of its spring
-    deflection from the plan's taken as a spring torque error (module doc, point 8), weighted by
+    deflection from the plan's taken as a spring torque error (module doc, point 9), weighted by
     ``rest_prior_rad^2 / (rest_prior_rad^2 + 2 angle noise variance)`` (a noisy sensor's first
     sample does not decide it);
     ``startup_ramp_s``: the corrections are phased in linearly over this time from the start.
     ``trust``: scale the corrections by a trust in [``trust_floor``, 1] that falls while the measured
     terminal deviation is larger than the feed-forward's alone would have been (the measured one minus
     the model's response to the corrections sent) and recovers while it is smaller, at the rate
-    ``1 / trust_time_s`` (:class:`TrustMonitor`; module doc, point 9).
+    ``1 / trust_time_s`` (:class:`TrustMonitor`; module doc, point 10).
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -303,7 +318,7 @@ class DeviationKalman:
         self.updates = 0
 
     def _start(self, e_meas: np.ndarray) -> None:
-        """Initialise at the first measurement ``e_meas`` (4n,) (module doc, point 8).
+        """Initialise at the first measurement ``e_meas`` (4n,) (module doc, point 9).
 
         With ``rest_start`` (torque prior) the arm is taken to be at rest: a measured spring
         deflection ``dtheta - dq`` different from the plan's is a spring torque error
@@ -337,7 +352,7 @@ class DeviationKalman:
 
     def _declared_noise(self, sensor: SensorModel, v_link_stated: np.ndarray) -> np.ndarray:
         """The measurement covariance (4n, 4n) of the declared ``sensor``: angle and speed variances,
-        each angle's error correlated with its own speed's; floored (module doc, point 4)."""
+        each angle's error correlated with its own speed's; floored (module doc, point 7)."""
         cfg, n = self.cfg, self.n
         s_a, s_v, corr = sensor.errors(cfg.rounding_corr_samples)
         sa = max(s_a, cfg.noise_floor_rel * cfg.angle_noise_std_rad)

@@ -8,10 +8,13 @@ See :mod:`flexctl.control.tracking` for the design and why. Per sample k:
    the continuous ``tau_d`` by a zero-mean sawtooth, which leaves the motor speed at the sample
    instants about ``(Kp theta_d' + tau_d') T^2 / (12 J)`` off ``theta_d'``, 0.03 rad/s on the
    paper arm's wrist);
-2. the disturbance-augmented Kalman filter fuses it (prediction with last sample's model);
+2. the disturbance-augmented Kalman filter fuses it (prediction with last sample's model and the
+   corrections that acted over it; measurement noise from the declared sensor, ``Scenario.sensor``);
 3. the PD closed loop is linearised on the reference state ``x_ref(k)``;
-4. the MPC picks the set-point correction ``delta``;
-5. the command is the feed-forward's ``(theta_d + delta, tau_ff)``, held over the sample.
+4. the MPC picks the set-point correction ``delta`` (with a declared compute delay, the corrections
+   in flight are states of its model and the feed-forward is evaluated a delay later);
+5. the correction is scaled by the trust (do no harm) and, over the first ``startup_ramp_s``,
+   phased in; the command is the feed-forward's ``(theta_d + delta, tau_ff)``, held over the sample.
 """
 
 from __future__ import annotations
