@@ -25,7 +25,7 @@ from flexctl.sim.disturbances import ExternalTorque, PayloadChange, RunCondition
 from flexctl.sim.feedback import Combined, FeedbackCorruption, StepDisturbance, UniformNoise
 from flexctl.sim.runner import SimResult
 
-__all__ = ["CaseSetup", "case_setup", "run_case"]
+__all__ = ["CaseSetup", "case_setup", "with_sensor", "run_case"]
 
 
 @dataclass(frozen=True)
@@ -140,13 +140,18 @@ def case_setup(cfg: FlexctlConfig, names: Sequence[str] | None = None, n: int = 
     return CaseSetup(names, cond, amp, seed, offset)
 
 
+def with_sensor(sc: Scenario, setup: CaseSetup) -> Scenario:
+    """``sc`` with the measurement ``setup`` declares (``Scenario.sensor``), for the strategies made for it."""
+    return dataclasses.replace(sc, sensor=setup.sensor(sc.settings.dt_s, sc.settings.pd_substeps))
+
+
 def run_case(sc: Scenario, setup: CaseSetup, strategies: Sequence[str],
              progress: Callable[[str, int, int], None] | None = None) -> dict[str, SimResult]:
     """Run each strategy on ``sc`` under ``setup`` (fresh, identical corruption draws for each).
 
     The strategies are made for ``sc`` with the sensing ``setup`` declares (``Scenario.sensor``).
     """
-    sc = dataclasses.replace(sc, sensor=setup.sensor(sc.settings.dt_s, sc.settings.pd_substeps))
+    sc = with_sensor(sc, setup)
     out = {}
     for name in strategies:
         cb = None if progress is None else (lambda k, K, name=name: progress(name, k, K))
