@@ -227,7 +227,7 @@ def disturb(
     quiet: bool = QuietOpt,
 ) -> None:
     """Robustness cases: measurement offset (paper Case 2, default), physical torques, state steps, payload, sensing, delay."""
-    from flexctl.experiments.cases import case_setup
+    from flexctl.experiments.cases import case_setup, with_sensor
     from flexctl.experiments.compare import compare as compare_runs
     from flexctl.experiments.compare import select_strategies
     from flexctl.experiments.scenario import scenario_from_config
@@ -240,6 +240,7 @@ def disturb(
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         sc = scenario_from_config(cfg)
         setup = case_setup(cfg, _split(case), sc.model.n)
+        sc = with_sensor(sc, setup)
         man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base,
                                                          "cases": list(setup.names)})
         cmp, runs = _run_all("disturb", names, sc.settings.k_max, quiet,

@@ -61,6 +61,21 @@ changes what it optimises:
    nominal rotor inertia) whose torque along the *planned* acceleration enters the
    prediction and, over the horizon, the MPC's offset. Measured before/after in
    docs/control.md and docs/robustness.md.
+
+Points 7-10 make it do no harm off the paper case (docs/control.md, "Doing no harm"; all off in
+:data:`V1_PRESET`, the strategy ``hierarchical-ff-v1``):
+
+7. **Declared sensor.** The measurement noise is the run's declared :class:`SensorModel` (noise
+   std, encoder rounding c^2/12 with its correlation time, speeds differenced over a PD update:
+   variance 2 s^2 / h^2, correlated 1/sqrt(2) with the angle), the estimation of point 4 only where
+   nothing is declared.
+8. **Declared compute delay.** The feed-forward is evaluated a delay later, and the MPC predicts
+   with the corrections in flight as states (:func:`delay_model`).
+9. **Start-up.** The filter starts at the measured rest state, a deflection difference taken as a
+   spring torque error (weighted by what one sample resolves); the corrections are phased in.
+10. **Trust.** :class:`TrustMonitor` compares the measured terminal deviation with the one the
+   feed-forward alone would have left (the measurement less the model's response to the
+   corrections sent) and scales the corrections down while they make it worse.
 """
 
 from __future__ import annotations
@@ -73,7 +88,9 @@ from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.core.plant import FlexibleJointPlant
 
-__all__ = ["TrackingSettings", "DeviationKalman", "DeviationMPC", "torque_map", "link_modes"]
+__all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "TrustMonitor",
+           "delay_model",
+           "torque_map", "link_modes"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +117,22 @@ class TrackingSettings:
     the number of its own standard deviations that count as a persistent bias),
     ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
     (largest factor on a variance per sample).
+    ``sensor_noise``: ``"declared"`` (default): the filter's measurement noise is the run's declared
+    :class:`SensorModel` (floored at ``noise_floor_rel`` times the stated angle noise and at the stated
+    speed noise), the estimation below only where no sensor is declared; ``"estimated"``: always
+    estimate (``hierarchical-ff-v1``). ``rounding_corr_samples``: the correlation time (samples) the
+    filter gives an encoder's rounding error (:meth:`SensorModel.errors`).
+    ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
+    predict with the corrections in flight as states (:func:`delay_model`; module doc, point 8).
+    ``rest_start``: start the filter at the measured rest state, the difference of its spring
+    deflection from the plan's taken as a spring torque error (module doc, point 9), weighted by
+    ``rest_prior_rad^2 / (rest_prior_rad^2 + 2 angle noise variance)`` (a noisy sensor's first
+    sample does not decide it);
+    ``startup_ramp_s``: the corrections are phased in linearly over this time from the start.
+    ``trust``: scale the corrections by a trust in [``trust_floor``, 1] that falls while the measured
+    terminal deviation is larger than the feed-forward's alone would have been (the measured one minus
+    the model's response to the corrections sent) and recovers while it is smaller, at the rate
+    ``1 / trust_time_s`` (:class:`TrustMonitor`; module doc, point 10).
     ``adapt_noise``: estimate the measurement noise from each measured component's roughness
     (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
     ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
@@ -126,6 +159,15 @@ class TrackingSettings:
     bias_sigma: float = 4.5
     bias_cap_nm: float = 0.3
     max_growth: float = 100.0
+    sensor_noise: str = "declared"
+    rounding_corr_samples: float = 4.0
+    delay_model: bool = True
+    rest_start: bool = True
+    rest_prior_rad: float = 1.0e-4
+    startup_ramp_s: float = 0.3
+    trust: bool = True
+    trust_time_s: float = 0.5
+    trust_floor: float = 0.05
     adapt_noise: bool = True
     noise_time_s: float = 0.5
     noise_floor_rel: float = 0.01
@@ -133,6 +175,56 @@ class TrackingSettings:
     rotor_inertia: bool = True
     rotor_inertia_std_rel: float = 0.5
     rotor_inertia_walk_rel: float = 0.0
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0,
+                   "trust": False}
+"""The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What a run declares about its measurement (SI): the facts, not a filter's model of them.
+
+    ``noise_std_rad``: std of the white noise on each measured angle (fresh at every PD update);
+    ``count_rad``: the encoder's count (0: angles not quantised, speeds exact); with an encoder
+    the speeds are backward differences of the quantised angles over one PD update ``pd_update_s``;
+    ``compute_delay_s``: the delay from a sample instant until its command acts.
+    """
+
+    noise_std_rad: float = 0.0
+    count_rad: float = 0.0
+    pd_update_s: float = 0.0
+    compute_delay_s: float = 0.0
+
+    @classmethod
+    def from_sensing(cls, pd_update_s: float, noise_amplitude_rad: float | None = None,
+                     encoder_counts_per_rev: int | None = None, compute_delay_s: float = 0.0) -> SensorModel:
+        """Uniform noise ``+-noise_amplitude_rad`` (std a / sqrt(3)), then an encoder of
+        ``encoder_counts_per_rev`` counts (count ``2 pi / counts``), and a compute delay."""
+        return cls(float(noise_amplitude_rad or 0.0) / np.sqrt(3.0),
+                   0.0 if encoder_counts_per_rev is None else 2.0 * np.pi / encoder_counts_per_rev,
+                   float(pd_update_s), float(compute_delay_s))
+
+    def errors(self, rounding_corr_samples: float = 1.0) -> tuple[float, float, float]:
+        """``(angle std rad, speed std rad/s, their correlation)`` at a sample instant (docs/control.md).
+
+        Rounding to counts of c rad adds an error uniform over a count, variance ``c^2 / 12``,
+        independent of the noise; it is not white (it stays while the angle stays inside a count),
+        which a white model takes into account by the variance times its correlation time in
+        samples, ``rounding_corr_samples``. A speed ``(a_j - a_{j-1}) / h`` of two such angles has
+        the error ``(eps_j - eps_{j-1}) / h``: variance ``2 s^2 / h^2``, correlated with the angle's
+        error ``eps_j`` by ``s^2 / h / (s sqrt(2) s / h) = 1 / sqrt(2)``. Without an encoder the
+        speeds are exact.
+        """
+        var = self.noise_std_rad ** 2
+        if not self.count_rad:
+            return float(np.sqrt(var)), 0.0, 0.0
+        var += rounding_corr_samples * self.count_rad ** 2 / 12.0
+        return float(np.sqrt(var)), float(np.sqrt(2.0 * var) / self.pd_update_s), float(1.0 / np.sqrt(2.0))
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -176,10 +268,14 @@ class DeviationKalman:
     """
 
     def __init__(self, cfg: TrackingSettings, n: int, dt_s: float, E: np.ndarray, kp: np.ndarray,
-                 link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None) -> None:
+                 link_mode_rad_s: np.ndarray, rotor_inertia_kg_m2: np.ndarray | None = None,
+                 sensor: SensorModel | None = None, stiffness_nm_rad: np.ndarray | None = None) -> None:
         if cfg.disturbance not in ("torque", "measurement_offset"):
             raise ValueError(f"disturbance must be 'torque' or 'measurement_offset', got {cfg.disturbance!r}")
+        if cfg.sensor_noise not in ("declared", "estimated"):
+            raise ValueError(f"sensor_noise must be 'declared' or 'estimated', got {cfg.sensor_noise!r}")
         self.cfg, self.n = cfg, n
+        self.stiffness = None if stiffness_nm_rad is None else np.asarray(stiffness_nm_rad, dtype=float)
         self.offsets = cfg.disturbance == "measurement_offset"
         nd = 2 * n
         self.nb = n if (cfg.rotor_inertia and rotor_inertia_kg_m2 is not None) else 0
@@ -196,6 +292,10 @@ class DeviationKalman:
             v_link[fast] = np.maximum(v_link[fast], link_mode_rad_s[fast] * cfg.angle_noise_std_rad)
         self.R = np.diag(np.r_[np.full(2 * n, cfg.angle_noise_std_rad ** 2), v_link ** 2,
                                np.full(n, cfg.velocity_noise_std_rad_s ** 2)])
+        self.declared = sensor is not None and cfg.sensor_noise == "declared"
+        self.R_filter = self._declared_noise(sensor, v_link) if self.declared else self.R
+        # the jump and bias tests judge the innovations against the stated noise, or a larger declared one
+        self.R = np.diag(np.maximum(np.diag(self.R), np.diag(self.R_filter)))
         self.Hm = np.zeros((4 * n, self.N))
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
@@ -208,7 +308,7 @@ class DeviationKalman:
         self.refractory = max(1, round(cfg.jump_refractory_s / dt_s))
         self.since_jump = np.full(n, self.refractory)
         self._d_diag = np.arange(4 * n, 6 * n) * (self.N + 1)  # flat indices of the torque variances
-        self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise else 0.0
+        self.noise_lam = min(1.0, dt_s / cfg.noise_time_s) if cfg.adapt_noise and not self.declared else 0.0
         self.roughness = np.diag(self.R).copy()  # noise variance estimates, start as stated
         self._last: np.ndarray | None = None
         self._prev: np.ndarray | None = None
@@ -216,6 +316,52 @@ class DeviationKalman:
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
+
+    def _start(self, e_meas: np.ndarray) -> None:
+        """Initialise at the first measurement ``e_meas`` (4n,) (module doc, point 9).
+
+        With ``rest_start`` (torque prior) the arm is taken to be at rest: a measured spring
+        deflection ``dtheta - dq`` different from the plan's is a spring torque error
+        ``t = K (dtheta - dq)``, a torque ``-t`` on the link and ``+t`` on the motor, so the
+        measured state is an equilibrium of the model and the filter starts consistent with
+        it. The estimate is a linear map ``M`` of the measurement, so it starts with the
+        covariance ``M R M^T`` (plus the torques' prior); without it the torques start at zero.
+        """
+        n, N = self.n, self.N
+        M = np.zeros((N, 4 * n))
+        M[:4 * n] = np.eye(4 * n)
+        if self.cfg.rest_start and not self.offsets and self.stiffness is not None:
+            # one sample's deflection says something only where the sensor resolves it: the
+            # Bayesian weight of a measured deflection (variance of two angles) against the prior
+            prior = self.cfg.rest_prior_rad ** 2
+            g = prior / (prior + 2.0 * np.diag(self.R_filter)[:n])
+            M[4 * n:5 * n, :n] = np.diag(g * self.stiffness)   # link: -K (dtheta - dq)
+            M[4 * n:5 * n, n:2 * n] = -np.diag(g * self.stiffness)
+            M[5 * n:6 * n] = -M[4 * n:5 * n]                   # motor: +K (dtheta - dq)
+        self.z = M @ e_meas
+        self.P = M @ self.R_filter @ M.T
+        self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0])
+
+    def true_deviation(self, e_meas: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The measured deviation (4n,) less the estimated measurement offsets (offset prior only)."""
+        if not self.offsets:
+            return e_meas
+        out = e_meas.copy()
+        out[:2 * self.n] -= z[4 * self.n:6 * self.n]
+        return out
+
+    def _declared_noise(self, sensor: SensorModel, v_link_stated: np.ndarray) -> np.ndarray:
+        """The measurement covariance (4n, 4n) of the declared ``sensor``: angle and speed variances,
+        each angle's error correlated with its own speed's; floored (module doc, point 7)."""
+        cfg, n = self.cfg, self.n
+        s_a, s_v, corr = sensor.errors(cfg.rounding_corr_samples)
+        sa = max(s_a, cfg.noise_floor_rel * cfg.angle_noise_std_rad)
+        sv = np.maximum(s_v, np.r_[v_link_stated, np.full(n, cfg.velocity_noise_std_rad_s)])
+        R = np.diag(np.r_[np.full(2 * n, sa * sa), sv * sv])
+        cov = corr * s_a * s_v
+        i = np.arange(2 * n)
+        R[i, i + 2 * n] = R[i + 2 * n, i] = np.minimum(cov, 0.999 * np.sqrt(R[i, i] * R[i + 2 * n, i + 2 * n]))
+        return R
 
     def disturbance_offsets(self, z: np.ndarray, B: np.ndarray, accel: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -231,35 +377,33 @@ class DeviationKalman:
             return const, None
         return const, (accel * -z[6 * n:]) @ self.E[:, n:].T
 
-    def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None) -> np.ndarray:
         n, N = self.n, self.N
         F = np.eye(N)
         F[:4 * n, :4 * n] = A
-        G = np.zeros((N, n))
-        G[:4 * n] = B
         if self.offsets:
             F[:4 * n, 5 * n:6 * n] = -B  # the PD acts on theta + offset: as if the set point were lower
         else:
             F[:4 * n, 4 * n:6 * n] = self.E
         if self.nb and accel is not None:
             F[:4 * n, 6 * n:] = self.E[:, n:] * -accel  # motor torque -dJ a
-        return F, G
+        return F
 
     def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, ...] | None,
-               delta_prev: np.ndarray) -> np.ndarray:
-        """Predict with the last sample's model ``(A, B[, accel])`` and correction, fuse ``e_meas`` (4n,).
+               input_effect: np.ndarray) -> np.ndarray:
+        """Predict with the last sample's model ``(A, B[, accel])`` and corrections, fuse ``e_meas`` (4n,).
 
+        ``input_effect`` (4n,) is what the corrections acting over the last sample did to the state
+        (``B delta`` without a compute delay; with one, the delayed corrections' share of it).
         ``accel`` (n,) is that sample's planned motor acceleration (for the rotor states).
         Returns ``z_hat``. The first call (``model`` None) initialises the filter at the measurement.
         """
         if self.z is None or model is None:
-            self.z = np.concatenate([e_meas, np.zeros(self.nd + self.nb)])
-            self.P = np.diag(np.r_[np.diag(self.R), np.diag(self.Qd)[4 * self.n:4 * self.n + self.nd] * 100,
-                                   self.P_rotor0])
+            self._start(e_meas)
             return self.z.copy()
-        F, G = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
-        self.z = F @ self.z + G @ delta_prev
+        F = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
+        self.z = F @ self.z
+        self.z[:4 * self.n] += input_effect
         self.P = F @ self.P @ F.T + self.Qd
         HP = self.Hm @ self.P
         R = self._noise(e_meas)
@@ -297,7 +441,7 @@ class DeviationKalman:
         covariance, which the jump and bias tests raise (module doc, point 4).
         """
         if not self.noise_lam:
-            return self.R
+            return self.R_filter
         if self._last is not None:
             if self._prev is not None:
                 d2 = e_meas - 2.0 * self._last + self._prev
@@ -360,6 +504,73 @@ class DeviationKalman:
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
+class TrustMonitor:
+    """Do no harm: compare the loop with its corrections to the feed-forward alone, on the measurement.
+
+    The corrections' own effect on the state, ``c(k+1) = A c(k) + (effect of the corrections acting
+    over sample k)``, is the model's response to known inputs; ``e_meas - c`` is then what the
+    deviation would have been with the feed-forward alone (the measurement noise and every
+    disturbance are common to both, so they cancel from the comparison). With ``W`` the
+    terminal point's position Jacobian at the planned angles, the averaged squared terminal
+    deviations ``J_h = <|W e_q|^2>`` (with the corrections) and ``J_f = <|W (e - c)_q|^2>``
+    (without) move the trust ``beta`` by ``(J_f - J_h) / (J_f + J_h)`` per averaging time: down
+    while the corrections make the terminal point worse, up while they make it better.
+    """
+
+    def __init__(self, n: int, dt_s: float, time_s: float, floor: float) -> None:
+        self.n = n
+        self.lam = min(1.0, dt_s / time_s)
+        self.floor = floor
+        self.beta = 1.0
+        self.c = np.zeros(4 * n)
+        self.J = np.zeros(2)  # J_h, J_f
+        self.low = 1.0  # the lowest trust reached
+
+    def update(self, e_meas: np.ndarray, W: np.ndarray) -> float:
+        """Fuse the measured deviation ``e_meas`` (4n,) with the terminal Jacobian ``W`` (3, n); the trust."""
+        n, lam = self.n, self.lam
+        h, f = W @ e_meas[:n], W @ (e_meas[:n] - self.c[:n])
+        self.J = (1 - lam) * self.J + lam * np.array([h @ h, f @ f])
+        tot = self.J.sum()
+        if tot > 0:
+            self.beta = float(np.clip(self.beta + lam * (self.J[1] - self.J[0]) / tot, self.floor, 1.0))
+        self.low = min(self.low, self.beta)
+        return self.beta
+
+    def predict(self, A: np.ndarray, effect: np.ndarray) -> None:
+        """Advance the corrections' response over one sample: ``A`` (4n, 4n), ``effect`` (4n,)."""
+        self.c = A @ self.c + effect
+
+    def describe(self) -> dict:
+        return {"final_trust": self.beta, "lowest_trust": self.low}
+
+
+def delay_model(A: np.ndarray, B_early: np.ndarray, B_late: np.ndarray, i: int, lags: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The deviation model with the corrections in flight as states: ``(A_aug, B_aug)``.
+
+    A compute delay of ``i`` samples plus ``r`` PD updates makes the sample ``k`` see the
+    correction of sample ``k - i - 1`` over its first ``r`` updates (``B_early``, zero for
+    ``r = 0``) and that of ``k - i`` over the rest (``B_late``):
+    ``e(k+1) = A e(k) + B_early delta(k-i-1) + B_late delta(k-i)``. The state
+    ``[e, delta(k-1), ..., delta(k-lags)]`` (``lags = i + (r > 0)``) makes that a model with the
+    input ``delta(k)``: shapes (4n + lags n,) squared and (4n + lags n, n).
+    """
+    N, n = A.shape[0], B_late.shape[1]
+    nx = N + lags * n
+    Aa, Ba = np.zeros((nx, nx)), np.zeros((nx, n))
+    Aa[:N, :N] = A
+    for p, Bp in ((i, B_late), (i + 1, B_early)):  # delta(k - p) enters with Bp
+        if p == 0:
+            Ba[:N] += Bp
+        elif p <= lags:
+            Aa[:N, N + (p - 1) * n:N + p * n] += Bp
+    Ba[N:N + n] = np.eye(n)  # delta(k) becomes delta((k+1) - 1)
+    for p in range(1, lags):
+        Aa[N + p * n:N + (p + 1) * n, N + (p - 1) * n:N + p * n] = np.eye(n)
+    return Aa, Ba
+
+
 class DeviationMPC:
     """Condensed MPC on the deviation model: corrections ``delta`` (nc moves, then held).
 
@@ -380,12 +591,14 @@ class DeviationMPC:
              ) -> np.ndarray:
         """The correction to apply now (n,).
 
-        ``offset`` (4n,) is the disturbance's constant effect per sample, ``offset_varying``
-        (np_, 4n) an effect that changes along the horizon (the rotor term); its response
-        enters as a shifted reference.
+        ``offset`` (nx,) is the disturbance's constant effect per sample, ``offset_varying``
+        (np_, nx) an effect that changes along the horizon (the rotor term); its response
+        enters as a shifted reference. ``A`` (nx, nx), ``B`` (nx, n) and ``e_hat`` (nx,) are the
+        deviation model, ``nx = 4n`` or, with a compute delay, the deviation and the corrections
+        still in flight (:func:`delay_model`).
         """
         n = B.shape[1]
-        C = np.hstack([np.eye(n), np.zeros((n, 3 * n))])
+        C = np.hstack([np.eye(n), np.zeros((n, A.shape[0] - n))])
         pred = condense(AffineModel(A, B, offset, C), self.np_, self.nc)
         prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
         ref = np.zeros((self.np_, n))

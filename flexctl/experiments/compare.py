@@ -21,6 +21,7 @@ from flexctl.config.schema import FlexctlConfig
 from flexctl.config.sim import DisturbanceCase, NoiseCase
 from flexctl.core.poly353 import Trajectory353
 from flexctl.experiments.executor import ExecutorSpec, run_tasks
+from flexctl.experiments.cases import CaseSetup, with_sensor
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, build_scenario
 from flexctl.experiments.strategies import check_strategy_names
@@ -245,6 +246,7 @@ class NoiseStudy:
 def _noise_seed(args: tuple) -> tuple[Comparison, dict[str, SimResult] | None]:
     cfg, target, source, case, seed, keep, names, base = args
     sc = build_scenario(cfg, target, target_source=source)
+    sc = with_sensor(sc, CaseSetup(("noise",), RunConditions(), case.amplitude_rad, seed))  # the noise is declared
     table, runs = compare(sc, names, base,
                           lambda: UniformNoise(case.amplitude_rad, np.random.default_rng(seed), seed),
                           {"kind": "noise", "amplitude_rad": case.amplitude_rad, "seed": seed})

@@ -25,7 +25,7 @@ from scipy.stats import rankdata
 from flexctl.config.plant import SCALE_PARAMETERS, Distribution, PlantConfig, RobustConfig
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.errors import SimulationError, SolverError
-from flexctl.experiments.cases import case_setup
+from flexctl.experiments.cases import case_setup, with_sensor
 from flexctl.experiments.executor import ExecutorSpec, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
@@ -87,6 +87,7 @@ def _run(sc: Scenario, plant_update: dict[str, Any], strategy: str, cases: Seque
     true_plant = simulated_plant(plant_cfg, sc.model, sc.plant, file=cfg.source_file or "<config>")
     run_sc = dataclasses.replace(sc, cfg=cfg.model_copy(update={"plant": plant_cfg}), true_plant=true_plant)
     setup = case_setup(cfg, list(cases), sc.model.n)
+    run_sc = with_sensor(run_sc, setup)
     row: dict[str, Any] = {"status": "ok", "reason": ""}
     try:
         res = run_strategy(run_sc, make_strategy(strategy, run_sc), setup.corruption(), None, setup.conditions)

@@ -195,10 +195,10 @@ def _hierarchical(sc: Scenario) -> Strategy:
     return HierarchicalStrategy(mpc_settings(mpc, sc.model.n, sc.settings.dt_s), estimator_settings(mpc))
 
 
-def _tracking_settings(sc: Scenario):
+def _tracking_settings(sc: Scenario, preset: dict | None = None):
     from flexctl.control.tracking import TrackingSettings
 
-    return TrackingSettings(**sc.cfg.control.mpc_ff.model_dump())
+    return TrackingSettings(**{**sc.cfg.control.mpc_ff.model_dump(), **(preset or {})})
 
 
 def _hierarchical_ff(sc: Scenario) -> Strategy:
@@ -206,8 +206,23 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
 
     mpc = sc.cfg.control.mpc
     return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
-                                  _tracking_settings(sc), sc.cfg.control.baselines.reference_timing)
+                                  _tracking_settings(sc), sc.cfg.control.baselines.reference_timing, sc.sensor)
 
+
+def _hierarchical_ff_v1(sc: Scenario) -> Strategy:
+    from flexctl.control.tracking import V1_PRESET
+    from flexctl.sim.strategies import FeedforwardMPCStrategy
+
+    mpc = sc.cfg.control.mpc
+    return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
+                                  _tracking_settings(sc, V1_PRESET), sc.cfg.control.baselines.reference_timing,
+                                  sc.sensor, "hierarchical-ff-v1")
+
+
+FF_MPC_TUNABLES = (*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
+                   Tunable("control.mpc_ff.torque_walk_std_nm", 1e-4, 1e-1, log=True),
+                   Tunable("control.mpc_ff.process_accel_std_rad_s2", 5e-3, 5.0, log=True))
+"""What ``flexctl tune`` searches for the hierarchies around the feed-forward."""
 
 # the built-in strategies (factories import their modules when called)
 register("pd", _pd, "the paper's baseline: set point = target, no model")
@@ -223,6 +238,7 @@ register("hierarchical", _hierarchical, "MPC set points over PD (the paper's str
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,
          "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter", family="mpc",
-         tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
-                   Tunable("control.mpc_ff.torque_walk_std_nm", 1e-4, 1e-1, log=True),
-                   Tunable("control.mpc_ff.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
+         tunables=FF_MPC_TUNABLES)
+register("hierarchical-ff-v1", _hierarchical_ff_v1,
+         "hierarchical-ff as first built: noise estimated from the signal, no delay model, no trust bound",
+         family="mpc", tunables=FF_MPC_TUNABLES)

@@ -31,7 +31,7 @@ from flexctl.config.plant import SCALE_PARAMETERS
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.config.suite import SPLITS, SuiteConfig
 from flexctl.errors import ConfigError, FlexctlError, InputError, SimulationError, SolverError
-from flexctl.experiments.cases import case_setup
+from flexctl.experiments.cases import case_setup, with_sensor
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks
 from flexctl.experiments.robust import draw_distribution
 from flexctl.experiments.runs import make_strategy, run_strategy
@@ -303,6 +303,7 @@ def run_suite_task(task: SuiteTask) -> dict[str, Any]:
                                   source_file=task.source_file)
         sc = scenario_from_config(cfg)
         setup = case_setup(cfg, sc_.cases, sc.model.n)
+        sc = with_sensor(sc, setup)  # the scenario's sensing is declared to the strategies (never plant:)
         res = run_strategy(sc, make_strategy(task.strategy.name, sc), setup.corruption(), None, setup.conditions)
         settle = max(1, int(round(cfg.suite.settle_window_s / cfg.sim.dt_s)))
         row.update(_run_metrics(res, settle))
