@@ -75,9 +75,14 @@ def plan(cfg: "FlexctlConfig", method: str | None = None, mode: str | None = Non
         ``times_s`` (3,) segment times in s, ``total_time_s``, ``feasible``, the exact
         ``optimum`` and ``gap_to_optimum_pct``; ``to_dict()`` for JSON.
     """
+    from flexctl.errors import InputError  # noqa: PLC0415
     from flexctl.experiments.planning import plan_settings, problem_from_config  # noqa: PLC0415
+    from flexctl.planning.planner import METHODS, MODES  # noqa: PLC0415
     from flexctl.planning.planner import plan as _plan  # noqa: PLC0415
 
+    for name, value, allowed in (("method", method, METHODS), ("mode", mode, MODES)):
+        if value is not None and value not in allowed:
+            raise InputError(f"flexctl.plan: {name}={value!r}; expected one of {', '.join(allowed)}")
     return _plan(problem_from_config(cfg), plan_settings(cfg, method, mode, seed))
 
 

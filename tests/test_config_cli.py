@@ -97,14 +97,14 @@ def test_unreadable_file(tmp_path, monkeypatch, capsys):
     from flexctl.cli.app import main
 
     p = _write(tmp_path, _paper())
-    real = Path.read_text
+    real = Path.open
 
     def deny(self, *a, **k):
         if self == p:
             raise PermissionError(13, "Permission denied", str(p))
         return real(self, *a, **k)
 
-    monkeypatch.setattr(Path, "read_text", deny)
+    monkeypatch.setattr(Path, "open", deny)
     with pytest.raises(SystemExit) as exc:
         main(["check", str(p)])
     assert exc.value.code == 2

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console, say
-from flexctl.cli.common import ConfigArg, SetOpt, load, print_json, table
+from flexctl.cli.common import ConfigArg, SetOpt, compile_notice, load, print_json, table
 from flexctl.errors import InputError
 
 RobotOpt = typer.Option("paper-arm", "--robot", "-r",
@@ -54,6 +54,8 @@ def check(config: Path = ConfigArg, sets: list[str] = SetOpt) -> None:
     from flexctl.experiments.validate import check_config  # noqa: PLC0415
 
     cfg = load(config, sets)
+    if cfg.sim is not None:
+        compile_notice()
     done = check_config(cfg)
     console.print_json(json.dumps(cfg.resolved()))
     for line in done:

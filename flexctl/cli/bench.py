@@ -89,11 +89,19 @@ def process_rows(config: Path, sim_time_s: float, repeats: int, sets: list[str] 
     return rows
 
 
+MAX_BENCH_BYTES = 10_000_000
+"""A ``bench.json`` to compare with is read up to this many bytes (more is refused)."""
+
+
 def _read_bench(path: Path) -> list[dict]:
     """Rows of an earlier ``bench.json`` (its folder or the file)."""
+    from flexctl.config.loader import read_bounded  # noqa: PLC0415
+
     f = path / "bench.json" if path.is_dir() else path
+    raw = read_bounded(f, MAX_BENCH_BYTES, lambda problem: InputError(f"--compare {path}: {problem}"),
+                       what="a bench.json")
     try:
-        rows = json.loads(f.read_text(encoding="utf-8"))["rows"]
+        rows = json.loads(raw.decode("utf-8"))["rows"]
         if not all(isinstance(r, dict) and "name" in r and "value" in r for r in rows):
             raise ValueError("a row lacks name or value")
     except (OSError, ValueError, KeyError, TypeError) as exc:

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console, say
-from flexctl.cli.common import OverwriteOpt, SetOpt, load, progress_bar, table
+from flexctl.cli.common import OverwriteOpt, SetOpt, compile_notice, load, progress_bar, table
 from flexctl.errors import CheckError, InputError
 
 SECTIONS = ("planning", "table6", "noise", "disturbance", "sweep", "study", "robustness", "bench")  # = experiments.reproduce.SECTIONS
@@ -31,10 +31,11 @@ def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, 
     from flexctl import __version__  # noqa: PLC0415
     from flexctl.experiments.reproduce import reproduce as reproduce_sections  # noqa: PLC0415
     from flexctl.io.reproduction import write_reproduction  # noqa: PLC0415 - matplotlib
-    from flexctl.io.results import Manifest, git_commit, staged_run_dir  # noqa: PLC0415
+    from flexctl.io.results import Manifest, commit_text, staged_run_dir  # noqa: PLC0415
     from flexctl.resources import example_config  # noqa: PLC0415
 
     cfg = load(example_config("paper.yaml"), sets)
+    compile_notice()
     man = Manifest.for_config("reproduce", cfg, extra={"sections": list(sections)})
     with staged_run_dir(out, overwrite=overwrite) as stage, \
             progress_bar("reproduce", len(sections) + 1, enabled=not quiet) as upd:
@@ -50,7 +51,7 @@ def run_reproduction(out: Path, sections: tuple[str, ...], workers: int | None, 
         rep = reproduce_sections(cfg, sections, workers=workers, reference=_reference(), bench=bench,
                                  on_step=on_step)
         say("reproduce: REPORT.md and figures", "dim", err=True)
-        write_reproduction(stage, rep, meta={"flexctl_version": __version__, "git_commit": git_commit()})
+        write_reproduction(stage, rep, meta={"flexctl_version": __version__, "git_commit": commit_text()})
         upd(len(sections) + 1, len(sections) + 1)
         shutil.rmtree(stage / "_bench_runs", ignore_errors=True)
         man.finish().write(stage)
@@ -86,7 +87,8 @@ def reproduce(
     from flexctl.io.check import compare_trees  # noqa: PLC0415
 
     if not out.is_dir():
-        raise CheckError(f"--check: no committed reproduction at {out}")
+        raise InputError(f"--check: no committed reproduction at {out} (a source checkout has results/paper; "
+                         "give its path with --out, or run `flexctl reproduce` without --check to write one)")
     with tempfile.TemporaryDirectory(prefix="flexctl-reproduce-") as tmp:
         fresh = Path(tmp) / "paper"
         run_reproduction(fresh, sections, workers, overwrite=False, quiet=quiet)

@@ -19,6 +19,8 @@ bound                        what it limits
 ``MAX_RUN_BYTES``            estimated memory of one closed-loop run
 ``MAX_PD_UPDATES``           PD updates of one run (samples x ``pd_substeps``)
 ``MAX_DURATION_S``           any configured duration (hold, window, segment)
+``MAX_RATE``                 any rate or bandwidth (``*_rad_s``, ``*_deg_s``)
+``MAX_SCALE``                any scale factor (``*_scale``: stiffness, masses, inertia)
 ``MAX_SEED``                 any seed (numpy ``SeedSequence`` entropy)
 ``MAX_COUNT``                populations, generations, particles, iterations
 ``MAX_EVALUATIONS``          GA population x generations, PSO particles x iterations
@@ -33,7 +35,7 @@ from typing import Any
 __all__ = [
     "MAX_FILE_BYTES", "MAX_YAML_DEPTH", "MAX_YAML_NODES", "MAX_INT_DIGITS", "MAX_STRING_CHARS",
     "MAX_LIST_ITEMS", "MAX_SAMPLES", "MAX_SIM_DURATION_S", "MAX_RUN_BYTES", "MAX_PD_UPDATES",
-    "MAX_DURATION_S", "MAX_SEED", "MAX_COUNT", "MAX_EVALUATIONS", "RUN_BYTES_PER_SAMPLE_JOINT", "short", "clip", "run_bytes",
+    "MAX_DURATION_S", "MAX_SCALE", "MAX_RATE", "short_number", "MAX_SEED", "MAX_COUNT", "MAX_EVALUATIONS", "RUN_BYTES_PER_SAMPLE_JOINT", "short", "clip", "run_bytes",
     "run_size_problem",
 ]
 
@@ -48,6 +50,8 @@ MAX_SIM_DURATION_S = 3_600.0
 MAX_RUN_BYTES = 2_000_000_000
 MAX_PD_UPDATES = 50_000_000
 MAX_DURATION_S = 3_600.0
+MAX_SCALE = 1_000.0
+MAX_RATE = 1.0e6
 MAX_SEED = 2**63 - 1
 MAX_COUNT = 100_000
 MAX_EVALUATIONS = 2_000_000
@@ -86,6 +90,18 @@ def short(value: Any, limit: int = 80) -> str:
     *before* formatting, so a huge value (an alias bomb, a megabyte string) costs nothing."""
     text = _SHORT.repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def short_number(x: Any) -> str:
+    """A number for a message, at most about 12 characters: ``1e+300``, ``3600``, ``0.0125``
+    (an integer of many digits is written in the ``e`` notation, never digit by digit)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return short(x, 40)
+    if isinstance(x, int):
+        if abs(x) < 10**12:
+            return str(x)
+        return f"{float(x):.4g}" if x.bit_length() < 1000 else short(x)
+    return f"{x:.6g}"
 
 
 def clip(text: str, limit: int = 300) -> str:

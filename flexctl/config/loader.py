@@ -10,15 +10,16 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Callable, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
 
 from flexctl.config import limits
+from flexctl.config.base import FIELD_MARK
 from flexctl.errors import ConfigError
 
-__all__ = ["read_yaml", "parse_yaml_text", "validate", "load_model", "format_validation_error",
+__all__ = ["read_bounded", "read_yaml", "parse_yaml_text", "validate", "load_model", "format_validation_error",
            "robot_search_dirs", "resolve_named_file", "is_config_mapping"]
 
 M = TypeVar("M", bound=BaseModel)
@@ -163,6 +164,53 @@ def parse_yaml_text(text: str, name: str) -> Any:
         raise ConfigError(name, [f"YAML nested too deeply (at most {limits.MAX_YAML_DEPTH} levels)"]) from None
 
 
+_CHUNK = 1 << 16
+
+
+def read_bounded(path: str | os.PathLike, limit: int, error: Callable[[str], Exception], *,
+                 what: str = "a file", hint: str = "") -> bytes:
+    """The bytes of ``path``, reading at most ``limit + 1`` bytes whatever the file claims to be.
+
+    The bound is on the bytes read, not on the size a file reports: a pipe, a FIFO or a
+    device (``/dev/zero``) is read in chunks and refused as soon as it passes ``limit``, so
+    memory stays bounded. ``error(problem)`` builds the exception raised (a
+    :class:`flexctl.errors.FlexctlError` subclass of the caller's choice, exit code 2).
+
+    Raises
+    ------
+    Exception
+        ``error(problem)``: missing, a folder, unreadable, or more than ``limit`` bytes.
+    """
+    p = Path(path)
+    try:
+        if p.is_dir():
+            return _raise(error, f"is a directory, expected {what}")
+        chunks: list[bytes] = []
+        n = 0
+        with p.open("rb", buffering=0) as fh:
+            while n <= limit:
+                chunk = fh.read(min(_CHUNK, limit + 1 - n))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                n += len(chunk)
+    except FileNotFoundError:
+        return _raise(error, "file not found")
+    except PermissionError:
+        return _raise(error, "permission denied: cannot read the file")
+    except OSError as exc:
+        return _raise(error, f"cannot read the file: {limits.clip(exc.strerror or str(exc), 200)}")
+    if n > limit:
+        kind = "" if p.is_file() else " (a stream or device, read up to the limit)"
+        return _raise(error, f"more than {limit} bytes{kind}; expected {what} of at most {limit} bytes"
+                             + (f" ({hint})" if hint else ""))
+    return b"".join(chunks)
+
+
+def _raise(error: Callable[[str], Exception], problem: str) -> Any:
+    raise error(problem)
+
+
 def read_yaml(path: str | os.PathLike) -> dict[str, Any]:
     """Read a YAML mapping from ``path``.
 
@@ -173,21 +221,12 @@ def read_yaml(path: str | os.PathLike) -> dict[str, Any]:
         (with line and column), duplicate keys, a document over the bounds of
         :mod:`flexctl.config.limits`, or a top level that is not a mapping.
     """
-    p = Path(path)
     name = str(path)
-    if not p.exists():
-        raise ConfigError(name, ["file not found"])
-    if p.is_dir():
-        raise ConfigError(name, ["is a directory, expected a YAML file"])
+    raw = read_bounded(path, limits.MAX_FILE_BYTES, lambda problem: ConfigError(name, [problem]),
+                       what="a YAML file", hint="not a flexctl config?")
     try:
-        size = p.stat().st_size
-        if size > limits.MAX_FILE_BYTES:
-            raise ConfigError(name, [f"file of {size} bytes; expected at most {limits.MAX_FILE_BYTES} "
-                                     "(not a flexctl config?)"])
-        text = p.read_text(encoding="utf-8")
-    except PermissionError:
-        raise ConfigError(name, ["permission denied: cannot read the file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ConfigError(name, [f"cannot read the file: {limits.clip(str(exc), 200)}"]) from None
     data = parse_yaml_text(text, name)
     if data is None:
@@ -231,6 +270,9 @@ def format_validation_error(exc: ValidationError, prefix: str = "") -> list[str]
         elif kind == "value_error" and isinstance(err.get("input"), dict):
             # a check across a section's fields: its message names the fields and values
             msg = limits.clip(msg.removeprefix("Value error, "), 400)
+            if msg.startswith(FIELD_MARK):  # about one field of the section: name it in the path
+                field, _, msg = msg.removeprefix(FIELD_MARK).partition(": ")
+                path = field if path == "(top level)" else f"{path}.{field}"
             lines.append(msg if path == "(top level)" else f"{path}: {msg}")
         else:
             msg = limits.clip(msg.removeprefix("Value error, "), 400)

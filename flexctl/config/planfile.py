@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from flexctl.config.loader import read_bounded
 from flexctl.errors import InputError
 
 __all__ = ["read_plan_file", "MAX_PLAN_BYTES"]
@@ -31,15 +32,15 @@ def read_plan_file(path: str | os.PathLike) -> dict[str, Any]:
         Missing, unreadable, over-large or malformed file, or waypoints/times of the wrong shape.
     """
     p = Path(path)
+    if not p.exists():
+        raise InputError(f"plan file {p} not found (write one with `flexctl plan CONFIG --out DIR`)")
+    raw = read_bounded(p, MAX_PLAN_BYTES, lambda problem: InputError(f"plan file {p}: {problem}"),
+                       what="a plan.json", hint="not a flexctl plan.json?")
     try:
-        if p.stat().st_size > MAX_PLAN_BYTES:
-            raise InputError(f"plan file {p} is larger than {MAX_PLAN_BYTES} bytes; not a flexctl plan.json")
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = json.loads(raw.decode("utf-8"))
         wp = np.asarray(data["waypoints_rad"], dtype=float)
         times = np.asarray(data["times_s"], dtype=float)
-    except FileNotFoundError:
-        raise InputError(f"plan file {p} not found (write one with `flexctl plan CONFIG --out DIR`)") from None
-    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+    except (ValueError, KeyError, TypeError, RecursionError) as exc:
         raise InputError(f"plan file {p} is not a flexctl plan.json: {type(exc).__name__}: "
                          f"{str(exc)[:200]}") from None
     if wp.ndim != 2 or wp.shape[0] != 4 or times.shape != (3,):

@@ -35,6 +35,7 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
         Exit code 2, naming the field; a planning or solver failure on a config that
         validates is reported as an :class:`InputError` naming the section.
     """
+    from flexctl.experiments.cases import case_setup  # noqa: PLC0415
     from flexctl.experiments.planning import problem_from_config  # noqa: PLC0415
     from flexctl.experiments.runs import make_strategy, run_strategy, strategy_names  # noqa: PLC0415
     from flexctl.experiments.scenario import scenario_from_config  # noqa: PLC0415
@@ -71,6 +72,8 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
                 raise _fail(cfg, "sim", f"the {name} strategy gives non-finite joint angles at once")
         done.append(f"sim: {sc.settings.k_max} samples of {sc.settings.dt_s} s; strategies "
                     f"{', '.join(strategy_names())} start")
+        setup = case_setup(cfg, None, model.n)  # what `disturb` applies: its own checks, one code path
+        done.append(f"cases: {', '.join(setup.names)} (what `flexctl disturb` applies) can be set up")
     if cfg.hw is not None:
         done.append(f"hw: {len(cfg.hw.targets)} targets within the servo and robot limits")
     return done

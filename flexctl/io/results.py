@@ -45,6 +45,8 @@ __all__ = [
     "default_out_dir",
     "Manifest",
     "git_commit",
+    "commit_text",
+    "NO_COMMIT",
 ]
 
 DEFAULT_RESULTS_DIR = Path("results") / "runs"
@@ -373,6 +375,15 @@ def default_out_dir(command: str) -> Path:
     return DEFAULT_RESULTS_DIR / command / stamp
 
 
+NO_COMMIT = "unknown (not a git checkout)"
+"""What a manifest or report says for the commit of an installed flexctl (a wheel has no checkout)."""
+
+
+def commit_text() -> str:
+    """The commit of this flexctl for a manifest or a report: :func:`git_commit` or :data:`NO_COMMIT`."""
+    return git_commit() or NO_COMMIT
+
+
 def git_commit(cwd: Path | None = None) -> str | None:
     """The git commit of the flexctl source checkout, or None when unavailable."""
     root = cwd or Path(flexctl.__file__).resolve().parents[1]
@@ -426,7 +437,7 @@ class Manifest:
         end = self.end_time if self.end_time is not None else time.time()
         return {
             "flexctl_version": flexctl.__version__,
-            "git_commit": git_commit(),
+            "git_commit": commit_text(),
             "command": self.command,
             "config_file": self.config_file,
             "overrides": list(self.overrides),
