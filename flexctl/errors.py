@@ -87,3 +87,15 @@ class CheckError(FlexctlError):
     """A reproduction check found differences with the committed results."""
 
     exit_code = 8
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, ``timeout``, a batch scheduler) received: handled like Ctrl-C.
+
+    A subclass of :class:`KeyboardInterrupt`, so every clean-up that Ctrl-C runs (a pool's
+    workers stopped, a bench run's arm stopped, a study's finished runs kept) runs for it
+    too; the command line exits with ``exit_code`` 143 (128 + SIGTERM) instead of 130.
+    Not a :class:`FlexctlError`: nothing went wrong, the run was asked to stop.
+    """
+
+    exit_code = 143

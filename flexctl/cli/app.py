@@ -12,14 +12,16 @@ read as rich markup.
 
 from __future__ import annotations
 
-import atexit
+import contextlib
+import gc
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 import threading
 import warnings
-from typing import Any
+from typing import Any, Iterator
 
 from typing import TYPE_CHECKING
 
@@ -28,7 +30,7 @@ from typer.core import TyperCommand, TyperGroup
 
 from flexctl import __version__
 from flexctl.cli.commands import COMMANDS
-from flexctl.errors import FlexctlError
+from flexctl.errors import FlexctlError, Terminated
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from rich.console import Console
@@ -173,27 +175,42 @@ def _teardown_can_be_skipped() -> bool:
     return mp is None or not mp.active_children()
 
 
-def _exit_without_teardown(code: object) -> None:
-    """End the process with exit status ``code`` (an int or None) after writing everything out.
+class _EndBeforeTeardown:
+    """Ends the process with ``code`` when the interpreter's last garbage collection finds it.
 
-    Flushes stdout and stderr, runs the ``atexit`` handlers (``logging.shutdown``, finalizers
-    of temporary folders, ...) and calls ``os._exit``: what is skipped is the interpreter's
-    teardown (module by module garbage collection of numpy, numba, pydantic, ...), 0.15-0.5 s
-    of a ``simulate`` process. Returns without exiting for a non-int code (a message).
+    An instance is made part of a reference cycle and dropped, with automatic collection
+    put off (the threshold raised out of reach; collection stays enabled): nothing frees it until the interpreter, on its way out, has run every ``atexit``
+    handler (``logging.shutdown``, finalizers of temporary folders and multiprocessing,
+    the caller's own) and flushed stdout and stderr, and then collects garbage before it
+    tears the modules down. Its ``__del__`` then calls ``os._exit``: what is skipped is the
+    module-by-module teardown (numpy, numba, pydantic, ...), 0.15-0.5 s of a ``simulate``
+    process. Only public APIs (``gc``, ``__del__``, ``os._exit``).
+    """
+
+    def __init__(self, code: int) -> None:
+        self.code = code
+        self.cycle = self
+
+    def __del__(self) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                if stream is not None:
+                    stream.flush()
+            except (OSError, ValueError):  # a closed pipe or stream: nothing more can be written to it
+                pass
+        os._exit(self.code)
+
+
+def _exit_without_teardown(code: object) -> None:
+    """Arrange for the process to end with exit status ``code`` (an int or None) after the
+    ``atexit`` handlers, without the interpreter's teardown (see :class:`_EndBeforeTeardown`).
+
+    Does nothing for a non-int code (a message): the normal exit prints it.
     """
     if code is not None and not isinstance(code, int):
         return
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            if stream is not None:
-                stream.flush()
-        except (OSError, ValueError):  # a closed pipe or stream: nothing more can be written to it
-            pass
-    atexit._run_exitfuncs()
-    logging = sys.modules.get("logging")  # never imported: no handler to close
-    if logging is not None:
-        logging.shutdown()  # idempotent; registered with atexit as well
-    os._exit(code or 0)
+    gc.set_threshold(2**31 - 1)  # no automatic collection: only the interpreter's final one finds the cycle
+    _EndBeforeTeardown(code or 0)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -212,11 +229,40 @@ def main(argv: list[str] | None = None) -> None:
         # built (0.05-0.1 s of each command); the CLI's config models use none. A value the user set wins.
         os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "1")
     try:
-        _run(argv, debug)
+        with _sigterm_as_interrupt():
+            _run(argv, debug)
     except SystemExit as exc:
         if argv is None and not debug and _teardown_can_be_skipped():
             _exit_without_teardown(exc.code)
         raise
+
+
+_INTERRUPT: dict[str, Any] = {}
+"""What stopped the command (``signal``) and whether a message already said so (``reported``)."""
+
+
+def interrupt_reported() -> None:
+    """Say that the command has told the user about its interrupt (no generic message then)."""
+    _INTERRUPT["reported"] = True
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While a command runs, SIGTERM raises :class:`flexctl.errors.Terminated` (a KeyboardInterrupt):
+    ``kill``, ``timeout`` and batch schedulers stop a run as cleanly as Ctrl-C (exit 143)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum: int, frame: object) -> None:
+        _INTERRUPT["signal"] = "SIGTERM"
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _run(argv: list[str] | None, debug: bool) -> None:
@@ -225,17 +271,27 @@ def _run(argv: list[str] | None, debug: bool) -> None:
         # numpy floating-point warnings (overflow in a diverging run, ...) are not messages for
         # the user: the run's status and the exit code say what happened
         warnings.simplefilter("ignore", RuntimeWarning)
+    _INTERRUPT.clear()
     try:
-        # standalone mode: typer/click handle usage errors (exit 2) and --help themselves
-        app(args=argv, prog_name="flexctl")
+        # standalone mode: typer/click handle usage errors (exit 2) and --help themselves; typer turns
+        # Ctrl-C (and so SIGTERM, see _sigterm_as_interrupt) into exit 130
+        try:
+            app(args=argv, prog_name="flexctl")
+        except SystemExit as exc:
+            if exc.code != 130:
+                raise
+            terminated = _INTERRUPT.get("signal") == "SIGTERM"
+            if not _INTERRUPT.get("reported"):
+                say("terminated (SIGTERM)" if terminated else "interrupted", err=True)
+            sys.exit(Terminated.exit_code if terminated else 130)
     except FlexctlError as exc:
         if debug:
             raise
         say_error("error", str(exc))
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        say("interrupted", err=True)
-        sys.exit(130)
+    except KeyboardInterrupt as exc:
+        say("terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted", err=True)
+        sys.exit(Terminated.exit_code if isinstance(exc, Terminated) else 130)
     except Exception as exc:  # the last line of defence: a bug, not a user error
         if debug:
             raise

@@ -35,6 +35,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
      "Reproduce the paper's tables and figures from the packaged configs and write REPORT.md beside them."),
     ("plot", "flexctl.cli.sim",
      "Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."),
+    ("clean", "flexctl.cli.clean",
+     "Remove the staging folders (.NAME.*.partial) of killed flexctl runs under DIR; nothing else is touched."),
     ("bench", "flexctl.cli.bench",
      "Measure speed: planning, plant step, PD and hierarchical runs, MPC step times, whole processes."),
     ("check", "flexctl.cli.basic",

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 import typer
 
 from flexctl.cli.app import console
+from flexctl.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from rich.table import Table
@@ -22,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from flexctl.config.schema import FlexctlConfig
 
 __all__ = ["ConfigArg", "OutOpt", "SetOpt", "OverwriteOpt", "ExecutorName", "ExecutorOpt", "SchedulerOpt",
-           "WorkersOpt", "load", "compile_notice", "resolve_out", "table", "print_json", "progress_bar", "fmt"]
+           "WorkersOpt", "ResumeOpt", "load", "compile_notice", "resolve_out", "multi_run", "shown_text", "table", "print_json", "progress_bar", "fmt"]
 
 ConfigArg = typer.Argument(..., help="YAML config file (see `flexctl schema`).", show_default=False)
 OutOpt = typer.Option(None, "--out", "-o",
@@ -74,10 +75,81 @@ def compile_notice() -> None:
 
 
 def resolve_out(out: Path | None, command: str) -> Path:
-    """``--out`` or a fresh ``results/runs/<command>/<timestamp>/``."""
-    from flexctl.io.results import default_out_dir  # noqa: PLC0415
+    """``--out`` or a fresh ``results/runs/<command>/<timestamp>/``; names the staging folders
+    that killed runs left beside it (and how to remove them)."""
+    from flexctl.io.results import default_out_dir, partials_near  # noqa: PLC0415
 
-    return out if out is not None else default_out_dir(command)
+    folder = out if out is not None else default_out_dir(command)
+    left = partials_near(folder)
+    if left:
+        from flexctl.cli.app import say  # noqa: PLC0415
+
+        shown = ", ".join(shown_text(str(p)) for p in left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
+        say(f"note: {len(left)} unfinished staging folder(s) of killed flexctl runs: {shown}; "
+            f"`flexctl <command> ... --resume --out DIR` takes over the finished runs of a multi-run command, "
+            f"`flexctl clean {shown_text(str(folder.parent))}` removes them", err=True)
+    return folder
+
+
+ResumeOpt = typer.Option(False, "--resume",
+                         help="Continue an interrupted run in --out (Ctrl-C, SIGTERM, or a killed run's staging "
+                              "folder): keep its finished runs and run only the missing ones.")
+
+
+@contextmanager
+def multi_run(out: Path | None, manifest: Any, *, overwrite: bool, resume: bool,
+              identity: Any = None) -> Iterator[Any]:
+    """Open the output folder of a multi-run command under the interrupt policy.
+
+    Yields a :class:`flexctl.io.multirun.MultiRun` (``.stage`` to write into, ``.journal``
+    to pass to the study as its task log). Ctrl-C or SIGTERM keeps the finished runs in the
+    folder (manifest ``status: interrupted``, what is ``missing``), prints where and how to
+    resume, and exits 130 / 143; ``resume`` continues such a run. One call adopts the whole
+    policy (see :mod:`flexctl.io.multirun`).
+    """
+    from flexctl.cli.app import interrupt_reported, say  # noqa: PLC0415
+    from flexctl.errors import Terminated  # noqa: PLC0415
+    from flexctl.io.multirun import multi_run_dir  # noqa: PLC0415
+
+    if resume and out is None:
+        raise InputError("--resume needs --out: the folder of the interrupted run")
+    command = manifest.command
+    folder = resolve_out(out, command)
+    try:
+        with multi_run_dir(folder, manifest, overwrite=overwrite, resume=resume, identity=identity) as run:
+            if run.resumed_from is not None:
+                say(f"resuming {shown_text(str(run.resumed_from))}: {run.resumed} finished runs kept, "
+                    "running the rest", err=True)
+            yield run
+    except KeyboardInterrupt as exc:
+        kept = getattr(exc, "flexctl_kept", None)
+        how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+        if kept:
+            say(f"{command} {how}: {kept['finished']} finished runs are kept in {shown_text(str(folder))} "
+                f"({kept['missing']} missing, listed in its manifest.json); to complete it, run the same command "
+                f"with --resume --out {shown_text(str(folder))}", err=True)
+        else:
+            say(f"{command} {how} before any run finished; nothing was kept", err=True)
+        interrupt_reported()
+        raise
+
+
+def shown_text(text: Any) -> str:
+    """A user-given string (a name, a path, a port) as printed: control characters escaped.
+
+    Tabs, newlines, ESC and every other C0/C1 control character or bidi override become
+    ``\\xNN`` / ``\\uNNNN`` escapes, so a file name or a robot name can never move the cursor,
+    change colours or hide text on the terminal. Everything else is left as it is.
+    """
+    import unicodedata  # noqa: PLC0415
+
+    out = []
+    for ch in str(text):
+        if ch == "\\" or not (ch.isprintable() or ch == " ") or unicodedata.category(ch) in ("Cc", "Cf"):
+            out.append(ch.encode("unicode_escape").decode("ascii") if ch != "\\" else "\\")
+        else:
+            out.append(ch)
+    return "".join(out)
 
 
 def fmt(x: Any, digits: int = 4) -> str:

@@ -7,8 +7,9 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console
-from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, fmt, load, progress_bar, resolve_out, table)
+from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, ResumeOpt, SchedulerOpt,
+                                SetOpt, WorkersOpt, compile_notice, fmt, load, multi_run, progress_bar, shown_text,
+                                table)
 
 
 @app.command()
@@ -24,16 +25,22 @@ def robust(
     sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
+    resume: bool = ResumeOpt,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar or table."),
 ) -> None:
-    """Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws."""
+    """Monte-Carlo over the simulated arm (robust: distributions of plant: parameters); every strategy sees the same draws.
+
+    Each draw is kept as it finishes: after Ctrl-C or SIGTERM the folder holds the finished
+    draws (manifest status interrupted) and --resume runs the rest.
+    """
     from flexctl.experiments.executor import ExecutorSpec, check_executor  # noqa: PLC0415
     from flexctl.experiments.robust import robust_study  # noqa: PLC0415
     from flexctl.experiments.strategies import check_strategy_names  # noqa: PLC0415
-    from flexctl.io.results import Manifest, staged_run_dir  # noqa: PLC0415
+    from flexctl.io.results import Manifest  # noqa: PLC0415
     from flexctl.io.robust import write_robust  # noqa: PLC0415
 
     cfg = load(config, sets)
+    compile_notice()
     given = None if strategies is None else [t.strip() for t in strategies.split(",") if t.strip()]
     names = check_strategy_names(given if given is not None else list(cfg.compare.strategies),
                                  "--strategies" if given is not None else "compare.strategies")
@@ -43,15 +50,15 @@ def robust(
         console.print("note: robust.parameters is empty; every draw is the configured plant")
     n = samples or cfg.robust.samples
     used_seed = cfg.robust.seed if seed is None else seed
-    folder = resolve_out(out, "robust")
     man = Manifest("robust", cfg.resolved(), str(config), seed=used_seed,
                    extra={"samples": n, "strategies": names, **spec.describe(), "overrides": list(sets or [])})
-    with staged_run_dir(folder, overwrite=overwrite) as stage:
+    with multi_run(out, man, overwrite=overwrite, resume=resume,
+                   identity={"samples": n, "seed": used_seed, "strategies": names}) as run:
         with progress_bar("robust", n * len(names), enabled=not quiet) as upd:
             study = robust_study(str(config), tuple(sets or ()), samples=n, seed=used_seed, strategies=names,
-                                 executor=spec, progress=upd)
-        write_robust(stage, study)
-        man.finish().write(stage)
+                                 executor=spec, progress=upd, log=run.journal)
+        write_robust(run.stage, study)
+        folder = run.out
     if not quiet:
         summ = study.summary()
         rows = []
@@ -62,4 +69,4 @@ def robust(
         console.print(table(f"terminal SSE (mm^2) over {n} draws, seed {used_seed}",
                             ["strategy", "finished", "diverged", "median", "p90", "max"], rows,
                             caption=f"most influential parameter: {study.most_influential() or '-'}"))
-    console.print(f"results in {folder}")
+    console.print(f"results in {shown_text(str(folder))}")

@@ -12,8 +12,9 @@ from pathlib import Path
 import typer
 
 from flexctl.cli.app import app, console
-from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, compile_notice, fmt, load, progress_bar, resolve_out, table)
+from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, ResumeOpt, SchedulerOpt,
+                                SetOpt, WorkersOpt, compile_notice, fmt, load, multi_run, progress_bar, resolve_out,
+                                shown_text, table)
 from flexctl.errors import InputError
 from flexctl.experiments.strategies import strategy_specs
 
@@ -102,14 +103,6 @@ def _render_comparison(title: str, cmp, spread: dict | None = None) -> None:
                                 "Table 6 in compare.json / compare.csv"))
 
 
-def _write_comparison(stage: Path, cmp, runs: dict | None, sc) -> None:
-    from flexctl.io.runs import write_comparison, write_sim_run
-
-    write_comparison(stage, cmp, sc.describe())
-    for name, res in (runs or {}).items():
-        write_sim_run(stage / name, res, {"scenario": sc.describe()})
-
-
 def _run_all(label: str, names: list[str], k_max: int, quiet: bool, fn):
     """Run ``fn(progress)`` with one bar over every strategy's samples."""
     offset = {name: i * k_max for i, name in enumerate(names)}
@@ -131,39 +124,47 @@ def compare(
     executor: ExecutorName = ExecutorOpt,
     scheduler: str = SchedulerOpt,
     workers: int = WorkersOpt,
+    resume: bool = ResumeOpt,
     quiet: bool = QuietOpt,
 ) -> None:
-    """Strategies on the same scenario: SSE table against a baseline (paper Table 6) and a PD-gain sweep."""
+    """Strategies on the same scenario: SSE table against a baseline (paper Table 6) and a PD-gain sweep.
+
+    Each strategy's run and each bandwidth of the sweep is kept as it finishes: after Ctrl-C
+    or SIGTERM the folder holds them (manifest status interrupted) and --resume runs the rest.
+    """
     from flexctl.experiments.compare import compare as compare_runs
     from flexctl.experiments.compare import pd_sweep, select_strategies
     from flexctl.experiments.scenario import resolve_target, build_scenario
-    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+    from flexctl.io.results import Manifest, write_csv, write_json
+    from flexctl.io.runs import write_comparison, write_sim_run
 
     cfg = load(config, sets)
     compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
     spec = _executor(executor, workers, scheduler)
-    folder = resolve_out(out, "compare")
     man = Manifest.for_config("compare", cfg, extra={"strategies": names, "baseline": base})
-    with staged_run_dir(folder, overwrite=overwrite) as stage:
+    with multi_run(out, man, overwrite=overwrite, resume=resume,
+                   identity={"strategies": names, "baseline": base, "sweep": sweep}) as run:
+        stage = run.stage
         tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
-        cmp, runs = _run_all("compare", names, sc.settings.k_max, quiet,
-                             lambda cb: compare_runs(sc, names, base, progress=cb))
-        _write_comparison(stage, cmp, runs, sc)
+        cmp, _ = _run_all("compare", names, sc.settings.k_max, quiet,
+                          lambda cb: compare_runs(sc, names, base, progress=cb, log=run.journal, part="nominal",
+                                                  on_run=lambda n, r: write_sim_run(stage / n, r, {"scenario": sc.describe()})))
+        write_comparison(stage, cmp, sc.describe())
         if sweep:
             with progress_bar("PD-gain sweep", len(cfg.sweep.w_rad_s), enabled=not quiet) as upd:
                 sw = pd_sweep(cfg, tgt.get("target"), tgt.get("target_source"), workers=workers,
-                              strategies=names, baseline=base, executor=spec, progress=upd)
+                              strategies=names, baseline=base, executor=spec, progress=upd, log=run.journal)
             write_json(stage / "sweep" / "sweep.json", sw.to_dict())
             write_csv(stage / "sweep" / "sweep.csv", *sw.rows())
-        man.finish().write(stage)
+        folder = run.out
     if not quiet:
         _render_comparison("nominal case", cmp)
         if sweep:
             h, r = sw.rows()
             console.print(table(f"PD-gain sweep (improvement over {base})", h[:4], [x[:4] for x in r]))
-    typer.echo(f"results in {folder}")
+    typer.echo(f"results in {shown_text(str(folder))}")
 
 
 @app.command()
@@ -178,38 +179,47 @@ def noise(
     executor: ExecutorName = ExecutorOpt,
     scheduler: str = SchedulerOpt,
     workers: int = WorkersOpt,
+    resume: bool = ResumeOpt,
     quiet: bool = QuietOpt,
 ) -> None:
-    """Case 1: uniform noise on every measured angle, every strategy over several seeds."""
+    """Case 1: uniform noise on every measured angle, every strategy over several seeds.
+
+    Each seed is kept as it finishes: after Ctrl-C or SIGTERM the folder holds the finished
+    seeds (manifest status interrupted) and --resume runs the rest.
+    """
     from flexctl.experiments.compare import noise_study, select_strategies
     from flexctl.experiments.scenario import resolve_target, build_scenario
-    from flexctl.io.results import Manifest, staged_run_dir, write_csv, write_json
+    from flexctl.io.results import Manifest, write_csv, write_json
     from flexctl.io.runs import write_sim_run
 
     cfg = load(config, sets)
     compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
     spec = _executor(executor, workers, scheduler)
-    folder = resolve_out(out, "noise")
     n = seeds or cfg.cases.noise.seeds
     man = Manifest.for_config("noise", cfg, seed=cfg.cases.noise.seed,
                               extra={"seeds": n, "strategies": names, "baseline": base})
-    with staged_run_dir(folder, overwrite=overwrite) as stage:
+    with multi_run(out, man, overwrite=overwrite, resume=resume,
+                   identity={"seeds": n, "strategies": names, "baseline": base}) as run:
+        stage = run.stage
         tgt = resolve_target(cfg)
         sc = build_scenario(cfg, **tgt)
+
+        def write_first(runs: dict) -> None:  # the first seed's runs, for the figures, as soon as they finish
+            for name, res in runs.items():
+                write_sim_run(stage / f"seed{cfg.cases.noise.seed}" / name, res, {"scenario": sc.describe()})
+
         with progress_bar("noise seeds", n, enabled=not quiet) as upd:
-            study, first = noise_study(cfg, tgt.get("target"), tgt.get("target_source"), seeds=n,
-                                       workers=workers, strategies=names, baseline=base, executor=spec,
-                                       progress=upd)
+            study, _ = noise_study(cfg, tgt.get("target"), tgt.get("target_source"), seeds=n,
+                                   workers=workers, strategies=names, baseline=base, executor=spec,
+                                   progress=upd, log=run.journal, on_first=write_first)
         write_json(stage / "compare.json", {**study.to_dict(), "scenario": sc.describe()})
         write_csv(stage / "compare.csv", *study.mean_table().rows())
         write_csv(stage / "seeds.csv", *study.rows())
-        for name, res in (first or {}).items():
-            write_sim_run(stage / f"seed{study.seeds[0]}" / name, res, {"scenario": sc.describe()})
-        man.finish().write(stage)
+        folder = run.out
     if not quiet:
         _render_comparison(f"Case 1, noise: mean over {n} seeds", study.mean_table(), study.spread())
-    typer.echo(f"results in {folder}")
+    typer.echo(f"results in {shown_text(str(folder))}")
 
 
 @app.command()
@@ -224,32 +234,40 @@ def disturb(
     sets: list[str] = SetOpt,
     out: Path = OutOpt,
     overwrite: bool = OverwriteOpt,
+    resume: bool = ResumeOpt,
     quiet: bool = QuietOpt,
 ) -> None:
-    """Robustness cases: measurement offset (paper Case 2, default), physical torques, state steps, payload, sensing, delay."""
+    """Robustness cases: measurement offset (paper Case 2, default), physical torques, state steps, payload, sensing, delay.
+
+    Each strategy's run is kept as it finishes: after Ctrl-C or SIGTERM the folder holds
+    them (manifest status interrupted) and --resume runs the rest.
+    """
     from flexctl.experiments.cases import case_setup
     from flexctl.experiments.compare import compare as compare_runs
     from flexctl.experiments.compare import select_strategies
     from flexctl.experiments.scenario import scenario_from_config
-    from flexctl.io.results import Manifest, staged_run_dir
+    from flexctl.io.results import Manifest
+    from flexctl.io.runs import write_comparison, write_sim_run
 
     cfg = load(config, sets)
     compile_notice()
     names, base = select_strategies(cfg, _split(strategies), baseline)
-    folder = resolve_out(out, "disturb")
-    with staged_run_dir(folder, overwrite=overwrite) as stage:
-        sc = scenario_from_config(cfg)
-        setup = case_setup(cfg, _split(case), sc.model.n)
-        man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base,
-                                                         "cases": list(setup.names)})
-        cmp, runs = _run_all("disturb", names, sc.settings.k_max, quiet,
-                             lambda cb: compare_runs(sc, names, base, setup.corruption, setup.describe(), cb,
-                                                     conditions=setup.conditions))
-        _write_comparison(stage, cmp, runs, sc)
-        man.finish().write(stage)
+    sc = scenario_from_config(cfg)
+    setup = case_setup(cfg, _split(case), sc.model.n)
+    man = Manifest.for_config("disturb", cfg, extra={"strategies": names, "baseline": base,
+                                                     "cases": list(setup.names)})
+    with multi_run(out, man, overwrite=overwrite, resume=resume,
+                   identity={"strategies": names, "baseline": base, "cases": list(setup.names)}) as run:
+        stage = run.stage
+        cmp, _ = _run_all("disturb", names, sc.settings.k_max, quiet,
+                          lambda cb: compare_runs(sc, names, base, setup.corruption, setup.describe(), cb,
+                                                  conditions=setup.conditions, log=run.journal,
+                                                  on_run=lambda n, r: write_sim_run(stage / n, r, {"scenario": sc.describe()})))
+        write_comparison(stage, cmp, sc.describe())
+        folder = run.out
     if not quiet:
         _render_comparison(f"cases: {', '.join(setup.names)}", cmp)
-    typer.echo(f"results in {folder}")
+    typer.echo(f"results in {shown_text(str(folder))}")
 
 
 @app.command()

@@ -20,7 +20,7 @@ from flexctl.config.control import PDConfig
 from flexctl.config.schema import FlexctlConfig
 from flexctl.config.sim import DisturbanceCase, NoiseCase
 from flexctl.core.poly353 import Trajectory353
-from flexctl.experiments.executor import ExecutorSpec, run_tasks
+from flexctl.experiments.executor import ExecutorSpec, TaskLog, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, build_scenario
 from flexctl.experiments.strategies import check_strategy_names
@@ -118,6 +118,13 @@ class Comparison:
     def strategies(self) -> list[str]:
         return list(self.scores)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "Comparison":
+        """The comparison :meth:`to_dict` wrote (scores and case; the improvements are recomputed)."""
+        names = [f.name for f in fields(StrategyScore)]
+        return cls(d["baseline"], {n: StrategyScore(**{k: s[k] for k in names}) for n, s in d["strategies"].items()},
+                   dict(d.get("case") or {}))
+
     def improvement(self, name: str) -> dict:
         """Improvement of strategy ``name`` over the baseline (see :meth:`StrategyScore.improvement_over`)."""
         return self.scores[name].improvement_over(self.scores[self.baseline])
@@ -165,7 +172,8 @@ class Comparison:
 def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), baseline: str | None = None,
             corruption: CorruptionFactory | None = None, case: dict | None = None,
             progress: Callable[[str, int, int], None] | None = None,
-            conditions: RunConditions | None = None) -> tuple[Comparison, dict[str, SimResult]]:
+            conditions: RunConditions | None = None, log: TaskLog | None = None, part: str = "strategies",
+            on_run: Callable[[str, SimResult], None] | None = None) -> tuple[Comparison, dict[str, SimResult]]:
     """Run every strategy on ``sc`` (same corruption draws for all) and score them against ``baseline``.
 
     Parameters
@@ -181,17 +189,34 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
         ``progress(strategy, k, k_max)`` after every sample.
     conditions : RunConditions, optional
         Physical disturbances, sensing and compute delay (:func:`flexctl.experiments.cases.case_setup`).
+    log : TaskLog, optional
+        Task log of an interruptible study (:func:`flexctl.experiments.executor.run_tasks`): a
+        strategy it holds under ``part`` is not run again (its score is taken from it), and
+        each finished strategy's score is logged, after ``on_run(name, result)`` (to write
+        its files). The returned runs are those run now.
     """
     names = check_strategy_names(list(strategies), "strategies")
     base = baseline or names[0]
     if base not in names:
         raise ValueError(f"baseline {base!r} is not among the strategies {names}")
+    done = log.done(part) if log is not None else {}
+    if log is not None:
+        log.expect(part, names)
     results: dict[str, SimResult] = {}
+    scores: dict[str, StrategyScore] = {}
     for name in names:
+        if name in done:
+            scores[name] = StrategyScore(**done[name])
+            continue
         cb = None if progress is None else (lambda k, K, name=name: progress(name, k, K))
         results[name] = run_strategy(sc, make_strategy(name, sc), corruption() if corruption else None, cb,
                                      conditions)
-    table = Comparison(base, {n: StrategyScore.from_result(r) for n, r in results.items()}, case or {})
+        scores[name] = StrategyScore.from_result(results[name])
+        if on_run is not None:
+            on_run(name, results[name])
+        if log is not None:
+            log.record(part, name, scores[name].to_dict())
+    table = Comparison(base, scores, case or {})
     return table, results
 
 
@@ -255,10 +280,15 @@ def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_
                 case: NoiseCase | None = None, seeds: int | None = None, workers: int | None = None,
                 keep_first: bool = True, strategies: Sequence[str] = ("pd", "hierarchical"),
                 baseline: str | None = None, executor: str | ExecutorSpec = "local",
-                progress: Callable[[int, int], None] | None = None) -> tuple[NoiseStudy, dict[str, SimResult] | None]:
+                progress: Callable[[int, int], None] | None = None, log: TaskLog | None = None,
+                on_first: Callable[[dict[str, SimResult]], None] | None = None,
+                ) -> tuple[NoiseStudy, dict[str, SimResult] | None]:
     """Case 1 on ``seeds`` consecutive seeds from ``case.seed``, on the executor (local processes or Dask).
 
-    Returns the study and the runs of the first seed (for figures) when ``keep_first``.
+    Returns the study and the runs of the first seed (for figures) when ``keep_first``;
+    ``on_first(runs)`` is called with them as soon as that seed finishes. With a ``log``
+    (see :func:`flexctl.experiments.executor.run_tasks`) the seeds it holds are not run
+    again (the first seed's runs are then None: its files are the earlier run's).
     Every seed's result is independent of the executor and the number of workers.
     """
     case = case or cfg.cases.noise
@@ -267,7 +297,11 @@ def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_
     names = list(strategies)
     jobs = [(cfg, target, target_source, case, s, keep_first and i == 0, names, baseline or names[0])
             for i, s in enumerate(seed_list)]
-    outs = run_tasks(_noise_seed, jobs, executor=executor, workers=workers, progress=progress)
+    outs = run_tasks(_noise_seed, jobs, executor=executor, workers=workers, progress=progress, log=log,
+                     part="seeds", keys=[f"seed={s}" for s in seed_list], encode=lambda o: o[0].to_dict(),
+                     decode=lambda v: (Comparison.from_dict(v), None),
+                     on_result=None if on_first is None else
+                     (lambda i, o: on_first(o[1]) if i == 0 and o[1] is not None else None))
     study = NoiseStudy(seed_list, [o[0] for o in outs],
                        {"kind": "noise", "amplitude_rad": case.amplitude_rad, "distribution": "uniform",
                         "first_seed": case.seed, "seeds": n})
@@ -320,9 +354,14 @@ def pd_sweep(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_sou
              w_list: list[float] | None = None, workers: int | None = None,
              strategies: Sequence[str] = ("pd", "hierarchical"), baseline: str | None = None,
              executor: str | ExecutorSpec = "local",
-             progress: Callable[[int, int], None] | None = None) -> SweepResult:
-    """The comparison for each PD bandwidth in ``w_list`` (default ``cfg.sweep.w_rad_s``)."""
+             progress: Callable[[int, int], None] | None = None, log: TaskLog | None = None) -> SweepResult:
+    """The comparison for each PD bandwidth in ``w_list`` (default ``cfg.sweep.w_rad_s``).
+
+    With a ``log`` (see :func:`flexctl.experiments.executor.run_tasks`) the bandwidths it
+    holds are not run again."""
     ws = list(w_list or cfg.sweep.w_rad_s)
     names = list(strategies)
     jobs = [(cfg, target, target_source, w, names, baseline or names[0]) for w in ws]
-    return SweepResult(ws, run_tasks(_sweep_one, jobs, executor=executor, workers=workers, progress=progress))
+    return SweepResult(ws, run_tasks(_sweep_one, jobs, executor=executor, workers=workers, progress=progress,
+                                     log=log, part="pd_sweep", keys=[f"w_rad_s={w!r}" for w in ws],
+                                     encode=Comparison.to_dict, decode=Comparison.from_dict))

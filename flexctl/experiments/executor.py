@@ -36,11 +36,11 @@ import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Any, Callable, Iterator, Protocol, Sequence, TypeVar
 
 from flexctl.errors import InputError
 
-__all__ = ["EXECUTORS", "ExecutorSpec", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
+__all__ = ["EXECUTORS", "ExecutorSpec", "TaskLog", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
 
 EXECUTORS = ("local", "dask")
 
@@ -117,20 +117,24 @@ def _die_with_parent(parent_pid: int) -> None:
 
 
 def _worker_init(parent_pid: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # Ctrl-C and SIGTERM (sent to the whole process group by a terminal, `timeout` or a batch
+    # scheduler) are the parent's to handle: it keeps the finished results and stops the workers
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _die_with_parent(parent_pid)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop the workers now (SIGKILL: they ignore SIGINT and SIGTERM, and hold nothing to save),
+    join them and then the pool, so that its queues and semaphores are released."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
-            p.terminate()
+            p.kill()
     for p in procs:
         p.join(5.0)
-        if p.is_alive():
-            p.kill()
+    pool.shutdown(wait=True)  # the pool's manager thread sees the dead workers and closes its queues
 
 
 def _iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[tuple[int, R]]:
@@ -238,10 +242,47 @@ def iter_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | Exec
 
 def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | ExecutorSpec = "local",
               workers: int | None = None, scheduler: str | None = None,
-              progress: Progress | None = None) -> list[R]:
-    """:func:`iter_tasks`, collected: the results in task order (whatever order they finished in)."""
+              progress: Progress | None = None, log: "TaskLog | None" = None, part: str = "tasks",
+              keys: Sequence[str] | None = None, encode: Callable[[R], Any] | None = None,
+              decode: Callable[[Any], R] | None = None,
+              on_result: Callable[[int, R], None] | None = None) -> list[R]:
+    """:func:`iter_tasks`, collected: the results in task order (whatever order they finished in).
+
+    With a ``log`` (:class:`TaskLog`, e.g. :class:`flexctl.io.multirun.TaskJournal`), a task
+    whose key (``keys[i]``, default ``str(i)``) the log holds for ``part`` is not run: its
+    result is ``decode(logged value)``; every task that finishes is logged at once as
+    ``encode(result)`` (a JSON-ready value), so an interrupted study keeps what finished
+    and a resumed one runs only the rest. ``on_result(i, result)`` is called for each task
+    that runs as it finishes, before it is logged (to write its files first).
+    ``progress`` counts the tasks that run.
+    """
+    keys = [str(i) for i in range(len(tasks))] if keys is None else list(keys)
     out: list[Any] = [None] * len(tasks)
-    for i, res in iter_tasks(fn, tasks, executor=executor, workers=workers, scheduler=scheduler,
-                             progress=progress):
-        out[i] = res
+    done = log.done(part) if log is not None else {}
+    todo = [i for i, k in enumerate(keys) if k not in done]
+    for i, k in enumerate(keys):
+        if k in done:
+            out[i] = decode(done[k]) if decode else done[k]
+    if log is not None:
+        log.expect(part, keys)
+    for j, res in iter_tasks(fn, [tasks[i] for i in todo], executor=executor, workers=workers,
+                             scheduler=scheduler, progress=progress):
+        out[todo[j]] = res
+        if on_result is not None:
+            on_result(todo[j], res)
+        if log is not None:
+            log.record(part, keys[todo[j]], encode(res) if encode else res)
     return out
+
+
+class TaskLog(Protocol):
+    """Where a study logs its finished tasks (see :func:`run_tasks`); the IO lives in the implementation."""
+
+    def done(self, part: str) -> dict[str, Any]:
+        """The logged results of ``part`` by task key (from an interrupted run being resumed)."""
+
+    def expect(self, part: str, keys: Sequence[str]) -> None:
+        """The keys of every task of ``part`` (what an interruption reports as missing)."""
+
+    def record(self, part: str, key: str, value: Any) -> None:
+        """Log one finished task (durably, before the next is reported)."""

@@ -26,7 +26,7 @@ from flexctl.config.plant import SCALE_PARAMETERS, Distribution, PlantConfig, Ro
 from flexctl.config.schema import FlexctlConfig, load_config
 from flexctl.errors import SimulationError, SolverError
 from flexctl.experiments.cases import case_setup
-from flexctl.experiments.executor import ExecutorSpec, run_tasks
+from flexctl.experiments.executor import ExecutorSpec, TaskLog, run_tasks
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import Scenario, scenario_from_config, simulated_plant
 from flexctl.experiments.strategies import check_strategy_names
@@ -260,7 +260,7 @@ class RobustStudy:
 def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: int | None = None,
                  seed: int | None = None, strategies: Sequence[str] | None = None,
                  executor: ExecutorSpec | str = "local", workers: int | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> RobustStudy:
+                 progress: Callable[[int, int], None] | None = None, log: TaskLog | None = None) -> RobustStudy:
     """The Monte-Carlo of ``config``'s ``robust:`` section (``samples``, ``seed`` default from it).
 
     Parameters
@@ -272,6 +272,9 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     executor, workers : ExecutorSpec or str, int, optional
         Where the runs go (:mod:`flexctl.experiments.executor`; default a local pool
         of CPU-count processes); the result does not depend on it.
+    log : TaskLog, optional
+        Task log of an interruptible run (:func:`flexctl.experiments.executor.run_tasks`):
+        the draws it holds are not run again, each finished one is logged.
     """
     cfg = _load(config, overrides)
     rob = cfg.robust
@@ -281,7 +284,8 @@ def robust_study(config: ConfigRef, overrides: Sequence[str] = (), *, samples: i
     sc = scenario_from_config(cfg)
     case_setup(cfg, list(rob.cases), sc.model.n)  # bad cases fail before any work
     tasks = [(config, tuple(overrides), i, s, seed) for i in range(samples) for s in names]
-    rows = run_tasks(robust_job, tasks, executor=executor, workers=workers, progress=progress)
+    rows = run_tasks(robust_job, tasks, executor=executor, workers=workers, progress=progress, log=log,
+                     part="draws", keys=[f"draw={t[2]}/{t[3]}" for t in tasks])
     dists = {name: d.model_dump(exclude_none=True) for name, d in rob.parameters.items()}
     return RobustStudy(names, parameter_columns(rob, sc.model.n), rows, seed, samples, dists, list(rob.cases),
                        rob.diverged_above_mm)

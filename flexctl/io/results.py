@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -42,6 +42,11 @@ __all__ = [
     "to_jsonable",
     "prepare_run_dir",
     "staged_run_dir",
+    "stale_partials",
+    "partials_near",
+    "clean_partials",
+    "read_marker",
+    "PARTIAL_MARKER",
     "default_out_dir",
     "Manifest",
     "git_commit",
@@ -153,7 +158,13 @@ def read_csv_columns(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 MANIFEST = "manifest.json"
 STAGE_PREFIX = ".flexctl-stage-"
+STAGE_SUFFIX = ".partial"
+PARTIAL_MARKER = ".flexctl-partial.json"
+"""Written into every staging folder when it is made (who stages it, for which folder); removed
+before the folder moves into place. A ``*.partial`` folder with it is flexctl's own: one left by a
+killed run is named by the next run and removed by ``flexctl clean``."""
 _MAX_MANIFEST_BYTES = 50_000_000
+_MAX_MARKER_BYTES = 100_000
 
 
 def _refuse_special(out: Path) -> None:
@@ -285,12 +296,91 @@ def prepare_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Path:
     return out
 
 
+def _listed(folder: Path) -> list[str]:
+    """The files a manifest of ``folder`` lists: everything in it but the manifest and the stage marker."""
+    return [f for f in _walk_files(folder) if f not in (MANIFEST, PARTIAL_MARKER)]
+
+
 def _list_in_manifest(stage: Path) -> None:
     m = stage / MANIFEST
     if m.is_file():
         data = json.loads(m.read_text(encoding="utf-8"))
-        data["files"] = [f for f in _walk_files(stage) if f != MANIFEST]
+        data["files"] = _listed(stage)
         write_json(m, data)
+
+
+def _write_marker(stage: Path, out: Path) -> None:
+    write_json(stage / PARTIAL_MARKER, {"flexctl_partial": 1, "pid": os.getpid(), "host": platform.node(),
+                                        "out": str(out.absolute()), "started": _iso(time.time())})
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The stage marker of ``folder`` (a dict) or None when it has none (not flexctl's stage)."""
+    m = Path(folder) / PARTIAL_MARKER
+    try:
+        if m.is_symlink() or not m.is_file():
+            return None
+        with m.open("rb") as fh:
+            data = json.loads(fh.read(_MAX_MARKER_BYTES + 1)[:_MAX_MARKER_BYTES + 1].decode("utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    return data if isinstance(data, dict) and data.get("flexctl_partial") == 1 else None
+
+
+def _alive(pid: Any) -> bool:
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def stale_partials(folder: str | os.PathLike) -> list[Path]:
+    """The staging folders directly in ``folder`` left by a flexctl run that is no longer running
+    (killed, or its machine lost power): hidden ``*.partial`` folders holding flexctl's marker, whose
+    process, on this machine, is gone. Nothing else is ever listed."""
+    folder = Path(folder)
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError:
+        return []
+    found = []
+    for e in entries:
+        if not (e.name.startswith(".") and e.name.endswith(STAGE_SUFFIX)) or e.is_symlink() or not e.is_dir():
+            continue
+        marker = read_marker(e)
+        if marker is not None and marker.get("host") == platform.node() and not _alive(marker.get("pid")):
+            found.append(e)
+    return found
+
+
+def partials_near(out: str | os.PathLike) -> list[Path]:
+    """Stale staging folders (see :func:`stale_partials`) beside ``out`` and inside it."""
+    out = Path(out)
+    return stale_partials(out.parent) + (stale_partials(out) if out.is_dir() else [])
+
+
+def clean_partials(root: str | os.PathLike, max_depth: int = 4) -> list[Path]:
+    """Remove the stale staging folders under ``root`` (``root`` and folders below it, down to
+    ``max_depth`` levels, symbolic links not followed); return what was removed.
+
+    Only folders :func:`stale_partials` lists are removed: hidden ``*.partial`` folders with
+    flexctl's marker whose run is gone. A user's file or folder is never touched.
+    """
+    root = Path(root)
+    removed: list[Path] = []
+    for dirpath, dirnames, _files in os.walk(root):
+        depth = len(Path(dirpath).relative_to(root).parts)
+        for stage in stale_partials(dirpath):
+            shutil.rmtree(stage)
+            removed.append(stage)
+        dirnames[:] = [d for d in dirnames if not d.endswith(STAGE_SUFFIX) and depth < max_depth
+                       and not (Path(dirpath) / d).is_symlink()]
+    return removed
 
 
 def _keep(stage: Path, out: Path, why: str) -> OutputError:
@@ -306,13 +396,17 @@ def _keep(stage: Path, out: Path, why: str) -> OutputError:
 
 
 @contextlib.contextmanager
-def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
+def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False,
+                   keep: "Callable[[Path, BaseException], bool] | None" = None) -> Iterator[Path]:
     """Write a whole run folder safely: stage it, then move it into place.
 
     Yields a temporary folder (a hidden sibling of ``out``, or a hidden folder inside an
-    existing ``out`` so that a mount point or a symbolic link to a folder works). On
-    normal exit the run moves into ``out``; on an exception the stage is deleted, so a
-    failed or interrupted run leaves nothing that looks complete.
+    existing ``out`` so that a mount point or a symbolic link to a folder works), marked
+    as flexctl's (:data:`PARTIAL_MARKER`). On normal exit the run moves into ``out``; on an
+    exception the stage is deleted, so a failed run leaves nothing that looks complete.
+    On an interrupt (Ctrl-C, SIGTERM: a ``KeyboardInterrupt``) ``keep(stage, exc)`` may
+    say to keep what finished: it writes a manifest saying so and returns True; the stage
+    then moves into ``out`` like a finished one and the interrupt goes on.
 
     ``out`` must be absent or empty, or (with ``overwrite``) hold an earlier flexctl run:
     a flexctl ``manifest.json`` and only the files it lists. Nothing else is ever
@@ -332,15 +426,29 @@ def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False) -> Iterat
     before = _state(out)
     try:
         if out.is_dir():
-            stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, suffix=".partial", dir=out))
+            stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, suffix=STAGE_SUFFIX, dir=out))
         else:
             out.parent.mkdir(parents=True, exist_ok=True)
-            stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+            stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=STAGE_SUFFIX, dir=out.parent))
         os.chmod(stage, 0o777 & ~_UMASK)
+        _write_marker(stage, out)
     except OSError as exc:
         raise OutputError(f"cannot create output folder {out}: {exc.strerror}") from None
     try:
         yield stage
+    except BaseException as exc:
+        if not (isinstance(exc, KeyboardInterrupt) and keep is not None and keep(stage, exc)):
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+        _publish(stage, out, overwrite, before)
+        raise
+    _publish(stage, out, overwrite, before)
+
+
+def _publish(stage: Path, out: Path, overwrite: bool, before: tuple | None) -> None:
+    """Move a finished ``stage`` into ``out`` (see :func:`staged_run_dir`)."""
+    try:
+        (stage / PARTIAL_MARKER).unlink(missing_ok=True)
         _list_in_manifest(stage)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
@@ -459,5 +567,5 @@ class Manifest:
         """Write ``manifest.json`` listing the files already in ``folder`` (what flexctl wrote:
         ``--overwrite`` later replaces those and nothing else)."""
         folder = Path(folder)
-        files = [f for f in _walk_files(folder) if f != MANIFEST] if folder.is_dir() else []
+        files = _listed(folder) if folder.is_dir() else []
         return write_json(folder / MANIFEST, {**self.to_dict(), "files": files})
