@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from flexctl.cli.app import app, console
+from flexctl.cli.app import app, console, say
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, ResumeOpt, SchedulerOpt,
                                 SetOpt, WorkersOpt, compile_notice, fmt, load, multi_run, progress_bar, resolve_out,
                                 shown_text, table)
@@ -275,14 +275,20 @@ def plot(
     run_dir: Path = typer.Argument(..., help="A result folder written by flexctl (simulate, compare, noise, ...)."),
     out: Path = typer.Option(None, "--out", "-o", help="Where to put the PNGs (default RUN_DIR/figures)."),
 ) -> None:
-    """Draw the figures of a result folder (terminal trajectories, joint angles, sweep)."""
-    from flexctl.io.figures import plot_run_dir  # noqa: PLC0415 - matplotlib import is slow
+    """Draw the figures of a result folder (terminal trajectories, joint angles, sweep).
+
+    Every kind of result folder flexctl writes (simulate, compare, noise, disturb, plan,
+    sweep, robust, hw). A file already there that flexctl did not write is never replaced:
+    the figure goes beside it (NAME.flexctl.png) and the message says so. The figures
+    written into RUN_DIR are added to its manifest.json.
+    """
+    from flexctl.io.plotting import plot_result_folder  # noqa: PLC0415 - matplotlib import is slow
 
     if not run_dir.is_dir():
-        raise InputError(f"RUN_DIR: {run_dir} is not a folder")
-    paths = plot_run_dir(run_dir, out)
-    if not paths:
-        raise InputError(f"RUN_DIR: {run_dir} holds nothing flexctl can plot (no timeseries.csv, "
-                         "pd/ and hierarchical/ runs, or sweep/)")
-    for p in paths:
-        console.print(str(p))
+        raise InputError(f"RUN_DIR: {shown_text(str(run_dir))} is not a folder")
+    outcome = plot_result_folder(run_dir, out)
+    for p in outcome.paths:
+        console.print(shown_text(str(p)))
+    for wanted, written in outcome.beside:
+        say(f"note: {shown_text(str(wanted))} is not a file flexctl wrote; kept it and wrote {shown_text(str(written))}",
+            err=True)

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import typer
 
-from flexctl.cli.app import app, console, err_console
+from flexctl.cli.app import app, console, err_console, interrupt_reported
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, progress_bar, resolve_out, table)
+                                WorkersOpt, progress_bar, resolve_out, shown_text, table)
 from flexctl.errors import InputError
 
 
@@ -76,7 +76,8 @@ def sweep(
         man.extra["status"] = "interrupted" if stopped else "failed"
         man.finish().write(folder)
         err_console.print(f"sweep {'interrupted' if stopped else 'stopped'}; the finished runs are in "
-                          f"{folder / SWEEP_CSV}; the same command with --resume completes it")
+                          f"{shown_text(str(folder / SWEEP_CSV))}; the same command with --resume completes it")
+        interrupt_reported()
         raise
     wanted = {t.row_key for t in plan.tasks}
     rows = [r for r in read_sweep_csv(folder / SWEEP_CSV)[1] if row_key(r, plan.keys) in wanted]
@@ -91,7 +92,7 @@ def sweep(
     if errors:
         err_console.print(f"warning: {errors} runs raised an unexpected error (status 'error' in {SWEEP_CSV}); "
                           "this is a bug in flexctl, please report it with the reason column")
-    console.print(f"results in {folder}")
+    console.print(f"results in {shown_text(str(folder))}")
 
 
 def _render(summary: dict) -> None:

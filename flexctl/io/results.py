@@ -39,10 +39,12 @@ __all__ = [
     "write_csv",
     "read_csv",
     "read_csv_columns",
+    "read_csv_text",
     "to_jsonable",
     "prepare_run_dir",
     "staged_run_dir",
     "stale_partials",
+    "flexctl_files",
     "partials_near",
     "clean_partials",
     "read_marker",
@@ -150,6 +152,14 @@ def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     return header, np.asarray(data, dtype=float).reshape(-1, len(header))
 
 
+def read_csv_text(path: str | os.PathLike) -> tuple[list[str], list[list[str]]]:
+    """Read a CSV as text: (header, rows of cells)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        r = csv.reader(fh)
+        header = next(r)
+        return header, [row for row in r if row]
+
+
 def read_csv_columns(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """The columns of a numeric CSV by header name."""
     header, data = read_csv(path)
@@ -198,6 +208,12 @@ def _walk_files(folder: Path) -> list[str]:
 def _entries(folder: Path) -> list[str]:
     """Top-level entries of ``folder`` other than run stages."""
     return sorted(e.name for e in folder.iterdir() if not e.name.startswith(STAGE_PREFIX))
+
+
+def flexctl_files(folder: str | os.PathLike) -> set[str] | None:
+    """The files of ``folder`` that flexctl wrote (relative POSIX paths, from its ``manifest.json``),
+    or None when it holds no flexctl manifest."""
+    return _flexctl_files(Path(folder))
 
 
 def _flexctl_files(folder: Path) -> set[str] | None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from flexctl.io.results import write_csv, write_json
 
-__all__ = ["write_robust", "plot_robust", "write_robustness_study"]
+__all__ = ["write_robust", "read_robust", "plot_robust", "write_robustness_study"]
 
 
 def write_robust(folder: Path, study, extra: dict | None = None, figures: bool = True) -> list[Path]:
@@ -20,6 +20,36 @@ def write_robust(folder: Path, study, extra: dict | None = None, figures: bool =
     if figures:
         paths += plot_robust(study, folder / "figures")
     return paths
+
+
+def read_robust(folder: Path):
+    """The :class:`~flexctl.experiments.robust.RobustStudy` of a ``flexctl robust`` folder (robust.json +
+    samples.csv), for its figures; the drawn parameters are the columns of samples.csv."""
+    import json  # noqa: PLC0415
+
+    from flexctl.experiments.robust import RobustStudy  # noqa: PLC0415
+    from flexctl.io.results import read_csv_text  # noqa: PLC0415
+
+    folder = Path(folder)
+    d = json.loads((folder / "robust.json").read_text(encoding="utf-8"))
+    header, cells = read_csv_text(folder / "samples.csv")
+    i_sse = header.index("terminal_sse_mm2")
+    columns = header[3:i_sse]
+    joints = [h for h in header if h.startswith("joint") and h.endswith("_sse_deg2")]
+
+    def num(x: str) -> float:
+        return float(x) if x not in ("", None) else float("nan")
+
+    rows = []
+    for c in cells:
+        r = dict(zip(header, c))
+        row = {"draw": int(r["draw"]), "strategy": r["strategy"], "status": r["status"],
+               "params": {k: num(r[k]) for k in columns}}
+        if r["status"] == "ok":
+            row.update(terminal_sse_mm2=num(r["terminal_sse_mm2"]), joint_sse_deg2=[num(r[j]) for j in joints])
+        rows.append(row)
+    return RobustStudy(list(d["strategies"]), columns, rows, d["seed"], d["samples"], d.get("distributions", {}),
+                       list(d.get("cases", [])), d.get("diverged_above_mm"))
 
 
 def write_robustness_study(folder: Path, study, figures: bool = True) -> list[Path]:
