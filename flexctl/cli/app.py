@@ -127,18 +127,25 @@ err_console = _LazyConsole(stderr=True, highlight=False, markup=False)
 console = _LazyConsole(highlight=False, markup=False)
 
 
+def _escaped(text: str) -> str:
+    """``text`` line by line through :func:`flexctl.cli.common.shown_text` (control characters escaped)."""
+    from flexctl.cli.common import shown_text  # noqa: PLC0415 - common imports this module
+
+    return "\n".join(shown_text(line) for line in str(text).split("\n"))
+
+
 def say(text: str, style: str | None = None, *, err: bool = False) -> None:
-    """Print ``text`` literally (never as markup), optionally in one rich ``style``."""
+    """Print ``text`` literally (never as markup, control characters escaped), optionally in one rich ``style``."""
     from rich.text import Text  # noqa: PLC0415 - rich only when something is printed
 
-    (err_console if err else console).print(Text(text, style=style or ""), soft_wrap=True)
+    (err_console if err else console).print(Text(_escaped(text), style=style or ""), soft_wrap=True)
 
 
 def say_error(label: str, text: str) -> None:
-    """``label: text`` on stderr, the label in bold red, the text literally."""
+    """``label: text`` on stderr, the label in bold red, the text literally (control characters escaped)."""
     from rich.text import Text  # noqa: PLC0415
 
-    err_console.print(Text.assemble((f"{label}:", "bold red"), " ", text), soft_wrap=True)
+    err_console.print(Text.assemble((f"{label}:", "bold red"), " ", _escaped(text)), soft_wrap=True)
 
 
 def _version_callback(value: bool) -> None:

@@ -139,17 +139,52 @@ def shown_text(text: Any) -> str:
 
     Tabs, newlines, ESC and every other C0/C1 control character or bidi override become
     ``\\xNN`` / ``\\uNNNN`` escapes, so a file name or a robot name can never move the cursor,
-    change colours or hide text on the terminal. Everything else is left as it is.
+    change colours or hide text on the terminal. Everything else is left as it is (so the
+    function is idempotent: escaping twice changes nothing). Used by ``say``, ``say_error``
+    and :func:`table`, so every message and table cell goes through it.
     """
     import unicodedata  # noqa: PLC0415
 
     out = []
     for ch in str(text):
-        if ch == "\\" or not (ch.isprintable() or ch == " ") or unicodedata.category(ch) in ("Cc", "Cf"):
-            out.append(ch.encode("unicode_escape").decode("ascii") if ch != "\\" else "\\")
+        if not (ch.isprintable() or ch == " ") or unicodedata.category(ch) in ("Cc", "Cf"):
+            out.append(ch.encode("unicode_escape").decode("ascii"))
         else:
             out.append(ch)
     return "".join(out)
+
+
+def check_port_path(port: str, label: str) -> None:
+    """Refuse a port that names a regular file or a folder (a serial port is a device, a pty or a
+    URL such as ``socket://``): a clear :class:`HardwareError` instead of the serial library's
+    "Inappropriate ioctl for device". A path that does not exist is left to the serial layer."""
+    import os  # noqa: PLC0415
+    import stat  # noqa: PLC0415
+
+    from flexctl.errors import HardwareError  # noqa: PLC0415
+
+    if "://" in port:
+        return
+    try:
+        mode = os.stat(port).st_mode
+    except OSError:
+        return
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        kind = "a regular file" if stat.S_ISREG(mode) else "a folder"
+        raise HardwareError(f"{label}: {shown_text(port)} is {kind}, not a serial port (expected a device such "
+                            "as /dev/ttyUSB0 or /dev/rfcomm0, or a pty of `flexctl hw emulate`)")
+
+
+def announce_bench(session: Any, n_targets: int) -> None:
+    """Check the bench session's port paths, then say what runs (the log is named when it is written)."""
+    from flexctl.cli.app import say  # noqa: PLC0415
+
+    if not session.dry_run and session.arm_port:
+        check_port_path(session.arm_port, "--port")
+    for name, port in session.sensor_ports.items():
+        check_port_path(port, f"--sensor-port {shown_text(name)}")
+    say(f"bench: {shown_text(session.strategy)}, {n_targets} targets"
+        + (" (dry run: the arm port is not used)" if session.dry_run else ""), "dim", err=True)
 
 
 def fmt(x: Any, digits: int = 4) -> str:
@@ -174,9 +209,12 @@ def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], cap
 
     t = Table(title=title, caption=caption, show_lines=False, header_style="bold")
     for i, c in enumerate(columns):
-        t.add_column(c, justify="left" if i == 0 else "right")
+        # fold: a long cell (a strategy name, a swept key=value) continues on the next line at a
+        # narrow terminal instead of being cut with an ellipsis, so no value is ever lost
+        t.add_column(c, justify="left" if i == 0 else "right", overflow="fold")
     for r in rows:
-        t.add_row(*[v if isinstance(v, str) else fmt(v) for v in r])
+        t.add_row(*["\n".join(shown_text(x) for x in v.split("\n")) if isinstance(v, str) else fmt(v)
+                    for v in r])
     return t
 
 

@@ -21,7 +21,7 @@ from rich.table import Table
 from typer.core import TyperGroup
 
 from flexctl.cli.app import app, console, say
-from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, load, resolve_out
+from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, announce_bench, load, resolve_out
 from flexctl.errors import HardwareError, InputError, SafetyStop
 from flexctl.hw.emulator import FAULTS_HELP  # the option's help text (this module loads only for `hw`)
 
@@ -133,8 +133,7 @@ def run(
                            dry_run, str(calibration) if calibration else None,
                            str(servo_model) if servo_model else None)
     folder = resolve_out(out, "hw")
-    say(f"bench: {strat}, {len(hw.targets)} targets, log {folder / 'log.csv'}"
-        + (" (dry run: the arm port is not used)" if dry_run else ""), "dim", err=True)
+    announce_bench(session, len(hw.targets))  # checks the port paths first; names the log only once it exists
     result, folder = run_session(cfg, session, folder, overwrite=overwrite, config_file=str(config),
                                  overrides=list(cfg.overrides),
                                  on_event=lambda msg: say(msg, "dim", err=True))

@@ -80,7 +80,7 @@ def simulate(
         man.finish().write(stage)
     if not quiet:
         _render_summary(res)
-    typer.echo(f"results in {folder}")
+    typer.echo(f"results in {shown_text(str(folder))}")
 
 
 def _render_comparison(title: str, cmp, spread: dict | None = None) -> None:

@@ -95,13 +95,29 @@ def sweep(
     console.print(f"results in {shown_text(str(folder))}")
 
 
+def short_keys(keys: list[str]) -> dict[str, str]:
+    """Each dotted key by its shortest dotted suffix that no other key ends with (``w_rad_s`` for
+    ``control.pd.w_rad_s``): a narrow table keeps the value and abbreviates the key."""
+    out = {}
+    for k in keys:
+        parts = k.split(".")
+        for n in range(1, len(parts) + 1):
+            cand = ".".join(parts[-n:])
+            if not any(o != k and (o == cand or o.endswith("." + cand)) for o in keys):
+                break
+        out[k] = cand
+    return out
+
+
 def _render(summary: dict) -> None:
     rows = []
     for s, e in summary["strategies"].items():
         st = e["status"]
         best = e.get("best")
-        point = "\n".join(f"{k}={v}" for k, v in best["point"].items()) if best else "-"
+        short = short_keys(list(best["point"])) if best else {}
+        point = "\n".join(f"{short[k]}={v}" for k, v in best["point"].items()) if best else "-"
         rows.append([s, str(e["runs"]), str(st["ok"]), str(st["diverged"]), str(st["failed"] + st["error"]),
                      best["terminal_sse_mm2"] if best else None, point])
     console.print(table("sweep: terminal SSE (mm^2)", ["strategy", "runs", "ok", "diverged", "failed",
-                                                        "best SSE", "best point"], rows))
+                                                        "best SSE", "best point"], rows,
+                        caption="best point: swept keys shortened to their last parts (full keys in sweep.json)"))

@@ -51,10 +51,11 @@ def _draw(folder: Path, tmp: Path) -> list[Path]:
     return paths
 
 
-def _beside(dest: Path) -> Path:
+def _beside(dest: Path, is_ours) -> Path:
+    """The first free name beside ``dest`` (or one flexctl wrote there before: an earlier plot's)."""
     for i in range(1, 1000):
         cand = dest.with_name(f"{dest.stem}.flexctl{'' if i == 1 else f'-{i}'}{dest.suffix}")
-        if not cand.exists() and not cand.is_symlink():
+        if (not cand.exists() and not cand.is_symlink()) or is_ours(cand):
             return cand
     raise OutputError(f"{dest}: too many files named {dest.stem}.flexctl-N{dest.suffix} beside it")
 
@@ -88,11 +89,14 @@ def plot_result_folder(folder: str | Path, out_dir: str | Path | None = None) ->
     outcome = PlotOutcome()
     with tempfile.TemporaryDirectory(prefix="flexctl-plot-") as tmp:
         drawn = _draw(folder, Path(tmp))
+        def is_ours(dest: Path) -> bool:
+            return inside and not dest.is_symlink() and \
+                dest.resolve().relative_to(folder.resolve()).as_posix() in ours
+
         for p in drawn:
             dest = target / p.relative_to(Path(tmp) / "figures")
-            rel = dest.resolve().relative_to(folder.resolve()).as_posix() if inside else None
-            if (dest.exists() or dest.is_symlink()) and (rel is None or rel not in ours):
-                wanted, dest = dest, _beside(dest)
+            if (dest.exists() or dest.is_symlink()) and not is_ours(dest):
+                wanted, dest = dest, _beside(dest, is_ours)
                 outcome.beside.append((wanted, dest))
             if not _inside(dest.parent, target) and dest.parent.exists():
                 raise OutputError(f"{dest.parent} leads out of {target} (a symbolic link); nothing written there")
