@@ -121,8 +121,17 @@ def test_stream_faults_are_skipped_counted_and_survived(bench_config, tmp_path_f
         assert st["dropped_bytes"] > 0 and st["bad_checksums"] > 0, name
         assert st["angle_packets"] > 100
     assert s["arm_dropped_bytes"] > 0  # boot text + garbage before the board's replies
+    # The 0.6 deg of a run on time. A period late (measured: overruns, deferred servo updates,
+    # which a loaded machine causes) can miss a rest correction, leaving a joint anywhere within
+    # the emulated servo's deadband: one more deadband then, derived from this run's timing.
+    import yaml  # noqa: PLC0415
+
+    late = s["overruns"] > 0 or s["deferred_servo_updates"] > 0
+    deadband = yaml.safe_load(bench_config.read_text())["hw"]["emulator"]["deadband_deg"]
+    tol = 0.6 + (deadband if late else 0.0)
     for j in SENSED:
-        assert _joints(s)[j]["steady_state_error_deg_max_abs"] <= 0.6
+        assert _joints(s)[j]["steady_state_error_deg_max_abs"] <= tol, (j, tol, s["overruns"],
+                                                                         s["deferred_servo_updates"])
     header, rows = read_log(out / "log.csv")
     assert int(rows[-1]["sensor_forearm_dropped_bytes"]) == s["sensors"]["forearm"]["dropped_bytes"]
 
