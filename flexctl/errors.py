@@ -99,3 +99,21 @@ class Terminated(KeyboardInterrupt):
     """
 
     exit_code = 143
+
+
+def as_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM behind ``exc``, or None.
+
+    A signal that arrives while compiled code (a numba kernel) runs raises its
+    ``KeyboardInterrupt`` inside that call, and the call then fails with a ``SystemError``
+    ("returned a result with an exception set") caused by it: that is an interrupt too.
+    """
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        if not isinstance(exc, SystemError):
+            return None
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return None

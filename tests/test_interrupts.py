@@ -251,3 +251,19 @@ def test_run_tasks_logs_each_task_and_skips_the_logged_ones(tmp_path):
     out = run_tasks(_square, [1, 2, 3], workers=1, log=resumed, part="sq",
                     on_result=lambda i, r: ran.append(i))
     assert out == [1, 4, 9] and ran == [2] and resumed.missing() == {}
+
+
+@pytest.mark.slow
+def test_reproduce_keeps_finished_sections_and_resumes(tmp_path):
+    out = tmp_path / "paper"
+    args = ["reproduce", "--section", "table6", "--section", "disturbance", "--set", "sim.k_max=60", "-q"]
+    proc = _start(args, out)
+    rc, err = _interrupt_when(proc, out, "sections", 1, signal.SIGTERM)
+    assert rc == 143, err
+    man = _manifest(out)
+    assert man["status"] == "interrupted" and man["missing"] == {"sections": ["disturbance"]}
+    r = _run(args, out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert "kept from the interrupted run" in r.stderr
+    assert _manifest(out)["status"] == "complete" and not (out / TASKS_FILE).exists()
+    assert (out / "REPORT.md").is_file() and (out / "disturbance" / "compare.json").is_file()

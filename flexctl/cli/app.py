@@ -30,7 +30,7 @@ from typer.core import TyperCommand, TyperGroup
 
 from flexctl import __version__
 from flexctl.cli.commands import COMMANDS
-from flexctl.errors import FlexctlError, Terminated
+from flexctl.errors import FlexctlError, Terminated, as_interrupt
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from rich.console import Console
@@ -300,6 +300,12 @@ def _run(argv: list[str] | None, debug: bool) -> None:
         say("terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted", err=True)
         sys.exit(Terminated.exit_code if isinstance(exc, Terminated) else 130)
     except Exception as exc:  # the last line of defence: a bug, not a user error
+        interrupt = as_interrupt(exc)  # Ctrl-C or SIGTERM inside compiled code
+        if interrupt is not None:
+            terminated = isinstance(interrupt, Terminated)
+            if not _INTERRUPT.get("reported"):
+                say("terminated (SIGTERM)" if terminated else "interrupted", err=True)
+            sys.exit(Terminated.exit_code if terminated else 130)
         if debug:
             raise
         say_error("internal error", f"{type(exc).__name__}: {str(exc)[:2000]}\n"

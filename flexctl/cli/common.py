@@ -108,7 +108,7 @@ def multi_run(out: Path | None, manifest: Any, *, overwrite: bool, resume: bool,
     policy (see :mod:`flexctl.io.multirun`).
     """
     from flexctl.cli.app import interrupt_reported, say  # noqa: PLC0415
-    from flexctl.errors import Terminated  # noqa: PLC0415
+    from flexctl.errors import Terminated, as_interrupt  # noqa: PLC0415
     from flexctl.io.multirun import multi_run_dir  # noqa: PLC0415
 
     if resume and out is None:
@@ -121,7 +121,10 @@ def multi_run(out: Path | None, manifest: Any, *, overwrite: bool, resume: bool,
                 say(f"resuming {shown_text(str(run.resumed_from))}: {run.resumed} finished runs kept, "
                     "running the rest", err=True)
             yield run
-    except KeyboardInterrupt as exc:
+    except BaseException as raised:
+        exc = as_interrupt(raised)
+        if exc is None:
+            raise
         kept = getattr(exc, "flexctl_kept", None)
         how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
         if kept:
@@ -131,7 +134,7 @@ def multi_run(out: Path | None, manifest: Any, *, overwrite: bool, resume: bool,
         else:
             say(f"{command} {how} before any run finished; nothing was kept", err=True)
         interrupt_reported()
-        raise
+        raise exc from None
 
 
 def shown_text(text: Any) -> str:

@@ -20,7 +20,7 @@ the caller hands them in: a callable that runs the bench, and the loaded referen
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -146,8 +146,8 @@ def integrator_accuracy(sc: Scenario, pd_run: SimResult | None, reference: dict 
     solver's settings); it applies only when its fingerprint matches this run's model, gains,
     set points and settings.
     """
-    if reference is None or pd_run is None:
-        return None
+    if reference is None or pd_run is None or pd_run.q.shape[0] != reference["states"].shape[0]:
+        return None  # (a run of another length, --set sim.k_max: not the reference's run)
     if reference["fingerprint"] != fingerprint(sc.plant, sc.gains, reference["set_points"], sc.settings):
         return None
     acc = accuracy(sc.model, pd_run.q, reference["states"][:, :sc.model.n])
@@ -155,9 +155,24 @@ def integrator_accuracy(sc: Scenario, pd_run: SimResult | None, reference: dict 
             "nfev": reference["nfev"], "reference_wall_time_s_not_compared": reference["wall_time_s"]}
 
 
+def _pack(values: dict) -> dict:
+    """A section's results as a JSON-ready journal value (pickled: the objects are the run's own)."""
+    import base64  # noqa: PLC0415
+    import pickle  # noqa: PLC0415
+
+    return {"pickle": base64.b64encode(pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)).decode("ascii")}
+
+
+def _unpack(value: dict) -> dict:
+    import base64  # noqa: PLC0415
+    import pickle  # noqa: PLC0415
+
+    return pickle.loads(base64.b64decode(value["pickle"]))  # noqa: S301 - the journal flexctl wrote for this run
+
+
 def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, workers: int | None = None,
               reference: dict | None = None, bench: Callable[[], Any] | None = None,
-              on_step: Callable[[int, int, str], None] | None = None) -> Reproduction:
+              on_step: Callable[[int, int, str], None] | None = None, log: Any = None) -> Reproduction:
     """Run ``sections`` of the reproduction of ``cfg`` (the paper's config), in :data:`SECTIONS` order.
 
     Parameters
@@ -175,22 +190,43 @@ def reproduce(cfg: FlexctlConfig, sections: tuple[str, ...] = SECTIONS, *, worke
         without it the ``bench`` section is skipped.
     on_step : callable, optional
         ``on_step(done, total, text)`` before each section and once at the end.
+    log : TaskLog, optional
+        Task log of an interruptible run (:class:`flexctl.experiments.executor.TaskLog`): a
+        section it holds is taken from it (its results, pickled by the run that logged them,
+        so resume only a folder flexctl wrote for you), each finished section is logged.
     """
     steps = [s for s in SECTIONS if s in sections and (s != "bench" or bench is not None)]
     tell = on_step or (lambda _i, _n, _t: None)
     sc = build_scenario(cfg)
     rep = Reproduction(scenario=sc.describe())
+    done = log.done("sections") if log is not None else {}
+    if log is not None:
+        log.expect("sections", steps)
     for i, name in enumerate(steps):
-        tell(i, len(steps), STEPS[name])
-        if name == "planning":
-            rep.planning = reproduce_planning(cfg)
-        elif name == "bench":
-            rep.bench = bench()
-        elif name == "robustness":
-            rep.robustness = robustness_study(cfg, samples=ROBUSTNESS_SAMPLES, workers=workers)
-        else:
-            _simulation_section(rep, cfg, sc, name, workers)
+        tell(i, len(steps), STEPS[name] + (" (kept from the interrupted run)" if name in done else ""))
+        if name in done:
+            for key, value in _unpack(done[name]).items():
+                setattr(rep, key, value)
+            continue
+        before = {f.name: getattr(rep, f.name) for f in fields(rep)}
+        _section(rep, cfg, sc, name, workers, bench)
+        if log is not None:
+            log.record("sections", name, _pack({k: getattr(rep, k) for k in before
+                                                if getattr(rep, k) is not before[k]}))
     tell(len(steps), len(steps), "done")
     rep.fk_table4_mm = fk(sc.model, np.radians(np.array(paper.TABLE4_DEG)))[0] * 1e3
     rep.integrator = integrator_accuracy(sc, rep.table6_runs.get("pd"), reference)
     return rep
+
+
+def _section(rep: Reproduction, cfg: FlexctlConfig, sc: Scenario, name: str, workers: int | None,
+             bench: Callable[[], Any] | None) -> None:
+    """Run one section of the reproduction into ``rep``."""
+    if name == "planning":
+        rep.planning = reproduce_planning(cfg)
+    elif name == "bench":
+        rep.bench = bench()
+    elif name == "robustness":
+        rep.robustness = robustness_study(cfg, samples=ROBUSTNESS_SAMPLES, workers=workers)
+    else:
+        _simulation_section(rep, cfg, sc, name, workers)

@@ -13,6 +13,8 @@ So:
 * **SIGKILL** (or a power cut): nothing can run, but the stage (a hidden
   ``.NAME.RANDOM.partial`` folder beside ``--out``) already holds the journal and a
   manifest with ``status: running``.
+* **Complete**: the journal is deleted (every result is in the command's own files) and the
+  manifest says ``status: complete``.
 * **--resume** with the same ``--out``: the finished tasks are taken from the interrupted
   folder (or from the killed run's stage), their files copied, and only the missing tasks
   run. A resume is refused unless the command, its resolved config and its options
@@ -242,6 +244,7 @@ def multi_run_dir(out: str | os.PathLike, manifest: Manifest, *, overwrite: bool
         run = MultiRun(stage, TaskJournal(stage / TASKS_FILE, rows), manifest, out, source, len(rows))
         yield run
         run.journal.close()
+        (stage / TASKS_FILE).unlink()  # complete: every result is in the command's own files
         manifest.extra.update({"status": "complete", "finished": run.journal.finished()})
         manifest.finish().write(stage)
     if source is not None and source != out and read_marker(source) is not None:

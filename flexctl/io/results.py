@@ -29,7 +29,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 import flexctl
-from flexctl.errors import OutputError
+from flexctl.errors import OutputError, as_interrupt
 
 __all__ = [
     "DEFAULT_RESULTS_DIR",
@@ -453,11 +453,12 @@ def staged_run_dir(out: str | os.PathLike, *, overwrite: bool = False,
     try:
         yield stage
     except BaseException as exc:
-        if not (isinstance(exc, KeyboardInterrupt) and keep is not None and keep(stage, exc)):
+        interrupt = as_interrupt(exc)
+        if not (interrupt is not None and keep is not None and keep(stage, interrupt)):
             shutil.rmtree(stage, ignore_errors=True)
             raise
         _publish(stage, out, overwrite, before)
-        raise
+        raise interrupt from None
     _publish(stage, out, overwrite, before)
 
 
