@@ -210,7 +210,8 @@ def table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], cap
     """A rich table of ``rows`` (numbers through :func:`fmt`), first column left-aligned."""
     from rich.table import Table  # noqa: PLC0415
 
-    t = Table(title=title, caption=caption, show_lines=False, header_style="bold")
+    t = Table(title=shown_text(title), caption=None if caption is None else shown_text(caption),
+              show_lines=False, header_style="bold")
     for i, c in enumerate(columns):
         # fold: a long cell (a strategy name, a swept key=value) continues on the next line at a
         # narrow terminal instead of being cut with an ellipsis, so no value is ever lost

@@ -74,6 +74,9 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
                     f"{', '.join(strategy_names())} start")
         setup = case_setup(cfg, None, model.n)  # what `disturb` applies: its own checks, one code path
         done.append(f"cases: {', '.join(setup.names)} (what `flexctl disturb` applies) can be set up")
+        if cfg.robust.cases:  # what `flexctl robust` applies to every draw
+            case_setup(cfg, list(cfg.robust.cases), model.n)
+            done.append(f"robust.cases: {', '.join(cfg.robust.cases)} can be set up")
     if cfg.hw is not None:
         done.append(f"hw: {len(cfg.hw.targets)} targets within the servo and robot limits")
     return done

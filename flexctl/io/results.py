@@ -245,7 +245,15 @@ def _check_replaceable(out: Path, overwrite: bool) -> None:
     if not out.is_dir() or not _entries(out):
         return
     if not overwrite:
-        raise OutputError(f"output folder {out} is not empty; choose another --out or pass "
+        hint = ""
+        try:
+            m = out / MANIFEST
+            if m.is_file() and m.stat().st_size < _MAX_MANIFEST_BYTES and \
+                    json.loads(m.read_text(encoding="utf-8")).get("status") == "interrupted":
+                hint = " (it holds an interrupted run: the same command with --resume completes it)"
+        except (OSError, ValueError, AttributeError, RecursionError):
+            pass
+        raise OutputError(f"output folder {out} is not empty{hint}; choose another --out or pass "
                           "--overwrite to replace an earlier flexctl run there")
     ours = _flexctl_files(out)
     if ours is None:
