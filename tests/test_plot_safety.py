@@ -58,10 +58,15 @@ def test_plot_keeps_a_users_file_writes_beside_it_and_lists_its_figures(compare_
     assert not (compare_dir / "figures").exists()  # the plotted figures were flexctl's: replaced with the run
 
 
-def test_plot_of_a_folder_without_manifest_needs_out(tmp_path, cli):
-    (tmp_path / "timeseries.csv").write_text("t_s\n0.0\n")
-    r = cli("plot", str(tmp_path))
-    assert r.returncode == 2 and "no flexctl manifest.json" in r.stderr
+def test_plot_of_a_folder_without_manifest_needs_out(compare_dir, tmp_path, cli):
+    import shutil
+
+    run = tmp_path / "run"  # a strategy's run folder copied out: plottable, but no manifest of its own
+    shutil.copytree(compare_dir / "pd", run)
+    r = cli("plot", str(run))
+    assert r.returncode == 2 and "no flexctl manifest.json" in r.stderr and not (run / "figures").exists()
+    r = cli("plot", str(run), "--out", str(tmp_path / "figs"))
+    assert r.returncode == 0 and (tmp_path / "figs" / "fig09_terminal_3d.png").is_file()
 
 
 def test_plot_out_elsewhere_never_replaces_existing_files(compare_dir, tmp_path, cli):

@@ -83,12 +83,15 @@ def plot_result_folder(folder: str | Path, out_dir: str | Path | None = None) ->
     target = Path(out_dir) if out_dir is not None else folder / "figures"
     ours = flexctl_files(folder)
     inside = ours is not None and _inside(target, folder)
-    if out_dir is None and ours is None:
-        raise InputError(f"RUN_DIR: {folder} holds no flexctl manifest.json, so its figures could not be listed "
-                         "as flexctl's; give --out DIR for the figures")
     outcome = PlotOutcome()
     with tempfile.TemporaryDirectory(prefix="flexctl-plot-") as tmp:
         drawn = _draw(folder, Path(tmp))
+        if not drawn:
+            raise InputError(f"RUN_DIR: {folder} holds nothing flexctl can plot (no timeseries.csv, strategy "
+                             "runs, sweep, robust, plan or study results)")
+        if out_dir is None and ours is None:
+            raise InputError(f"RUN_DIR: {folder} holds no flexctl manifest.json, so its figures could not be "
+                             "listed as flexctl's; give --out DIR for the figures")
         def is_ours(dest: Path) -> bool:
             return inside and not dest.is_symlink() and \
                 dest.resolve().relative_to(folder.resolve()).as_posix() in ours
@@ -113,7 +116,4 @@ def plot_result_folder(folder: str | Path, out_dir: str | Path | None = None) ->
             data["files"] = sorted(set(data["files"]) | set(rels))
             write_json(man, data)
         outcome.manifest_updated = True
-    if not drawn:
-        raise InputError(f"RUN_DIR: {folder} holds nothing flexctl can plot (no timeseries.csv, strategy runs, "
-                         "sweep, robust, plan or study results)")
     return outcome
