@@ -87,3 +87,33 @@ class CheckError(FlexctlError):
     """A reproduction check found differences with the committed results."""
 
     exit_code = 8
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, ``timeout``, a batch scheduler) received: handled like Ctrl-C.
+
+    A subclass of :class:`KeyboardInterrupt`, so every clean-up that Ctrl-C runs (a pool's
+    workers stopped, a bench run's arm stopped, a study's finished runs kept) runs for it
+    too; the command line exits with ``exit_code`` 143 (128 + SIGTERM) instead of 130.
+    Not a :class:`FlexctlError`: nothing went wrong, the run was asked to stop.
+    """
+
+    exit_code = 143
+
+
+def as_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM behind ``exc``, or None.
+
+    A signal that arrives while compiled code (a numba kernel) runs raises its
+    ``KeyboardInterrupt`` inside that call, and the call then fails with a ``SystemError``
+    ("returned a result with an exception set") caused by it: that is an interrupt too.
+    """
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        if not isinstance(exc, SystemError):
+            return None
+        exc = exc.__cause__ or exc.__context__
+        seen += 1
+    return None

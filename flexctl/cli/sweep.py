@@ -6,9 +6,9 @@ from pathlib import Path
 
 import typer
 
-from flexctl.cli.app import app, console, err_console
+from flexctl.cli.app import app, console, err_console, interrupt_reported
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, progress_bar, resolve_out, table)
+                                WorkersOpt, progress_bar, resolve_out, shown_text, table)
 from flexctl.errors import InputError
 
 
@@ -76,7 +76,8 @@ def sweep(
         man.extra["status"] = "interrupted" if stopped else "failed"
         man.finish().write(folder)
         err_console.print(f"sweep {'interrupted' if stopped else 'stopped'}; the finished runs are in "
-                          f"{folder / SWEEP_CSV}; the same command with --resume completes it")
+                          f"{shown_text(str(folder / SWEEP_CSV))}; the same command with --resume completes it")
+        interrupt_reported()
         raise
     wanted = {t.row_key for t in plan.tasks}
     rows = [r for r in read_sweep_csv(folder / SWEEP_CSV)[1] if row_key(r, plan.keys) in wanted]
@@ -91,7 +92,21 @@ def sweep(
     if errors:
         err_console.print(f"warning: {errors} runs raised an unexpected error (status 'error' in {SWEEP_CSV}); "
                           "this is a bug in flexctl, please report it with the reason column")
-    console.print(f"results in {folder}")
+    console.print(f"results in {shown_text(str(folder))}")
+
+
+def short_keys(keys: list[str]) -> dict[str, str]:
+    """Each dotted key by its shortest dotted suffix that no other key ends with (``w_rad_s`` for
+    ``control.pd.w_rad_s``): a narrow table keeps the value and abbreviates the key."""
+    out = {}
+    for k in keys:
+        parts = k.split(".")
+        for n in range(1, len(parts) + 1):
+            cand = ".".join(parts[-n:])
+            if not any(o != k and (o == cand or o.endswith("." + cand)) for o in keys):
+                break
+        out[k] = cand
+    return out
 
 
 def _render(summary: dict) -> None:
@@ -99,8 +114,10 @@ def _render(summary: dict) -> None:
     for s, e in summary["strategies"].items():
         st = e["status"]
         best = e.get("best")
-        point = "\n".join(f"{k}={v}" for k, v in best["point"].items()) if best else "-"
+        short = short_keys(list(best["point"])) if best else {}
+        point = "\n".join(f"{short[k]}={v}" for k, v in best["point"].items()) if best else "-"
         rows.append([s, str(e["runs"]), str(st["ok"]), str(st["diverged"]), str(st["failed"] + st["error"]),
                      best["terminal_sse_mm2"] if best else None, point])
     console.print(table("sweep: terminal SSE (mm^2)", ["strategy", "runs", "ok", "diverged", "failed",
-                                                        "best SSE", "best point"], rows))
+                                                        "best SSE", "best point"], rows,
+                        caption="best point: swept keys shortened to their last parts (full keys in sweep.json)"))
