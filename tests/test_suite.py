@@ -208,3 +208,37 @@ def test_every_declared_tunable_is_a_config_value() -> None:
                 for part in t.key.split("."):
                     node = node[part]
                 assert node == pytest.approx(v), (spec.name, t.key)
+
+
+@pytest.mark.slow
+def test_sigterm_keeps_the_finished_runs_and_resume_completes_them(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    args = ["suite", str(PAPER_CFG), "-n", "4", "--strategies", "pd,feedforward", *SHORT, "-j", "2", "-q",
+            "--out", str(out)]
+    env = {**os.environ, "FLEXCTL_DEBUG": "", "COLUMNS": "120"}
+    proc = subprocess.Popen([sys.executable, "-m", "flexctl", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    table = out / "scenarios.csv"
+    deadline = time.monotonic() + 300
+    while not (table.is_file() and len(table.read_text().splitlines()) >= 3):  # header + 2 runs
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "--resume" in err and "Traceback" not in err
+    man = json.loads((out / "manifest.json").read_text())
+    kept = len(table.read_text().splitlines()) - 1
+    assert man["status"] == "interrupted" and man["finished"] == kept and man["missing"] == 8 - kept
+    res = invoke_cli(*args, "--resume")
+    assert res.returncode == 0, res.stderr
+    rows = list(csv.DictReader(open(table, encoding="utf-8")))
+    assert sorted((r["scenario"], r["strategy"]) for r in rows) == sorted(
+        (f"test-{i:04d}", s) for i in range(4) for s in ("pd", "feedforward"))

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import typer
 
-from flexctl.cli.app import app, console, err_console
+from flexctl.cli.app import app, console, err_console, interrupt_reported
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
-                                WorkersOpt, compile_notice, fmt, progress_bar, resolve_out, table)
+                                WorkersOpt, compile_notice, fmt, progress_bar, resolve_out, shown_text, table)
 from flexctl.errors import InputError
 
 TUNED_YAML = "tuned.yaml"
@@ -60,6 +60,7 @@ def suite(
     executor or the worker count.
     """
     from flexctl.config.schema import config_mapping  # keep `flexctl --help` fast
+    from flexctl.errors import as_interrupt
     from flexctl.experiments.executor import ExecutorSpec, check_executor
     from flexctl.experiments.suite import plan_suite, row_cells, run_suite, summarize_suite, tag_ratios
     from flexctl.io.results import Manifest
@@ -89,17 +90,25 @@ def suite(
         console.print(f"{len(plan.scenarios)} {split} scenarios x {len(plan.strategies)} strategies: "
                       f"{len(plan.tasks)} runs, {len(skip)} already done, {todo} to run on {spec.kind}")
     by_name = {sc.name: sc for sc in plan.scenarios}
+    finished = set(skip)
+
+    def on_row(r: dict) -> None:
+        tab.append(row_cells(r, by_name[r["scenario"]], plan.param_names))
+        finished.add((r["scenario"], r["strategy"]))
+
     try:
         with SweepTable(folder / SCENARIOS_CSV, plan.header, new=not resume) as tab, \
                 progress_bar("suite", todo, enabled=not quiet) as upd:
-            run_suite(plan, spec, skip=skip, progress=upd,
-                      on_row=lambda r: tab.append(row_cells(r, by_name[r["scenario"]], plan.param_names)))
-    except BaseException as exc:  # Ctrl-C, a lost cluster, ...: the table so far stays valid
-        stopped = isinstance(exc, KeyboardInterrupt)
-        man.extra["status"] = "interrupted" if stopped else "failed"
+            run_suite(plan, spec, skip=skip, progress=upd, on_row=on_row)
+    except BaseException as exc:  # Ctrl-C, SIGTERM, a lost cluster, ...: the table so far stays valid
+        stopped = as_interrupt(exc) is not None
+        man.extra.update(status="interrupted" if stopped else "failed", finished=len(finished),
+                         missing=len(wanted - finished))
         man.finish().write(folder)
-        err_console.print(f"suite {'interrupted' if stopped else 'stopped'}; the finished runs are in "
-                          f"{folder / SCENARIOS_CSV}; the same command with --resume completes it")
+        err_console.print(f"suite {'interrupted' if stopped else 'stopped'}; the {len(finished)} finished runs are "
+                          f"in {shown_text(str(folder / SCENARIOS_CSV))}; the same command with --resume runs the "
+                          f"{len(wanted - finished)} missing")
+        interrupt_reported()
         raise
     rows = [r for r in numeric_rows(read_sweep_csv(folder / SCENARIOS_CSV)[1])
             if (r["scenario"], r["strategy"]) in wanted]
