@@ -2,7 +2,8 @@
 
 ``flexctl/resources/configs/`` holds ``paper.yaml`` (the paper's simulation study),
 ``learm.yaml`` (the LeArm bench), ``panda.yaml`` and ``ur5.yaml`` (the same study on two
-published arms), ``suite.yaml`` (the generalisation suite) and ``robots/`` (the robot models
+published arms), ``suite.yaml`` and ``suite-panda.yaml`` (the generalisation suites of the paper arm
+and the Panda) and ``robots/`` (the robot models
 they name, with the URDFs the Panda and UR5 models read and their licence notes);
 ``flexctl/resources/tuned/<suite>/`` holds the ``flexctl tune`` overlays the reproduction's
 generalisation section uses.
@@ -20,7 +21,7 @@ from pathlib import Path
 __all__ = ["configs_dir", "robots_dir", "example_config", "EXAMPLE_CONFIGS", "SUITE_CONFIGS", "init_folder",
            "tuned_files"]
 
-EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml", "panda.yaml", "ur5.yaml", "suite.yaml")
+EXAMPLE_CONFIGS = ("paper.yaml", "learm.yaml", "panda.yaml", "ur5.yaml", "suite.yaml", "suite-panda.yaml")
 """The example configs ``flexctl init`` copies (with every robot file under ``robots/``)."""
 
 
@@ -42,7 +43,7 @@ def example_config(name: str) -> Path:
     return configs_dir() / name
 
 
-SUITE_CONFIGS = ("suite.yaml",)
+SUITE_CONFIGS = ("suite.yaml", "suite-panda.yaml")
 """The suites of the reproduction's generalisation section (one per arm)."""
 
 
