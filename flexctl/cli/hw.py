@@ -120,8 +120,9 @@ def run(
     steady-state error, SSE against the target) and manifest.json.
 
     Safety: joint and pulse limits clamp every command. A sensor silent for
-    longer than hw.sensor_timeout_s, or Ctrl-C, sends Stop (Cmd 7), keeps the
-    log and exits with code 7. A missing, busy or forbidden port exits with 6.
+    longer than hw.sensor_timeout_s, Ctrl-C or SIGTERM holds every servo where
+    its joint is (a move frame, verified by read-back), keeps the log and exits
+    with code 7. A missing, busy or forbidden port exits with 6.
     """
     from flexctl.config.schema import require  # noqa: PLC0415
     from flexctl.hw.session import BenchSession, run_session, sensor_ports  # noqa: PLC0415

@@ -125,7 +125,7 @@ def calibrate(
 
     Writes calibration.yaml (for `hw run --calibration`), report.json (fits and
     residuals), log.csv, summary.json and manifest.json. A sensor timeout or Ctrl-C
-    sends Stop, keeps the log and exits 7; nothing is fitted then.
+    holds the servos where they are, keeps the log and exits 7; nothing is fitted then.
     """
     from flexctl.hw.bringup import calibrate as run_calibrate
 
@@ -163,7 +163,7 @@ def identify(
 
     Writes servo_model.yaml (for `hw run --servo-model`), report.json, fit.csv (command,
     measured and predicted angle), fit.png, log.csv, summary.json and manifest.json.
-    A sensor timeout or Ctrl-C sends Stop, keeps the log and exits 7.
+    A sensor timeout or Ctrl-C holds the servos where they are, keeps the log and exits 7.
     """
     from flexctl.hw.bringup import identify as run_identify
 

@@ -224,13 +224,26 @@ class EmulatorConfig(StrictModel):
     *true* calibration (nominal plus ``centre_error_us`` and ``scale_error``), plus a
     gravity sag ``-gravity_sag_deg * cos(link pitch)`` on the chain joints. Sensors:
     ``sensor_latency_s`` delay, Gaussian noise, 0.0055 deg quantisation, 10 Hz until the
-    host configures the rate.
+    host configures the rate. Per servo (scalar or one value per joint) also: a deadband
+    that grows with the gravity load, a play between servo and link (``backlash_deg``), a
+    servo sign of its own, and a reply latency of the board.
     """
 
     servo_gain_1_s: ScalarOrVec6 = 13.0
-    motor_lag_s: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.045
+    motor_lag_s: NonNegOrVec6 = 0.045
     rate_limit_deg_s: ScalarOrVec6 = 220.0
-    deadband_deg: NonNegativeFinite = 0.3
+    deadband_deg: NonNegOrVec6 = 0.3
+    deadband_load_deg: NonNegOrVec6 = Field(
+        0.0, description="Deadband added at full gravity load (link horizontal): the band is "
+                         "deadband_deg + deadband_load_deg * |cos(link pitch)| on the chain joints")
+    backlash_deg: NonNegOrVec6 = Field(
+        0.0, description="Total play between servo output and link (the link moves only when pushed)")
+    servo_sign: Annotated[list[Literal[1, -1]], Field(min_length=6, max_length=6)] = Field(
+        [1] * 6, description="-1: this servo turns the other way than the config's sign says")
+    reversed_sensors: list[str] = Field(
+        [], description="Sensors mounted the other way than their configured sign says")
+    read_back_latency_s: Annotated[float, Field(ge=0.0, le=0.5, allow_inf_nan=False)] = Field(
+        0.005, description="Delay of the board's replies (version, read-back, battery)")
     centre_error_us: Vec6 = [4.0, 9.0, -8.0, 7.0, -5.0, 3.0]
     scale_error: Vec6 = [0.01, -0.02, 0.015, 0.02, 0.0, -0.01]
     gravity_sag_deg: Vec6 = [0.0, 1.0, 0.6, 0.3, 0.0, 0.0]

@@ -16,8 +16,10 @@ Every period ``T`` (``hw.period_s``, 0.02 s):
    four servos); the others follow next period, largest change first, and are counted;
 6. log the period (flushed at once).
 
-Safety: any stop other than a normal end (sensor timeout, Ctrl-C, a port failure, an
-unexpected error) sends Stop (Cmd 7) to the arm before returning. A period that ends
+Safety: any stop other than a normal end (sensor timeout, Ctrl-C, a port failure, a
+safety limit, an unexpected error) sends a hold before returning: one move frame that
+sets every servo to its joint's measured (or, without a sensor, modelled) position,
+verified by the board's read-back (:meth:`Bench.send_hold`). A period that ends
 after its deadline is an overrun: counted, the schedule skips ahead, never catches up.
 """
 
@@ -121,17 +123,32 @@ class BoardLink:
     def handshake(self, board: str, servo_id: np.ndarray) -> tuple[dict, np.ndarray | None]:
         """Query a ``board`` generation: (info dict, commanded pulses in joint order or None).
 
-        ESP32: version (``servo_type``, ``version``) and read-back (``read_back_us``);
-        LSC-6: battery (``battery_mv``).
+        ESP32: version (``servo_type``, ``version``) and read-back (Cmd 13, ``read_back_us``);
+        LSC-6: battery (``battery_mv``) and position read (Cmd 21, ``read_back_us``). On PWM
+        servos both read-backs report the board's commanded pulses, not the shafts' angles.
         """
         if board == "esp32":
             v = self.request(learm.encode_version_query(), learm.VersionReply, "version query", board)
-            rb = self.request(learm.encode_read_back(), learm.ReadBackReply, "read-back", board)
-            pulses = np.array([rb.pulses_us.get(int(sid), 0) for sid in servo_id], float)
-            return ({"generation": "esp32", "servo_type": v.servo_type, "version": v.version,
-                     "read_back_us": pulses.astype(int).tolist()}, pulses)
-        b = self.request(learm.encode_battery_query(), learm.BatteryReply, "battery query", board)
-        return {"generation": "lsc6", "battery_mv": b.millivolts}, None
+            info = {"generation": "esp32", "servo_type": v.servo_type, "version": v.version}
+        else:
+            b = self.request(learm.encode_battery_query(), learm.BatteryReply, "battery query", board)
+            info = {"generation": "lsc6", "battery_mv": b.millivolts}
+        pulses = self.read_back(servo_id, board)
+        info["read_back_us"] = pulses.astype(int).tolist()
+        return info, pulses
+
+    def read_back(self, servo_id: np.ndarray, board: str | None = None) -> np.ndarray:
+        """The board's commanded pulses (us) of ``servo_id``, in that order: Cmd 13 (ESP32) or 21 (LSC-6)."""
+        board = board or self.hw.board
+        if board == "esp32":
+            got = self.request(learm.encode_read_back(), learm.ReadBackReply, "read-back", board).pulses_us
+        else:
+            got = self.request(learm.encode_position_query([int(i) for i in servo_id]),
+                               learm.PositionReply, "position read", board).pulses_us
+        missing = [int(i) for i in servo_id if int(i) not in got]
+        if missing:
+            raise HardwareError(f"the board's read-back on {self.arm.path} lacks servo(s) {missing}")
+        return np.array([got[int(i)] for i in servo_id], float)
 
 
 @dataclass
@@ -166,6 +183,7 @@ class BenchResult:
     clamped_commands: int
     mpc_failures: int
     stop_sent: bool
+    hold: dict
     board: dict
     sensors: dict
     arm_dropped_bytes: int
@@ -249,6 +267,12 @@ class Bench:
         self.time_ms = int(min(max(round(hw.period_s * 1000), learm.MOTION_TIME_MS_RANGE[0]),
                                learm.MOTION_TIME_MS_RANGE[1]))
         self.board_info: dict = {"generation": hw.board}
+        self._hold_q: np.ndarray | None = None  # the model's joints once a move was sent (rad)
+        self._hold_qd = np.zeros(6)
+        self._hold_t = 0.0
+        self._rest_offset = np.zeros(6)
+        self._still = np.zeros(6, dtype=int)
+        self._rest_window: list[np.ndarray] = []
 
     # --- log layout --------------------------------------------------------------------
     def columns(self) -> list[str]:
@@ -299,7 +323,7 @@ class Bench:
         self.on_event(f"board: LSC-6 generation, battery {info['battery_mv'] / 1000:.2f} V")
         if info["battery_mv"] < 6000:
             self.on_event("warning: battery below 6.0 V; servos may brown out")
-        return None
+        return pulses
 
     def poll_sensors(self, now: float) -> None:
         """Read every sensor port; a sensor's angle is the mean of the angle packets read now.
@@ -367,15 +391,86 @@ class Bench:
                 [(int(self.calib.servo_id[j]), int(want[j])) for j in sorted(order)], self.time_ms))
         return sent
 
-    def send_stop(self) -> bool:
-        if self.dry_run or self.arm is None:
-            return False
-        try:
-            self.arm.write(learm.encode_stop())
-            return True
+    def hold_setpoint(self) -> np.ndarray:
+        """The set points (rad) that hold the joints where they are now (the safe stop's).
+
+        A sensed joint: its freshest measured angle, moved on by its measured speed over
+        the age of that measurement, minus the offset between measured angle and set point
+        it had when it last rested (calibration error and sag: what a servo holding a set
+        point shows on the sensor), so a hold at rest changes nothing. Without a sensor:
+        the servo model's angle (driven with the pulses sent).
+        """
+        now = self.clock()
+        try:  # the freshest sensor data
+            self.poll_sensors(now)
         except HardwareError as exc:
-            self.on_event(f"error: could not send Stop: {exc}")
-            return False
+            self.on_event(f"warning: sensors not read for the hold: {exc}")
+        q = self.estimator.estimate({n: s.pitch for n, s in self.sensors.items()}, self._hold_q)
+        age = now - self._hold_t
+        q_now = q + np.where(self.measured, self._hold_qd * max(age, 0.0), 0.0)
+        return np.where(self.measured, q_now - self._rest_offset, self._hold_q)
+
+    def _track_rest(self, q_est: np.ndarray, applied: np.ndarray, changed: np.ndarray) -> None:
+        """Keep the offset (measured - set point) of every sensed joint at rest.
+
+        At rest: its set point unchanged for 0.3 s and its measured angle within 0.25 deg
+        (the sensor noise) over the last 0.1 s.
+        """
+        self._still = np.where(changed, 0, self._still + 1)
+        self._rest_window.append(q_est)
+        n = int(round(0.1 / self.hw.period_s)) + 1
+        if len(self._rest_window) > n:
+            self._rest_window.pop(0)
+        if len(self._rest_window) < n:
+            return
+        window = np.array(self._rest_window)
+        still = np.ptp(window, axis=0) < math.radians(0.25)  # no motion beyond the sensor noise
+        rest = (self._still >= int(round(0.3 / self.hw.period_s))) & self.measured & still
+        self._rest_offset = np.where(rest, window.mean(axis=0) - applied, self._rest_offset)
+
+    def send_hold(self) -> dict:
+        """The safe stop: one move frame holding every servo where it is (docs/hardware.md).
+
+        The hold angle of a sensed joint is its last measured estimate, of the others the
+        servo model's (driven with the pulses sent); the move goes to all six servos with a
+        time of one period (the set point jumps from the stale one to the joint, so the
+        joint itself is asked to move by the estimate's error only). The board's read-back
+        (Cmd 13 on the ESP32 board, Cmd 21 on the LSC-6) then verifies the commanded pulses.
+        The action-group stop (Cmd 7) is never sent: it does not stop a servo move.
+
+        Returns
+        -------
+        dict
+            ``sent``, ``pulse_us`` (joint order), ``angle_deg``, ``verified`` (the read-back
+            equals the hold), ``read_back_us`` or ``error``.
+        """
+        if self.dry_run or self.arm is None:
+            return {"sent": False, "why": "dry run: nothing was commanded"}
+        if self._hold_q is None:
+            return {"sent": False, "why": "no move was sent yet: the servos hold the board's pulses"}
+        cmd = self.calib.command(self.hold_setpoint())
+        pulses = cmd.pulse_us.astype(int)
+        out = {"sent": False, "pulse_us": pulses.tolist(), "angle_deg": np.degrees(cmd.angle).round(3).tolist()}
+        # the fastest joints first, in frames of the period's budget (a shorter frame is on the wire sooner)
+        order = [int(j) for j in np.argsort(-np.abs(self._hold_qd), kind="stable")]
+        try:
+            for i in range(0, 6, self.budget):
+                chunk = sorted(order[i:i + self.budget])
+                self.arm.write(learm.encode_move([(int(self.calib.servo_id[j]), int(pulses[j])) for j in chunk],
+                                                 self.time_ms))
+            out["sent"] = True
+            link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep)
+            # read back once the hold is on the wire and the board's ramp has ended
+            self.sleep(learm.move_frame_len(6) * 20.0 / self.hw.arm_baud + self.time_ms / 1000.0
+                       + self.hw.period_s)
+            rb = link.read_back(self.calib.servo_id).astype(int)
+            out["read_back_us"] = rb.tolist()
+            out["verified"] = bool(np.all(np.abs(rb - pulses) <= 1))
+        except HardwareError as exc:
+            out["error"] = str(exc)
+            out["verified"] = False
+            self.on_event(f"error: {'hold not verified' if out['sent'] else 'could not send the hold'}: {exc}")
+        return out
 
     def run(self, log: LogSink) -> BenchResult:
         """Run the bench; never raises for a safety stop (see :class:`BenchResult`)."""
@@ -392,11 +487,16 @@ class Bench:
         except HardwareError as exc:
             status, reason = "hardware_error", str(exc)
         except BaseException:
-            self.send_stop()
+            self.send_hold()
             raise
-        stop_sent = self.send_stop() if status != "completed" else False
+        hold = self.send_hold() if status != "completed" else {"sent": False, "why": "completed"}
+        stop_sent = bool(hold["sent"])
         if status != "completed" and not self.dry_run:
-            reason += "; Stop (Cmd 7) sent to the arm" if stop_sent else "; Stop could NOT be sent"
+            if stop_sent:
+                reason += ("; hold sent to the arm (every servo to its measured position"
+                           + (", verified by read-back)" if hold.get("verified") else ", NOT verified by read-back)"))
+            else:
+                reason += f"; no hold sent ({hold.get('why') or hold.get('error')})"
         joints = self._joint_summaries(series, status == "completed")
         stats = self.strategy.stats() if state["k"] else {}
         return BenchResult(
@@ -404,7 +504,7 @@ class Bench:
             period_s=self.hw.period_s, periods=state["k"], duration_s=self.clock() - t_begin,
             overruns=state["overruns"], max_loop_ms=state["max_loop"],
             deferred_servo_updates=state["deferred"], clamped_commands=state["clamped"],
-            mpc_failures=int(stats.get("mpc", {}).get("fallbacks", 0)), stop_sent=stop_sent,
+            mpc_failures=int(stats.get("mpc", {}).get("fallbacks", 0)), stop_sent=stop_sent, hold=hold,
             board=self.board_info,
             sensors={n: {"port": s.port.path, "angle_packets": s.angle_packets,
                          "packets": s.parser.packets, "dropped_bytes": s.parser.dropped_bytes,
@@ -433,6 +533,8 @@ class Bench:
             last_sent = np.full(6, -1, dtype=int)
         pitch = {n: s.pitch for n, s in self.sensors.items()}
         q0 = self.estimator.estimate(pitch, q_model)
+        if read_back is not None:  # the servos rest at the read-back pulses: the sensors' offset from them
+            self._rest_offset = np.where(self.measured, q0 - q_model, 0.0)
         q_model = q0.copy()
         periods, segments, targets = self._schedule(q0)
         self.strategy.reset(BenchContext(T, periods - 1, targets, q0.copy(), self.model, self.calib.lower.copy(),
@@ -475,6 +577,9 @@ class Bench:
             last_sent = np.where(sent, cmd.pulse_us, last_sent)
             applied = np.where(last_sent >= 0, self.calib.to_angle(last_sent), cmd.angle)
             q_model = self.model.step(q_model, applied)
+            if sent.any() or self._hold_q is not None:
+                self._hold_q, self._hold_qd, self._hold_t = q_model, qd, tick
+            self._track_rest(q_est, applied, sent)
             q_log = q_est
             tip = self.fk(q_log) * 1000.0 if self.fk is not None else np.full(3, math.nan)
             loop_ms = (self.clock() - tick) * 1000.0

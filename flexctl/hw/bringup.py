@@ -3,7 +3,7 @@
 :func:`probe` finds out what is connected: which board generation answers, what each
 sensor port streams, and (with ``move``) which link each sensor sits on. :func:`calibrate`
 and :func:`identify` play a :mod:`flexctl.hw.script` program through the ordinary bench
-session (:func:`flexctl.hw.session.run_session`: limits, Stop on any fault, incremental
+session (:func:`flexctl.hw.session.run_session`: limits, a hold on any fault, incremental
 ``log.csv``), then fit the log (:mod:`flexctl.hw.fit`) and write ``calibration.yaml`` /
 ``servo_model.yaml`` that ``hw run`` takes. A run that stopped for safety writes its log
 and summary but no fit and no result file.

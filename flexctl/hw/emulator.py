@@ -2,17 +2,18 @@
 
 :class:`BenchPhysics` is the emulated bench, time-stepped in 1 ms steps and free of
 I/O: the board (moves ramp the pulse linearly over their time, clamped to 20-30000 ms;
-stop freezes the ramp; go home; version / read-back / battery replies per board
-generation), the servos (:class:`flexctl.hw.servo.EmulatedServos`: deadband, top
-speed, motor lag, the command held per 20 ms PWM frame, the *true* calibration and
-gravity sag of :class:`flexctl.config.hw.EmulatorConfig`) and the sensors (link pitch
+the action-group stop changes no move; unload; go home; version / read-back (Cmd 13 and
+Cmd 21) / battery replies per board generation, after a reply latency), the servos
+(:class:`flexctl.hw.servo.EmulatedServos`, per joint: a deadband growing with the gravity
+load, top speed, motor lag, backlash, a servo sign; the command held per 20 ms PWM frame,
+the *true* calibration and gravity sag of :class:`flexctl.config.hw.EmulatorConfig`) and the sensors (link pitch
 from the true joints, delayed by the sensor latency, plus noise).
 
 :class:`BenchEmulator` puts it on ``os.openpty`` pseudo-terminals in a thread: it
 applies host commands after their 9600-baud wire time, streams 0x51-0x54 packets at
 the configured rate (10 Hz until the host sends unlock + rate frames), and injects
 :class:`Faults`. What it does not model: link dynamics coupling between joints,
-backlash, supply sag, servo heating, Bluetooth dropouts other than ``silent-after``,
+supply sag, servo heating, Bluetooth dropouts other than ``silent-after``,
 USB latency jitter.
 """
 
@@ -36,7 +37,8 @@ from flexctl.hw import learm, witmotion
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.servo import EmulatedServos
 
-__all__ = ["Faults", "parse_faults", "BenchPhysics", "BenchEmulator", "SimulatedBench", "FAULTS_HELP"]
+__all__ = ["Faults", "parse_faults", "BenchPhysics", "BenchEmulator", "SimulatedBench", "FAULTS_HELP",
+           "SERVO_FAMILY_RANGES", "draw_servo_family"]
 
 FAULTS_HELP = (
     "Comma-separated faults: 'boot-text' (ASCII banner on the arm port before its first "
@@ -102,6 +104,20 @@ def parse_faults(text: str | None, sensor_names: list[str] | tuple[str, ...] = (
     return Faults(**kw)
 
 
+#: The servo families the bench must serve (docs/hardware.md): per joint, drawn uniformly.
+SERVO_FAMILY_RANGES = {"servo_gain_1_s": (5.0, 25.0), "motor_lag_s": (0.010, 0.070),
+                       "deadband_deg": (0.05, 0.5), "rate_limit_deg_s": (100.0, 300.0),
+                       "backlash_deg": (0.0, 0.3)}
+
+
+def draw_servo_family(rng: np.random.Generator) -> dict:
+    """One servo family: per joint (6 values each) a draw from :data:`SERVO_FAMILY_RANGES`.
+
+    Returns a dict of ``hw.emulator`` fields (lists of six floats, rounded to 4 digits).
+    """
+    return {k: np.round(rng.uniform(lo, hi, 6), 4).tolist() for k, (lo, hi) in SERVO_FAMILY_RANGES.items()}
+
+
 def _vec(x) -> np.ndarray:
     v = np.asarray(x, dtype=float)
     return np.full(6, float(v)) if v.ndim == 0 else v.reshape(6).copy()
@@ -127,7 +143,7 @@ class BenchPhysics:
         self.nom_centre = np.array([s.centre_us for s in servos], float)
         sign = np.array([s.sign for s in servos], float)
         self.true_centre = self.nom_centre + np.asarray(em.centre_error_us, float)
-        self.true_us_per_rad = (sign * np.degrees([s.us_per_deg for s in servos])
+        self.true_us_per_rad = (sign * np.asarray(em.servo_sign, float) * np.degrees([s.us_per_deg for s in servos])
                                 * (1.0 + np.asarray(em.scale_error, float)))
         self.sag = np.radians(em.gravity_sag_deg)
         self.chain = list(hw.planar_chain)
@@ -139,7 +155,11 @@ class BenchPhysics:
         self._t0 = np.zeros(6)
         self._dur = np.full(6, 1e-9)
         self.servos = EmulatedServos(em.servo_gain_1_s, np.radians(_vec(em.rate_limit_deg_s)),
-                                     em.motor_lag_s, math.radians(em.deadband_deg), p0)
+                                     em.motor_lag_s, np.radians(_vec(em.deadband_deg)), p0,
+                                     backlash_rad=np.radians(_vec(em.backlash_deg)),
+                                     deadband_load_rad=np.radians(_vec(em.deadband_load_deg)))
+        self.reply_latency_s = em.read_back_latency_s
+        self._chain_mask = np.isin(np.arange(1, 7), self.chain)
         self.t = 0.0
         self._pwm_next = 0.0
         self._cmd = self._command(self.board_pulse(0.0))
@@ -149,8 +169,8 @@ class BenchPhysics:
         n_hist = int(round(max(self.latency, 0.0) / _DT)) + 3
         self._hist: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=n_hist)
         self._hist.append((0.0, self.servos.p.copy(), self.servos.v.copy()))
-        self.counts = {"moves": 0, "stops": 0, "go_home": 0, "version": 0, "read_back": 0,
-                       "battery": 0, "ignored": 0}
+        self.counts = {"moves": 0, "action_stops": 0, "unloads": 0, "go_home": 0, "version": 0,
+                       "read_back": 0, "battery": 0, "ignored": 0}
 
     # --- board ---------------------------------------------------------------------
     def board_pulse(self, t: float) -> np.ndarray:
@@ -167,12 +187,18 @@ class BenchPhysics:
         self._dur[joint_idx] = min(max(time_ms, lo), hi) / 1000.0
 
     def handle(self, frame, t: float) -> bytes | None:
-        """Apply one decoded host command at time ``t``; return the reply bytes, if any."""
+        """Apply one decoded host command at time ``t``; return the reply bytes, if any.
+
+        A command the board generation lacks is ignored (counted). The action-group stop
+        (Cmd 7) stops a stored action group, and the emulated board runs none: it changes
+        no servo move (as on the real board). An unload lets the servos go limp until their
+        next move.
+        """
         supported = learm.BOARD_COMMANDS[self.board]
-        kind = {learm.Move: learm.CMD_MOVE, learm.Stop: learm.CMD_STOP,
+        kind = {learm.Move: learm.CMD_MOVE, learm.ActionStop: learm.CMD_ACTION_STOP,
                 learm.VersionQuery: learm.CMD_VERSION, learm.GoHome: learm.CMD_GO_HOME,
-                learm.ReadBackQuery: learm.CMD_READ_BACK,
-                learm.BatteryQuery: learm.CMD_BATTERY}[type(frame)]
+                learm.ReadBackQuery: learm.CMD_READ_BACK, learm.BatteryQuery: learm.CMD_BATTERY,
+                learm.Unload: learm.CMD_UNLOAD, learm.PositionQuery: learm.CMD_POSITION_READ}[type(frame)]
         if kind not in supported:
             self.counts["ignored"] += 1
             return None
@@ -182,11 +208,14 @@ class BenchPhysics:
                 idx = np.flatnonzero(self.servo_id == sid)
                 if idx.size and 500 <= pulse <= 2500:
                     self._ramp(int(idx[0]), pulse, frame.time_ms, t)
+                    self.servos.limp[int(idx[0])] = False
             return None
-        if isinstance(frame, learm.Stop):
-            self.counts["stops"] += 1
-            cur = self.board_pulse(t)
-            self._from, self._to = cur.copy(), cur.copy()
+        if isinstance(frame, learm.ActionStop):
+            self.counts["action_stops"] += 1
+            return None
+        if isinstance(frame, learm.Unload):
+            self.counts["unloads"] += 1
+            self.servos.limp |= np.isin(self.servo_id, frame.servo_ids)
             return None
         if isinstance(frame, learm.GoHome):
             self.counts["go_home"] += 1
@@ -196,10 +225,14 @@ class BenchPhysics:
         if isinstance(frame, learm.VersionQuery):
             self.counts["version"] += 1
             return learm.encode_version_reply(1, self.hw.emulator.firmware_version)
+        cur = np.rint(self.board_pulse(t)).astype(int)
+        by_id = {int(self.servo_id[i]): int(cur[i]) for i in range(6)}
         if isinstance(frame, learm.ReadBackQuery):
             self.counts["read_back"] += 1
-            cur = np.rint(self.board_pulse(t)).astype(int)
-            return learm.encode_read_back_reply({int(self.servo_id[i]): int(cur[i]) for i in range(6)})
+            return learm.encode_read_back_reply(by_id)
+        if isinstance(frame, learm.PositionQuery):
+            self.counts["read_back"] += 1
+            return learm.encode_position_reply([(sid, by_id[sid]) for sid in frame.servo_ids])
         self.counts["battery"] += 1
         return learm.encode_battery_reply(self.hw.emulator.battery_mv)
 
@@ -219,7 +252,8 @@ class BenchPhysics:
             if self.t >= self._pwm_next:
                 self._cmd = self._command(self.board_pulse(self.t))
                 self._pwm_next += _PWM_FRAME_S
-            self.servos.step(self._cmd, _DT)
+            pitch = np.cumsum(np.where(self._chain_mask, self.servos.p, 0.0))
+            self.servos.step(self._cmd, _DT, np.where(self._chain_mask, np.cos(pitch), 0.0))
             self.t += _DT
             self._hist.append((self.t, self.servos.p.copy(), self.servos.v.copy()))
 
@@ -235,7 +269,8 @@ class BenchPhysics:
         pitch = self.estimator.pitches_from_joints(p)[name]
         rate = self.estimator.pitches_from_joints(v)[name]
         s = self.hw.sensors[name]
-        reading = s.zero_deg + s.sign * math.degrees(pitch) + math.degrees(self.rng.normal(0.0, self.noise))
+        sign = -s.sign if name in self.hw.emulator.reversed_sensors else s.sign
+        reading = s.zero_deg + sign * math.degrees(pitch) + math.degrees(self.rng.normal(0.0, self.noise))
         others = [0.4 + self.rng.normal(0.0, 0.02), -0.3 + self.rng.normal(0.0, 0.02),
                   12.0 + 0.01 * self.t]
         axes = {"roll": others[0], "pitch": others[1], "yaw": others[2]}
@@ -244,7 +279,7 @@ class BenchPhysics:
         if bad_checksum:
             angle = angle[:-1] + bytes([(angle[-1] + 1) & 0xFF])
         acc = witmotion.encode_accel(-math.sin(pitch), 0.0, math.cos(pitch))
-        gyro = witmotion.encode_gyro(math.degrees(rate) * s.sign, 0.0, 0.0)
+        gyro = witmotion.encode_gyro(math.degrees(rate) * sign, 0.0, 0.0)
         mag = witmotion.encode_mag(1200, -300, 4100)
         return acc + gyro + angle + mag
 
@@ -316,6 +351,7 @@ class BenchEmulator:
         self._arm_queue: deque[tuple[float, bytes]] = deque()
         self._wire_free = 0.0
         self._arm_out = bytearray()
+        self._arm_replies: deque[tuple[float, bytes]] = deque()
         self._arm_replied = False
         self._connect_t: float | None = None
         self._garbage_next = 0.0
@@ -426,6 +462,8 @@ class BenchEmulator:
                     _, data = self._arm_queue.popleft()
                     for frame in self._arm_parser.feed(data):
                         self._arm_frame(frame, t)
+                while self._arm_replies and self._arm_replies[0][0] <= t:
+                    self._arm_out += self._arm_replies.popleft()[1]
                 if self._connect_t is not None and t - last_truth >= 0.005:
                     self.truth.append((t - self._connect_t, self.physics.joints))
                     last_truth = t
@@ -436,8 +474,10 @@ class BenchEmulator:
 
     def _arm_frame(self, frame, t: float) -> None:
         reply = self.physics.handle(frame, t)
-        if isinstance(frame, learm.Stop):
-            self._event("stop")
+        if isinstance(frame, learm.ActionStop):
+            self._event("action-stop")
+        elif isinstance(frame, learm.Unload):
+            self._event("unload", servo_ids=list(frame.servo_ids))
         elif isinstance(frame, learm.GoHome):
             self._event("go-home")
         if reply is None:
@@ -447,7 +487,7 @@ class BenchEmulator:
         if self.faults.garbage:
             self._arm_out += self._garbage()
         self._arm_replied = True
-        self._arm_out += reply
+        self._arm_replies.append((t + self.physics.reply_latency_s, reply))
 
     def _sensor_input(self, sp: _SensorPort, data: bytes, t: float) -> None:
         for fr in sp.parser.feed(data):
@@ -572,6 +612,7 @@ class SimulatedBench:
         self._parser = learm.FrameParser("to_board")
         self._wire_free = 0.0
         self._reply = bytearray()
+        self._replies: deque[tuple[float, bytes]] = deque()
         self._sensor_out = {n: bytearray() for n in hw.sensors}
         self._next_sample = 0.0
         self.arm = _SimArm(self)
@@ -597,14 +638,17 @@ class SimulatedBench:
     def _advance(self, end: float) -> None:
         period = 1.0 / self.hw.sensor_rate_hz
         while True:
-            t = min([end, self._next_sample] + ([self._queue[0][0]] if self._queue else []))
+            t = min([end, self._next_sample] + ([self._queue[0][0]] if self._queue else [])
+                    + ([self._replies[0][0]] if self._replies else []))
             self.physics.advance(t)
             self.now = t
             while self._queue and self._queue[0][0] <= t + 1e-12:
                 for frame in self._parser.feed(self._queue.popleft()[1]):
                     reply = self.physics.handle(frame, t)
                     if reply is not None:
-                        self._reply += reply
+                        self._replies.append((t + self.physics.reply_latency_s, reply))
+            while self._replies and self._replies[0][0] <= t + 1e-12:
+                self._reply += self._replies.popleft()[1]
             if t >= self._next_sample - 1e-12:
                 for n, buf in self._sensor_out.items():
                     buf += self.physics.sensor_packets(n)

@@ -3,16 +3,27 @@
 Frame: ``0x55 0x55 Len Cmd params...`` with ``Len = len(params) + 2``; 16-bit values
 little-endian; no checksum. Host -> board commands:
 
-====  ==============  =====================================  =================
-Cmd   name            params                                 boards
-====  ==============  =====================================  =================
-1     version query   (none); reply ``55 55 04 01 type ver``  esp32
-3     move            count, time_ms u16, (id, pulse u16)*   esp32, lsc6
-7     stop            (none): motion stops, servos hold      esp32, lsc6
-12    go home         (none)                                 esp32
-13    read back       (none); reply ``55 55 14 0D (id u16)*6`` esp32
-15    battery         (none); reply ``55 55 04 0F mV u16``    lsc6
-====  ==============  =====================================  =================
+====  ==================  ==========================================  ===============
+Cmd   name                params                                      boards
+====  ==================  ==========================================  ===============
+1     version query       (none); reply ``55 55 04 01 type ver``      esp32
+3     move                count, time_ms u16, (id, pulse u16)*        esp32, lsc6
+7     action-group stop   (none): stops a stored action group; it     esp32, lsc6
+                          does NOT stop a servo move (never used to
+                          stop the arm: the hold is a move frame)
+12    go home             (none)                                      esp32
+13    read back           (none); reply ``55 55 14 0D (id u16)*6``    esp32
+15    battery             (none); reply ``55 55 04 0F mV u16``        lsc6
+20    unload servos       count, id*: servos go limp                  lsc6
+21    position read       count, id*; reply count, (id, pulse u16)*   lsc6
+====  ==================  ==========================================  ===============
+
+Commands 3, 7, 15, 20 and 21 are those of the public LSC-series protocol (the PyPI
+``xarm`` package and ccourson/LewanSoul-xArm agree on them; ``tests/hw/test_xarm_protocol.py``
+checks the frames byte for byte against ``xarm``). 1, 12 and 13 are the ESP32 board's,
+for which no public implementation exists to check against; each is sent only to that
+generation. On PWM servos a read-back (13 or 21) reports the board's commanded pulse,
+not the shaft angle.
 
 Example (docs/hardware.md): ``55 55 08 03 01 E8 03 01 D0 07`` moves servo 1 to 2000 us in 1000 ms.
 
@@ -30,15 +41,20 @@ __all__ = [
     "HEADER",
     "CMD_VERSION",
     "CMD_MOVE",
-    "CMD_STOP",
+    "CMD_ACTION_STOP",
     "CMD_GO_HOME",
     "CMD_READ_BACK",
     "CMD_BATTERY",
+    "CMD_UNLOAD",
+    "CMD_POSITION_READ",
     "BOARD_COMMANDS",
     "MOTION_TIME_MS_RANGE",
     "move_frame_len",
     "encode_move",
-    "encode_stop",
+    "encode_action_stop",
+    "encode_unload",
+    "encode_position_query",
+    "encode_position_reply",
     "encode_version_query",
     "encode_go_home",
     "encode_read_back",
@@ -47,7 +63,10 @@ __all__ = [
     "encode_read_back_reply",
     "encode_battery_reply",
     "Move",
-    "Stop",
+    "ActionStop",
+    "Unload",
+    "PositionQuery",
+    "PositionReply",
     "VersionQuery",
     "GoHome",
     "ReadBackQuery",
@@ -61,15 +80,17 @@ __all__ = [
 HEADER = b"\x55\x55"
 CMD_VERSION = 1
 CMD_MOVE = 3
-CMD_STOP = 7
+CMD_ACTION_STOP = 7
 CMD_GO_HOME = 12
 CMD_READ_BACK = 13
 CMD_BATTERY = 15
+CMD_UNLOAD = 20
+CMD_POSITION_READ = 21
 
 #: Commands each board generation understands (host -> board).
 BOARD_COMMANDS: dict[str, frozenset[int]] = {
-    "esp32": frozenset({CMD_VERSION, CMD_MOVE, CMD_STOP, CMD_GO_HOME, CMD_READ_BACK}),
-    "lsc6": frozenset({CMD_MOVE, CMD_STOP, CMD_BATTERY}),
+    "esp32": frozenset({CMD_VERSION, CMD_MOVE, CMD_ACTION_STOP, CMD_GO_HOME, CMD_READ_BACK}),
+    "lsc6": frozenset({CMD_MOVE, CMD_ACTION_STOP, CMD_BATTERY, CMD_UNLOAD, CMD_POSITION_READ}),
 }
 #: The board clamps a move's time to this range (ms).
 MOTION_TIME_MS_RANGE = (20, 30000)
@@ -123,9 +144,34 @@ def encode_move(pulses_us: Mapping[int, int] | Iterable[tuple[int, int]], time_m
     return _frame(CMD_MOVE, bytes(body))
 
 
-def encode_stop() -> bytes:
-    """Stop (Cmd 7): ``55 55 02 07``."""
-    return _frame(CMD_STOP)
+def encode_action_stop() -> bytes:
+    """Action-group stop (Cmd 7): ``55 55 02 07``. Stops a stored action group, not a move."""
+    return _frame(CMD_ACTION_STOP)
+
+
+def _ids(servo_ids: Iterable[int], what: str) -> bytes:
+    ids = [int(i) for i in servo_ids]
+    if not ids or len(set(ids)) != len(ids) or not all(1 <= i <= _N_SERVOS for i in ids):
+        raise ValueError(f"{what} needs distinct servo ids 1..{_N_SERVOS}, got {ids}")
+    return bytes([len(ids), *ids])
+
+
+def encode_unload(servo_ids: Iterable[int]) -> bytes:
+    """Unload (Cmd 20, LSC-6 board): ``55 55 Len 14 count id*``; the servos go limp."""
+    return _frame(CMD_UNLOAD, _ids(servo_ids, "an unload"))
+
+
+def encode_position_query(servo_ids: Iterable[int]) -> bytes:
+    """Position read (Cmd 21, LSC-6 board): ``55 55 Len 15 count id*``."""
+    return _frame(CMD_POSITION_READ, _ids(servo_ids, "a position read"))
+
+
+def encode_position_reply(pulses_us: Mapping[int, int] | Iterable[tuple[int, int]]) -> bytes:
+    """Board -> host position reply ``55 55 Len 15 count (id, pulse u16)*`` (in query order)."""
+    items = list(pulses_us.items() if isinstance(pulses_us, Mapping) else pulses_us)
+    body = _ids([sid for sid, _ in items], "a position reply")[:1]  # the count
+    body += b"".join(bytes([sid]) + _u16(int(p), f"pulse of servo {sid}") for sid, p in items)
+    return _frame(CMD_POSITION_READ, body)
 
 
 def encode_version_query() -> bytes:
@@ -182,8 +228,29 @@ class Move:
 
 
 @dataclass(frozen=True)
-class Stop:
-    """A decoded stop command."""
+class ActionStop:
+    """A decoded action-group stop (Cmd 7)."""
+
+
+@dataclass(frozen=True)
+class Unload:
+    """A decoded unload command: ``servo_ids`` go limp."""
+
+    servo_ids: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class PositionQuery:
+    """A decoded position read (Cmd 21) of ``servo_ids``."""
+
+    servo_ids: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class PositionReply:
+    """The board's pulses of the servos asked for (Cmd 21; the commanded pulse on PWM servos)."""
+
+    pulses_us: dict[int, int]
 
 
 @dataclass(frozen=True)
@@ -237,7 +304,11 @@ def _decode_to_board(cmd: int, params: bytes):
             off = 3 + 3 * i
             pulses[params[off]] = int.from_bytes(params[off + 1:off + 3], "little")
         return Move(time_ms, pulses)
-    return {CMD_STOP: Stop, CMD_VERSION: VersionQuery, CMD_GO_HOME: GoHome,
+    if cmd == CMD_UNLOAD:
+        return Unload(tuple(params[1:1 + params[0]]))
+    if cmd == CMD_POSITION_READ:
+        return PositionQuery(tuple(params[1:1 + params[0]]))
+    return {CMD_ACTION_STOP: ActionStop, CMD_VERSION: VersionQuery, CMD_GO_HOME: GoHome,
             CMD_READ_BACK: ReadBackQuery, CMD_BATTERY: BatteryQuery}[cmd]()
 
 
@@ -246,6 +317,9 @@ def _decode_to_host(cmd: int, params: bytes):
         return VersionReply(params[0], params[1])
     if cmd == CMD_BATTERY:
         return BatteryReply(int.from_bytes(params[0:2], "little"))
+    if cmd == CMD_POSITION_READ:
+        return PositionReply({params[1 + 3 * i]: int.from_bytes(params[2 + 3 * i:4 + 3 * i], "little")
+                              for i in range(params[0])})
     pulses = {params[3 * i]: int.from_bytes(params[3 * i + 1:3 * i + 3], "little")
               for i in range(_N_SERVOS)}
     return ReadBackReply(pulses)
@@ -253,18 +327,24 @@ def _decode_to_host(cmd: int, params: bytes):
 
 def _expected_len_to_board(cmd: int, first_param: int | None) -> int | None:
     """The Len a host->board frame with ``cmd`` must have (None: not a valid frame)."""
-    if cmd in (CMD_STOP, CMD_VERSION, CMD_GO_HOME, CMD_READ_BACK, CMD_BATTERY):
+    if cmd in (CMD_ACTION_STOP, CMD_VERSION, CMD_GO_HOME, CMD_READ_BACK, CMD_BATTERY):
         return 2
-    if cmd == CMD_MOVE:
+    if cmd in (CMD_MOVE, CMD_UNLOAD, CMD_POSITION_READ):
         if first_param is None:
             return -1  # need more bytes to tell
         if not 1 <= first_param <= _N_SERVOS:
             return None
-        return 3 * first_param + 5
+        return 3 * first_param + 5 if cmd == CMD_MOVE else first_param + 3
     return None
 
 
-_LEN_TO_HOST = {CMD_VERSION: 4, CMD_READ_BACK: 20, CMD_BATTERY: 4}
+def _expected_len_to_host(cmd: int, first_param: int | None) -> int | None:
+    """The Len a board->host frame with ``cmd`` must have (None: not a valid frame, -1: unknown yet)."""
+    if cmd == CMD_POSITION_READ:
+        if first_param is None:
+            return -1
+        return 3 * first_param + 3 if 1 <= first_param <= _N_SERVOS else None
+    return {CMD_VERSION: 4, CMD_READ_BACK: 20, CMD_BATTERY: 4}.get(cmd)
 
 
 @dataclass
@@ -316,13 +396,11 @@ class FrameParser:
             if len(buf) < 4:
                 return out
             length, cmd = buf[2], buf[3]
-            if self.direction == "to_board":
-                first = buf[4] if len(buf) > 4 else None
-                want = _expected_len_to_board(cmd, first)
-                if want == -1:
-                    return out
-            else:
-                want = _LEN_TO_HOST.get(cmd)
+            first = buf[4] if len(buf) > 4 else None
+            expected = _expected_len_to_board if self.direction == "to_board" else _expected_len_to_host
+            want = expected(cmd, first)
+            if want == -1:
+                return out
             if want is None or length != want:
                 self._drop(1)
                 continue

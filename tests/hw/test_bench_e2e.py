@@ -68,7 +68,7 @@ def test_both_strategies_reach_the_targets(runs, strategy, tol_deg):
     assert len(rows) == s["periods"] == s["log_rows"]
     q_end = [float(rows[-1][f"q{j}_est_deg"]) for j in SENSED]
     assert np.allclose(q_end, [5, 0, -5], atol=tol_deg + 0.3)
-    assert em.counts["moves"] > 0 and em.counts["stops"] == 0
+    assert em.counts["moves"] > 0 and em.counts["action_stops"] == 0
     assert "bench summary" in res.stdout and "overshoot" in res.stdout
 
 
@@ -130,10 +130,11 @@ def test_stream_faults_are_skipped_counted_and_survived(bench_config, tmp_path_f
 def _assert_safe_stop(res, out, em, needle):
     assert res.returncode == 7, (res.returncode, res.stderr)
     assert "Traceback" not in res.stderr
-    assert needle in res.stderr and "Stop (Cmd 7) sent" in res.stderr
-    assert em.counts["stops"] == 1
+    assert needle in res.stderr and "hold sent to the arm" in res.stderr
+    assert em.counts["action_stops"] == 0  # Cmd 7 stops action groups, not moves: never sent
     s = read_summary(out)
     assert s["stop_sent"] and s["exit_code"] == 7
+    assert s["hold"]["verified"] and s["hold"]["read_back_us"] == s["hold"]["pulse_us"]
     header, rows = read_log(out / "log.csv")
     assert len(rows) == s["periods"] > 10
     assert all(len(r) == len(header) and None not in r.values() for r in rows)  # intact rows

@@ -150,7 +150,7 @@ def test_calibrate_recovers_the_hidden_servo_calibration(pipeline):
         assert s["sign"] == 1 and s["servo_id"] == 7 - j
     assert set(cal["sensors"]) == {"upper_arm", "forearm", "hand"}
     assert (pipeline["out"] / "cal" / "report.json").exists()
-    assert pipeline["em"].counts["stops"] == 0
+    assert pipeline["em"].counts["action_stops"] == 0
 
 
 def test_identify_recovers_time_constant_and_rate_limit(pipeline):
@@ -196,9 +196,9 @@ def test_silent_sensor_stops_calibrate_and_identify(truth_config, tmp_path, comm
     finally:
         em.stop()
     assert res.returncode == 7, res.stderr
-    assert "sensor 'hand'" in res.stderr and "Stop (Cmd 7) sent" in res.stderr
+    assert "sensor 'hand'" in res.stderr and "hold sent to the arm" in res.stderr
     assert "Traceback" not in res.stderr
-    assert em.counts["stops"] == 1
+    assert em.counts["action_stops"] == 0
     assert not (tmp_path / "x" / "calibration.yaml").exists()
     assert not (tmp_path / "x" / "servo_model.yaml").exists()
     header, rows = read_log(tmp_path / "x" / "log.csv")

@@ -25,7 +25,7 @@ def test_move_layout_several_servos():
 
 
 @pytest.mark.parametrize("fn, expected", [
-    (learm.encode_stop, "55 55 02 07"),
+    (learm.encode_action_stop, "55 55 02 07"),
     (learm.encode_version_query, "55 55 02 01"),
     (learm.encode_go_home, "55 55 02 0C"),
     (learm.encode_read_back, "55 55 02 0D"),
@@ -51,7 +51,21 @@ def test_move_rejects_bad_arguments(args):
         learm.encode_move(*args)
 
 
+def test_public_lsc_commands_byte_exact():
+    # the public LSC-series protocol: 20 = unload (count, ids), 21 = position read (count, ids)
+    assert learm.encode_unload([1, 2, 3, 4, 5, 6]) == hx("55 55 09 14 06 01 02 03 04 05 06")
+    assert learm.encode_position_query([5]) == hx("55 55 04 15 01 05")
+    assert learm.encode_position_reply({5: 1500}) == hx("55 55 06 15 01 05 DC 05")
+    with pytest.raises(ValueError):
+        learm.encode_position_query([1, 1])
+
+
 def test_board_generations():
+    # the LSC-series commands only on the LSC-6, the ESP32 board's own only there
+    assert learm.CMD_POSITION_READ in learm.BOARD_COMMANDS["lsc6"]
+    assert learm.CMD_POSITION_READ not in learm.BOARD_COMMANDS["esp32"]
+    assert learm.CMD_UNLOAD not in learm.BOARD_COMMANDS["esp32"]
+    assert learm.CMD_READ_BACK not in learm.BOARD_COMMANDS["lsc6"]
     assert learm.CMD_READ_BACK in learm.BOARD_COMMANDS["esp32"]
     assert learm.CMD_BATTERY not in learm.BOARD_COMMANDS["esp32"]
     assert learm.CMD_BATTERY in learm.BOARD_COMMANDS["lsc6"]
@@ -68,12 +82,12 @@ def test_host_parser_skips_boot_text_and_decodes_replies():
 
 
 def test_board_parser_decodes_commands_split_anywhere():
-    stream = (learm.encode_move({1: 2000}, 1000) + learm.encode_stop() + learm.encode_read_back()
+    stream = (learm.encode_move({1: 2000}, 1000) + learm.encode_action_stop() + learm.encode_read_back()
               + learm.encode_move({6: 1200, 2: 1800}, 20))
     for cut in range(1, len(stream)):
         p = learm.FrameParser("to_board")
         frames = p.feed(stream[:cut]) + p.feed(stream[cut:])
-        assert frames == [learm.Move(1000, {1: 2000}), learm.Stop(), learm.ReadBackQuery(),
+        assert frames == [learm.Move(1000, {1: 2000}), learm.ActionStop(), learm.ReadBackQuery(),
                           learm.Move(20, {6: 1200, 2: 1800})], cut
         assert p.dropped_bytes == 0
 
@@ -89,8 +103,10 @@ frames_to_board = st.one_of(
     st.builds(lambda d, t: learm.encode_move(d, t),
               st.dictionaries(st.integers(1, 6), st.integers(0, 0xFFFF), min_size=1, max_size=6),
               st.integers(0, 0xFFFF)),
-    st.sampled_from([learm.encode_stop(), learm.encode_version_query(), learm.encode_go_home(),
-                     learm.encode_read_back(), learm.encode_battery_query()]))
+    st.sampled_from([learm.encode_action_stop(), learm.encode_version_query(), learm.encode_go_home(),
+                     learm.encode_read_back(), learm.encode_battery_query()]),
+    st.builds(learm.encode_unload, st.lists(st.integers(1, 6), min_size=1, max_size=6, unique=True)),
+    st.builds(learm.encode_position_query, st.lists(st.integers(1, 6), min_size=1, max_size=6, unique=True)))
 
 
 @settings(max_examples=200, deadline=None)
