@@ -14,6 +14,8 @@ Exit codes
 6  hardware: serial port missing, busy, forbidden, or protocol failure
 7  hardware safety stop (sensor timeout, limit fault, interrupted run)
 8  ``reproduce --check`` found results that differ from the committed ones
+9  hardware set-point guard: a bench set point chattered (reversed) or left its path
+   beyond ``hw.guard``; the arm was stopped with a hold (a safety stop of its own)
 """
 
 from __future__ import annotations
@@ -81,6 +83,12 @@ class SafetyStop(HardwareError):
     """The bench loop stopped the arm for safety (sensor timeout, Ctrl-C, fault)."""
 
     exit_code = 7
+
+
+class SetpointGuardStop(SafetyStop):
+    """The bench's set-point guard stopped the arm (set-point chatter or an excursion beyond the path)."""
+
+    exit_code = 9
 
 
 class CheckError(FlexctlError):

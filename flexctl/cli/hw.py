@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 
 from flexctl.cli.app import app, console, say
 from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, load, resolve_out
-from flexctl.errors import HardwareError, InputError, SafetyStop
+from flexctl.errors import HardwareError, InputError, SafetyStop, SetpointGuardStop
 from flexctl.hw.emulator import FAULTS_HELP  # the option's help text (this module loads only for `hw`)
 
 __all__ = ["hw_app"]
@@ -86,9 +86,17 @@ def _summary_table(result) -> Table:
         return "-" if v is None else format(v, fmt)
 
     for j in result.joints:
-        t.add_row(str(j.joint), "sensor" if j.measured else "model", f(j.rise_time_s_mean, ".3f"),
+        if not j.measured:  # no sensor: the model's estimate is not a measured error
+            t.add_row(str(j.joint), "model", *(["not measured"] + ["-"] * 4))
+            continue
+        t.add_row(str(j.joint), "sensor", f(j.rise_time_s_mean, ".3f"),
                   f(j.overshoot_pct_max, ".2f"), f(j.settling_time_s_max, ".3f"),
                   f(j.steady_state_error_deg_max_abs, ".2f"), f"{j.sse_deg2:.1f}")
+    t.caption = ("joints fed back by the model have no sensor: their figures (the model's, not measured) "
+                 "are under 'estimated' in summary.json")
+    g = result.setpoints
+    t.caption += (f"; set points: largest reversal {g['largest_reversal_deg']:.2f} deg, largest excursion "
+                  f"beyond the path {g['largest_excursion_deg']:.2f} deg")
     return t
 
 
@@ -147,6 +155,8 @@ def run(
                   + ", ".join(f"{n}: {s['dropped_bytes']} bytes dropped / {s['bad_checksums']} bad "
                               "checksums" for n, s in result.sensors.items()))
     say(f"results in {folder}")
+    if result.status == "setpoint_guard":
+        raise SetpointGuardStop(f"{result.reason}. Log written to {folder / 'log.csv'}.")
     if result.status in ("sensor_timeout", "interrupted"):
         raise SafetyStop(f"{result.reason}. Log written to {folder / 'log.csv'}.")
     if result.status == "hardware_error":

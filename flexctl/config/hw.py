@@ -22,6 +22,7 @@ __all__ = [
     "TargetConfig",
     "BenchMPCConfig",
     "MetricsConfig",
+    "GuardConfig",
     "EmulatorConfig",
     "CalibrateConfig",
     "IdentifyConfig",
@@ -214,6 +215,20 @@ class MetricsConfig(StrictModel):
     final_window_s: PositiveFinite = 0.2
 
 
+class GuardConfig(StrictModel):
+    """The run-time set-point guard (``flexctl.hw.guard``): a safety stop (exit 9) on chatter.
+
+    ``hw run`` stops with a hold when a joint's set point reverses by more than
+    ``max_reversal_deg`` within a target segment or leaves the segment's path by more than
+    ``max_excursion_deg``; every run's summary reports the largest of both (``setpoints``).
+    The bring-up programs (staircases, steps back and forth) are not guarded.
+    """
+
+    enabled: bool = True
+    max_reversal_deg: PositiveFinite = 10.0
+    max_excursion_deg: PositiveFinite = 10.0
+
+
 class EmulatorConfig(StrictModel):
     """The emulated bench (``flexctl hw emulate``): deliberately NOT the controller's model.
 
@@ -357,6 +372,7 @@ class HwConfig(StrictModel):
     strategy: Literal["pd", "hierarchical"] = "hierarchical"
     mpc: BenchMPCConfig = BenchMPCConfig()
     metrics: MetricsConfig = MetricsConfig()
+    guard: GuardConfig = GuardConfig()
     emulator: EmulatorConfig = EmulatorConfig()
     calibrate: CalibrateConfig = CalibrateConfig()
     identify: IdentifyConfig = IdentifyConfig()

@@ -37,12 +37,13 @@ from flexctl.errors import HardwareError
 from flexctl.hw import learm, witmotion
 from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
+from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.metrics import JointSummary, summarise
 from flexctl.hw.strategies import BenchContext, BenchObservation, make_strategy, servo_model
 
 __all__ = ["Port", "LogSink", "BenchResult", "Bench", "BoardLink", "max_servos_per_move"]
 
-STATUS_EXIT = {"completed": 0, "sensor_timeout": 7, "interrupted": 7, "hardware_error": 6}
+STATUS_EXIT = {"completed": 0, "sensor_timeout": 7, "interrupted": 7, "hardware_error": 6, "setpoint_guard": 9}
 
 #: Periods of target beyond the end of the run in :attr:`BenchContext.target_q` (the MPC's longest horizon).
 TARGET_PAD = 100
@@ -66,6 +67,10 @@ class LogSink(Protocol):
 
 
 class _SensorTimeout(Exception):
+    pass
+
+
+class _GuardTrip(Exception):
     pass
 
 
@@ -166,8 +171,9 @@ class _Sensor:
 class BenchResult:
     """Outcome of a bench run (also written as ``summary.json``).
 
-    ``status`` is ``completed``, ``sensor_timeout``, ``interrupted`` or
-    ``hardware_error``; :attr:`exit_code` maps it to 0, 7, 7, 6.
+    ``status`` is ``completed``, ``sensor_timeout``, ``interrupted``, ``hardware_error``
+    or ``setpoint_guard``; :attr:`exit_code` maps it to 0, 7, 7, 6, 9. ``setpoints`` is the
+    set-point guard's report (:mod:`flexctl.hw.guard`), ``hold`` the safe stop's.
     """
 
     status: str
@@ -184,6 +190,7 @@ class BenchResult:
     mpc_failures: int
     stop_sent: bool
     hold: dict
+    setpoints: dict
     board: dict
     sensors: dict
     arm_dropped_bytes: int
@@ -267,9 +274,11 @@ class Bench:
         self.time_ms = int(min(max(round(hw.period_s * 1000), learm.MOTION_TIME_MS_RANGE[0]),
                                learm.MOTION_TIME_MS_RANGE[1]))
         self.board_info: dict = {"generation": hw.board}
+        g = hw.guard
+        self.guard = SetpointGuard(g.max_reversal_deg if g.enabled else math.inf,
+                                   g.max_excursion_deg if g.enabled else math.inf)
         self._hold_q: np.ndarray | None = None  # the model's joints once a move was sent (rad)
-        self._hold_qd = np.zeros(6)
-        self._hold_t = 0.0
+        self._last_sent = np.full(6, -1, dtype=int)
         self._rest_offset = np.zeros(6)
         self._still = np.zeros(6, dtype=int)
         self._rest_window: list[np.ndarray] = []
@@ -394,11 +403,12 @@ class Bench:
     def hold_setpoint(self) -> np.ndarray:
         """The set points (rad) that hold the joints where they are now (the safe stop's).
 
-        A sensed joint: its freshest measured angle, moved on by its measured speed over
-        the age of that measurement, minus the offset between measured angle and set point
-        it had when it last rested (calibration error and sag: what a servo holding a set
-        point shows on the sensor), so a hold at rest changes nothing. Without a sensor:
-        the servo model's angle (driven with the pulses sent).
+        A sensed joint: its freshest measured angle minus the offset between measured angle
+        and set point it had when it last rested (calibration error and sag: what a servo
+        holding a set point shows on the sensor), so a hold at rest changes nothing. (Moving
+        the angle on by the measured speed over its age was tried: in a servo's overshoot the
+        one-period speed is off by a factor 3 and the hold landed up to 2.7 deg away.)
+        Without a sensor: the servo model's angle (driven with the pulses sent).
         """
         now = self.clock()
         try:  # the freshest sensor data
@@ -406,9 +416,7 @@ class Bench:
         except HardwareError as exc:
             self.on_event(f"warning: sensors not read for the hold: {exc}")
         q = self.estimator.estimate({n: s.pitch for n, s in self.sensors.items()}, self._hold_q)
-        age = now - self._hold_t
-        q_now = q + np.where(self.measured, self._hold_qd * max(age, 0.0), 0.0)
-        return np.where(self.measured, q_now - self._rest_offset, self._hold_q)
+        return np.where(self.measured, q - self._rest_offset, self._hold_q)
 
     def _track_rest(self, q_est: np.ndarray, applied: np.ndarray, changed: np.ndarray) -> None:
         """Keep the offset (measured - set point) of every sensed joint at rest.
@@ -451,10 +459,12 @@ class Bench:
         cmd = self.calib.command(self.hold_setpoint())
         pulses = cmd.pulse_us.astype(int)
         out = {"sent": False, "pulse_us": pulses.tolist(), "angle_deg": np.degrees(cmd.angle).round(3).tolist()}
-        # the fastest joints first, in frames of the period's budget (a shorter frame is on the wire sooner)
-        order = [int(j) for j in np.argsort(-np.abs(self._hold_qd), kind="stable")]
+        # the servos whose stale pulse is farthest from the hold first, in frames of the period's budget
+        # (a short frame is on the wire sooner); a servo already at its hold pulse is not sent
+        need = np.abs(pulses - self._last_sent)
+        order = [int(j) for j in np.argsort(-need, kind="stable") if need[j] > 0]
         try:
-            for i in range(0, 6, self.budget):
+            for i in range(0, len(order), self.budget):
                 chunk = sorted(order[i:i + self.budget])
                 self.arm.write(learm.encode_move([(int(self.calib.servo_id[j]), int(pulses[j])) for j in chunk],
                                                  self.time_ms))
@@ -482,6 +492,8 @@ class Bench:
             self._loop(log, series, state)
         except _SensorTimeout as exc:
             status, reason = "sensor_timeout", str(exc)
+        except _GuardTrip as exc:
+            status, reason = "setpoint_guard", str(exc)
         except KeyboardInterrupt:
             status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
         except HardwareError as exc:
@@ -505,6 +517,7 @@ class Bench:
             overruns=state["overruns"], max_loop_ms=state["max_loop"],
             deferred_servo_updates=state["deferred"], clamped_commands=state["clamped"],
             mpc_failures=int(stats.get("mpc", {}).get("fallbacks", 0)), stop_sent=stop_sent, hold=hold,
+            setpoints=self.guard.report.to_dict(),
             board=self.board_info,
             sensors={n: {"port": s.port.path, "angle_packets": s.angle_packets,
                          "packets": s.parser.packets, "dropped_bytes": s.parser.dropped_bytes,
@@ -575,10 +588,13 @@ class Bench:
             sent = self._send(cmd.pulse_us, last_sent)
             state["deferred"] += int(np.count_nonzero(cmd.pulse_us != last_sent)) - int(sent.sum())
             last_sent = np.where(sent, cmd.pulse_us, last_sent)
+            applied_before = applied
             applied = np.where(last_sent >= 0, self.calib.to_angle(last_sent), cmd.angle)
+            trip = self.guard.update(seg, applied, target, q_est, applied_before)
             q_model = self.model.step(q_model, applied)
+            self._last_sent = last_sent
             if sent.any() or self._hold_q is not None:
-                self._hold_q, self._hold_qd, self._hold_t = q_model, qd, tick
+                self._hold_q = q_model
             self._track_rest(q_est, applied, sent)
             q_log = q_est
             tip = self.fk(q_log) * 1000.0 if self.fk is not None else np.full(3, math.nan)
@@ -595,6 +611,8 @@ class Bench:
             row += [self.arm_parser.dropped_bytes, *np.asarray(tip, float).tolist()]
             row += self.strategy.extras() if hasattr(self.strategy, "extras") else []
             log.write(row)
+            if trip is not None:  # after the row: the log shows the set point that tripped it
+                raise _GuardTrip(trip)
             series["t"].append(t)
             series["seg"].append(seg)
             series["target"].append(target)

@@ -277,7 +277,8 @@ def _program_config(cfg: FlexctlConfig, strat: ProgramStrategy) -> FlexctlConfig
     hw = require(cfg, "hw", "hw")
     offsets, _ = strat.build(np.radians(hw.start_pose_deg))
     bound = 1.5 * len(offsets) * hw.period_s + 5.0
-    short = hw.model_copy(update={"lead_in_s": 0.0,
+    short = hw.model_copy(update={"lead_in_s": 0.0,  # the programs step back and forth by design: no guard
+                                  "guard": hw.guard.model_copy(update={"enabled": False}),
                                   "targets": [TargetConfig(pose_deg=hw.start_pose_deg, hold_s=bound)]})
     return cfg.model_copy(update={"hw": short})
 

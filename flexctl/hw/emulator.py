@@ -258,6 +258,11 @@ class BenchPhysics:
             self._hist.append((self.t, self.servos.p.copy(), self.servos.v.copy()))
 
     @property
+    def servo_command(self) -> np.ndarray:
+        """The command (rad, joint order) the servos hold in the current PWM frame."""
+        return self._cmd.copy()
+
+    @property
     def joints(self) -> np.ndarray:
         """True joint angles (rad)."""
         return self.servos.p.copy()

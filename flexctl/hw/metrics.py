@@ -19,6 +19,9 @@ target changed). For segment ``k`` with target ``r``:
 * ``sse_deg2``: sum over the segment's samples of ``(y - r)^2`` (the SSE of docs/control.md
   on the bench's sample grid; depends on the number of samples, so compare runs of
   the same config only).
+
+Only joints with a sensor have measured figures; for the others the same figures of the
+servo model's estimate are reported apart (``estimated`` in :meth:`JointSummary.to_dict`).
 """
 
 from __future__ import annotations
@@ -95,9 +98,10 @@ class JointSummary:
         return float(sum(s.sse_deg2 for s in self.segments))
 
     def to_dict(self) -> dict:
-        return {
-            "joint": self.joint,
-            "measured": self.measured,
+        """The summary entry. A joint without a sensor has no measured errors: its error
+        fields are ``None`` and the servo model's figures sit under ``estimated`` (what the
+        model, driven with the pulses sent, predicts; its true error is unknown)."""
+        figures = {
             "overshoot_pct_max": _f(self.overshoot_pct_max),
             "rise_time_s_mean": _f(self.rise_time_s_mean),
             "settling_time_s_max": _f(self.settling_time_s_max),
@@ -105,6 +109,11 @@ class JointSummary:
             "sse_deg2": self.sse_deg2,
             "segments": [s.to_dict() for s in self.segments],
         }
+        if self.measured:
+            return {"joint": self.joint, "measured": True, "source": "sensors", **figures}
+        return {"joint": self.joint, "measured": False, "source": "servo model (no sensor)",
+                **{k: ([] if k == "segments" else None) for k in figures},
+                "estimated": figures}
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, r: float, r_prev: float, y_start: float,
