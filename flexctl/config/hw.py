@@ -165,6 +165,19 @@ class BenchMPCConfig(StrictModel):
         1.0, description="At a new target the bias restarts from its persistent part, which "
                          "moves this fraction of the way to the current bias (1: keep it all)")
 
+    path_margin_deg: PositiveFinite | None = Field(
+        1.0, description="With an identified servo model (lag or dead time): within a target segment the "
+                         "MPC's set point stays between its start and the set point holding the target, "
+                         "widened by this, and never moves back by more than this (no chatter by "
+                         "construction; None: only the joint limits bound it)")
+    path_back_deg: PositiveFinite = Field(
+        4.0, description="With path_margin_deg: the set point may back off, against the way to the "
+                         "target, by at most this from the farthest it has been (the braking a servo "
+                         "with a lag needs; the bench's aim is no reversal above 5 deg)")
+    setpoint_rate_factor: PositiveFinite | None = Field(
+        None, description="With an identified servo model (lag or dead time): a set point moves at most "
+                         "this many times the identified rate limit per period (None: unbounded)")
+
     rest_step: bool = Field(
         True, description="With an identified servo model (lag or dead time): learn the bias in "
                           "whole steps at rest, each followed by a wait for the servo's answer, "

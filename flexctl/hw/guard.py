@@ -2,12 +2,13 @@
 
 Per joint, on the set points actually sent (after the limits) and per target segment:
 
-* a **reversal** is a leg of set-point motion against the direction of the segment's
-  previous leg (the first leg of a segment is the move itself, not a reversal); its size
-  is the leg's length so far. Set points chattering by +-125 deg every period are legs
-  of 125 deg; an MPC set point that leads past the target and comes back is one reversal
-  of the size it came back by; the landing's corrections (at most 12 pulse steps, about
-  1 deg) are reversals far below any limit.
+* a **reversal** is a leg of set-point motion (a run of moves the same way) against the
+  segment's way, from the set point at its start to the target (in a segment whose
+  target equals its start, any leg after the first); its size is the leg's length so
+  far. Set points chattering by +-125 deg every period make legs of 125 deg; an MPC set
+  point that leads past the target and comes back is one reversal of the size it came
+  back by; the landing's corrections (at most 12 pulse steps, about 1 deg) are reversals
+  far below any limit.
 * an **excursion** is how far a set point leaves the segment's path: the interval between
   the set point at the segment's start and the target, widened by the offset between set
   point and measured joint at the segment's start (the calibration error and sag the
@@ -64,6 +65,7 @@ class SetpointGuard:
         self._lo = np.minimum(u, target) - np.abs(u - q)
         self._hi = np.maximum(u, target) + np.abs(u - q)
         self._dir = np.zeros(6)      # direction of the current leg (0: none yet)
+        self._way = np.sign(np.where(np.abs(target - u) > 1e-6, target - u, 0.0))
         self._legs = np.zeros(6, dtype=int)
         self._leg_start = u.copy()
         self._last = u.copy()
@@ -85,7 +87,7 @@ class SetpointGuard:
         self._dir = np.where(moving, np.sign(du), self._dir)
         self._last = u.copy()
         rep = self.report
-        reversing = self._legs >= 2
+        reversing = np.where(self._way != 0, self._dir == -self._way, self._legs >= 2)
         rev = np.where(reversing, np.abs(u - self._leg_start), 0.0)
         exc = np.maximum(np.maximum(self._lo - u, u - self._hi), 0.0)
         for j in range(6):

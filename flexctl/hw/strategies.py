@@ -69,7 +69,7 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -240,7 +240,56 @@ def mpc_settings(cfg: BenchMPCConfig, model: ServoModel, lower: np.ndarray, uppe
                        u_lo=np.asarray(lower, float), u_hi=np.asarray(upper, float), on_failure="hold",
                        blocking="setpoint",
                        dy_weight=np.full(n, cfg.speed_weight) if cfg.speed_weight > 0.0 else None,
-                       dy_max=model.max_move)
+                       dy_max=model.max_move,
+                       du_max=None if model.first_order or cfg.setpoint_rate_factor is None
+                       else cfg.setpoint_rate_factor * model.max_move)
+
+
+class SetpointPath:
+    """The MPC's set-point box per period: along the segment's path, never back by more than a margin.
+
+    Within a target segment a joint's set point stays inside the hull of the set point at
+    the segment's start and the set point that holds the target (``target - bias``), widened
+    by ``margin``, and never moves back, against the way to the target, by more than
+    ``margin`` from the farthest it has been: set-point chatter and excursions are ruled
+    out by construction, whatever the servo (docs/hardware.md). The box always contains
+    the previous set point, so the QP stays feasible.
+
+    Parameters
+    ----------
+    margin : float
+        rad.
+    lower, upper : ndarray (n,)
+        Joint limits (rad).
+    n : int
+        Joints.
+    """
+
+    def __init__(self, margin: float, lower: np.ndarray, upper: np.ndarray, n: int, back: float | None = None) -> None:
+        self.margin = float(margin)
+        self.back = self.margin if back is None else float(back)
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        self.n = n
+        self._target: np.ndarray | None = None
+
+    def bounds(self, target: np.ndarray, state: np.ndarray, u_prev: np.ndarray) -> dict:
+        """``u_lo`` and ``u_hi`` (n,) for this period; ``state``'s bias is ``state[2n:3n]``."""
+        n, m, bk = self.n, self.margin, self.back
+        goal = np.asarray(target, float) - np.asarray(state, float)[2 * n:3 * n]
+        u_prev = np.asarray(u_prev, float)
+        if self._target is None or np.any(target != self._target):
+            self._target = np.array(target, dtype=float)
+            self._start = u_prev.copy()
+            self._far = u_prev.copy()
+        up = goal >= self._start
+        self._far = np.where(up, np.maximum(self._far, u_prev), np.minimum(self._far, u_prev))
+        hull_lo, hull_hi = np.minimum(self._start, goal) - m, np.maximum(self._start, goal) + m
+        lo = np.where(up, np.maximum(hull_lo, self._far - bk), hull_lo)
+        hi = np.where(up, hull_hi, np.minimum(hull_hi, self._far + bk))
+        lo = np.clip(np.minimum(lo, u_prev), self.lower, self.upper)
+        hi = np.clip(np.maximum(hi, u_prev), self.lower, self.upper)
+        return {"u_lo": lo, "u_hi": hi}
 
 
 class HierarchicalStrategy:
@@ -263,6 +312,11 @@ class HierarchicalStrategy:
         self.estimator = BiasEstimator(ctx.servo, self.cfg, ctx.q0)
         self.u_prev = np.array(ctx.q0, dtype=float)
         self.last_ok = True
+        self._problem = self.mpc.problem
+        m = self.cfg.path_margin_deg
+        self._path = (None if ctx.servo.first_order or m is None else
+                      SetpointPath(np.radians(m), ctx.lower, ctx.upper, ctx.servo.n,
+                                   np.radians(self.cfg.path_back_deg)))
         self.landing = None
         if self.cfg.landing and ctx.pulse_step is not None:
             landing = Landing(ctx.servo, ctx.pulse_step, ctx.q0, tol_rad=np.radians(self.cfg.landing_tol_deg),
@@ -287,9 +341,14 @@ class HierarchicalStrategy:
             state = self.estimator.update(target, q, measured)
         else:
             state = self._land(target, q, measured)
+        box = None if self._path is None else self._path.bounds(target, state, self.u_prev)
+        if box is not None:
+            self.mpc.problem = replace(self._problem, **box)
         step = self.mpc.step(state, np.tile(target, (self.cfg.np_, 1)), self.u_prev)
         self.last_ok = not step.fallback
         u = np.array(step.u0, dtype=float)
+        if box is not None:  # a failed solve continues its previous plan, which may lie outside the box
+            u = np.clip(u, box["u_lo"], box["u_hi"])
         if self.landing is not None:
             u = np.where(np.isnan(self.landing.hold), u, self.landing.hold)
         return Command(u)
