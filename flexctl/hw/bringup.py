@@ -136,9 +136,43 @@ class _ListLog:
         return {c: data[:, i] for i, c in enumerate(self.columns)}
 
 
+def diagnose_signs(observed: dict[tuple[str, int], int], sensors: list[str],
+                   joints: list[int]) -> tuple[dict[int, bool], dict[str, bool], bool]:
+    """Which servos and which sensors turn the other way than the config says.
+
+    ``observed[(sensor, joint)]`` is +1 when the sensor's reading, read with its configured
+    sign, moved the way joint ``joint`` was commanded (with its servo's configured sign),
+    -1 otherwise: the product of a sensor flip and a servo flip. A sensor follows every
+    joint up to its link, so a reversed servo flips the observations of every sensor above
+    it and a reversed sensor those of every joint below it. The explanation with the fewest
+    flips is returned (``servo_reversed`` by joint, ``sensor_reversed`` by name) and whether
+    another explanation with as few flips exists (then the data cannot tell them apart:
+    a sensor alone on one joint, or every sensor and servo flipped at once).
+    """
+    best: list[tuple[int, dict, dict]] = []
+    n_s, n_j = len(sensors), len(joints)
+    for mask in range(1 << (n_s + n_j)):
+        f = {n: -1 if mask >> i & 1 else 1 for i, n in enumerate(sensors)}
+        g = {j: -1 if mask >> (n_s + i) & 1 else 1 for i, j in enumerate(joints)}
+        if all(f[n] * g[j] == o for (n, j), o in observed.items()):
+            best.append((bin(mask).count("1"), f, g))
+    if not best:
+        return {j: False for j in joints}, {n: False for n in sensors}, True
+    best.sort(key=lambda b: b[0])
+    _, f, g = best[0]
+    tie = len(best) > 1 and best[1][0] == best[0][0]
+    return {j: g[j] < 0 for j in joints}, {n: f[n] < 0 for n in sensors}, tie
+
+
 def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
-                 on_event: Callable[[str], None]) -> tuple[dict, BenchResult]:
-    """Move each chain joint by ``move_deg`` and back; see which sensors follow."""
+                 on_event: Callable[[str], None], clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> tuple[dict, BenchResult]:
+    """Move each chain joint by ``move_deg`` and back; see which sensors follow, and which way.
+
+    Every sensor a joint's move reaches is compared with the commanded direction, so a
+    reversed servo (all sensors above it disagree) is told from a reversed sensor (it
+    disagrees on every joint below it): :func:`diagnose_signs`.
+    """
     chain = list(hw.planar_chain)
     calib = Calibration.from_config(hw)
     step = math.radians(move_deg)
@@ -155,7 +189,7 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
     strat = ProgramStrategy("probe", build)
     short = hw.model_copy(update={"lead_in_s": 0.0,
                                   "targets": [TargetConfig(pose_deg=hw.start_pose_deg, hold_s=60.0)]})
-    bench = Bench(short, strat, arm, sensors, on_event=on_event)
+    bench = Bench(short, strat, arm, sensors, on_event=on_event, clock=clock, sleep=sleep)
     log = _ListLog(bench.columns())
     result = bench.run(log)
     links: dict = {}
@@ -163,6 +197,7 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
         return links, result
     cols = log.as_columns()
     label = cols["program_label"].astype(int)
+    observed: dict[tuple[str, int], int] = {}
     for n in hw.sensors:
         r = cols[f"sensor_{n}_deg"]
         moves, commanded = {}, {}
@@ -174,9 +209,14 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
                 commanded[j] = float(np.mean(sp[moved]) - np.mean(sp[back]))
         follows = [j for j, d in moves.items() if abs(d) >= 0.5 * move_deg]
         detected = max(follows) if follows else None
-        sign = None if detected is None else int(np.sign(moves[detected] * commanded[detected]))
-        links[n] = {"configured": hw.sensors[n].link, "detected": detected,
-                    "reading_change_deg": moves, "suggested_sign": sign}
+        for j in follows:
+            observed[(n, j)] = int(np.sign(moves[j] * commanded[j])) * hw.sensors[n].sign
+        links[n] = {"configured": hw.sensors[n].link, "detected": detected, "reading_change_deg": moves}
+    servo_rev, sensor_rev, tie = diagnose_signs(observed, list(hw.sensors), chain)
+    for n, lk in links.items():
+        lk["sensor_reversed"] = sensor_rev[n]
+        lk["suggested_sign"] = -hw.sensors[n].sign if sensor_rev[n] else hw.sensors[n].sign
+    links["servos"] = {"reversed_joints": [j for j in chain if servo_rev[j]], "ambiguous": tie}
     return links, result
 
 
@@ -232,13 +272,24 @@ def probe(hw: HwConfig, arm_port: str | None, sensor_ports: dict[str, str], *, l
                 links, run = _probe_links(hw, arm, ports, move_deg, on_event)
                 if run.status != "completed":
                     problems.append(f"--move stopped: {run.reason}")
+                servos = links.pop("servos", {"reversed_joints": [], "ambiguous": False})
                 for n, lk in links.items():
                     if lk["detected"] != lk["configured"]:
                         problems.append(f"sensor {n!r}: follows link {lk['detected']}, the config says "
                                         f"link {lk['configured']}")
-                    elif lk["suggested_sign"] is not None and lk["suggested_sign"] != hw.sensors[n].sign:
+                    elif lk["sensor_reversed"]:
                         problems.append(f"sensor {n!r}: reads the wrong way for sign "
                                         f"{hw.sensors[n].sign}; set sign: {lk['suggested_sign']}")
+                for j in servos["reversed_joints"]:
+                    problems.append(f"joint {j}: the servo turns the other way than hw.servos sign "
+                                    f"{hw.servo_for_joint(j).sign} says (the sensors above it all disagree); "
+                                    f"set its sign: {-hw.servo_for_joint(j).sign} (or run hw calibrate), "
+                                    "not the sensors' signs")
+                if servos["ambiguous"] and (servos["reversed_joints"] or any(
+                        lk["sensor_reversed"] for lk in links.values())):
+                    problems.append("the probe cannot tell a reversed servo from a reversed sensor here "
+                                    "(a sensor alone on its joint); check the joint's direction by eye")
+                links["servos"] = servos
         return ProbeResult(board, sensors, links, problems)
     finally:
         for p in opened:

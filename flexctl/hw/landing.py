@@ -130,7 +130,7 @@ class Landing:
         self.rate = model.rate
         self.lag = np.maximum(model.lag_s, 1e-6)
         self.deadband = model.deadband
-        self.active = (model.lag_s > 0.0) & (model.deadband > 0.0)
+        self.active = model.deadband > 0.0  # a lag of 0 (first order) is simulated as the limit dt / lag -> 1
         self.step = np.asarray(pulse_step, dtype=float)
         self.tol = float(tol_rad)
         self.still = float(rest_rad_s)
