@@ -296,6 +296,7 @@ class Bench:
         for n in self.sensors:
             cols += [f"sensor_{n}_deg", f"sensor_{n}_age_ms"]
         cols += [f"q{j}_est_deg" for j in js]
+        cols += [f"q{j}_measured" for j in js]  # 1: from the sensors, 0: the servo model's estimate only
         for n in self.sensors:
             cols += [f"sensor_{n}_dropped_bytes", f"sensor_{n}_bad_checksums"]
         cols += ["arm_dropped_bytes", "x_mm", "y_mm", "z_mm"]
@@ -606,6 +607,7 @@ class Bench:
             for s in self.sensors.values():
                 row += [s.axis_deg, (tick - s.last_time) * 1000.0]
             row += np.degrees(q_est).tolist()
+            row += [int(m) for m in self.measured]
             for s in self.sensors.values():
                 row += [s.parser.dropped_bytes, s.parser.bad_checksums]
             row += [self.arm_parser.dropped_bytes, *np.asarray(tip, float).tolist()]
