@@ -403,6 +403,11 @@ class BenchEmulator:
         with self._lock:
             return dict(self.physics.counts)
 
+    def host_time_s(self) -> float | None:
+        """Seconds since the host first talked to the emulator (the time base of :meth:`truth_array`)."""
+        with self._lock:
+            return None if self._connect_t is None else self._now() - self._connect_t
+
     def truth_array(self) -> np.ndarray:
         """Recorded true joint angles: (n, 7) array of [time_s since host connect, q1..q6 rad]."""
         with self._lock:

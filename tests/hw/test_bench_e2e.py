@@ -173,6 +173,47 @@ def test_ctrl_c_stops_the_arm_and_keeps_the_log(bench_config, tmp_path):
     assert read_summary(out)["status"] == "interrupted"
 
 
+@pytest.mark.realtime
+@pytest.mark.parametrize("strategy", ["pd", "hierarchical"])
+def test_ctrl_c_mid_move_holds_the_joints_where_they_are(bench_config, tmp_path, strategy):
+    """Real time over ptys: SIGINT a few periods into the first move (the lead-in is 50 periods).
+
+    The joints were heading 25-30 deg away; they must end near where they were at the
+    signal (the emulator's ground truth), within 4 deg, not at the stale set point. On the
+    way they coast: the signal is acted on at the next period's start, the hold needs its
+    wire time, the board's ramp and a PWM frame, and the servo brakes through its lag; at
+    220 deg/s that is 12-16 deg measured in real time (tests/hw/test_safe_stop.py compares
+    the excursion with an ideal hold in simulated time).
+    """
+    out = tmp_path / "run"
+    em = start_emulator(bench_config)
+    try:
+        env = {**os.environ, "COLUMNS": "200"}
+        proc = subprocess.Popen([sys.executable, "-m", "flexctl", "hw", str(bench_config), *port_args(em),
+                                 "--strategy", strategy, "--out", str(out)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        log = out / "log.csv"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if log.exists() and log.read_text().count("\n") > 57:
+                break
+            time.sleep(0.005)
+        t_sig = em.host_time_s()
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+        time.sleep(1.0)  # the emulator runs on: the hold must keep the joints
+    finally:
+        em.stop()
+    res = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    _assert_safe_stop(res, out, em, "Ctrl-C")
+    truth = em.truth_array()
+    at_sig = truth[np.searchsorted(truth[:, 0], t_sig), 1:]
+    after = truth[truth[:, 0] >= t_sig, 1:]
+    moved = np.degrees(np.abs(after - at_sig).max(axis=0))[1:4]
+    final = np.degrees(np.abs(after[-1] - at_sig))[1:4]
+    assert np.all(moved <= 20.0) and np.all(final <= 4.0), (moved, final)
+
+
 def test_dry_run_never_writes_to_the_arm(bench_config, tmp_path):
     em = start_emulator(bench_config)
     try:
