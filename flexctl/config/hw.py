@@ -171,7 +171,7 @@ class BenchMPCConfig(StrictModel):
                          "widened by this, and never moves back by more than this (no chatter by "
                          "construction; None: only the joint limits bound it)")
     path_back_deg: PositiveFinite = Field(
-        4.0, description="With path_margin_deg: the set point may back off, against the way to the "
+        4.5, description="With path_margin_deg: the set point may back off, against the way to the "
                          "target, by at most this from the farthest it has been (the braking a servo "
                          "with a lag needs; the bench's aim is no reversal above 5 deg)")
     setpoint_rate_factor: PositiveFinite | None = Field(
