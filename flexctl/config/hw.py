@@ -145,7 +145,7 @@ class BenchMPCConfig(StrictModel):
     rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
     to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
     ``rest_step`` (the default) it is learned in whole steps at rest instead
-    (``rest_step_*``, ``flexctl.hw.strategies``); with a motor lag and a deadband and
+    (``rest_step_*``, ``flexctl.hw.strategies``); with a deadband and
     ``landing`` (the default) the sensed joints are landed by a simulation of the
     deadband servo (``landing_*``, ``flexctl.hw.landing``).
     """
@@ -193,7 +193,7 @@ class BenchMPCConfig(StrictModel):
                          "plus a rest window before the next step")
 
     landing: bool = Field(
-        True, description="With an identified servo model with a motor lag and a deadband: simulate "
+        True, description="With an identified servo model with a deadband: simulate "
                           "that servo, take each sensed joint over near the end of its move and correct "
                           "it at rest with the set point (whole pulse steps) whose simulated landing is "
                           "closest to its target (flexctl.hw.landing)")

@@ -57,7 +57,7 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     *above* its command (it coasts through the band), so a fixed re-signing by the
     deadband has the wrong size and even sign there.
 
-    With an identified servo model that has a motor lag and a deadband, and
+    With an identified servo model that has a deadband (a lag or not), and
     ``landing`` (the default), the sensed joints are landed instead
     (:mod:`flexctl.hw.landing`): a simulation of the deadband servo itself follows the
     sensors, gives the MPC its state, takes each joint over near the end of its move with
@@ -65,6 +65,11 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     in whole pulse steps; the rest steps then serve the joints without a deadband only.
     A failed solve continues the previous plan (its next move, then the target) and is
     counted (never a silent guess).
+
+    With an identified servo model (lag or dead time) the set point is also boxed along
+    the segment's path (:class:`SetpointPath`, ``path_margin_deg`` / ``path_back_deg``):
+    with a dead time the MPC's cheap set point otherwise rang at the Nyquist rate by tens
+    of degrees (docs/hardware.md); the box rules that out whatever the servo.
 """
 
 from __future__ import annotations

@@ -375,9 +375,11 @@ def test_the_landing_beats_the_deadband_re_signing_and_both_the_rest_steps_on_em
     The same bring-up, three bias logics: the landing (default), the rest steps (landing
     off), the per-period gain with deadband re-signing (both off). Root mean square of
     the steady-state errors over the segments of joints 2-4 and the largest overshoot.
-    Measured (seeds 0 / 2): landing 0.031 / 0.045 deg, 0.49 / 0.54 %; rest steps 0.124 /
-    0.106 deg, 0.46 / 0.88 %; re-signing 0.056 / 0.054 deg, 0.49 / 0.65 % (with the right
-    deadband the re-signing does well; the rest steps, which do not use it, do not).
+    Measured before the set-point path box (seeds 0 / 2): landing 0.031 / 0.045 deg, 0.49 /
+    0.54 %; rest steps 0.124 / 0.106 deg, 0.46 / 0.88 %; re-signing 0.056 / 0.054 deg, 0.49 /
+    0.65 %. With the box (the default since) the rest steps improved to 0.071 / 0.052 deg
+    and the re-signing is 0.075 / 0.070 deg: the two no longer differ clearly, the landing
+    still beats both.
     """
     from flexctl.hw.bringup import simulated_bringup
 
@@ -386,7 +388,7 @@ def test_the_landing_beats_the_deadband_re_signing_and_both_the_rest_steps_on_em
     land, ov_land = _simulated_run(hw, cfg.hw, 1000 + seed, rms=True)
     steps, ov_steps = _simulated_run(_mpc(hw, landing=False), cfg.hw, 1000 + seed, rms=True)
     gain, ov_gain = _simulated_run(_mpc(hw, landing=False, rest_step=False), cfg.hw, 1000 + seed, rms=True)
-    assert land < 0.85 * gain < 0.85 * 0.6 * steps, (land, steps, gain)
+    assert land < 0.85 * min(gain, steps), (land, steps, gain)
     assert ov_land <= 1.0, ov_land
 
 

@@ -117,16 +117,21 @@ def test_path_box_keeps_the_previous_set_point_and_limits_the_back_off():
 
 
 @pytest.mark.slow
-def test_no_chatter_on_the_issues_slow_servo_after_bring_up():
-    """The slow servo of the issue (6/s, 60 ms, 0.5 deg, 120 deg/s): 125 deg reversals before the box."""
+@pytest.mark.parametrize("family", ["slow", 1, 2])
+def test_no_chatter_on_servos_it_was_not_tuned_on(family):
+    """After bring-up: the issue's slow servo (6/s, 60 ms, 0.5 deg, 120 deg/s: 134 deg reversals
+    before the box) and servo families drawn from the ranges (seeded): no reversal above 5 deg,
+    no excursion beyond 1.5 deg, every true joint inside its limits."""
     from flexctl.config.schema import load_config  # noqa: PLC0415
+    from flexctl.hw.emulator import draw_servo_family  # noqa: PLC0415
     from flexctl.hw.family_check import check_family  # noqa: PLC0415
 
     from hw_bench_helpers import ROOT  # noqa: PLC0415
 
     cfg = load_config(ROOT / "configs" / "learm.yaml")
-    em = cfg.hw.emulator.model_copy(update={"servo_gain_1_s": 6.0, "motor_lag_s": 0.06, "deadband_deg": 0.5,
-                                            "rate_limit_deg_s": 120.0})
+    update = ({"servo_gain_1_s": 6.0, "motor_lag_s": 0.06, "deadband_deg": 0.5, "rate_limit_deg_s": 120.0}
+              if family == "slow" else draw_servo_family(np.random.default_rng(family)))
+    em = cfg.hw.emulator.model_copy(update=update)
     fc = check_family(cfg.model_copy(update={"hw": cfg.hw.model_copy(update={"emulator": em})}), (0,))
     r = fc.runs[0]
     assert r.status == "completed" and r.within_limits
