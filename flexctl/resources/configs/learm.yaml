@@ -43,7 +43,13 @@ hw:
     speed_weight: 30.0      # penalises predicted speed: the plan decelerates before the target
     bias_gain: 0.1          # per period, learned while the model is at rest
     # a servo model from `hw identify` (motor lag, dead time, deadband) is used as it is:
-    # the MPC then predicts with the identified servo (docs/hardware.md)
+    # the MPC then predicts with the identified servo (docs/hardware.md), its set point boxed
+    # along each segment's path (no chatter by construction):
+    path_margin_deg: 1.0    # at most this beyond the segment's start and target set points
+    path_back_deg: 4.5      # and never backing off by more than this (braking a laggy servo)
+  guard:                    # safety stop (exit 9) on set-point chatter; summary 'setpoints' in every run
+    max_reversal_deg: 10.0
+    max_excursion_deg: 10.0
   emulator:                 # `flexctl hw emulate`: deliberately not the controller's model
     servo_gain_1_s: 13.0    # model says 1 / 0.08 s = 12.5
     motor_lag_s: 0.045      # unmodelled inertia: a loaded hobby servo overshoots a step
