@@ -275,8 +275,8 @@ class Bench:
                                learm.MOTION_TIME_MS_RANGE[1]))
         self.board_info: dict = {"generation": hw.board}
         g = hw.guard
-        self.guard = SetpointGuard(g.max_reversal_deg if g.enabled else math.inf,
-                                   g.max_excursion_deg if g.enabled else math.inf)
+        on = g.enabled and not dry_run  # a dry run moves nothing: its set points are reported, never stopped
+        self.guard = SetpointGuard(g.max_reversal_deg if on else math.inf, g.max_excursion_deg if on else math.inf)
         self._hold_q: np.ndarray | None = None  # the model's joints once a move was sent (rad)
         self._last_sent = np.full(6, -1, dtype=int)
         self._rest_offset = np.zeros(6)
