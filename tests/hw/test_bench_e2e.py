@@ -268,8 +268,11 @@ def test_forbidden_port_is_a_clear_exit_6(bench_config, tmp_path, monkeypatch, c
             serial.SerialException(errno.EACCES, "could not open port: [Errno 13] Permission denied"))
         return s
 
-    monkeypatch.setattr(transport, "open_port",
-                        lambda port, baud, **kw: real(port, baud, serial_factory=denied, **kw))
+    import flexctl.hw.session as session
+
+    fake = lambda port, baud, **kw: real(port, baud, serial_factory=denied, **kw)  # noqa: E731
+    monkeypatch.setattr(transport, "open_port", fake)
+    monkeypatch.setattr(session, "open_port", fake)  # bound at import when another test imported it first
     with pytest.raises(SystemExit) as exc:
         main(["hw", str(bench_config), "--port", "/dev/ttyUSB0", "--sensor-port", "upper_arm=/a",
               "--sensor-port", "forearm=/b", "--sensor-port", "hand=/c", "--out", str(tmp_path / "x")])
