@@ -22,6 +22,7 @@ __all__ = [
     "TargetConfig",
     "BenchMPCConfig",
     "MetricsConfig",
+    "GuardConfig",
     "EmulatorConfig",
     "CalibrateConfig",
     "IdentifyConfig",
@@ -144,7 +145,7 @@ class BenchMPCConfig(StrictModel):
     rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
     to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
     ``rest_step`` (the default) it is learned in whole steps at rest instead
-    (``rest_step_*``, ``flexctl.hw.strategies``); with a motor lag and a deadband and
+    (``rest_step_*``, ``flexctl.hw.strategies``); with a deadband and
     ``landing`` (the default) the sensed joints are landed by a simulation of the
     deadband servo (``landing_*``, ``flexctl.hw.landing``).
     """
@@ -164,6 +165,19 @@ class BenchMPCConfig(StrictModel):
         1.0, description="At a new target the bias restarts from its persistent part, which "
                          "moves this fraction of the way to the current bias (1: keep it all)")
 
+    path_margin_deg: PositiveFinite | None = Field(
+        1.0, description="With an identified servo model (lag or dead time): within a target segment the "
+                         "MPC's set point stays between its start and the set point holding the target, "
+                         "widened by this, and never moves back by more than this (no chatter by "
+                         "construction; None: only the joint limits bound it)")
+    path_back_deg: PositiveFinite = Field(
+        4.5, description="With path_margin_deg: the set point may back off, against the way to the "
+                         "target, by at most this from the farthest it has been (the braking a servo "
+                         "with a lag needs; the bench's aim is no reversal above 5 deg)")
+    setpoint_rate_factor: PositiveFinite | None = Field(
+        None, description="With an identified servo model (lag or dead time): a set point moves at most "
+                         "this many times the identified rate limit per period (None: unbounded)")
+
     rest_step: bool = Field(
         True, description="With an identified servo model (lag or dead time): learn the bias in "
                           "whole steps at rest, each followed by a wait for the servo's answer, "
@@ -179,7 +193,7 @@ class BenchMPCConfig(StrictModel):
                          "plus a rest window before the next step")
 
     landing: bool = Field(
-        True, description="With an identified servo model with a motor lag and a deadband: simulate "
+        True, description="With an identified servo model with a deadband: simulate "
                           "that servo, take each sensed joint over near the end of its move and correct "
                           "it at rest with the set point (whole pulse steps) whose simulated landing is "
                           "closest to its target (flexctl.hw.landing)")
@@ -214,6 +228,20 @@ class MetricsConfig(StrictModel):
     final_window_s: PositiveFinite = 0.2
 
 
+class GuardConfig(StrictModel):
+    """The run-time set-point guard (``flexctl.hw.guard``): a safety stop (exit 9) on chatter.
+
+    ``hw run`` stops with a hold when a joint's set point reverses by more than
+    ``max_reversal_deg`` within a target segment or leaves the segment's path by more than
+    ``max_excursion_deg``; every run's summary reports the largest of both (``setpoints``).
+    The bring-up programs (staircases, steps back and forth) are not guarded.
+    """
+
+    enabled: bool = True
+    max_reversal_deg: PositiveFinite = 10.0
+    max_excursion_deg: PositiveFinite = 10.0
+
+
 class EmulatorConfig(StrictModel):
     """The emulated bench (``flexctl hw emulate``): deliberately NOT the controller's model.
 
@@ -224,13 +252,26 @@ class EmulatorConfig(StrictModel):
     *true* calibration (nominal plus ``centre_error_us`` and ``scale_error``), plus a
     gravity sag ``-gravity_sag_deg * cos(link pitch)`` on the chain joints. Sensors:
     ``sensor_latency_s`` delay, Gaussian noise, 0.0055 deg quantisation, 10 Hz until the
-    host configures the rate.
+    host configures the rate. Per servo (scalar or one value per joint) also: a deadband
+    that grows with the gravity load, a play between servo and link (``backlash_deg``), a
+    servo sign of its own, and a reply latency of the board.
     """
 
     servo_gain_1_s: ScalarOrVec6 = 13.0
-    motor_lag_s: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.045
+    motor_lag_s: NonNegOrVec6 = 0.045
     rate_limit_deg_s: ScalarOrVec6 = 220.0
-    deadband_deg: NonNegativeFinite = 0.3
+    deadband_deg: NonNegOrVec6 = 0.3
+    deadband_load_deg: NonNegOrVec6 = Field(
+        0.0, description="Deadband added at full gravity load (link horizontal): the band is "
+                         "deadband_deg + deadband_load_deg * |cos(link pitch)| on the chain joints")
+    backlash_deg: NonNegOrVec6 = Field(
+        0.0, description="Total play between servo output and link (the link moves only when pushed)")
+    servo_sign: Annotated[list[Literal[1, -1]], Field(min_length=6, max_length=6)] = Field(
+        [1] * 6, description="-1: this servo turns the other way than the config's sign says")
+    reversed_sensors: list[str] = Field(
+        [], description="Sensors mounted the other way than their configured sign says")
+    read_back_latency_s: Annotated[float, Field(ge=0.0, le=0.5, allow_inf_nan=False)] = Field(
+        0.005, description="Delay of the board's replies (version, read-back, battery)")
     centre_error_us: Vec6 = [4.0, 9.0, -8.0, 7.0, -5.0, 3.0]
     scale_error: Vec6 = [0.01, -0.02, 0.015, 0.02, 0.0, -0.01]
     gravity_sag_deg: Vec6 = [0.0, 1.0, 0.6, 0.3, 0.0, 0.0]
@@ -344,6 +385,7 @@ class HwConfig(StrictModel):
     strategy: Literal["pd", "hierarchical"] = "hierarchical"
     mpc: BenchMPCConfig = BenchMPCConfig()
     metrics: MetricsConfig = MetricsConfig()
+    guard: GuardConfig = GuardConfig()
     emulator: EmulatorConfig = EmulatorConfig()
     calibrate: CalibrateConfig = CalibrateConfig()
     identify: IdentifyConfig = IdentifyConfig()

@@ -69,7 +69,7 @@ def test_both_strategies_reach_the_targets(runs, strategy, tol_deg):
     assert len(rows) == s["periods"] == s["log_rows"]
     q_end = [float(rows[-1][f"q{j}_est_deg"]) for j in SENSED]
     assert np.allclose(q_end, [5, 0, -5], atol=tol_deg + 0.3)
-    assert em.counts["moves"] > 0 and em.counts["stops"] == 0
+    assert em.counts["moves"] > 0 and em.counts["action_stops"] == 0
     assert "bench summary" in res.stdout and "overshoot" in res.stdout
 
 
@@ -144,10 +144,11 @@ def test_stream_faults_are_skipped_counted_and_survived(bench_config, tmp_path_f
 def _assert_safe_stop(res, out, em, needle):
     assert res.returncode == 7, (res.returncode, res.stderr)
     assert "Traceback" not in res.stderr
-    assert needle in res.stderr and "Stop (Cmd 7) sent" in res.stderr
-    assert em.counts["stops"] == 1
+    assert needle in res.stderr and "hold sent to the arm" in res.stderr
+    assert em.counts["action_stops"] == 0  # Cmd 7 stops action groups, not moves: never sent
     s = read_summary(out)
     assert s["stop_sent"] and s["exit_code"] == 7
+    assert s["hold"]["verified"] and s["hold"]["read_back_us"] == s["hold"]["pulse_us"]
     header, rows = read_log(out / "log.csv")
     assert len(rows) == s["periods"] > 10
     assert all(len(r) == len(header) and None not in r.values() for r in rows)  # intact rows
@@ -189,6 +190,46 @@ def test_ctrl_c_stops_the_arm_and_keeps_the_log(bench_config, tmp_path):
 
 
 @pytest.mark.realtime
+@pytest.mark.parametrize("strategy", ["pd", "hierarchical"])
+def test_ctrl_c_mid_move_holds_the_joints_where_they_are(bench_config, tmp_path, strategy):
+    """Real time over ptys: SIGINT a few periods into the first move (the lead-in is 50 periods).
+
+    The joints were heading 25-30 deg away; they must end near where they were at the
+    signal (the emulator's ground truth), within 4 deg, not at the stale set point. On the
+    way they coast: the signal is acted on at the next period's start, the hold needs its
+    wire time, the board's ramp and a PWM frame, and the servo brakes through its lag; at
+    220 deg/s that is 12-16 deg measured in real time (tests/hw/test_safe_stop.py compares
+    the excursion with an ideal hold in simulated time).
+    """
+    out = tmp_path / "run"
+    em = start_emulator(bench_config)
+    try:
+        env = {**os.environ, "COLUMNS": "200"}
+        proc = subprocess.Popen([sys.executable, "-m", "flexctl", "hw", str(bench_config), *port_args(em),
+                                 "--strategy", strategy, "--out", str(out)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        log = out / "log.csv"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if log.exists() and log.read_text().count("\n") > 57:
+                break
+            time.sleep(0.005)
+        t_sig = em.host_time_s()
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+        time.sleep(1.0)  # the emulator runs on: the hold must keep the joints
+    finally:
+        em.stop()
+    res = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    _assert_safe_stop(res, out, em, "Ctrl-C")
+    truth = em.truth_array()
+    at_sig = truth[np.searchsorted(truth[:, 0], t_sig), 1:]
+    after = truth[truth[:, 0] >= t_sig, 1:]
+    moved = np.degrees(np.abs(after - at_sig).max(axis=0))[1:4]
+    final = np.degrees(np.abs(after[-1] - at_sig))[1:4]
+    assert np.all(moved <= 20.0) and np.all(final <= 4.0), (moved, final)
+
+
 def test_dry_run_never_writes_to_the_arm(bench_config, tmp_path):
     em = start_emulator(bench_config)
     try:
@@ -245,8 +286,11 @@ def test_forbidden_port_is_a_clear_exit_6(bench_config, tmp_path, monkeypatch, c
             serial.SerialException(errno.EACCES, "could not open port: [Errno 13] Permission denied"))
         return s
 
-    monkeypatch.setattr(transport, "open_port",
-                        lambda port, baud, **kw: real(port, baud, serial_factory=denied, **kw))
+    import flexctl.hw.session as session
+
+    fake = lambda port, baud, **kw: real(port, baud, serial_factory=denied, **kw)  # noqa: E731
+    monkeypatch.setattr(transport, "open_port", fake)
+    monkeypatch.setattr(session, "open_port", fake)  # bound at import when another test imported it first
     with pytest.raises(SystemExit) as exc:
         main(["hw", str(bench_config), "--port", "/dev/ttyUSB0", "--sensor-port", "upper_arm=/a",
               "--sensor-port", "forearm=/b", "--sensor-port", "hand=/c", "--out", str(tmp_path / "x")])
