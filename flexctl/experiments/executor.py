@@ -36,11 +36,11 @@ import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Protocol, Sequence, TypeVar
+from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence, TypeVar
 
 from flexctl.errors import InputError
 
-__all__ = ["EXECUTORS", "ExecutorSpec", "TaskLog", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
+__all__ = ["run_rows", "EXECUTORS", "ExecutorSpec", "TaskLog", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
 
 EXECUTORS = ("local", "dask")
 
@@ -286,3 +286,21 @@ class TaskLog(Protocol):
 
     def record(self, part: str, key: str, value: Any) -> None:
         """Log one finished task (durably, before the next is reported)."""
+
+
+def run_rows(fn: Callable[[T], dict], tasks: Sequence[T], key: Callable[[T], tuple], *,
+             executor: str | ExecutorSpec = "local", skip: Iterable[tuple] = (),
+             on_row: Callable[[dict], None] | None = None, progress: Progress | None = None) -> list[dict]:
+    """:func:`iter_tasks` of the tasks whose ``key(task)`` is not in ``skip`` (a resumed table's rows).
+
+    ``on_row(row)`` is called as each finishes (completion order, to write it at once); the rows are
+    returned in task order.
+    """
+    done = set(skip)
+    todo = [t for t in tasks if key(t) not in done]
+    out: list[dict | None] = [None] * len(todo)
+    for i, row in iter_tasks(fn, todo, executor=executor, progress=progress):
+        out[i] = row
+        if on_row:
+            on_row(row)
+    return [r for r in out if r is not None]

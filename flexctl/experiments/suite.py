@@ -32,7 +32,7 @@ from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.config.suite import SPLITS, SuiteConfig
 from flexctl.errors import ConfigError, FlexctlError, InputError, SimulationError, SolverError
 from flexctl.experiments.cases import case_setup, with_sensor
-from flexctl.experiments.executor import ExecutorSpec, iter_tasks
+from flexctl.experiments.executor import ExecutorSpec, run_rows
 from flexctl.experiments.robust import draw_distribution
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import scenario_from_config
@@ -398,14 +398,8 @@ def run_suite(plan: SuitePlan, executor: ExecutorSpec, *, skip: Iterable[tuple] 
               on_row: Callable[[dict], None] | None = None,
               progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Run the tasks of ``plan`` not in ``skip`` (row keys); ``on_row`` as each finishes; rows in task order."""
-    done = set(skip)
-    todo = [t for t in plan.tasks if t.row_key not in done]
-    out: list[dict | None] = [None] * len(todo)
-    for i, row in iter_tasks(run_suite_task, todo, executor=executor, progress=progress):
-        out[i] = row
-        if on_row:
-            on_row(row)
-    return [r for r in out if r is not None]
+    return run_rows(run_suite_task, plan.tasks, lambda t: t.row_key, executor=executor, skip=skip, on_row=on_row,
+                    progress=progress)
 
 
 # -- summaries -----------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ import yaml
 from flexctl.config.overrides import Override, parse_override
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.errors import ConfigError, FlexctlError, InputError, SimulationError
-from flexctl.experiments.executor import ExecutorSpec, iter_tasks
+from flexctl.experiments.executor import ExecutorSpec, run_rows
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.strategies import check_strategy_names, strategy_names
 from flexctl.experiments.scenario import scenario_from_config
@@ -282,14 +282,8 @@ def run_sweep(plan: SweepPlan, executor: ExecutorSpec, *, skip: Iterable[tuple] 
     ``on_row(row)`` is called as each run finishes (in completion order), to write
     it at once; the rows are returned in task order.
     """
-    done = set(skip)
-    todo = [t for t in plan.tasks if t.row_key not in done]
-    out: list[dict | None] = [None] * len(todo)
-    for i, row in iter_tasks(run_sweep_task, todo, executor=executor, progress=progress):
-        out[i] = row
-        if on_row:
-            on_row(row)
-    return [r for r in out if r is not None]
+    return run_rows(run_sweep_task, plan.tasks, lambda t: t.row_key, executor=executor, skip=skip, on_row=on_row,
+                    progress=progress)
 
 
 def _num(x: Any) -> float:
