@@ -40,7 +40,7 @@ from flexctl.experiments.strategies import check_strategy_names, strategy_spec
 
 __all__ = ["SuiteScenario", "SuiteTask", "draw_scenario", "suite_scenarios", "run_suite_task", "run_suite",
            "summarize_suite", "ratio_table", "TAUS", "STATUSES", "METRICS", "StrategyEntry", "SuitePlan",
-           "plan_suite", "suite_header", "row_cells", "TUNED_SUFFIX"]
+           "plan_suite", "suite_header", "row_cells", "tag_ratios", "paper_scenario", "TUNED_SUFFIX"]
 
 STATUSES = ("ok", "diverged", "failed", "error")
 METRICS = ("terminal_sse_mm2", "terminal_max_mm", "final_error_mm", "setpoint_rate_max_rad_s", "wall_s")
@@ -499,9 +499,4 @@ def tag_ratios(rows: Sequence[Mapping[str, Any]], labels: Sequence[str], eps: fl
         idx = [i for i, p in enumerate(names) if t in tags.get(p, ())]
         out[t] = {s: _finite(float(np.median(R[idx, k]))) for k, s in enumerate(labels)}
     return out
-
-
-def parameter_names_of(cfg: FlexctlConfig) -> list[str]:
-    """The drawn-value columns of ``scenarios.csv`` for ``cfg``."""
-    return _param_names(cfg)
 
