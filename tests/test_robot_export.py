@@ -100,7 +100,7 @@ def _mujoco_pd(text: str, run, gains, settings, k_end: int, substeps_per_pd: int
 
 @pytest.mark.slow
 def test_mjcf_export_reproduces_the_pd_run_in_mujoco():
-    pytest.importorskip("mujoco")
+    import mujoco  # noqa: F401 - the independent reference (test extra); a missing one fails
     from flexctl.experiments.scenario import scenario_from_config
     from flexctl.io.robot_export import mjcf_text
 
@@ -131,7 +131,7 @@ def test_mjcf_mass_matrix_is_the_flexible_joint_model(name):
     (The paper arm is left out: its PUMA link-3 inertia is changed by MuJoCo's balanceinertia; the PD-run
     test covers it with a physical one.)
     """
-    mujoco = pytest.importorskip("mujoco")
+    import mujoco
     from flexctl.core.dynamics import Dynamics
     from flexctl.io.robot_export import TINY_INERTIA_KG_M2, mjcf_text
 

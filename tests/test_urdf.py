@@ -18,7 +18,7 @@ from flexctl.core.kinematics import fk
 from flexctl.errors import ConfigError
 from flexctl.resources import robots_dir
 
-pin = pytest.importorskip("pinocchio")
+import pinocchio as pin  # the independent reference (test extra): a missing one fails, never skips
 
 ARMS = {"panda": "panda_link8", "ur5": "tool0"}
 

@@ -15,7 +15,7 @@ from flexctl.config.hw import HwConfig
 from flexctl.hw import learm
 from flexctl.hw.emulator import SimulatedBench
 
-xarm = pytest.importorskip("xarm")
+import xarm  # the independent reference (test extra): a missing one fails, never skips
 
 
 class _Wire:
