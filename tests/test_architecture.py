@@ -22,6 +22,9 @@ ALLOWED = {
     "io": {"core", "sim", "planning", "experiments", "config"},
     "cli": {"core", "planning", "control", "sim", "experiments", "hw", "config", "io"},
 }
+# single modules a layer may import beyond ALLOWED: the controller settings dataclasses (stdlib
+# only, checked below) that the config sections are generated from
+EDGES = {"config": {"flexctl.control.settings"}}
 # third-party modules confined to one place
 CONFINED = {
     "typer": lambda mod: mod.startswith("flexctl.cli"),
@@ -83,7 +86,7 @@ def test_layering(modname: str, path: Path) -> None:
             bad.append(f"{imp} (third-party module confined elsewhere)")
         if top == "flexctl" and layer in ALLOWED:
             target = imp.split(".")[1] if "." in imp else "__init__"
-            if target in SHARED or target == layer:
+            if target in SHARED or target == layer or imp in EDGES.get(layer, ()):
                 continue
             if target not in ALLOWED[layer]:
                 bad.append(f"{imp} ({layer} may import {sorted(ALLOWED[layer]) or 'nothing'} of flexctl)")
@@ -100,6 +103,16 @@ def test_pure_layers_do_no_io(modname: str, path: Path) -> None:
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("print", "open"):
             bad.append(f"line {node.lineno}: {node.func.id}()")
     assert not bad, f"{modname} prints or opens files: {bad}"
+
+
+@pytest.mark.parametrize("modname", sorted(set().union(*EDGES.values())))
+def test_extra_edges_are_stdlib_only(modname: str) -> None:
+    """A module other layers may import beyond their own must pull in nothing else."""
+    import sys
+
+    path = PKG.parent / (modname.replace(".", "/") + ".py")
+    tops = {imp.split(".")[0] for imp in _imports(path, modname)}
+    assert tops <= set(sys.stdlib_module_names) | {"__future__"}, f"{modname} imports {tops}"
 
 
 def test_checker_catches_a_forbidden_edge(tmp_path: Path) -> None:

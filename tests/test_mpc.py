@@ -8,7 +8,6 @@ from scipy.linalg import expm
 from scipy.optimize import lsq_linear
 
 from flexctl.config.schema import load_config
-from flexctl.control.estimator import EstimatorSettings
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings, SetpointMPC
 from flexctl.control.pd import bandwidth_gains, pd_feedback_matrix
@@ -220,9 +219,3 @@ def test_only_first_move_is_applied():
         assert plan.shape == (5, 6)
         assert np.array_equal(res.set_points[k], plan[0])
         assert not np.allclose(plan[0], plan[-1])  # the rest of the plan differs and is discarded
-
-
-def test_estimator_settings_match_config_defaults():
-    from flexctl.config.control import EstimatorConfig
-
-    assert EstimatorSettings().to_dict() == EstimatorConfig().model_dump()

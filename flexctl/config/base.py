@@ -14,11 +14,12 @@ Numbers and booleans are strict in every :class:`StrictModel`: ``true`` is not a
 number written as text, ``1.0e4`` that YAML 1.1 reads as a string) are kept.
 """
 
+import dataclasses
 import types
 import typing
 from typing import Annotated, Any, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from flexctl.config import limits
 
@@ -34,6 +35,7 @@ __all__ = [
     "JointVec",
     "PosJointVec",
     "NonNegJointVec",
+    "settings_model",
 ]
 
 _NUMBER, _BOOL = "number", "bool"
@@ -152,3 +154,24 @@ MAX_JOINTS = 12
 JointVec = Annotated[list[Finite], Field(min_length=1, max_length=MAX_JOINTS)]
 PosJointVec = Annotated[list[PositiveFinite], Field(min_length=1, max_length=MAX_JOINTS)]
 NonNegJointVec = Annotated[list[NonNegativeFinite], Field(min_length=1, max_length=MAX_JOINTS)]
+
+
+def settings_model(settings: type, name: str, module: str, doc: str | None = None) -> type[StrictModel]:
+    """The config model of a settings dataclass: its fields, defaults, bounds and docs, validated strictly.
+
+    ``settings`` is a frozen dataclass whose fields are made with
+    :func:`flexctl.control.settings.setting` (the single definition of each setting); the
+    model's ``model_dump()`` is the keyword set that builds it. Floats must be finite.
+    ``name`` and ``module`` are where the model is bound (so that it pickles, e.g. to
+    Dask workers).
+    """
+    from flexctl.control.settings import bounds_of, doc_of
+
+    hints = typing.get_type_hints(settings)
+    spec = {}
+    for f in dataclasses.fields(settings):
+        extra = {"allow_inf_nan": False} if hints[f.name] is float else {}
+        spec[f.name] = (hints[f.name], Field(f.default, description=doc_of(f) or None, **bounds_of(f), **extra))
+    model = create_model(name, __base__=StrictModel, __module__=module, **spec)
+    model.__doc__ = doc or settings.__doc__
+    return model

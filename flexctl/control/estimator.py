@@ -33,30 +33,11 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel
 from flexctl.control.pd import PDGains
+from flexctl.control.settings import EstimatorSettings
 from flexctl.core.kernels import kalman_step
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["EstimatorSettings", "PassThrough", "BiasKalman", "make_estimator"]
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """Noise model of the estimate (standard deviations, SI).
-
-    ``angle_noise_std_rad`` of the measured angles (uniform +-a has std a/sqrt(3)),
-    ``velocity_noise_std_rad_s`` of the measured velocities, ``process_accel_std_rad_s2``
-    the unmodelled acceleration (white over a sample), ``bias_walk_std_rad`` the step of
-    the offsets' random walk per sample. ``kind``: ``"kalman"`` or ``"none"``.
-    """
-
-    kind: str = "kalman"
-    angle_noise_std_rad: float = 5.8e-4
-    velocity_noise_std_rad_s: float = 1.0e-3
-    process_accel_std_rad_s2: float = 0.05
-    bias_walk_std_rad: float = 1.0e-3
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 class PassThrough:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -171,14 +171,16 @@ class MPCSettings:
     :mod:`flexctl.core.qp`); False always runs Clarabel. ``dy_weight`` (n,) and
     ``dy_max`` (n,, rad per sample) weigh and limit the predicted output moves
     (:mod:`flexctl.control.linear_mpc`); both off by default (the paper's MPC).
+    The horizons, weights and bounds have no defaults here: the config sections that
+    set them (``control.mpc``, ``hw.mpc``) hold them.
     """
 
-    np_: int = 30
-    nc: int = 5
-    q_weight: np.ndarray = field(default_factory=lambda: np.ones(6))
-    r_weight: np.ndarray = field(default_factory=lambda: np.full(6, 1e-4))
-    u_lo: np.ndarray = field(default_factory=lambda: np.full(6, -np.pi))
-    u_hi: np.ndarray = field(default_factory=lambda: np.full(6, np.pi))
+    np_: int
+    nc: int
+    q_weight: np.ndarray
+    r_weight: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
     du_max: np.ndarray | None = None
     on_failure: str = "hold"
     blocking: str = "offset"

@@ -86,103 +86,12 @@ import numpy as np
 
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel
+from flexctl.control.settings import V1_PRESET, TrackingSettings
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "TrustMonitor",
            "delay_model",
            "torque_map", "link_modes"]
-
-
-@dataclass(frozen=True)
-class TrackingSettings:
-    """Settings of the MPC around the feed-forward (SI; standard deviations per sample).
-
-    ``disturbance``: ``"torque"`` or ``"measurement_offset"`` (the prior, see module doc).
-    ``angle_noise_std_rad``, ``velocity_noise_std_rad_s``: the sensor noise the filter assumes
-    (default: the stated sensor's, uniform +-1e-3 rad has std 1e-3 / sqrt(3)).
-    ``process_accel_std_rad_s2``: unmodelled acceleration, white over a sample.
-    ``torque_walk_std_nm``: random-walk step of the torque disturbances per sample while the
-    innovations look like noise (the quiet rate).
-    ``offset_walk_std_rad``: random-walk step of the measurement offsets per sample.
-    ``gate_sigma``: innovation gate (normalised, per measured component).
-    ``alias_link_modes``: for a joint whose link-side spring mode ``w`` is above the sample's
-    Nyquist frequency ``pi / T``, assume the measured link speed carries ringing of angle-noise
-    amplitude, std ``w * angle_noise_std_rad`` (module doc, point 5).
-    ``adaptive``: raise the torque states' covariance when the innovations say a real
-    disturbance acts (torque prior only; module doc, point 5), with
-    ``jump_threshold`` (per-joint mean squared normalised innovation that counts as a jump),
-    ``jump_cap_rad`` (a jump raises a torque's std at once to ``Kp * jump_cap_rad``),
-    ``jump_refractory_s`` (a joint's next jump counts only this long after its last),
-    ``bias_time_s`` / ``bias_sigma`` (time constant of the averaged signed innovation and
-    the number of its own standard deviations that count as a persistent bias),
-    ``bias_cap_nm`` (a bias may raise a torque's std up to this) and ``max_growth``
-    (largest factor on a variance per sample).
-    ``sensor_noise``: ``"declared"`` (default): the filter's measurement noise is the run's declared
-    :class:`SensorModel` (floored at ``noise_floor_rel`` times the stated angle noise and at the stated
-    speed noise), the estimation below only where no sensor is declared; ``"estimated"``: always
-    estimate (``hierarchical-ff-v1``). ``rounding_corr_samples``: the correlation time (samples) the
-    filter gives an encoder's rounding error (:meth:`SensorModel.errors`).
-    ``delay_model``: with a declared compute delay, advance the feed-forward by the delay and
-    predict with the corrections in flight as states (:func:`delay_model`; module doc, point 8).
-    ``rest_start``: start the filter at the measured rest state, the difference of its spring
-    deflection from the plan's taken as a spring torque error (module doc, point 9), weighted by
-    ``rest_prior_rad^2 / (rest_prior_rad^2 + 2 angle noise variance)`` (a noisy sensor's first
-    sample does not decide it);
-    ``startup_ramp_s``: the corrections are phased in linearly over this time from the start.
-    ``trust``: scale the corrections by a trust in [``trust_floor``, 1] that falls while the measured
-    terminal deviation is larger than the feed-forward's alone would have been (the measured one minus
-    the model's response to the corrections sent) and recovers while it is smaller, at the rate
-    ``1 / trust_time_s`` (:class:`TrustMonitor`; module doc, point 10).
-    ``adapt_noise``: estimate the measurement noise from each measured component's roughness
-    (:meth:`DeviationKalman._noise`), over ``noise_time_s``, with the angles' std at least
-    ``noise_floor_rel`` of the stated and the speeds' taken from the data only above
-    ``speed_noise_max_rel`` times the stated.
-    ``rotor_inertia``: also estimate each rotor's inertia error ``dJ`` (kg m^2), a motor torque
-    ``-dJ theta_d''`` along the planned motor acceleration (module doc, point 6), with prior std
-    ``rotor_inertia_std_rel`` times the nominal rotor inertia and a random-walk step of
-    ``rotor_inertia_walk_rel`` times it per sample.
-    """
-
-    disturbance: str = "torque"
-    angle_noise_std_rad: float = 5.8e-4
-    velocity_noise_std_rad_s: float = 1.0e-3
-    process_accel_std_rad_s2: float = 0.05
-    torque_walk_std_nm: float = 1.0e-3
-    offset_walk_std_rad: float = 1.0e-3
-    gate_sigma: float = 6.0
-    alias_link_modes: bool = True
-    adaptive: bool = True
-    jump_threshold: float = 9.0
-    jump_cap_rad: float = 1.0e-3
-    jump_refractory_s: float = 1.0
-    bias_time_s: float = 1.0
-    bias_sigma: float = 4.5
-    bias_cap_nm: float = 0.3
-    max_growth: float = 100.0
-    sensor_noise: str = "declared"
-    rounding_corr_samples: float = 4.0
-    delay_model: bool = True
-    rest_start: bool = True
-    rest_prior_rad: float = 1.0e-4
-    startup_ramp_s: float = 0.3
-    trust: bool = True
-    trust_time_s: float = 0.5
-    trust_floor: float = 0.05
-    adapt_noise: bool = True
-    noise_time_s: float = 0.5
-    noise_floor_rel: float = 0.01
-    speed_noise_max_rel: float = 100.0
-    rotor_inertia: bool = True
-    rotor_inertia_std_rel: float = 0.5
-    rotor_inertia_walk_rel: float = 0.0
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0,
-                   "trust": False}
-"""The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,8 @@ from flexctl.errors import InputError
 
 if TYPE_CHECKING:  # this module stays light: the CLI lists the names without loading numpy/scipy
     from flexctl.config.control import MPCConfig
-    from flexctl.control.estimator import EstimatorSettings
     from flexctl.control.mpc import MPCSettings
+    from flexctl.control.settings import EstimatorSettings
     from flexctl.experiments.scenario import Scenario
     from flexctl.sim.runner import Strategy
 
@@ -148,11 +148,9 @@ def mpc_settings(cfg: MPCConfig, n: int, dt_s: float) -> MPCSettings:
 
 
 def estimator_settings(cfg: MPCConfig) -> EstimatorSettings:
-    from flexctl.control.estimator import EstimatorSettings
+    from flexctl.control.settings import EstimatorSettings
 
-    e = cfg.estimator
-    return EstimatorSettings(e.kind, e.angle_noise_std_rad, e.velocity_noise_std_rad_s,
-                             e.process_accel_std_rad_s2, e.bias_walk_std_rad)
+    return EstimatorSettings(**cfg.estimator.model_dump())
 
 
 def _pd(sc: Scenario) -> Strategy:
@@ -196,7 +194,7 @@ def _hierarchical(sc: Scenario) -> Strategy:
 
 
 def _tracking_settings(sc: Scenario, preset: dict | None = None):
-    from flexctl.control.tracking import TrackingSettings
+    from flexctl.control.settings import TrackingSettings
 
     return TrackingSettings(**{**sc.cfg.control.mpc_ff.model_dump(), **(preset or {})})
 
@@ -210,7 +208,7 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
 
 
 def _hierarchical_ff_v1(sc: Scenario) -> Strategy:
-    from flexctl.control.tracking import V1_PRESET
+    from flexctl.control.settings import V1_PRESET
     from flexctl.sim.strategies import FeedforwardMPCStrategy
 
     mpc = sc.cfg.control.mpc
