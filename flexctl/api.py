@@ -59,10 +59,9 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> "FlexctlConf
 
 def strategy_names() -> tuple[str, ...]:
     """The strategy names :func:`simulate` and :func:`compare` accept."""
-    from flexctl.experiments import runs
+    from flexctl.experiments.strategies import strategy_names as names
 
-    names = getattr(runs, "strategy_names", None)
-    return tuple(names()) if callable(names) else tuple(runs.STRATEGIES)
+    return names("sim")
 
 
 def plan(cfg: "FlexctlConfig", method: str | None = None, mode: str | None = None,

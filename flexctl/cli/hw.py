@@ -12,7 +12,6 @@ import json
 import signal
 import sys
 import threading
-from enum import Enum
 from pathlib import Path
 from typing import Optional
 
@@ -64,9 +63,10 @@ def _parse_sensor_ports(items: list[str]) -> dict[str, str]:
     return out
 
 
-class Strategy(str, Enum):
-    pd = "pd"
-    hierarchical = "hierarchical"
+def _bench_strategies_help() -> str:
+    from flexctl.experiments.strategies import strategy_specs
+
+    return "; ".join(f"{s.name}: {s.summary}" for s in strategy_specs("bench"))
 
 
 def _summary_table(result) -> Table:
@@ -107,9 +107,9 @@ def run(
     sensor_port: list[str] = typer.Option(
         [], "--sensor-port", help="NAME=PORT for a BWT901CL named in hw.sensors; repeat per sensor "
                                   "(default: hw.sensors.NAME.port)."),
-    strategy: Optional[Strategy] = typer.Option(
-        None, "--strategy", help="pd (target straight to the servos) or hierarchical (MPC over the "
-                                 "servo model with sensor feedback); default hw.strategy."),
+    strategy: Optional[str] = typer.Option(
+        None, "--strategy", help=f"A strategy that runs on the bench ({_bench_strategies_help()}); "
+                                 "default hw.strategy."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Run the loop on the sensors but never "
                                                           "open or write the arm port."),
     out: Optional[Path] = OutOpt,
@@ -133,11 +133,13 @@ def run(
     with code 7. A missing, busy or forbidden port exits with 6.
     """
     from flexctl.config.schema import require
+    from flexctl.experiments.strategies import check_strategy_names
     from flexctl.hw.session import BenchSession, run_session, sensor_ports
 
     cfg = load(config, sets)
     hw = require(cfg, "hw", "hw")
-    strat = strategy.value if strategy is not None else hw.strategy
+    strat = strategy if strategy is not None else hw.strategy
+    check_strategy_names([strat], "--strategy" if strategy is not None else f"{config}: hw.strategy", "bench")
     session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
                            dry_run, str(calibration) if calibration else None,
                            str(servo_model) if servo_model else None)

@@ -13,6 +13,7 @@ from pydantic import Field, model_validator
 
 from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec6
 from flexctl.config.loader import read_yaml, validate
+from flexctl.config.sim import StrategyName
 from flexctl.errors import ConfigError
 
 __all__ = [
@@ -382,7 +383,9 @@ class HwConfig(StrictModel):
     lead_in_s: NonNegativeFinite = 1.0
     targets: Annotated[list[TargetConfig], Field(min_length=1, max_length=100)] = Field(
         default_factory=_default_targets)
-    strategy: Literal["pd", "hierarchical"] = "hierarchical"
+    strategy: StrategyName = Field(
+        "hierarchical", description="What drives the servos: a strategy that runs on the bench (pd, hierarchical; "
+                                    "checked against the strategy registry when the bench runs)")
     mpc: BenchMPCConfig = BenchMPCConfig()
     metrics: MetricsConfig = MetricsConfig()
     guard: GuardConfig = GuardConfig()

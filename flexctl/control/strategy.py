@@ -14,7 +14,14 @@ rad, the target holding after the end); the simulation's
 :class:`flexctl.sim.runner.StrategyContext` adds the controller's robot model and the PD
 gains, the bench's :class:`flexctl.hw.strategies.BenchContext` the servo model, the
 joint limits and which joints the sensors measure. A strategy that needs only what all
-contexts have (such as :class:`PDStrategy`) runs on both.
+contexts have (such as :class:`PDStrategy`) runs on both. Where a strategy may run is
+said by its registration (:func:`flexctl.experiments.strategies.register`: a factory per
+side).
+
+The bench also logs what a strategy reports each period (``log_columns`` and
+``log_values()``, e.g. its learned offsets) and ends a run early once ``finished`` is
+true (its bring-up programs); :class:`StrategyBase` gives every strategy these parts
+with their neutral values.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Observation", "Command", "Context", "Strategy", "PDStrategy"]
+__all__ = ["Observation", "Command", "Context", "Strategy", "StrategyBase", "PDStrategy"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,13 @@ class Strategy(Protocol):
     """Strategy interface: the layer above the bottom layer (an MPC, a baseline, or nothing)."""
 
     name: str
+    log_columns: tuple[str, ...]
+    """Names of the values :meth:`log_values` returns (the bench log's last columns)."""
+
+    @property
+    def finished(self) -> bool:
+        """True ends a bench run before its last period (a program that has played out)."""
+        ...
 
     def reset(self, ctx: Context) -> None:
         ...
@@ -84,8 +98,28 @@ class Strategy(Protocol):
     def stats(self) -> dict:
         ...
 
+    def log_values(self) -> list[float]:
+        """This period's values of :attr:`log_columns` (after :meth:`command`)."""
+        ...
 
-class PDStrategy:
+
+class StrategyBase:
+    """The neutral parts of :class:`Strategy`: no log columns, never finished early, no stats."""
+
+    log_columns: tuple[str, ...] = ()
+
+    @property
+    def finished(self) -> bool:
+        return False
+
+    def log_values(self) -> list[float]:
+        return []
+
+    def stats(self) -> dict:
+        return {}
+
+
+class PDStrategy(StrategyBase):
     """The paper's baseline: ``theta_set(k) = q_d(kT)`` (docs/control.md).
 
     In the simulation the joint PD tracks it; on the bench the servos' own loops do.
@@ -98,6 +132,3 @@ class PDStrategy:
 
     def command(self, obs: Observation) -> Command:
         return Command(self._q[obs.k])
-
-    def stats(self) -> dict:
-        return {}

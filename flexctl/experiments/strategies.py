@@ -1,38 +1,57 @@
-"""The strategy registry: every name ``simulate``, ``compare``, ``noise``, ``disturb`` and studies accept.
+"""The strategy registry: every strategy name of the simulation commands and of the bench.
 
-A strategy is a class following :class:`flexctl.sim.runner.Strategy`; it becomes
-available everywhere by one registration line here (or, for code outside flexctl,
-a call to :func:`register`)::
+A strategy is a class following :class:`flexctl.control.strategy.Strategy` (a
+:class:`~flexctl.control.strategy.StrategyBase` subclass gets the neutral parts); it becomes
+available everywhere by one registration line here (or, for code outside flexctl, a call
+to :func:`register`)::
 
-    register("my-ctrl", lambda sc: MyStrategy(sc.target.derivatives), "one-line description",
+    register("my-ctrl", lambda sc: MyStrategy(sc.cfg.control.my), "one-line description",
+             bench=lambda hw: MyStrategy(hw.my),
              tunables=(*PD_TUNABLES, Tunable("control.my.gain", 0.1, 10.0, log=True)))
 
-A factory receives the :class:`~flexctl.experiments.scenario.Scenario` (config,
-nominal model, gains, target) and returns a fresh strategy for one run. The
-registration also says whether the strategy is a ``baseline`` or an ``mpc`` (the
+Each registration says where the strategy runs by the factories it gives: ``sim``
+receives the :class:`~flexctl.experiments.scenario.Scenario` (config, nominal model,
+gains, target) and returns a fresh strategy for one simulation run (``simulate``,
+``compare``, ``noise``, ``disturb``, the studies and suites); ``bench`` receives the
+validated ``hw:`` section (:class:`flexctl.config.hw.HwConfig`) and returns a fresh one
+for a bench run (``flexctl hw run``, ``hw.strategy``). A bench factory of a layer above
+this one (:mod:`flexctl.hw`) is named by its import path ``"module:function"`` and
+imported when first used, so the simulation never loads the bench. One name is one
+algorithm: ``hierarchical`` is the MPC that predicts the closed bottom layer and feeds
+it set points, with the joint PD and the flexible-joint model in the simulation and the
+servos' own loops and the servo model on the bench.
+
+The registration also says whether the strategy is a ``baseline`` or an ``mpc`` (the
 suite's "best baseline" is the best of the baselines) and which config values
 ``flexctl tune`` may search, with their ranges (:class:`Tunable`).
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Literal
 
 from flexctl.errors import InputError
 
 if TYPE_CHECKING:  # this module stays light: the CLI lists the names without loading numpy/scipy
     from flexctl.config.control import MPCConfig
+    from flexctl.config.hw import HwConfig
     from flexctl.control.mpc import MPCSettings
     from flexctl.control.settings import EstimatorSettings
+    from flexctl.control.strategy import Strategy
     from flexctl.experiments.scenario import Scenario
-    from flexctl.sim.runner import Strategy
 
-__all__ = ["StrategySpec", "Tunable", "PD_TUNABLES", "FAMILIES", "register", "strategy_spec", "strategy_names", "strategy_specs", "make_strategy",
-           "check_strategy_names", "mpc_settings", "estimator_settings"]
+__all__ = ["StrategySpec", "Tunable", "PD_TUNABLES", "FAMILIES", "WHERE", "register", "strategy_spec",
+           "strategy_names", "strategy_specs", "make_strategy", "make_bench_strategy", "check_strategy_names",
+           "mpc_settings", "estimator_settings"]
 
 
 FAMILIES = ("baseline", "mpc")
+WHERE = ("sim", "bench")
+"""Where a strategy can run: the simulation runner, the bench loop."""
+
+Where = Literal["sim", "bench"]
 
 
 @dataclass(frozen=True)
@@ -59,56 +78,82 @@ class Tunable:
 PD_TUNABLES = (Tunable("control.pd.w_rad_s", 10.0, 80.0, log=True), Tunable("control.pd.zeta", 0.5, 2.0))
 """The bottom layer's bandwidth and damping: tunable for every strategy."""
 
+BenchFactory = Callable[["HwConfig"], "Strategy"]
+
 
 @dataclass(frozen=True)
 class StrategySpec:
-    """A registered strategy: name, factory, one-line description, family and tunable settings."""
+    """A registered strategy: name, factories per side, one-line description, family, tunable settings.
+
+    ``factory`` builds it for a simulation run (None: bench only); ``bench`` for a bench
+    run (a callable or a ``"module:function"`` path; None: simulation only).
+    """
 
     name: str
-    factory: Callable[[Scenario], Strategy]
+    factory: Callable[[Scenario], Strategy] | None
     summary: str
     family: str = "baseline"
     tunables: tuple[Tunable, ...] = PD_TUNABLES
+    bench: BenchFactory | str | None = None
+
+    @property
+    def runs_on(self) -> tuple[str, ...]:
+        """Where it runs, a subset of :data:`WHERE`."""
+        return tuple(w for w, f in zip(WHERE, (self.factory, self.bench)) if f is not None)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "summary": self.summary, "family": self.family, "runs_on": list(self.runs_on),
+                "tunables": [t.to_dict() for t in self.tunables]}
 
 
 _REGISTRY: dict[str, StrategySpec] = {}
 
 
-def register(name: str, factory: Callable[[Scenario], Strategy], summary: str, *, family: str = "baseline",
+def register(name: str, factory: Callable[[Scenario], Strategy] | None, summary: str, *,
+             bench: BenchFactory | str | None = None, family: str = "baseline",
              tunables: tuple[Tunable, ...] = PD_TUNABLES) -> None:
-    """Make ``name`` available to every command; re-registering a name replaces it.
+    """Make ``name`` available to every command where it can run; re-registering a name replaces it.
 
-    ``family`` is ``baseline`` (no MPC) or ``mpc``; ``tunables`` are the settings
-    ``flexctl tune`` searches (default: the PD bandwidth and damping).
+    ``factory`` builds it for the simulation and ``bench`` for the bench (either may be
+    None, not both; ``bench`` may be a ``"module:function"`` path). ``family`` is
+    ``baseline`` (no MPC) or ``mpc``; ``tunables`` are the settings ``flexctl tune``
+    searches (default: the PD bandwidth and damping).
     """
     if not name or any(c in name for c in " ,=+"):
         raise ValueError(f"strategy names must be non-empty without spaces, commas, '=' or '+': {name!r}")
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
-    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables))
+    if factory is None and bench is None:
+        raise ValueError(f"strategy {name!r}: give a simulation factory, a bench factory or both")
+    if isinstance(bench, str) and (bench.count(":") != 1 or not all(bench.split(":"))):
+        raise ValueError(f"strategy {name!r}: a bench factory path is 'module:function', got {bench!r}")
+    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench)
 
 
-def strategy_spec(name: str) -> StrategySpec:
-    """The registration of ``name`` (:class:`InputError` if unknown)."""
-    check_strategy_names([name], "strategy")
+def strategy_spec(name: str, runs_on: Where = "sim") -> StrategySpec:
+    """The registration of ``name`` (:class:`InputError` if unknown or not runnable ``runs_on``)."""
+    check_strategy_names([name], "strategy", runs_on)
     return _REGISTRY[name]
 
 
-def strategy_names() -> tuple[str, ...]:
-    """Registered names, in registration order."""
-    return tuple(_REGISTRY)
+def strategy_names(runs_on: Where | None = "sim") -> tuple[str, ...]:
+    """Registered names that run ``runs_on`` (None: all), in registration order."""
+    return tuple(n for n, s in _REGISTRY.items() if runs_on is None or runs_on in s.runs_on)
 
 
-def strategy_specs() -> tuple[StrategySpec, ...]:
-    return tuple(_REGISTRY.values())
+def strategy_specs(runs_on: Where | None = "sim") -> tuple[StrategySpec, ...]:
+    return tuple(_REGISTRY[n] for n in strategy_names(runs_on))
 
 
-def check_strategy_names(names: list[str] | tuple[str, ...], where: str) -> list[str]:
-    """``names`` if all registered and none repeated, else :class:`InputError` naming ``where``."""
-    known = strategy_names()
+def check_strategy_names(names: list[str] | tuple[str, ...], where: str, runs_on: Where = "sim") -> list[str]:
+    """``names`` if all registered for ``runs_on`` and none repeated, else :class:`InputError` naming ``where``."""
+    known = strategy_names(runs_on)
     bad = [n for n in names if n not in known]
     if bad:
-        raise InputError(f"{where}: unknown strategy {', '.join(map(repr, bad))}; "
+        other = [n for n in bad if n in _REGISTRY]
+        side = {"sim": "in the simulation", "bench": "on the bench"}[runs_on]
+        hint = f" ({', '.join(map(repr, other))} does not run {side})" if other else ""
+        raise InputError(f"{where}: unknown strategy {', '.join(map(repr, bad))}{hint}; "
                          f"expected one of {', '.join(known)}")
     dup = sorted({n for n in names if list(names).count(n) > 1})
     if dup:
@@ -119,9 +164,18 @@ def check_strategy_names(names: list[str] | tuple[str, ...], where: str) -> list
 
 
 def make_strategy(name: str, sc: Scenario) -> Strategy:
-    """A fresh strategy ``name`` for a run on ``sc``."""
-    check_strategy_names([name], "strategy")
-    return _REGISTRY[name].factory(sc)
+    """A fresh strategy ``name`` for a simulation run on ``sc``."""
+    return strategy_spec(name, "sim").factory(sc)
+
+
+def make_bench_strategy(name: str, hw: HwConfig, where: str = "strategy") -> Strategy:
+    """A fresh strategy ``name`` for a bench run with the ``hw:`` section ``hw``."""
+    check_strategy_names([name], where, "bench")
+    factory = _REGISTRY[name].bench
+    if isinstance(factory, str):
+        module, attr = factory.split(":")
+        factory = getattr(importlib.import_module(module), attr)
+    return factory(hw)
 
 
 def _vec(x, n: int):
@@ -153,8 +207,8 @@ def estimator_settings(cfg: MPCConfig) -> EstimatorSettings:
     return EstimatorSettings(**cfg.estimator.model_dump())
 
 
-def _pd(sc: Scenario) -> Strategy:
-    from flexctl.sim.runner import PDStrategy
+def _pd(_setup: Scenario | HwConfig) -> Strategy:
+    from flexctl.control.strategy import PDStrategy
 
     return PDStrategy()
 
@@ -223,7 +277,7 @@ FF_MPC_TUNABLES = (*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log
 """What ``flexctl tune`` searches for the hierarchies around the feed-forward."""
 
 # the built-in strategies (factories import their modules when called)
-register("pd", _pd, "the paper's baseline: set point = target, no model")
+register("pd", _pd, "the paper's baseline: set point = target, no model", bench=_pd)
 register("pd-gravity", _pd_gravity, "PD + gravity compensation and a deflection-corrected set point")
 register("feedforward", _feedforward, "PD + flatness-based inverse dynamics of the flexible-joint model")
 register("feedforward-i", _feedforward_i, "feedforward + clamped integral action on the measured link error",
@@ -231,7 +285,8 @@ register("feedforward-i", _feedforward_i, "feedforward + clamped integral action
 register("torque-feedback", _torque_feedback,
          "feedforward + sample-rate feedback of the measured spring torque K (theta - q)",
          tunables=(*PD_TUNABLES, Tunable("control.baselines.torque_feedback_gain", 0.0, 3.0)))
-register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy)", family="mpc",
+register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy); on the bench over the servos",
+         bench="flexctl.hw.strategies:servo_hierarchical", family="mpc",
          tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,

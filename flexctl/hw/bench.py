@@ -39,7 +39,8 @@ from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.metrics import JointSummary, summarise
-from flexctl.hw.strategies import BenchContext, BenchObservation, make_strategy, servo_model
+from flexctl.experiments.strategies import make_bench_strategy
+from flexctl.hw.strategies import BenchContext, BenchObservation, servo_model
 
 __all__ = ["Port", "LogSink", "BenchResult", "Bench", "BoardLink", "max_servos_per_move"]
 
@@ -217,13 +218,14 @@ class Bench:
     Parameters
     ----------
     hw : HwConfig
-    strategy : {"pd", "hierarchical"} or strategy object
-        A name of :data:`flexctl.hw.strategies.BENCH_STRATEGIES`, or an object with the
-        strategy interface of :mod:`flexctl.control.strategy` (``name``, ``reset(ctx)``
+    strategy : str or strategy object
+        A name the strategy registry runs on the bench
+        (:func:`flexctl.experiments.strategies.strategy_names` ``("bench")``), or an object
+        with the strategy interface of :mod:`flexctl.control.strategy` (``reset(ctx)``
         with a :class:`~flexctl.hw.strategies.BenchContext`, ``command(obs)`` with a
-        :class:`~flexctl.hw.strategies.BenchObservation`, ``stats()``). Optional:
-        ``extra_columns`` and ``extras()`` add log columns; a true ``finished`` attribute
-        ends the run early (the bring-up programs of :mod:`flexctl.hw.script`).
+        :class:`~flexctl.hw.strategies.BenchObservation`; its ``log_columns`` and
+        ``log_values()`` end each log row, a true ``finished`` ends the run early, as the
+        bring-up programs of :mod:`flexctl.hw.script` do).
     arm : Port or None
         The LeArm board; None only with ``dry_run``.
     sensors : dict of name -> Port
@@ -263,7 +265,7 @@ class Bench:
         self.model = servo_model(hw)
         self.estimator = JointEstimator(hw)
         self.measured = self.estimator.measured
-        self.strategy = make_strategy(strategy, hw) if isinstance(strategy, str) else strategy
+        self.strategy = make_bench_strategy(strategy, hw) if isinstance(strategy, str) else strategy
         self.fk = fk
         self.clock = clock
         self.sleep = sleep
@@ -300,7 +302,7 @@ class Bench:
         for n in self.sensors:
             cols += [f"sensor_{n}_dropped_bytes", f"sensor_{n}_bad_checksums"]
         cols += ["arm_dropped_bytes", "x_mm", "y_mm", "z_mm"]
-        cols += list(getattr(self.strategy, "extra_columns", ()))
+        cols += list(self.strategy.log_columns)
         return cols
 
     # --- startup ---------------------------------------------------------------------
@@ -563,7 +565,7 @@ class Bench:
                 raise KeyboardInterrupt
             tick = self.clock()
             t = tick - t0
-            if k >= periods or getattr(self.strategy, "finished", False):
+            if k >= periods or self.strategy.finished:
                 break
             self.poll_sensors(tick)
             for s in self.sensors.values():
@@ -611,7 +613,7 @@ class Bench:
             for s in self.sensors.values():
                 row += [s.parser.dropped_bytes, s.parser.bad_checksums]
             row += [self.arm_parser.dropped_bytes, *np.asarray(tip, float).tolist()]
-            row += self.strategy.extras() if hasattr(self.strategy, "extras") else []
+            row += self.strategy.log_values()
             log.write(row)
             if trip is not None:  # after the row: the log shows the set point that tripped it
                 raise _GuardTrip(trip)

@@ -177,7 +177,7 @@ class ProgramStrategy:
     labels: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     k: int = 0
     label: int = 0
-    extra_columns: tuple[str, ...] = ("program_label",)
+    log_columns: tuple[str, ...] = ("program_label",)
 
     def reset(self, ctx) -> None:
         """Lay the program around the start pose ``ctx.q0`` (rad) of a bench context."""
@@ -197,7 +197,7 @@ class ProgramStrategy:
         self.k += 1
         return Command(self.q0 + self.offsets[row])
 
-    def extras(self) -> list[float]:
+    def log_values(self) -> list[float]:
         """The label of the row just played (logged as ``program_label``)."""
         return [self.label]
 

@@ -18,7 +18,7 @@ from flexctl.config.schema import FlexctlConfig, require
 from flexctl.core.kinematics import fk
 from flexctl.errors import InputError
 from flexctl.hw.bench import Bench, BenchResult
-from flexctl.hw.strategies import BENCH_STRATEGIES
+from flexctl.experiments.strategies import check_strategy_names
 from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json
 from flexctl.io.runlog import RunLog
@@ -76,8 +76,8 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
     """
     cfg = resolved_config(cfg, session)
     hw = require(cfg, "hw", "hw")
-    if program is None and session.strategy not in BENCH_STRATEGIES:
-        raise InputError(f"--strategy: got {session.strategy!r}; expected one of {', '.join(BENCH_STRATEGIES)}")
+    if program is None:
+        check_strategy_names([session.strategy], "--strategy", "bench")
     if session.arm_port is None and not session.dry_run:
         raise InputError("--port: the LeArm board's serial port is required (or set hw.arm_port, "
                          "or use --dry-run)")

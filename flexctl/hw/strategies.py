@@ -1,6 +1,8 @@
 """Bench strategies: what set point each joint's servo gets every period.
 
-They follow the strategy interface of the simulation (:mod:`flexctl.control.strategy`):
+Which strategies run on the bench is said by the one strategy registry
+(:mod:`flexctl.experiments.strategies`, ``strategy_names("bench")``); they follow the
+strategy interface of the simulation (:mod:`flexctl.control.strategy`):
 ``reset(ctx)`` with a :class:`BenchContext`, then once per period ``command(obs) ->
 Command`` with a :class:`BenchObservation`. The bottom layer is each servo's own position
 loop, which takes set points only (``Command.tau_ff`` stays None).
@@ -11,7 +13,9 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     logged but not fed back.
 
 ``hierarchical``
-    The simulation's MPC class, :class:`flexctl.control.mpc.SetpointMPC`, predicting with
+    The paper's hierarchy on the servos (:class:`ServoHierarchicalStrategy`, the bench
+    factory :func:`servo_hierarchical` of the registry's ``hierarchical``): the
+    simulation's MPC class, :class:`flexctl.control.mpc.SetpointMPC`, predicting with
     the servo model (:class:`flexctl.control.servo_model.ServoModel`: first-order lag,
     input bias as a constant state) instead of the arm's closed loop. Cost over ``np``
     steps, per joint::
@@ -75,18 +79,17 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable
 
 import numpy as np
 
 from flexctl.config.hw import BenchMPCConfig, HwConfig
 from flexctl.control.mpc import MPCSettings, SetpointMPC
 from flexctl.control.servo_model import ServoModel
-from flexctl.control.strategy import Command, Observation, PDStrategy, Strategy
+from flexctl.control.strategy import Command, Observation, StrategyBase
 from flexctl.hw.landing import Landing
 
-__all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "HierarchicalStrategy", "BENCH_STRATEGIES",
-           "make_strategy", "servo_model", "REST_WINDOW"]
+__all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "ServoHierarchicalStrategy", "servo_hierarchical",
+           "servo_model", "REST_WINDOW"]
 
 #: Periods over which the measured joint speed is taken for ``bias_rest_measured_deg_s``.
 REST_WINDOW = 5
@@ -297,7 +300,7 @@ class SetpointPath:
         return {"u_lo": lo, "u_hi": hi}
 
 
-class HierarchicalStrategy:
+class ServoHierarchicalStrategy(StrategyBase):
     """MPC over the servo model with a sensor-learned input bias (see module docstring).
 
     Parameters
@@ -306,7 +309,7 @@ class HierarchicalStrategy:
     """
 
     name = "hierarchical"
-    extra_columns: tuple[str, ...] = tuple(f"bias{j}_deg" for j in range(1, 7)) + ("mpc_ok",)
+    log_columns: tuple[str, ...] = tuple(f"bias{j}_deg" for j in range(1, 7)) + ("mpc_ok",)
 
     def __init__(self, cfg: BenchMPCConfig) -> None:
         self.cfg = cfg
@@ -391,7 +394,8 @@ class HierarchicalStrategy:
         state[2 * n:3 * n] = np.where(on, lan.o, state[2 * n:3 * n])
         return state
 
-    def extras(self) -> list[float]:
+    def log_values(self) -> list[float]:
+        """The learned input bias per joint (deg) and whether the last solve succeeded."""
         bias = self.estimator.bias
         if self.landing is not None:
             bias = np.where(self.landing.active, self.landing.o, bias)
@@ -409,15 +413,6 @@ def servo_model(hw: HwConfig) -> ServoModel:
                                   deadband_deg=sm.deadband_deg)
 
 
-#: The bench's strategies by name (``hw.strategy``, ``flexctl hw run --strategy``): factory(hw) -> Strategy.
-BENCH_STRATEGIES: dict[str, Callable[[HwConfig], Strategy]] = {
-    "pd": lambda hw: PDStrategy(),
-    "hierarchical": lambda hw: HierarchicalStrategy(hw.mpc),
-}
-
-
-def make_strategy(name: str, hw: HwConfig) -> Strategy:
-    """A fresh bench strategy ``name`` (one of :data:`BENCH_STRATEGIES`)."""
-    if name not in BENCH_STRATEGIES:
-        raise ValueError(f"unknown strategy {name!r}; expected one of {', '.join(BENCH_STRATEGIES)}")
-    return BENCH_STRATEGIES[name](hw)
+def servo_hierarchical(hw: HwConfig) -> ServoHierarchicalStrategy:
+    """The bench factory of ``hierarchical``: the MPC of ``hw.mpc`` over the servos."""
+    return ServoHierarchicalStrategy(hw.mpc)

@@ -18,7 +18,7 @@ import pytest
 
 from flexctl.config.hw import BenchMPCConfig
 from flexctl.control.servo_model import ServoModel
-from flexctl.hw.strategies import BenchContext, BenchObservation, HierarchicalStrategy
+from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
 
 from hw_bench_helpers import ROOT
 
@@ -36,7 +36,7 @@ def test_new_mpc_path_gives_the_set_points_of_the_former_hand_assembled_qp(scena
     K = targets.shape[0]
     ctx = BenchContext(0.02, K - 1, np.vstack([targets, np.repeat(targets[-1:], 100, axis=0)]), r["q0"],
                        model, r["lower"], r["upper"], r["measured"])
-    strat = HierarchicalStrategy(cfg)
+    strat = ServoHierarchicalStrategy(cfg)
     strat.reset(ctx)
     got = np.empty_like(r["u"])
     for k in range(K):

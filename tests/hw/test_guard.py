@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flexctl.config.hw import HwConfig
-from flexctl.control.strategy import Command
+from flexctl.control.strategy import Command, StrategyBase
 from flexctl.errors import SafetyStop, SetpointGuardStop
 from flexctl.hw.bench import Bench
 from flexctl.hw.emulator import SimulatedBench
@@ -55,7 +55,7 @@ def test_an_excursion_beyond_the_path_trips_the_guard():
     assert why is not None and "left its path by 15.0 deg" in why
 
 
-class _Chatter:
+class _Chatter(StrategyBase):
     """A strategy whose joint-2 set point flips +-40 deg every period after 10 periods."""
 
     name = "chatter"
@@ -68,9 +68,6 @@ class _Chatter:
         if obs.k > 10:
             u[1] += R(40.0) * (1 if obs.k % 2 else -1)
         return Command(u)
-
-    def stats(self) -> dict:
-        return {}
 
 
 def test_bench_stops_a_chattering_strategy_with_a_hold_and_exit_9():

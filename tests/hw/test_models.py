@@ -17,7 +17,7 @@ from flexctl.hw.metrics import step_metrics
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import PDStrategy
 from flexctl.hw.servo import EmulatedServos
-from flexctl.hw.strategies import BenchContext, BenchObservation, HierarchicalStrategy
+from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
 from flexctl.hw.bench import max_servos_per_move
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
@@ -205,7 +205,7 @@ def _simulate(strategy, hw: HwConfig, steps_deg, hold_s=1.0, lag=None):
 
 def test_hierarchical_is_offset_free_and_respects_the_rate_limit():
     hw = HwConfig()
-    h = HierarchicalStrategy(hw.mpc)
+    h = ServoHierarchicalStrategy(hw.mpc)
     q = _simulate(h, hw, [[0, 0, 0], [30, -30, 25]])
     assert np.allclose(q[-1, 1:4], [30, -30, 25], atol=0.3)
     assert h.stats()["mpc"]["fallbacks"] == 0
@@ -219,7 +219,7 @@ def test_overshoot_reduction_needs_the_unmodelled_inertia():
     pd = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]], lag=0.0)
     assert pd[:, 1].max() <= 30.0 + 1.0 + 1e-6  # + the 1 deg calibration offset
     pd_real = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]])
-    h = _simulate(HierarchicalStrategy(hw.mpc), hw, [[0, 0, 0], [30, 30, 30]])
+    h = _simulate(ServoHierarchicalStrategy(hw.mpc), hw, [[0, 0, 0], [30, 30, 30]])
 
     def ov(q, off):
         return (q[50:, 1].max() - (30 + off)) / 30 * 100
@@ -243,7 +243,7 @@ def test_bias_waits_for_the_measured_joint_and_restarts_from_its_persistent_part
     new_target = _targets([[0, 0, 0], [5, 0, 0]], n)
 
     def strategy(**mpc):
-        h = HierarchicalStrategy(hw.mpc.model_copy(update=mpc))
+        h = ServoHierarchicalStrategy(hw.mpc.model_copy(update=mpc))
         return h, _Drive(h, model, new_target)
 
     # a servo that is the model plus a 1 deg offset, at rest: the bias learns the offset ...

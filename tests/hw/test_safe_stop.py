@@ -22,7 +22,7 @@ from flexctl.config.hw import HwConfig
 from flexctl.config.schema import load_config
 from flexctl.hw.bench import Bench
 from flexctl.hw.emulator import SimulatedBench, draw_servo_family
-from flexctl.hw.strategies import BENCH_STRATEGIES
+from flexctl.experiments.strategies import strategy_names
 
 from hw_bench_helpers import ROOT
 
@@ -82,7 +82,7 @@ def _family_hw(seed: int | None) -> HwConfig:
 
 def _check_family(seed: int | None) -> None:
     hw = _family_hw(seed)
-    for strategy in BENCH_STRATEGIES:
+    for strategy in strategy_names("bench"):
         for k in STOP_PERIODS:
             res, moved, ideal = _stop_at(hw, strategy, k)
             assert res.status == "interrupted" and res.exit_code == 7

@@ -40,13 +40,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexctl.control.strategy import StrategyBase
 from flexctl.sim.runner import Command, Observation, StrategyContext
 from flexctl.sim.strategies.reference import ReferenceFn, flat_reference, gravity_reference, hold_times
 
 __all__ = ["GravityPDStrategy", "FeedforwardStrategy", "FeedforwardIntegralStrategy", "TorqueFeedbackStrategy"]
 
 
-class _Precomputed:
+class _Precomputed(StrategyBase):
     """A strategy whose commands depend only on the sample index: computed once at reset."""
 
     name = "?"

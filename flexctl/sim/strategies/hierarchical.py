@@ -8,12 +8,13 @@ import numpy as np
 
 from flexctl.control.estimator import EstimatorSettings, make_estimator
 from flexctl.control.mpc import ClosedLoopModel, MPCSettings, SetpointMPC
+from flexctl.control.strategy import StrategyBase
 from flexctl.sim.runner import Command, Observation, StrategyContext
 
 __all__ = ["HierarchicalStrategy"]
 
 
-class HierarchicalStrategy:
+class HierarchicalStrategy(StrategyBase):
     """Trajectory planning layer -> MPC layer -> PD bottom layer (paper section 4).
 
     Every sample: estimate the state from the (possibly corrupted) measurement,

@@ -28,6 +28,7 @@ from flexctl.control.tracking import (DeviationKalman, DeviationMPC, SensorModel
                                      delay_model, link_modes, torque_map)
 from flexctl.core.kinematics import jacobian
 from flexctl.sim.disturbances import RunConditions, update_index
+from flexctl.control.strategy import StrategyBase
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
 from flexctl.sim.strategies.reference import ReferenceFn
@@ -35,7 +36,7 @@ from flexctl.sim.strategies.reference import ReferenceFn
 __all__ = ["FeedforwardMPCStrategy"]
 
 
-class FeedforwardMPCStrategy:
+class FeedforwardMPCStrategy(StrategyBase):
     """MPC + PD where the MPC corrects the flatness feed-forward instead of replacing it."""
 
     name = "hierarchical-ff"

@@ -1,0 +1,135 @@
+"""One strategy registry for the simulation and the bench (docs/architecture.md, "A strategy").
+
+A new strategy is its class and one registration line; registered with a simulation and a
+bench factory it runs in ``simulate``'s runner and in the bench loop (on the emulator, in
+simulated time), with its own log columns, and every name says where it runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexctl.config.schema import load_config
+from flexctl.control.strategy import Command, StrategyBase
+from flexctl.errors import InputError
+from flexctl.experiments import strategies as registry
+from flexctl.experiments.runs import run_strategy
+from flexctl.experiments.scenario import build_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DELTA_RAD = 0.01  # the test strategy's set-point offset on joint 1
+STOP_AFTER = 70  # bench periods after which it says it is finished
+
+
+class OffsetStrategy(StrategyBase):
+    """Set point = target + a constant offset on joint 1; logs the offset; finishes after a while."""
+
+    name = "offset-test"
+    log_columns = ("offset_deg",)
+
+    def __init__(self, delta_rad: float, stop_after: int | None = None) -> None:
+        self.delta, self.stop_after, self.k = delta_rad, stop_after, 0
+
+    def reset(self, ctx) -> None:
+        self.target = np.array(ctx.target_q, dtype=float)
+        self.k = 0
+
+    def command(self, obs) -> Command:
+        self.k += 1
+        u = self.target[obs.k].copy()
+        u[0] += self.delta
+        return Command(u)
+
+    @property
+    def finished(self) -> bool:
+        return self.stop_after is not None and self.k >= self.stop_after
+
+    def log_values(self) -> list[float]:
+        return [float(np.degrees(self.delta))]
+
+
+@pytest.fixture
+def offset_registered():
+    saved = dict(registry._REGISTRY)
+    registry.register("offset-test", lambda sc: OffsetStrategy(DELTA_RAD), "test: target + offset",
+                      bench=lambda hw: OffsetStrategy(DELTA_RAD, STOP_AFTER))
+    yield
+    registry._REGISTRY.clear()
+    registry._REGISTRY.update(saved)
+
+
+def test_one_registration_runs_in_the_simulation(offset_registered) -> None:
+    sc = build_scenario(load_config(ROOT / "configs" / "paper.yaml", ["sim.k_max=40"]))
+    res = run_strategy(sc, registry.make_strategy("offset-test", sc))
+    pd = run_strategy(sc, registry.make_strategy("pd", sc))
+    shift = np.zeros(sc.model.n)
+    shift[0] = DELTA_RAD
+    np.testing.assert_allclose(res.set_points, pd.set_points + shift, rtol=0, atol=1e-15)
+    assert not np.allclose(res.q[-1], pd.q[-1])  # the offset reached the plant
+
+
+def test_one_registration_runs_on_the_bench(offset_registered) -> None:
+    from flexctl.hw.bench import Bench
+    from flexctl.hw.emulator import SimulatedBench
+
+    hw = load_config(ROOT / "configs" / "learm.yaml").hw
+
+    class Log:
+        def __init__(self) -> None:
+            self.rows: list[list] = []
+
+        def write(self, values) -> None:
+            self.rows.append(list(values))
+
+    sim = SimulatedBench(hw, np.random.default_rng(0))
+    bench = Bench(hw, "offset-test", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+    cols, log = bench.columns(), Log()
+    bench.run(log)
+    assert cols[-1] == "offset_deg"
+    assert len(log.rows) == STOP_AFTER  # `finished` ended the run
+    rows = np.array(log.rows, dtype=float)
+    assert np.all(rows[:, -1] == pytest.approx(np.degrees(DELTA_RAD)))
+    set1, target1 = rows[:, cols.index("set1_deg")], rows[:, cols.index("target1_deg")]
+    # the set point sent is the target plus the offset, on the servos' whole-microsecond grid
+    half_pulse_deg = 0.5 * np.degrees(1.0 / np.atleast_1d(bench.calib.us_per_rad)[0])
+    np.testing.assert_allclose(set1 - target1, np.degrees(DELTA_RAD), rtol=0, atol=half_pulse_deg + 1e-9)
+
+
+def test_names_say_where_they_run() -> None:
+    assert set(registry.strategy_names("bench")) == {"pd", "hierarchical"}
+    assert "hierarchical-ff" in registry.strategy_names("sim")
+    assert registry.strategy_spec("hierarchical").runs_on == ("sim", "bench")
+    hw = load_config(ROOT / "configs" / "learm.yaml").hw
+    with pytest.raises(InputError, match="'hierarchical-ff' does not run on the bench"):
+        registry.make_bench_strategy("hierarchical-ff", hw, "--strategy")
+    # one name, one algorithm: the bench's hierarchy is the MPC over the servo model
+    from flexctl.hw.strategies import ServoHierarchicalStrategy
+
+    assert isinstance(registry.make_bench_strategy("hierarchical", hw), ServoHierarchicalStrategy)
+
+
+def test_a_bench_only_strategy_is_not_offered_to_the_simulation(offset_registered) -> None:
+    registry.register("bench-only-test", None, "test", bench=lambda hw: OffsetStrategy(0.0))
+    assert "bench-only-test" in registry.strategy_names("bench")
+    assert "bench-only-test" not in registry.strategy_names("sim")
+    sc = build_scenario(load_config(ROOT / "configs" / "paper.yaml", ["sim.k_max=5"]))
+    with pytest.raises(InputError, match="does not run in the simulation"):
+        registry.make_strategy("bench-only-test", sc)
+    with pytest.raises(ValueError, match="module:function"):
+        registry.register("bad-path-test", None, "test", bench="no_colon")
+
+
+@pytest.mark.parametrize("how", [["--strategy", "hierarchical-ff"], ["--set", "hw.strategy=hierarchical-ff"]])
+def test_hw_run_refuses_a_simulation_only_strategy(tmp_path, how) -> None:
+    from tests.conftest import invoke_cli
+
+    out = tmp_path / "run"
+    ports = [a for n in ("upper_arm", "forearm", "hand") for a in ("--sensor-port", f"{n}=/dev/null")]
+    r = invoke_cli("hw", "run", str(ROOT / "configs" / "learm.yaml"), *how, "--dry-run", *ports, "-o", str(out))
+    assert r.returncode == 2, r.stderr
+    where = "--strategy" if how[0] == "--strategy" else "hw.strategy"
+    assert f"{where}: unknown strategy 'hierarchical-ff' ('hierarchical-ff' does not run on the bench)" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
