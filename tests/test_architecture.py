@@ -25,7 +25,7 @@ ALLOWED = {
 # single modules a layer may import beyond ALLOWED (light at import, checked below): the controller
 # settings dataclasses the config sections are generated from; the one strategy registry, whose
 # bench factories the bench builds its strategies with
-EDGES = {"config": {"flexctl.control.settings"}, "hw": {"flexctl.experiments.strategies"}}
+EDGES = {"config": {"flexctl.control.settings", "flexctl.hw.settings"}, "hw": {"flexctl.experiments.strategies"}}
 # third-party modules confined to one place
 CONFINED = {
     "typer": lambda mod: mod.startswith("flexctl.cli"),
@@ -116,9 +116,30 @@ def test_extra_edges_are_light(modname: str) -> None:
     tree = ast.parse(path.read_text(encoding="utf-8"))
     found = [a.name for n in tree.body if isinstance(n, ast.Import) for a in n.names]
     found += [n.module for n in tree.body if isinstance(n, ast.ImportFrom) and n.module]
-    ok = set(sys.stdlib_module_names) | {"__future__"} | {f"flexctl.{m}" for m in SHARED}
+    ok = set(sys.stdlib_module_names) | {"__future__"} | {f"flexctl.{m}" for m in SHARED} | set().union(*EDGES.values())
     bad = [m for m in found if m not in ok and m.split(".")[0] not in ok]
     assert not bad, f"{modname} imports {bad} when imported"
+
+
+# hw/ modules that read the validated `hw:` section (HwConfig) themselves: the bench's set-up
+# and the parts built straight from the whole section. Every other hw/ module receives domain
+# objects (the settings dataclasses of flexctl.hw.settings, arrays, models).
+HW_READS_CONFIG = {"bench", "bringup", "calibration", "emulator", "estimator", "family_check", "session",
+                   "strategies"}
+
+
+HW_DOMAIN = [m for m in MODULES if m[0].startswith("flexctl.hw.") and m[0].split(".")[2] not in HW_READS_CONFIG]
+
+
+def test_hw_config_readers_exist() -> None:
+    names = {m.split(".")[2] for m, _ in MODULES if m.startswith("flexctl.hw.")}
+    assert HW_READS_CONFIG <= names and len(HW_DOMAIN) >= 8
+
+
+@pytest.mark.parametrize("modname,path", HW_DOMAIN, ids=[m for m, _ in HW_DOMAIN])
+def test_hw_modules_receive_domain_objects(modname: str, path: Path) -> None:
+    bad = [imp for imp in _imports(path, modname) if imp.startswith("flexctl.config")]
+    assert not bad, f"{modname} imports {bad}; take a settings dataclass (flexctl.hw.settings) instead"
 
 
 def test_checker_catches_a_forbidden_edge(tmp_path: Path) -> None:

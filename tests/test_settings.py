@@ -1,7 +1,9 @@
 """Every controller setting is defined once and every config field reaches the domain object it sets.
 
 The config sections ``control.mpc.estimator`` and ``control.mpc_ff`` are generated from the
-settings dataclasses (:mod:`flexctl.control.settings`); the others (``control.pd``,
+settings dataclasses (:mod:`flexctl.control.settings`), as are the bench's ``hw.mpc``,
+``hw.metrics``, ``hw.guard``, ``hw.calibrate`` and ``hw.identify``
+(:mod:`flexctl.hw.settings`); the others (``control.pd``,
 ``control.mpc``, ``control.baselines``) are translated by the scenario and the strategy
 registry. For each field, a value other than its default is set the way a user sets it
 (``--set``), the scenario and the strategies that read the section are built through the
@@ -12,6 +14,7 @@ built with the default: a field that no object picks up fails.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import replace
 import json
 import typing
 
@@ -20,11 +23,13 @@ import pytest
 from pydantic import ValidationError
 
 from flexctl.config.control import ControlConfig, EstimatorConfig, MPCConfig, TrackingConfig
+from flexctl.config.hw import BenchMPCConfig, CalibrateConfig, GuardConfig, IdentifyConfig, MetricsConfig
 from flexctl.config.schema import load_config
 from flexctl.control.settings import EstimatorSettings, TrackingSettings
 from flexctl.experiments.scenario import build_scenario
-from flexctl.experiments.strategies import make_strategy
-from tests.conftest import PAPER_CFG
+from flexctl.experiments.strategies import make_bench_strategy, make_strategy
+from flexctl.hw.settings import BenchMPCSettings, CalibrateSettings, GuardSettings, IdentifySettings, MetricsSettings
+from tests.conftest import PAPER_CFG, ROOT
 
 #: Which registered strategies read each section.
 READERS = {"pd": ("pd",), "mpc": ("hierarchical", "hierarchical-ff"), "mpc.estimator": ("hierarchical",),
@@ -42,8 +47,9 @@ def _other(info, default):
         return not default
     if isinstance(default, list):
         return [v * 0.9 for v in default]
-    if default is None:  # optional per-joint vectors
-        return [2.0] * 6
+    if default is None:  # optional per-joint vectors or optional positive numbers
+        inner = [typing.get_args(a)[0] if typing.get_origin(a) is typing.Annotated else a for a in args]
+        return [2.0] * 6 if any(typing.get_origin(a) is list for a in inner) else 1.0
     if isinstance(default, int) and not isinstance(default, bool):
         return default + 1
     lo = next((getattr(m, a) for m in info.metadata for a in ("gt", "ge") if getattr(m, a, None) is not None), None)
@@ -109,12 +115,38 @@ def test_every_config_field_reaches_the_domain(section, key, info):
     assert any(changed[r] != _DEFAULT[r] for r in readers), f"control.{section}.{key} reaches none of {readers}"
 
 
-@pytest.mark.parametrize(("settings", "model"), [(EstimatorSettings, EstimatorConfig), (TrackingSettings, TrackingConfig)])
+@pytest.mark.parametrize("info", [pytest.param(i, id=i.alias or n) for n, i in BenchMPCConfig.model_fields.items()])
+def test_every_bench_mpc_field_reaches_the_bench_strategy(info):
+    """``hw.mpc``: each field, set in the config, reaches the settings of the registry's bench hierarchy."""
+    key = info.alias or next(n for n, i in BenchMPCConfig.model_fields.items() if i is info)
+    name = next(n for n, i in BenchMPCConfig.model_fields.items() if i is info)
+    value = _other(info, info.default)
+    if name == "nc":  # bounded by np
+        value = info.default - 1
+    hw = load_config(ROOT / "configs" / "learm.yaml", [f"hw.mpc.{key}={json.dumps(value)}"]).hw
+    built = make_bench_strategy("hierarchical", hw).cfg
+    assert getattr(built, name) == value and built == replace(BenchMPCSettings(), **{name: value})
+
+
+GENERATED = [(EstimatorSettings, EstimatorConfig), (TrackingSettings, TrackingConfig),
+             (BenchMPCSettings, BenchMPCConfig), (MetricsSettings, MetricsConfig), (GuardSettings, GuardConfig),
+             (CalibrateSettings, CalibrateConfig), (IdentifySettings, IdentifyConfig)]
+
+
+@pytest.mark.parametrize(("settings", "model"), GENERATED, ids=[m.__name__ for _, m in GENERATED])
 def test_generated_section_builds_its_settings(settings, model):
     """The config model is the settings dataclass's own fields: same names, and a dumped model builds it."""
     assert list(model.model_fields) == [f.name for f in dataclasses.fields(settings)]
-    built = settings(**model().model_dump())
-    assert built == settings()
+    assert settings.of(model()) == settings()
+    for f in dataclasses.fields(settings):  # one description, in the dataclass, shown by `flexctl schema`
+        assert model.model_fields[f.name].description == f.metadata["doc"]
+
+
+def test_cross_field_rules_of_a_settings_dataclass_are_config_errors():
+    with pytest.raises(ValidationError, match=r"nc \(6\) must not exceed np \(5\)"):
+        BenchMPCConfig(np=5, nc=6)
+    with pytest.raises(ValidationError, match=r"less than or equal to 100"):
+        BenchMPCConfig(np=101)
 
 
 def test_generated_section_enforces_the_bounds_and_types():

@@ -161,17 +161,33 @@ def settings_model(settings: type, name: str, module: str, doc: str | None = Non
 
     ``settings`` is a frozen dataclass whose fields are made with
     :func:`flexctl.control.settings.setting` (the single definition of each setting); the
-    model's ``model_dump()`` is the keyword set that builds it. Floats must be finite.
-    ``name`` and ``module`` are where the model is bound (so that it pickles, e.g. to
-    Dask workers).
+    model's ``model_dump()`` is the keyword set that builds it. Floats must be finite; a
+    field's ``alias`` is its name in a file; the dataclass's own checks (``__post_init__``,
+    e.g. one setting bounded by another) run when the model is validated. ``name`` and
+    ``module`` are where the model is bound (so that it pickles, e.g. to Dask workers).
     """
-    from flexctl.control.settings import bounds_of, doc_of
+    from flexctl.control.settings import alias_of, bounds_of, doc_of
 
     hints = typing.get_type_hints(settings)
-    spec = {}
+    spec: dict[str, Any] = {}
+    aliased = False
     for f in dataclasses.fields(settings):
-        extra = {"allow_inf_nan": False} if hints[f.name] is float else {}
-        spec[f.name] = (hints[f.name], Field(f.default, description=doc_of(f) or None, **bounds_of(f), **extra))
-    model = create_model(name, __base__=StrictModel, __module__=module, **spec)
+        hint = hints[f.name]
+        extra: dict[str, Any] = {"allow_inf_nan": False} if float in (hint, *typing.get_args(hint)) else {}
+        if alias_of(f):
+            extra["alias"], aliased = alias_of(f), True
+        spec[f.name] = (hint, Field(f.default, description=doc_of(f) or None, **bounds_of(f), **extra))
+
+    def _build(model):  # the dataclass's own checks, reported as a validation error of the section
+        settings(**model.model_dump())
+        return model
+
+    base = StrictModel
+    if aliased:
+        base = type(f"_{name}Base", (StrictModel,), {"__module__": module,
+                                                      "model_config": StrictModel.model_config
+                                                      | {"populate_by_name": True}})
+    model = create_model(name, __base__=base, __module__=module,
+                         __validators__={"_settings_checks": model_validator(mode="after")(_build)}, **spec)
     model.__doc__ = doc or settings.__doc__
     return model

@@ -11,10 +11,11 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec6
+from flexctl.config.base import Finite, NonNegativeFinite, PositiveFinite, StrictModel, Vec6, settings_model
 from flexctl.config.loader import read_yaml, validate
 from flexctl.config.sim import StrategyName
 from flexctl.errors import ConfigError
+from flexctl.hw.settings import BenchMPCSettings, CalibrateSettings, GuardSettings, IdentifySettings, MetricsSettings
 
 __all__ = [
     "ServoCalibrationConfig",
@@ -135,112 +136,13 @@ def _default_targets() -> list[TargetConfig]:
             TargetConfig(pose_deg=[0.0, 5.0, 0.0, -5.0, 0.0, 0.0], hold_s=1.0)]
 
 
-class BenchMPCConfig(StrictModel):
-    """The bench MPC over the servo model (see ``flexctl.hw.strategies``).
-
-    The simulation's MPC class with the servo model as its prediction model. Cost per
-    joint: ``sum_m q (x(m) - r)^2 + speed_weight (x(m) - x(m-1))^2`` over ``np``
-    predicted steps plus ``r_weight (u(m) - u(m-1))^2`` over ``nc`` moves; the predicted
-    motion respects the model's rate limit (linear constraints). The input bias (servo
-    calibration error, gravity sag) is learned from the sensors while the model is at
-    rest (slower than ``bias_rest_deg_s``), with gain ``bias_gain`` per period, clamped
-    to ``bias_limit_deg``; with an identified servo model (lag or dead time) and
-    ``rest_step`` (the default) it is learned in whole steps at rest instead
-    (``rest_step_*``, ``flexctl.hw.strategies``); with a deadband and
-    ``landing`` (the default) the sensed joints are landed by a simulation of the
-    deadband servo (``landing_*``, ``flexctl.hw.landing``).
-    """
-
-    np_: Annotated[int, Field(ge=2, le=100, alias="np")] = 25
-    nc: Annotated[int, Field(ge=1, le=20)] = 5
-    q_weight: PositiveFinite = 1.0
-    r_weight: NonNegativeFinite = 1.0e-3
-    speed_weight: NonNegativeFinite = 30.0
-    bias_gain: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.1
-    bias_rest_deg_s: PositiveFinite = 10.0
-    bias_limit_deg: PositiveFinite = 10.0
-    bias_rest_measured_deg_s: PositiveFinite | None = Field(
-        None, description="Also require the measured joint slower than this before learning "
-                          "the bias (None: the model's speed only)")
-    bias_carry: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = Field(
-        1.0, description="At a new target the bias restarts from its persistent part, which "
-                         "moves this fraction of the way to the current bias (1: keep it all)")
-
-    path_margin_deg: PositiveFinite | None = Field(
-        1.0, description="With an identified servo model (lag or dead time): within a target segment the "
-                         "MPC's set point stays between its start and the set point holding the target, "
-                         "widened by this, and never moves back by more than this (no chatter by "
-                         "construction; None: only the joint limits bound it)")
-    path_back_deg: PositiveFinite = Field(
-        4.5, description="With path_margin_deg: the set point may back off, against the way to the "
-                         "target, by at most this from the farthest it has been (the braking a servo "
-                         "with a lag needs; the bench's aim is no reversal above 5 deg)")
-    setpoint_rate_factor: PositiveFinite | None = Field(
-        None, description="With an identified servo model (lag or dead time): a set point moves at most "
-                         "this many times the identified rate limit per period (None: unbounded)")
-
-    rest_step: bool = Field(
-        True, description="With an identified servo model (lag or dead time): learn the bias in "
-                          "whole steps at rest, each followed by a wait for the servo's answer, "
-                          "instead of bias_gain per period and the deadband re-signing")
-    rest_step_model_deg_s: PositiveFinite = Field(
-        2.0, description="Rest step: the model must be slower than this")
-    rest_step_measured_deg_s: PositiveFinite = Field(
-        3.0, description="Rest step: the measured joint must be slower than this (over 5 periods)")
-    rest_step_tol_deg: PositiveFinite = Field(
-        0.04, description="Rest step: innovations smaller than this are left alone (sensor noise)")
-    rest_step_wait: NonNegativeFinite = Field(
-        1.0, description="Rest step: wait the model's delay plus this many (lag + time constant) "
-                         "plus a rest window before the next step")
-
-    landing: bool = Field(
-        True, description="With an identified servo model with a deadband: simulate "
-                          "that servo, take each sensed joint over near the end of its move and correct "
-                          "it at rest with the set point (whole pulse steps) whose simulated landing is "
-                          "closest to its target (flexctl.hw.landing)")
-    landing_tol_deg: PositiveFinite = Field(
-        0.05, description="Landing: joints resting within this of their target are left alone")
-    landing_capture_deg: PositiveFinite = Field(
-        0.5, description="Landing: take a moving joint over from the MPC once holding its set point "
-                         "lets the simulated joint rest within this of the target")
-    landing_capture_speed_deg_s: PositiveFinite = Field(
-        40.0, description="Landing: ... and the simulated joint is slower than this")
-
-    model_config = StrictModel.model_config | {"populate_by_name": True}
-
-    @property
-    def np(self) -> int:
-        """The prediction horizon ``np`` (stored as ``np_``: ``np`` names numpy in Python code)."""
-        return self.np_
-
-    @model_validator(mode="after")
-    def _check(self) -> "BenchMPCConfig":
-        if self.nc > self.np_:
-            raise ValueError(f"nc ({self.nc}) must not exceed np ({self.np_})")
-        return self
+BenchMPCConfig = settings_model(BenchMPCSettings, "BenchMPCConfig", __name__)
 
 
-class MetricsConfig(StrictModel):
-    """Step-response metrics of the summary (definitions in ``flexctl.hw.metrics``)."""
-
-    band_pct: PositiveFinite = 2.0
-    band_min_deg: PositiveFinite = 0.5
-    min_step_deg: PositiveFinite = 2.0
-    final_window_s: PositiveFinite = 0.2
+MetricsConfig = settings_model(MetricsSettings, "MetricsConfig", __name__)
 
 
-class GuardConfig(StrictModel):
-    """The run-time set-point guard (``flexctl.hw.guard``): a safety stop (exit 9) on chatter.
-
-    ``hw run`` stops with a hold when a joint's set point reverses by more than
-    ``max_reversal_deg`` within a target segment or leaves the segment's path by more than
-    ``max_excursion_deg``; every run's summary reports the largest of both (``setpoints``).
-    The bring-up programs (staircases, steps back and forth) are not guarded.
-    """
-
-    enabled: bool = True
-    max_reversal_deg: PositiveFinite = 10.0
-    max_excursion_deg: PositiveFinite = 10.0
+GuardConfig = settings_model(GuardSettings, "GuardConfig", __name__)
 
 
 class EmulatorConfig(StrictModel):
@@ -284,51 +186,10 @@ class EmulatorConfig(StrictModel):
     seed: Annotated[int, Field(ge=0)] = 0
 
 
-class CalibrateConfig(StrictModel):
-    """``flexctl hw calibrate``: rest poses around the start pose (see ``flexctl.hw.script``).
-
-    Each sensed joint visits ``poses`` rest poses within ``+-span_deg`` of its start angle
-    (all sensed joints at once, in a fixed design that also varies the link pitches), each
-    approached once from below and once from above (``approach_deg``), so the servo's
-    deadband averages out. Every move is a ramp at ``speed_deg_s``; a pose is held
-    ``settle_s`` before ``average_s`` of sensor data are averaged. Poses are clamped to the
-    joint limits.
-    """
-
-    span_deg: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 40.0
-    poses: Annotated[int, Field(ge=3, le=25)] = 7
-    approach_deg: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 3.0
-    speed_deg_s: Annotated[float, Field(gt=0.0, le=200.0, allow_inf_nan=False)] = 60.0
-    settle_s: Annotated[float, Field(ge=0.05, le=5.0, allow_inf_nan=False)] = 0.35
-    average_s: Annotated[float, Field(ge=0.02, le=5.0, allow_inf_nan=False)] = 0.2
-    fit_sag: bool = Field(True, description="Fit gravity_sag_deg (needs link pitches that vary "
-                                            "by tens of degrees; otherwise it is kept at 0)")
+CalibrateConfig = settings_model(CalibrateSettings, "CalibrateConfig", __name__)
 
 
-class IdentifyConfig(StrictModel):
-    """``flexctl hw identify``: step and ramp experiments per sensed joint (``flexctl.hw.script``).
-
-    Per joint, from its start angle: a small step ``+small_step_deg`` and back (the linear
-    response: time constant, motor lag), a large step ``large_step_deg`` (the rate limit),
-    a ramp back at ``ramp_speed_deg_s`` and a hold; each level is held ``hold_s``. The large
-    step goes the way the joint limits leave room for, and shrinks to fit them.
-
-    Then the deadband experiment, towards the same side: a staircase over
-    ``2 * deadband_span_deg`` in steps of about ``deadband_step_deg`` (2 us on the LeArm),
-    each held ``deadband_dwell_s``, up and the same way back down. Going up the servo stops
-    up to a deadband short of its command, going down up to a deadband past it, so the
-    hysteresis holds the band's width. ``deadband_span_deg`` must well exceed the deadband
-    (the default suits a hobby servo's 0.1-0.5 deg); it shrinks to fit the joint limits.
-    About 4 s per joint with the defaults.
-    """
-
-    small_step_deg: Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False)] = 6.0
-    large_step_deg: Annotated[float, Field(gt=0.0, le=90.0, allow_inf_nan=False)] = 35.0
-    ramp_speed_deg_s: Annotated[float, Field(gt=0.0, le=500.0, allow_inf_nan=False)] = 100.0
-    hold_s: Annotated[float, Field(ge=0.2, le=5.0, allow_inf_nan=False)] = 0.6
-    deadband_span_deg: Annotated[float, Field(gt=0.0, le=5.0, allow_inf_nan=False)] = 1.0
-    deadband_step_deg: Annotated[float, Field(gt=0.0, le=2.0, allow_inf_nan=False)] = 0.18
-    deadband_dwell_s: Annotated[float, Field(ge=0.04, le=2.0, allow_inf_nan=False)] = 0.16
+IdentifyConfig = settings_model(IdentifySettings, "IdentifyConfig", __name__)
 
 
 class _CalibratedServo(StrictModel):

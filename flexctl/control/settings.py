@@ -16,18 +16,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
-__all__ = ["setting", "bounds_of", "doc_of", "EstimatorSettings", "TrackingSettings", "V1_PRESET"]
+__all__ = ["Settings", "setting", "bounds_of", "doc_of", "alias_of", "EstimatorSettings", "TrackingSettings", "V1_PRESET"]
 
 
 def setting(default: Any, doc: str, *, gt: float | None = None, ge: float | None = None, lt: float | None = None,
-            le: float | None = None) -> Any:
+            le: float | None = None, alias: str | None = None) -> Any:
     """A dataclass field with its meaning ``doc`` and the bounds a config value must meet.
 
     Floats are also required to be finite. The bounds are the valid range of the setting,
     not a suggested one (the ranges ``flexctl tune`` searches are the registry's).
+    ``alias`` is its name in a config file where that differs (``np`` for ``np_``).
     """
     bounds = {k: v for k, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
-    return field(default=default, metadata={"doc": doc, "bounds": bounds})
+    return field(default=default, metadata={"doc": doc, "bounds": bounds, "alias": alias})
 
 
 def bounds_of(f) -> dict:
@@ -40,13 +41,25 @@ def doc_of(f) -> str:
     return f.metadata.get("doc", "")
 
 
-class _Settings:
+def alias_of(f) -> str | None:
+    """The config-file name of a :func:`setting` field, where it differs from the field's."""
+    return f.metadata.get("alias")
+
+
+class Settings:
+    """Base of the settings dataclasses: built from their config section, ``to_dict()`` of the fields."""
+
+    @classmethod
+    def of(cls, section: Any) -> Any:
+        """The settings a validated config section (generated from this class) holds."""
+        return cls(**section.model_dump())
+
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True)
-class EstimatorSettings(_Settings):
+class EstimatorSettings(Settings):
     """Noise model of the state estimate of ``hierarchical`` (standard deviations, SI).
 
     The filter itself is :class:`flexctl.control.estimator.BiasKalman`.
@@ -63,7 +76,7 @@ class EstimatorSettings(_Settings):
 
 
 @dataclass(frozen=True)
-class TrackingSettings(_Settings):
+class TrackingSettings(Settings):
     """Settings of ``hierarchical-ff``, the MPC around the feed-forward (SI; standard deviations per sample).
 
     The design is in :mod:`flexctl.control.tracking` (numbered points) and docs/control.md;

@@ -29,7 +29,7 @@ suite's "best baseline" is the best of the baselines) and which config values
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Callable, Literal
 
 from flexctl.errors import InputError
@@ -204,7 +204,7 @@ def mpc_settings(cfg: MPCConfig, n: int, dt_s: float) -> MPCSettings:
 def estimator_settings(cfg: MPCConfig) -> EstimatorSettings:
     from flexctl.control.settings import EstimatorSettings
 
-    return EstimatorSettings(**cfg.estimator.model_dump())
+    return EstimatorSettings.of(cfg.estimator)
 
 
 def _pd(_setup: Scenario | HwConfig) -> Strategy:
@@ -250,7 +250,7 @@ def _hierarchical(sc: Scenario) -> Strategy:
 def _tracking_settings(sc: Scenario, preset: dict | None = None):
     from flexctl.control.settings import TrackingSettings
 
-    return TrackingSettings(**{**sc.cfg.control.mpc_ff.model_dump(), **(preset or {})})
+    return replace(TrackingSettings.of(sc.cfg.control.mpc_ff), **(preset or {}))
 
 
 def _hierarchical_ff(sc: Scenario) -> Strategy:

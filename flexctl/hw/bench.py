@@ -39,6 +39,7 @@ from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.metrics import JointSummary, summarise
+from flexctl.hw.settings import MetricsSettings
 from flexctl.experiments.strategies import make_bench_strategy
 from flexctl.hw.strategies import BenchContext, BenchObservation, servo_model
 
@@ -534,7 +535,7 @@ class Bench:
             return [JointSummary(j, bool(self.measured[j - 1])) for j in range(1, 7)]
         return summarise(np.array(series["t"]), np.array(series["seg"]),
                          np.degrees(np.array(series["target"])), np.degrees(np.array(series["q"])),
-                         self.measured, self.hw.metrics, completed)
+                         self.measured, MetricsSettings.of(self.hw.metrics), completed)
 
     def _loop(self, log: LogSink, series: dict, state: dict) -> None:
         hw, T = self.hw, self.hw.period_s

@@ -28,6 +28,7 @@ from flexctl.hw.bench import Bench, BenchResult, BoardLink
 from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.fit import fit_calibration, fit_servo_model
+from flexctl.hw.settings import CalibrateSettings, IdentifySettings
 from flexctl.hw.script import Program, ProgramStrategy, calibration_program, identification_program
 from flexctl.hw.session import BenchSession, resolved_config, run_session
 from flexctl.hw.transport import open_port
@@ -419,12 +420,12 @@ def simulated_bringup(cfg: FlexctlConfig, rng: np.random.Generator) -> tuple[HwC
             raise ValueError(f"simulated {name} stopped: {res.reason}")
         return log.as_columns()
 
-    cols = play(hw, "calibrate", lambda q0: calibration_program(hw.calibrate, hw.period_s, joints, q0,
+    cols = play(hw, "calibrate", lambda q0: calibration_program(CalibrateSettings.of(hw.calibrate), hw.period_s, joints, q0,
                                                                 cal.lower, cal.upper))
     cal_content = calibration_content(hw, fit_calibration(cols, joints, list(hw.planar_chain),
                                                           hw.calibrate.fit_sag))
     hw_cal = apply_bringup(hw, CalibrationFile.model_validate(cal_content))
-    cols = play(hw_cal, "identify", lambda q0: identification_program(hw.identify, hw.period_s, joints, q0,
+    cols = play(hw_cal, "identify", lambda q0: identification_program(IdentifySettings.of(hw.identify), hw.period_s, joints, q0,
                                                                       cal.lower, cal.upper))
     sm_content = servo_model_content(hw_cal, _fit_servo_model(hw_cal, cols, joints))
     return apply_bringup(hw_cal, servo_model=ServoModelConfig.model_validate(sm_content)), cal_content, sm_content
@@ -445,7 +446,7 @@ def calibrate(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwr
     joints = sensed_joints(hw)
     cal = _limits(hw, cfg)
     strat = ProgramStrategy("calibrate", lambda q0: calibration_program(
-        hw.calibrate, hw.period_s, joints, q0, cal.lower, cal.upper))
+        CalibrateSettings.of(hw.calibrate), hw.period_s, joints, q0, cal.lower, cal.upper))
     run, folder, cols = _run_program(cfg, session, folder, "hw calibrate", strat, overwrite=overwrite,
                                      config_file=config_file, on_event=on_event)
     res = BringupResult("hw calibrate", run, folder)
@@ -482,7 +483,7 @@ def identify(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, overwri
     joints = sensed_joints(hw)
     cal = _limits(hw, cfg)
     strat = ProgramStrategy("identify", lambda q0: identification_program(
-        hw.identify, hw.period_s, joints, q0, cal.lower, cal.upper))
+        IdentifySettings.of(hw.identify), hw.period_s, joints, q0, cal.lower, cal.upper))
     run, folder, cols = _run_program(cfg, session, folder, "hw identify", strat, overwrite=overwrite,
                                      config_file=config_file, on_event=on_event)
     res = BringupResult("hw identify", run, folder)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexctl.config.hw import MetricsConfig
+from flexctl.hw.settings import MetricsSettings
 
 __all__ = ["SegmentMetrics", "JointSummary", "step_metrics", "summarise"]
 
@@ -117,7 +117,7 @@ class JointSummary:
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, r: float, r_prev: float, y_start: float,
-                 segment: int, cfg: MetricsConfig, complete: bool = True) -> SegmentMetrics:
+                 segment: int, cfg: MetricsSettings, complete: bool = True) -> SegmentMetrics:
     """Metrics of one segment (``t`` from the segment start, ``y`` in deg)."""
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -147,7 +147,7 @@ def step_metrics(t: np.ndarray, y: np.ndarray, r: float, r_prev: float, y_start:
 
 
 def summarise(time_s: np.ndarray, segment: np.ndarray, target_deg: np.ndarray, q_deg: np.ndarray,
-              measured: np.ndarray, cfg: MetricsConfig, completed: bool) -> list[JointSummary]:
+              measured: np.ndarray, cfg: MetricsSettings, completed: bool) -> list[JointSummary]:
     """Per-joint summaries from the logged series.
 
     Parameters

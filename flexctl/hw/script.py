@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexctl.config.hw import CalibrateConfig, IdentifyConfig
+from flexctl.hw.settings import CalibrateSettings, IdentifySettings
 from flexctl.control.strategy import Command
 
 __all__ = ["Program", "ProgramStrategy", "calibration_program", "identification_program",
@@ -93,7 +93,7 @@ def _orders(n: int, k: int) -> list[list[int]]:
     return [[(m * a + i) % n for m in range(n)] for i, a in enumerate(picks)]
 
 
-def visit_table(cfg: CalibrateConfig, joints: list[int]) -> np.ndarray:
+def visit_table(cfg: CalibrateSettings, joints: list[int]) -> np.ndarray:
     """Pose fractions per visit: (2 * poses, len(joints)) in [-1, 1] (visits in order)."""
     f = np.linspace(-1.0, 1.0, cfg.poses)
     orders = _orders(cfg.poses, len(joints))
@@ -101,7 +101,7 @@ def visit_table(cfg: CalibrateConfig, joints: list[int]) -> np.ndarray:
     return np.repeat(poses, 2, axis=0)
 
 
-def calibration_program(cfg: CalibrateConfig, period_s: float, joints: list[int], q0: np.ndarray,
+def calibration_program(cfg: CalibrateSettings, period_s: float, joints: list[int], q0: np.ndarray,
                         lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The calibration program (module docstring) for the sensed ``joints`` (1-based)."""
     up, down = _room(q0, lower, upper)
@@ -121,7 +121,7 @@ def calibration_program(cfg: CalibrateConfig, period_s: float, joints: list[int]
     return prog.arrays()
 
 
-def identification_program(cfg: IdentifyConfig, period_s: float, joints: list[int], q0: np.ndarray,
+def identification_program(cfg: IdentifySettings, period_s: float, joints: list[int], q0: np.ndarray,
                            lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The identification program (module docstring) for the sensed ``joints`` (1-based)."""
     up, down = _room(q0, lower, upper)

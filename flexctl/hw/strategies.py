@@ -82,11 +82,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from flexctl.config.hw import BenchMPCConfig, HwConfig
+from flexctl.config.hw import HwConfig
 from flexctl.control.mpc import MPCSettings, SetpointMPC
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import Command, Observation, StrategyBase
 from flexctl.hw.landing import Landing
+from flexctl.hw.settings import BenchMPCSettings
 
 __all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "ServoHierarchicalStrategy", "servo_hierarchical",
            "servo_model", "REST_WINDOW"]
@@ -153,13 +154,13 @@ class BiasEstimator:
     Parameters
     ----------
     model : ServoModel
-    cfg : BenchMPCConfig
+    cfg : BenchMPCSettings
         ``bias_*`` settings (module docstring).
     q0 : ndarray (6,)
         Start at rest here (rad) with no bias.
     """
 
-    def __init__(self, model: ServoModel, cfg: BenchMPCConfig, q0: np.ndarray) -> None:
+    def __init__(self, model: ServoModel, cfg: BenchMPCSettings, q0: np.ndarray) -> None:
         self.model = model
         self.cfg = cfg
         self.z = model.initial(q0)
@@ -241,7 +242,7 @@ class BiasEstimator:
         return np.clip(self.bias + np.where(step, innov, 0.0), -lim, lim)
 
 
-def mpc_settings(cfg: BenchMPCConfig, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
+def mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
     """The bench MPC's :class:`MPCSettings` (the input itself held from ``nc`` on)."""
     n = model.n
     return MPCSettings(np_=cfg.np_, nc=cfg.nc, q_weight=np.full(n, cfg.q_weight), r_weight=np.full(n, cfg.r_weight),
@@ -305,13 +306,13 @@ class ServoHierarchicalStrategy(StrategyBase):
 
     Parameters
     ----------
-    cfg : BenchMPCConfig
+    cfg : BenchMPCSettings
     """
 
     name = "hierarchical"
     log_columns: tuple[str, ...] = tuple(f"bias{j}_deg" for j in range(1, 7)) + ("mpc_ok",)
 
-    def __init__(self, cfg: BenchMPCConfig) -> None:
+    def __init__(self, cfg: BenchMPCSettings) -> None:
         self.cfg = cfg
 
     def reset(self, ctx: BenchContext) -> None:
@@ -415,4 +416,4 @@ def servo_model(hw: HwConfig) -> ServoModel:
 
 def servo_hierarchical(hw: HwConfig) -> ServoHierarchicalStrategy:
     """The bench factory of ``hierarchical``: the MPC of ``hw.mpc`` over the servos."""
-    return ServoHierarchicalStrategy(hw.mpc)
+    return ServoHierarchicalStrategy(BenchMPCSettings.of(hw.mpc))

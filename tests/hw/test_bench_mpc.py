@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from flexctl.config.hw import BenchMPCConfig
+from flexctl.hw.settings import BenchMPCSettings
 from flexctl.control.servo_model import ServoModel
 from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
 
@@ -28,7 +29,7 @@ REF = np.load(ROOT / "tests" / "data" / "hw_bench_mpc_reference.npz")
 @pytest.mark.parametrize("scenario", ["default", "tuned"])
 def test_new_mpc_path_gives_the_set_points_of_the_former_hand_assembled_qp(scenario):
     r = {k.split("_", 1)[1]: REF[k] for k in REF.files if k.startswith(scenario + "_")}
-    cfg = BenchMPCConfig.model_validate(json.loads(str(r["mpc"])))
+    cfg = BenchMPCSettings.of(BenchMPCConfig.model_validate(json.loads(str(r["mpc"]))))
     sm = json.loads(str(r["servo_model"]))
     model = ServoModel.from_params(sm["time_constant_s"], sm["rate_limit_deg_s"], 0.02)
     assert np.allclose(model.a, r["a"], rtol=0, atol=1e-15) and np.allclose(model.rate, r["rate"], atol=1e-15)
@@ -150,7 +151,7 @@ def test_deadband_share_of_the_bias_is_resigned_with_the_way_the_joint_comes():
 
     db = 0.2
     model = ServoModel.from_params(0.08, 200.0, 0.02, deadband_deg=db)
-    est = BiasEstimator(model, BenchMPCConfig(), np.zeros(6))
+    est = BiasEstimator(model, BenchMPCSettings(), np.zeros(6))
     meas = np.zeros(6, bool)  # nothing learned: only the re-signing acts
     est.update(np.zeros(6), np.zeros(6), meas)
     up = np.radians([0, 10, 10, 0, 0, 0])
@@ -159,7 +160,7 @@ def test_deadband_share_of_the_bias_is_resigned_with_the_way_the_joint_comes():
     down = np.radians([0, -10, 10, 0, 0, 0])
     est.update(down, np.zeros(6), meas)  # joint 2 now comes down: its share flips sign
     assert np.allclose(np.degrees(est.bias), [0, db, -db, 0, 0, 0])
-    plain = BiasEstimator(ServoModel.from_params(0.08, 200.0, 0.02), BenchMPCConfig(), np.zeros(6))
+    plain = BiasEstimator(ServoModel.from_params(0.08, 200.0, 0.02), BenchMPCSettings(), np.zeros(6))
     plain.update(np.zeros(6), np.zeros(6), meas)
     plain.update(up, np.zeros(6), meas)
     assert np.all(plain.bias == 0.0)  # no identified deadband: the first-order estimator

@@ -420,12 +420,12 @@ def test_the_landing_beats_the_deadband_re_signing_and_both_the_rest_steps_on_em
 
 def test_a_rest_step_takes_the_whole_offset_once_then_waits_for_the_servo():
     """The estimator alone: a joint at rest off the model by a known offset (the reference)."""
-    from flexctl.config.hw import BenchMPCConfig
+    from flexctl.hw.settings import BenchMPCSettings
     from flexctl.hw.strategies import REST_WINDOW, BiasEstimator
     from flexctl.control.servo_model import ServoModel
 
     model = ServoModel.from_params(0.1, 170.0, 0.02, motor_lag_s=0.035, dead_time_s=0.03)
-    cfg = BenchMPCConfig()
+    cfg = BenchMPCSettings()
     q0 = np.radians([0, 20, -10, 5, 0, 0])
     offset = np.radians([0, 0.25, -0.15, 0.02, 0, 0])  # joint 4: below the tolerance
     measured = np.array([False, True, True, True, False, False])

@@ -17,6 +17,7 @@ from flexctl.hw.metrics import step_metrics
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import PDStrategy
 from flexctl.hw.servo import EmulatedServos
+from flexctl.hw.settings import BenchMPCSettings
 from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
 from flexctl.hw.bench import max_servos_per_move
 
@@ -136,17 +137,17 @@ def test_emulated_servo_overshoots_only_because_of_its_inertia():
 
 
 def test_step_metrics_definitions():
-    from flexctl.config.hw import MetricsConfig
+    from flexctl.hw.settings import MetricsSettings
     t = np.arange(0, 1.0, 0.01)
     y = 10 * (1 - np.exp(-t / 0.05) * (np.cos(40 * t) + 1.25 * np.sin(40 * t)))  # underdamped
     y = y + 0.5  # settles 0.5 deg past the target: an offset, not overshoot
-    m = step_metrics(t, y, r=10.0, r_prev=0.0, y_start=0.0, segment=1, cfg=MetricsConfig())
+    m = step_metrics(t, y, r=10.0, r_prev=0.0, y_start=0.0, segment=1, cfg=MetricsSettings())
     peak = float(np.max(y))
     assert m.overshoot_pct == pytest.approx(100 * (peak - m.step_deg) / m.step_deg, rel=0.01)
     assert m.overshoot_past_target_deg == pytest.approx(peak - 10.0)
     assert m.steady_state_error_deg == pytest.approx(0.5, abs=0.01)
     assert 0.0 < m.rise_time_s < 0.1 and 0.0 < m.settling_time_s < 0.5
-    flat = step_metrics(t, np.full_like(t, 3.0), 3.5, 3.0, 3.0, 2, MetricsConfig())
+    flat = step_metrics(t, np.full_like(t, 3.0), 3.5, 3.0, 3.0, 2, MetricsSettings())
     assert flat.overshoot_pct is None and flat.sse_deg2 == pytest.approx(0.25 * t.size)
 
 
@@ -205,7 +206,7 @@ def _simulate(strategy, hw: HwConfig, steps_deg, hold_s=1.0, lag=None):
 
 def test_hierarchical_is_offset_free_and_respects_the_rate_limit():
     hw = HwConfig()
-    h = ServoHierarchicalStrategy(hw.mpc)
+    h = ServoHierarchicalStrategy(BenchMPCSettings.of(hw.mpc))
     q = _simulate(h, hw, [[0, 0, 0], [30, -30, 25]])
     assert np.allclose(q[-1, 1:4], [30, -30, 25], atol=0.3)
     assert h.stats()["mpc"]["fallbacks"] == 0
@@ -219,7 +220,7 @@ def test_overshoot_reduction_needs_the_unmodelled_inertia():
     pd = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]], lag=0.0)
     assert pd[:, 1].max() <= 30.0 + 1.0 + 1e-6  # + the 1 deg calibration offset
     pd_real = _simulate(PDStrategy(), hw, [[0, 0, 0], [30, 30, 30]])
-    h = _simulate(ServoHierarchicalStrategy(hw.mpc), hw, [[0, 0, 0], [30, 30, 30]])
+    h = _simulate(ServoHierarchicalStrategy(BenchMPCSettings.of(hw.mpc)), hw, [[0, 0, 0], [30, 30, 30]])
 
     def ov(q, off):
         return (q[50:, 1].max() - (30 + off)) / 30 * 100
@@ -243,7 +244,7 @@ def test_bias_waits_for_the_measured_joint_and_restarts_from_its_persistent_part
     new_target = _targets([[0, 0, 0], [5, 0, 0]], n)
 
     def strategy(**mpc):
-        h = ServoHierarchicalStrategy(hw.mpc.model_copy(update=mpc))
+        h = ServoHierarchicalStrategy(BenchMPCSettings.of(hw.mpc.model_copy(update=mpc)))
         return h, _Drive(h, model, new_target)
 
     # a servo that is the model plus a 1 deg offset, at rest: the bias learns the offset ...
