@@ -14,7 +14,7 @@ import numpy as np
 
 from flexctl.config.schema import load_config
 from flexctl.experiments.scenario import build_scenario
-from flexctl.sim.reference import fingerprint, reference_pd_run
+from flexctl.sim.ivp_reference import fingerprint, reference_pd_run
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -124,7 +124,7 @@ def test_extra_edges_are_light(modname: str) -> None:
 # hw/ modules that read the validated `hw:` section (HwConfig) themselves: the bench's set-up
 # and the parts built straight from the whole section. Every other hw/ module receives domain
 # objects (the settings dataclasses of flexctl.hw.settings, arrays, models).
-HW_READS_CONFIG = {"bench", "bringup", "calibration", "emulator", "estimator", "family_check", "session",
+HW_READS_CONFIG = {"loop", "bringup", "calibration", "emulator", "estimator", "family_check", "session",
                    "strategies"}
 
 
@@ -140,6 +140,20 @@ def test_hw_config_readers_exist() -> None:
 def test_hw_modules_receive_domain_objects(modname: str, path: Path) -> None:
     bad = [imp for imp in _imports(path, modname) if imp.startswith("flexctl.config")]
     assert not bad, f"{modname} imports {bad}; take a settings dataclass (flexctl.hw.settings) instead"
+
+
+def test_no_import_cycles_between_modules() -> None:
+    """No two flexctl modules import each other (at module level or inside a function)."""
+    names = {m for m, _ in MODULES}
+    deps = {m: {i for i in _imports(p, m) if i in names and i != m} for m, p in MODULES}
+    # `from flexctl.cli import hw_bringup` names a module through its package
+    for m, p in MODULES:
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                deps[m] |= {f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in names}
+    pairs = sorted({tuple(sorted((a, b))) for a in deps for b in deps[a] if a in deps.get(b, ())})
+    assert not pairs, f"modules importing each other: {pairs}"
 
 
 def test_checker_catches_a_forbidden_edge(tmp_path: Path) -> None:

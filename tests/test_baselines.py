@@ -25,7 +25,7 @@ from flexctl.experiments.compare import compare
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import build_scenario
 from flexctl.sim.runner import Command, PDStrategy
-from flexctl.sim.strategies.reference import flat_reference, hold_times
+from flexctl.sim.strategies.inverse_dynamics import flat_reference, hold_times
 
 
 def _static_scenario(q_deg):

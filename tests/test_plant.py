@@ -12,7 +12,7 @@ from flexctl.core.kinematics import fk
 from flexctl.core.plant import FlexibleJointPlant, split_state
 from flexctl.core.robot import RobotModel
 from flexctl.experiments.scenario import build_scenario
-from flexctl.sim.reference import fingerprint, reference_pd_run
+from flexctl.sim.ivp_reference import fingerprint, reference_pd_run
 from flexctl.sim.runner import PDStrategy, SimSettings, simulate
 from tests.conftest import PAPER_CFG, ROOT
 

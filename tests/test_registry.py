@@ -72,7 +72,7 @@ def test_one_registration_runs_in_the_simulation(offset_registered) -> None:
 
 
 def test_one_registration_runs_on_the_bench(offset_registered) -> None:
-    from flexctl.hw.bench import Bench
+    from flexctl.hw.loop import Bench
     from flexctl.hw.emulator import SimulatedBench
 
     hw = load_config(ROOT / "configs" / "learm.yaml").hw

@@ -126,7 +126,7 @@ def test_the_integrator_reference_is_package_data_and_its_section_checks(tmp_pat
     from flexctl.experiments.reproduce import integrator_accuracy
     from flexctl.experiments.runs import run_strategy
     from flexctl.experiments.scenario import build_scenario
-    from flexctl.io.reference import packaged_reference_path
+    from flexctl.io.ivp_reference import packaged_reference_path
     from flexctl.io.reproduction import section_folders
     from flexctl.io.results import write_json
     from flexctl.sim.runner import PDStrategy

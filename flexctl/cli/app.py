@@ -35,7 +35,7 @@ from flexctl.errors import FlexctlError, Terminated, as_interrupt
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from rich.console import Console
 
-__all__ = ["app", "console", "err_console", "main", "say", "say_error"]
+__all__ = ["app", "console", "err_console", "main", "say", "say_error", "shown_text"]
 
 
 def _modules(entry: tuple[str, str, str]) -> list[str]:
@@ -128,10 +128,28 @@ console = _LazyConsole(highlight=False, markup=False)
 
 
 def _escaped(text: str) -> str:
-    """``text`` line by line through :func:`flexctl.cli.common.shown_text` (control characters escaped)."""
-    from flexctl.cli.common import shown_text  # common imports this module
-
+    """``text`` line by line through :func:`shown_text` (control characters escaped)."""
     return "\n".join(shown_text(line) for line in str(text).split("\n"))
+
+
+def shown_text(text: Any) -> str:
+    """A user-given string (a name, a path, a port) as printed: control characters escaped.
+
+    Tabs, newlines, ESC and every other C0/C1 control character or bidi override become
+    ``\\xNN`` / ``\\uNNNN`` escapes, so a file name or a robot name can never move the cursor,
+    change colours or hide text on the terminal. Everything else is left as it is (so the
+    function is idempotent: escaping twice changes nothing). Used by ``say``, ``say_error``
+    and :func:`table`, so every message and table cell goes through it.
+    """
+    import unicodedata
+
+    out = []
+    for ch in str(text):
+        if not (ch.isprintable() or ch == " ") or unicodedata.category(ch) in ("Cc", "Cf"):
+            out.append(ch.encode("unicode_escape").decode("ascii"))
+        else:
+            out.append(ch)
+    return "".join(out)
 
 
 def say(text: str, style: str | None = None, *, err: bool = False) -> None:

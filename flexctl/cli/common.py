@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import typer
 
-from flexctl.cli.app import console
+from flexctl.cli.app import console, shown_text
 from flexctl.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -135,26 +135,6 @@ def multi_run(out: Path | None, manifest: Any, *, overwrite: bool, resume: bool,
             say(f"{command} {how} before any run finished; nothing was kept", err=True)
         interrupt_reported()
         raise exc from None
-
-
-def shown_text(text: Any) -> str:
-    """A user-given string (a name, a path, a port) as printed: control characters escaped.
-
-    Tabs, newlines, ESC and every other C0/C1 control character or bidi override become
-    ``\\xNN`` / ``\\uNNNN`` escapes, so a file name or a robot name can never move the cursor,
-    change colours or hide text on the terminal. Everything else is left as it is (so the
-    function is idempotent: escaping twice changes nothing). Used by ``say``, ``say_error``
-    and :func:`table`, so every message and table cell goes through it.
-    """
-    import unicodedata
-
-    out = []
-    for ch in str(text):
-        if not (ch.isprintable() or ch == " ") or unicodedata.category(ch) in ("Cc", "Cf"):
-            out.append(ch.encode("unicode_escape").decode("ascii"))
-        else:
-            out.append(ch)
-    return "".join(out)
 
 
 def check_port_path(port: str, label: str) -> None:

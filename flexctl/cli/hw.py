@@ -24,7 +24,7 @@ from flexctl.cli.common import OutOpt, OverwriteOpt, SetOpt, announce_bench, loa
 from flexctl.errors import HardwareError, InputError, SafetyStop, SetpointGuardStop
 from flexctl.hw.emulator import FAULTS_HELP  # the option's help text (this module loads only for `hw`)
 
-__all__ = ["hw_app"]
+__all__ = ["hw_app", "parse_sensor_ports"]
 
 
 class _HwGroup(TyperGroup):
@@ -50,7 +50,7 @@ hw_app = typer.Typer(
 app.add_typer(hw_app, name="hw")
 
 
-def _parse_sensor_ports(items: list[str]) -> dict[str, str]:
+def parse_sensor_ports(items: list[str]) -> dict[str, str]:
     out: dict[str, str] = {}
     for item in items:
         name, sep, port = item.partition("=")
@@ -140,7 +140,7 @@ def run(
     hw = require(cfg, "hw", "hw")
     strat = strategy if strategy is not None else hw.strategy
     check_strategy_names([strat], "--strategy" if strategy is not None else f"{config}: hw.strategy", "bench")
-    session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
+    session = BenchSession(strat, port or hw.arm_port, sensor_ports(cfg, parse_sensor_ports(sensor_port)),
                            dry_run, str(calibration) if calibration else None,
                            str(servo_model) if servo_model else None)
     folder = resolve_out(out, "hw")
@@ -213,5 +213,3 @@ def emulate(
         signal.signal(signal.SIGTERM, previous)
     emit({"event": "exit", "counts": em.counts})
 
-
-from flexctl.cli import hw_bringup  # noqa: E402,F401  (registers probe, calibrate, identify on hw_app)

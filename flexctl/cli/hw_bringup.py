@@ -1,6 +1,7 @@
 """``flexctl hw probe | calibrate | identify``: bench bring-up (docs/hardware.md).
 
-Registered on the ``hw`` sub-app of :mod:`flexctl.cli.hw`. Heavy modules are imported
+Registered on the ``hw`` sub-app of :mod:`flexctl.cli.hw` (the command table loads both modules;
+this one imports that one, never the other way). Heavy modules are imported
 inside the commands so ``flexctl --help`` stays fast.
 """
 
@@ -13,7 +14,7 @@ import typer
 
 from flexctl.cli.app import console, say
 from flexctl.cli.common import OverwriteOpt, SetOpt, load, print_json, resolve_out, table
-from flexctl.cli.hw import _parse_sensor_ports, hw_app
+from flexctl.cli.hw import parse_sensor_ports, hw_app
 from flexctl.errors import HardwareError, SafetyStop
 
 __all__ = ["probe", "calibrate", "identify"]
@@ -35,7 +36,7 @@ def _session(cfg, port, sensor_port, calibration=None):
     from flexctl.hw.session import BenchSession, sensor_ports
 
     hw = require(cfg, "hw", "hw")
-    return BenchSession("pd", port or hw.arm_port, sensor_ports(cfg, _parse_sensor_ports(sensor_port)),
+    return BenchSession("pd", port or hw.arm_port, sensor_ports(cfg, parse_sensor_ports(sensor_port)),
                         calibration=calibration)
 
 
@@ -73,7 +74,7 @@ def probe(
     from flexctl.hw.bringup import probe as run_probe
 
     hw = require(load(config), "hw", "hw probe") if config is not None else HwConfig()
-    given = _parse_sensor_ports(sensor_port)
+    given = parse_sensor_ports(sensor_port)
     ports = {n: s.port for n, s in hw.sensors.items() if s.port}
     ports.update(given)
     unknown = sorted(set(given) - set(hw.sensors))

@@ -18,7 +18,7 @@ DEFAULT_OUT = Path("results/paper")
 
 def _reference() -> dict | None:
     """The stored solve_ivp reference shipped in the package (None only if it was removed)."""
-    from flexctl.io.reference import load_reference, packaged_reference_path
+    from flexctl.io.ivp_reference import load_reference, packaged_reference_path
 
     return load_reference(packaged_reference_path())
 

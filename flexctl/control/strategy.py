@@ -5,7 +5,7 @@ it receives an :class:`Observation` and returns a :class:`Command`:
 
 * in the simulation (:func:`flexctl.sim.runner.simulate`) the bottom layer is the joint
   PD, ``tau = Kp (theta_set - theta) - Kd theta' + tau_ff`` at every PD update;
-* on the bench (:class:`flexctl.hw.bench.Bench`) it is each servo's own position loop,
+* on the bench (:class:`flexctl.hw.loop.Bench`) it is each servo's own position loop,
   which takes a set point and no torque (``tau_ff`` must be None there).
 
 Before a run the runner calls ``reset(ctx)``. Every context has ``dt_s`` (the sample

@@ -14,7 +14,7 @@ changes what it optimises:
 1. **Nominal input = the flatness feed-forward.** The planned motion
    ``x_d(t) = [q_d, theta_d, q_d', theta_d']`` and the held command
    ``(theta_set, tau_ff)`` that realises it on the nominal model are computed
-   once (:mod:`flexctl.sim.strategies.reference`). The MPC optimises only a
+   once (:mod:`flexctl.sim.strategies.inverse_dynamics`). The MPC optimises only a
    set-point *correction* ``delta``: ``theta_set = theta_d + delta``.
 2. **Deviation model.** With ``e = s - x_d`` the sample model of the PD closed
    loop (:class:`~flexctl.control.mpc.ClosedLoopModel`, linearised on the planned

@@ -30,7 +30,7 @@ from flexctl.sim.feedback import FeedbackCorruption, StepDisturbance, UniformNoi
 from flexctl.sim.metrics import improvement_pct
 from flexctl.sim.runner import SimResult
 
-__all__ = ["StrategyScore", "Comparison", "compare", "noise_study", "disturbance_case", "pd_sweep",
+__all__ = ["StrategyScore", "ScoreTable", "compare", "noise_study", "disturbance_case", "pd_sweep",
            "NoiseStudy", "SweepResult", "paper_table6", "select_strategies", "UNITS"]
 
 CorruptionFactory = Callable[[], FeedbackCorruption | None]
@@ -108,7 +108,7 @@ def _agg(values: list, fn: Callable) -> float | list[float]:
 
 
 @dataclass
-class Comparison:
+class ScoreTable:
     """SSE of several strategies on one scenario, each with its improvement over ``baseline``."""
 
     baseline: str
@@ -120,7 +120,7 @@ class Comparison:
         return list(self.scores)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Comparison":
+    def from_dict(cls, d: dict) -> "ScoreTable":
         """The comparison :meth:`to_dict` wrote (scores and case; the improvements are recomputed)."""
         names = [f.name for f in fields(StrategyScore)]
         return cls(d["baseline"], {n: StrategyScore(**{k: s[k] for k in names}) for n, s in d["strategies"].items()},
@@ -174,7 +174,7 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
             corruption: CorruptionFactory | None = None, case: dict | None = None,
             progress: Callable[[str, int, int], None] | None = None,
             conditions: RunConditions | None = None, log: TaskLog | None = None, part: str = "strategies",
-            on_run: Callable[[str, SimResult], None] | None = None) -> tuple[Comparison, dict[str, SimResult]]:
+            on_run: Callable[[str, SimResult], None] | None = None) -> tuple[ScoreTable, dict[str, SimResult]]:
     """Run every strategy on ``sc`` (same corruption draws for all) and score them against ``baseline``.
 
     Parameters
@@ -217,7 +217,7 @@ def compare(sc: Scenario, strategies: Sequence[str] = ("pd", "hierarchical"), ba
             on_run(name, results[name])
         if log is not None:
             log.record(part, name, scores[name].to_dict())
-    table = Comparison(base, scores, case or {})
+    table = ScoreTable(base, scores, case or {})
     return table, results
 
 
@@ -227,16 +227,16 @@ class NoiseStudy:
     """Case 1 over several seeds: each seed's table and the mean/spread of every entry."""
 
     seeds: list[int]
-    tables: list[Comparison]
+    tables: list[ScoreTable]
     case: dict
 
     @property
     def baseline(self) -> str:
         return self.tables[0].baseline
 
-    def mean_table(self) -> Comparison:
+    def mean_table(self) -> ScoreTable:
         names = self.tables[0].strategies
-        return Comparison(self.baseline, {n: StrategyScore.mean([t.scores[n] for t in self.tables]) for n in names},
+        return ScoreTable(self.baseline, {n: StrategyScore.mean([t.scores[n] for t in self.tables]) for n in names},
                           {**self.case, "aggregate": f"mean over {len(self.seeds)} seeds"})
 
     def spread(self) -> dict:
@@ -268,7 +268,7 @@ class NoiseStudy:
         return header, rows
 
 
-def _noise_seed(args: tuple) -> tuple[Comparison, dict[str, SimResult] | None]:
+def _noise_seed(args: tuple) -> tuple[ScoreTable, dict[str, SimResult] | None]:
     cfg, target, source, case, seed, keep, names, base = args
     sc = build_scenario(cfg, target, target_source=source)
     sc = with_sensor(sc, CaseSetup(("noise",), RunConditions(), case.amplitude_rad, seed))  # the noise is declared
@@ -301,7 +301,7 @@ def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_
             for i, s in enumerate(seed_list)]
     outs = run_tasks(_noise_seed, jobs, executor=executor, workers=workers, progress=progress, log=log,
                      part="seeds", keys=[f"seed={s}" for s in seed_list], encode=lambda o: o[0].to_dict(),
-                     decode=lambda v: (Comparison.from_dict(v), None),
+                     decode=lambda v: (ScoreTable.from_dict(v), None),
                      on_result=None if on_first is None else
                      (lambda i, o: on_first(o[1]) if i == 0 and o[1] is not None else None))
     study = NoiseStudy(seed_list, [o[0] for o in outs],
@@ -313,7 +313,7 @@ def noise_study(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_
 # -- Case 2: disturbance ------------------------------------------------------------------
 def disturbance_case(sc: Scenario, case: DisturbanceCase, strategies: Sequence[str] = ("pd", "hierarchical"),
                      baseline: str | None = None,
-                     progress: Callable[[str, int, int], None] | None = None) -> tuple[Comparison, dict[str, SimResult]]:
+                     progress: Callable[[str, int, int], None] | None = None) -> tuple[ScoreTable, dict[str, SimResult]]:
     """Case 2: the configured offset on the measured angles for a time window."""
     dist = StepDisturbance(case.amplitude_rad, case.start_s, case.duration_s, tuple(case.joints))
     return compare(sc, strategies, baseline, lambda: dist, dist.describe(), progress)
@@ -325,7 +325,7 @@ class SweepResult:
     """The comparison repeated over PD bandwidths (same MPC settings)."""
 
     w_rad_s: list[float]
-    tables: list[Comparison]
+    tables: list[ScoreTable]
 
     def to_dict(self) -> dict:
         return {"w_rad_s": self.w_rad_s, "baseline": self.tables[0].baseline,
@@ -344,7 +344,7 @@ class SweepResult:
         return header, rows
 
 
-def _sweep_one(args: tuple) -> Comparison:
+def _sweep_one(args: tuple) -> ScoreTable:
     cfg, target, source, w, names, base = args
     pd_cfg = PDConfig(w_rad_s=w, zeta=cfg.control.pd.zeta, torque_limit_nm=cfg.control.pd.torque_limit_nm)
     sc = build_scenario(cfg, target, target_source=source, pd_override=pd_cfg)
@@ -366,4 +366,4 @@ def pd_sweep(cfg: FlexctlConfig, target: Trajectory353 | None = None, target_sou
     jobs = [(cfg, target, target_source, w, names, baseline or names[0]) for w in ws]
     return SweepResult(ws, run_tasks(_sweep_one, jobs, executor=executor, workers=workers, progress=progress,
                                      log=log, part="pd_sweep", keys=[f"w_rad_s={w!r}" for w in ws],
-                                     encode=Comparison.to_dict, decode=Comparison.from_dict))
+                                     encode=ScoreTable.to_dict, decode=ScoreTable.from_dict))

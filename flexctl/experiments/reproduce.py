@@ -30,14 +30,14 @@ import numpy as np
 from flexctl import paper
 from flexctl.config.schema import FlexctlConfig
 from flexctl.core.kinematics import fk
-from flexctl.experiments.compare import (Comparison, NoiseStudy, StrategyScore, SweepResult, compare,
+from flexctl.experiments.compare import (ScoreTable, NoiseStudy, StrategyScore, SweepResult, compare,
                                          disturbance_case, noise_study, pd_sweep, select_strategies)
 from flexctl.experiments.planning import plan_settings, problem_from_config
 from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.planning.planner import PlanResult, StudyResult, plan, table5_study
 from flexctl.experiments.robust import RobustnessStudy, robustness_study
 from flexctl.experiments.scenario import Scenario, build_scenario
-from flexctl.sim.reference import accuracy, fingerprint
+from flexctl.sim.ivp_reference import accuracy, fingerprint
 from flexctl.sim.runner import SimResult
 
 __all__ = ["SECTIONS", "STEPS", "Reproduction", "reproduce", "reproduce_planning", "integrator_accuracy",
@@ -102,12 +102,12 @@ class Reproduction:
     """Results of the reproduced sections (``None`` where a section was not run)."""
 
     scenario: dict = field(default_factory=dict)
-    table6: Comparison | None = None
+    table6: ScoreTable | None = None
     table6_runs: dict[str, SimResult] = field(default_factory=dict)
-    table6_literal: Comparison | None = None
+    table6_literal: ScoreTable | None = None
     noise: NoiseStudy | None = None
     noise_runs: dict[str, SimResult] = field(default_factory=dict)
-    disturbance: Comparison | None = None
+    disturbance: ScoreTable | None = None
     disturbance_runs: dict[str, SimResult] = field(default_factory=dict)
     sweep: SweepResult | None = None
     planning: "PlanningReproduction | None" = None
@@ -149,7 +149,7 @@ def _simulation_section(rep: Reproduction, cfg: FlexctlConfig, sc: Scenario, sec
         literal_cfg = cfg.model_copy(update={"control": cfg.control.model_copy(update={"mpc": mpc})})
         lsc = build_scenario(literal_cfg)
         lit = run_strategy(lsc, make_strategy("hierarchical", lsc))
-        rep.table6_literal = Comparison("pd", {"pd": rep.table6.scores["pd"], "hierarchical": StrategyScore.from_result(lit)},
+        rep.table6_literal = ScoreTable("pd", {"pd": rep.table6.scores["pd"], "hierarchical": StrategyScore.from_result(lit)},
                                         {"kind": "nominal", "move_blocking": "setpoint (paper eq. 13d)"})
     elif section == "noise":
         rep.noise, first = noise_study(cfg, workers=workers, strategies=names, baseline=base)

@@ -3,5 +3,5 @@
 Pure protocol modules (:mod:`~flexctl.hw.learm`, :mod:`~flexctl.hw.witmotion`), the
 pyserial transport (:mod:`~flexctl.hw.transport`, the only module importing pyserial),
 calibration, servo models, the joint estimator, the bench strategies and loop
-(:mod:`~flexctl.hw.bench`) and the pseudo-terminal emulator (:mod:`~flexctl.hw.emulator`).
+(:mod:`~flexctl.hw.loop`) and the pseudo-terminal emulator (:mod:`~flexctl.hw.emulator`).
 """

@@ -24,7 +24,7 @@ from flexctl.config.hw import CalibrationFile, HwConfig, ServoModelConfig, Targe
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.errors import HardwareError
 from flexctl.hw import witmotion
-from flexctl.hw.bench import Bench, BenchResult, BoardLink
+from flexctl.hw.loop import Bench, BenchResult, BoardLink
 from flexctl.hw.calibration import Calibration
 from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.fit import fit_calibration, fit_servo_model

@@ -597,7 +597,7 @@ class _SimSensor:
 class SimulatedBench:
     """The emulated bench in simulated time, without pseudo-terminals or threads.
 
-    For :class:`flexctl.hw.bench.Bench`: pass :attr:`arm`, :attr:`sensors`, :meth:`clock`
+    For :class:`flexctl.hw.loop.Bench`: pass :attr:`arm`, :attr:`sensors`, :meth:`clock`
     and :meth:`sleep`; time advances only in :meth:`sleep`, so a run is deterministic and
     takes the CPU time of the loop, not the bench time. Host commands apply after their
     wire time at ``hw.arm_baud``; sensors stream at ``hw.sensor_rate_hz`` from the start;

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexctl.config.schema import FlexctlConfig
-from flexctl.hw.bench import Bench
+from flexctl.hw.loop import Bench
 from flexctl.hw.bringup import simulated_bringup
 from flexctl.hw.calibration import Calibration
 

@@ -1,7 +1,7 @@
 """Fits of the bring-up runs: servo calibration from rest poses, servo model from steps and ramps.
 
 Both read the bench log of a :mod:`flexctl.hw.script` program (as columns by name, see
-:meth:`flexctl.hw.bench.Bench.columns`), angles in rad inside.
+:meth:`flexctl.hw.loop.Bench.columns`), angles in rad inside.
 
 Calibration (:func:`fit_calibration`)
     The sensors are the angle reference (a BWT901CL measures its pitch against gravity;

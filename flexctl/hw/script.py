@@ -3,7 +3,7 @@
 A program is a set point per bench period for every joint, as offsets (rad) from the
 pose the arm is in when the run starts, plus an integer label per period that tells the
 fit which rows belong to what (0: nothing to fit). :class:`ProgramStrategy` plays it
-through the ordinary bench loop (:class:`flexctl.hw.bench.Bench`), so the joint and
+through the ordinary bench loop (:class:`flexctl.hw.loop.Bench`), so the joint and
 pulse limits, the Stop on any fault and the incremental log are those of ``hw run``.
 
 Calibration program (``hw.calibrate``)

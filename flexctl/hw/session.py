@@ -17,7 +17,7 @@ from flexctl.config.hw import apply_bringup_files
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.core.kinematics import fk
 from flexctl.errors import InputError
-from flexctl.hw.bench import Bench, BenchResult
+from flexctl.hw.loop import Bench, BenchResult
 from flexctl.experiments.strategies import check_strategy_names
 from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from flexctl import paper
-from flexctl.experiments.compare import Comparison
+from flexctl.experiments.compare import ScoreTable
 from flexctl.experiments.reproduce import Reproduction
 from flexctl.io import figures, report
 from flexctl.io.results import atomic_write_text, write_csv, write_json
@@ -31,7 +31,7 @@ def section_folders(sections: tuple[str, ...] | list[str]) -> set[str]:
     return {f for s in sections for f in (s, *_EXTRA_FOLDERS.get(s, ()))}
 
 
-def _write_comparison(folder: Path, table: Comparison, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
+def _write_comparison(folder: Path, table: ScoreTable, runs: dict, scratch: Path, scenario: dict) -> dict[str, Path]:
     write_comparison(folder, table, scenario)
     out = {}
     for name, res in runs.items():

@@ -363,7 +363,7 @@ def test_lsc6_board_generation_end_to_end(bench_config, tmp_path):
     import yaml
 
     from flexctl.config.schema import load_config
-    from flexctl.hw.bench import Bench
+    from flexctl.hw.loop import Bench
     from flexctl.hw.emulator import BenchEmulator
     from flexctl.hw.transport import open_port
     from flexctl.io.runlog import RunLog

@@ -283,7 +283,7 @@ TUNED = ["hw.mpc.speed_weight=50", "hw.mpc.bias_gain=0.2", "hw.mpc.bias_rest_mea
 
 
 def _simulated_run(run_hw, truth_hw, seed, rms=False):
-    from flexctl.hw.bench import Bench
+    from flexctl.hw.loop import Bench
     from flexctl.hw.emulator import SimulatedBench
 
     class Sink:
@@ -370,7 +370,7 @@ def test_run_target_after_bring_up():
     far off (0.12 deg, 1.2 %). Ten runs of 6-11 s here, so ``slow``. Measured with the set-point
     path box: 119 of 120 segments, the one outside emulator B seed 3 joint 4 at 0.1018 deg.
     """
-    from flexctl.hw.bench import Bench
+    from flexctl.hw.loop import Bench
     from flexctl.hw.bringup import simulated_bringup
     from flexctl.hw.emulator import SimulatedBench
 

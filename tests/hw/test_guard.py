@@ -10,7 +10,7 @@ import pytest
 from flexctl.config.hw import HwConfig
 from flexctl.control.strategy import Command, StrategyBase
 from flexctl.errors import SafetyStop, SetpointGuardStop
-from flexctl.hw.bench import Bench
+from flexctl.hw.loop import Bench
 from flexctl.hw.emulator import SimulatedBench
 from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.strategies import SetpointPath

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexctl.config.hw import HwConfig
-from flexctl.hw.bench import Bench
+from flexctl.hw.loop import Bench
 from flexctl.hw.bringup import _ListLog
 from flexctl.hw.emulator import SimulatedBench
 

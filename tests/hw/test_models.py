@@ -19,7 +19,7 @@ from flexctl.control.strategy import PDStrategy
 from flexctl.hw.servo import EmulatedServos
 from flexctl.hw.settings import BenchMPCSettings
 from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
-from flexctl.hw.bench import max_servos_per_move
+from flexctl.hw.loop import max_servos_per_move
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 

@@ -20,7 +20,7 @@ import pytest
 
 from flexctl.config.hw import HwConfig
 from flexctl.config.schema import load_config
-from flexctl.hw.bench import Bench
+from flexctl.hw.loop import Bench
 from flexctl.hw.emulator import SimulatedBench, draw_servo_family
 from flexctl.experiments.strategies import strategy_names
 

@@ -11,7 +11,7 @@ feed-forward torque), with ``theta_set`` and ``tau_ff`` held over the sample
     is held with zero link error (no integral action needed).
 ``feedforward``
     ``theta_set = theta_d``, ``tau_ff = tau_d + Kd theta_d'`` from the flatness-based
-    inverse dynamics (:mod:`flexctl.sim.strategies.reference`), so the PD term
+    inverse dynamics (:mod:`flexctl.sim.strategies.inverse_dynamics`), so the PD term
     vanishes on the trajectory and only corrects deviations from it.
 
 ``feedforward-i``
@@ -33,7 +33,7 @@ feed-forward torque), with ``theta_set`` and ``tau_ff`` held over the sample
 
 All use the controller's model (``StrategyContext.model``), never the simulated
 plant, and evaluate the reference where the zero-order hold makes it count
-(:func:`~flexctl.sim.strategies.reference.hold_times`, default ``mid_sample``).
+(:func:`~flexctl.sim.strategies.inverse_dynamics.hold_times`, default ``mid_sample``).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ import numpy as np
 
 from flexctl.control.strategy import StrategyBase
 from flexctl.sim.runner import Command, Observation, StrategyContext
-from flexctl.sim.strategies.reference import ReferenceFn, flat_reference, gravity_reference, hold_times
+from flexctl.sim.strategies.inverse_dynamics import ReferenceFn, flat_reference, gravity_reference, hold_times
 
 __all__ = ["GravityPDStrategy", "FeedforwardStrategy", "FeedforwardIntegralStrategy", "TorqueFeedbackStrategy"]
 

@@ -31,7 +31,7 @@ from flexctl.sim.disturbances import RunConditions, update_index
 from flexctl.control.strategy import StrategyBase
 from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContext, simulate
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
-from flexctl.sim.strategies.reference import ReferenceFn
+from flexctl.sim.strategies.inverse_dynamics import ReferenceFn
 
 __all__ = ["FeedforwardMPCStrategy"]
 
