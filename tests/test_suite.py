@@ -195,6 +195,47 @@ def test_tune_improves_on_the_defaults_and_reads_only_train(monkeypatch) -> None
     assert all(lo <= t["values"]["control.pd.w_rad_s"] <= hi for t in res.trials)
 
 
+@pytest.mark.slow
+def test_tune_prunes_by_the_median_and_keeps_only_finished_trials() -> None:
+    """Pruning: a trial is stopped after a rung only when its objective so far is worse than the
+    median of the trials finished before its batch at that rung (recomputed here from their runs),
+    the defaults always finish, the best is a finished trial, and the runs saved are counted."""
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments import tune as tune_mod
+    from flexctl.experiments.executor import ExecutorSpec
+    from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
+    from flexctl.config.schema import config_from_mapping
+    from flexctl.config.overrides import Override
+
+    sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
+    data = config_mapping(PAPER_CFG)
+    n, batch = 4, 2
+    res = tune_mod.tune(data, "pd", sets, budget=14, scenarios=n, seed=1, batch=batch,
+                        executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG))
+    assert not res.default["pruned"] and res.default["scenarios"] == n
+    assert not res.best["pruned"] and res.best["scenarios"] == n
+    pruned = [t for t in res.trials if t["pruned"]]
+    assert pruned, "no trial was pruned: the test shows nothing"
+    assert res.to_dict()["runs"] == sum(t["scenarios"] for t in res.trials) < 14 * n
+    train = suite_scenarios(config_from_mapping(dict(data), sets, source_file=str(PAPER_CFG)), "train", n)
+
+    def partial(trial: dict, m: int) -> float:
+        entry = StrategyEntry(f"pd#{trial['trial']}", "pd",
+                              tuple(Override(tuple(k.split(".")), v).to_text() for k, v in trial["values"].items()))
+        rows = [run_suite_task(SuiteTask(data, str(PAPER_CFG), tuple(sets), sc, entry)) for sc in train[:m]]
+        return tune_mod.objective(rows, res_eps, res_cost)
+
+    base = config_from_mapping(dict(data), sets)
+    res_eps, res_cost = base.suite.eps_mm2, base.suite.divergence_cost_mm2
+    for t in pruned:
+        m = t["scenarios"]
+        assert m < n
+        before = [f for f in res.finished if f["trial"] < t["trial"] - t["trial"] % batch]
+        assert len(before) >= tune_mod.PRUNE_STARTUP
+        assert t["objective"] == pytest.approx(partial(t, m), rel=1e-12)
+        assert t["objective"] > float(np.median([partial(f, m) for f in before]))
+
+
 def test_every_declared_tunable_is_a_config_value() -> None:
     from flexctl.config.schema import config_from_mapping, config_mapping
     from flexctl.experiments.strategies import strategy_specs

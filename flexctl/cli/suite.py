@@ -149,6 +149,9 @@ def tune(
     scenarios: int = typer.Option(None, "--scenarios", "-n", min=1, help="Train scenarios (default suite.train)."),
     seed: int = typer.Option(0, "--seed", min=0, help="The sampler's seed."),
     batch: int = typer.Option(4, "--batch", min=1, help="Trials evaluated together on the executor."),
+    prune: bool = typer.Option(True, "--prune/--no-prune",
+                               help="Stop a trial after a quarter or half of the train scenarios when it is worse "
+                                    "than the median there (docs/suite.md); --no-prune runs every trial on all."),
     executor: ExecutorName = ExecutorOpt,
     scheduler: str = SchedulerOpt,
     workers: int = WorkersOpt,
@@ -171,13 +174,15 @@ def tune(
     data = config_mapping(config)
     folder = resolve_out(out, "tune")
     man = Manifest("tune", None, str(config), seed=seed,
-                   extra={"strategy": strategy, "budget": budget, **spec.describe(), "set": list(sets or ())})
+                   extra={"strategy": strategy, "budget": budget, "prune": prune, **spec.describe(),
+                          "set": list(sets or ())})
     with staged_run_dir(folder, overwrite=overwrite) as stage:
         with progress_bar(f"tune {strategy}", budget, enabled=not quiet) as upd:
             res = run_tune(data, strategy, sets or (), budget=budget, scenarios=scenarios, seed=seed, batch=batch,
-                           executor=spec, source_file=str(config), progress=upd)
+                           executor=spec, source_file=str(config), progress=upd, prune=prune)
         atomic_write_text(stage / TUNED_YAML, "# flexctl tune: best values on the train split "
-                                              f"({res.scenarios} scenarios, {budget} trials, seed {seed})\n"
+                                              f"({res.scenarios} scenarios, {budget} trials, seed {seed}"
+                                              f"{', pruned' if prune else ''})\n"
                           + yaml.safe_dump({"strategy": strategy, "overrides": res.overlay()}, sort_keys=False))
         write_json(stage / "tune.json", res.to_dict())
         write_csv(stage / "history.csv", *res.history())
@@ -187,6 +192,8 @@ def tune(
         d, b = res.default, res.best
         rows = [[k, fmt(d["values"].get(k)), fmt(v)] for k, v in b["values"].items()]
         rows.append(["objective (geomean SSE, mm^2)", fmt(d["objective"]), fmt(b["objective"])])
-        console.print(table(f"tune {strategy}: defaults vs best of {budget} trials on {res.scenarios} train scenarios",
+        pruned = len(res.trials) - len(res.finished)
+        console.print(table(f"tune {strategy}: defaults vs best of {budget} trials ({pruned} pruned) on "
+                            f"{res.scenarios} train scenarios",
                             ["setting", "default", "tuned"], rows))
     console.print(f"results in {folder}; use with: flexctl suite CONFIG --tuned {folder}")

@@ -8,6 +8,13 @@ The objective is the geometric mean of ``terminal SSE + eps`` over the train sce
 a diverged or failed run counting as ``suite.divergence_cost_mm2``. The first trial is
 the strategy's defaults (the config's values, clipped into the ranges), so the result
 can only improve on them. Only ``train`` scenarios are ever drawn here.
+
+With ``prune`` (the default) a trial is run on the train scenarios in rungs (the first
+quarter, the first half, all; :data:`RUNG_SHARES`) and stopped after a rung where its
+objective so far is worse than the median of the finished trials at the same rung
+(Optuna's median pruner, from the sixth finished trial on). Every trial sees the
+scenarios in the same order, so the partial objectives compare like for like; a pruned
+trial is never the best (only finished trials are), and the defaults always finish.
 """
 
 from __future__ import annotations
@@ -26,10 +33,14 @@ from flexctl.experiments.executor import ExecutorSpec, iter_tasks
 from flexctl.experiments.strategies import Tunable, strategy_spec
 from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
 
-__all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET"]
+__all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET", "RUNG_SHARES"]
 
 OPTUNA_MISSING = "flexctl tune needs Optuna, which is not installed; install it with: pip install 'flexctl[tune]'"
 MAX_BUDGET = 10_000
+RUNG_SHARES = (0.25, 0.5)
+"""Shares of the train scenarios after which a trial may be pruned (then all of them)."""
+PRUNE_STARTUP = 5
+"""Finished trials before the first is pruned."""
 
 
 def _optuna():
@@ -80,9 +91,16 @@ class TuneResult:
     trials: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
 
+    prune: bool = True
+
+    @property
+    def finished(self) -> list[dict]:
+        """The trials run on every train scenario (not pruned)."""
+        return [tr for tr in self.trials if not tr["pruned"]]
+
     @property
     def best(self) -> dict:
-        return min(self.trials, key=lambda tr: (tr["objective"], tr["trial"]))
+        return min(self.finished, key=lambda tr: (tr["objective"], tr["trial"]))
 
     @property
     def default(self) -> dict:
@@ -102,20 +120,22 @@ class TuneResult:
                              "a diverged or failed run counts as suite.divergence_cost_mm2",
                 "default": self.default, "best": self.best,
                 "improvement": self.default["objective"] / self.best["objective"],
-                "wall_s": self.wall_s}
+                "prune": self.prune, "pruned": len(self.trials) - len(self.finished),
+                "runs": sum(tr["scenarios"] for tr in self.trials), "wall_s": self.wall_s}
 
     def history(self) -> tuple[list[str], list[list]]:
-        """``history.csv``: one row per trial."""
+        """``history.csv``: one row per trial (a pruned trial's objective is over its ``scenarios``)."""
         keys = [t.key for t in self.tunables]
-        header = ["trial", *keys, "objective_mm2", "not_ok", "wall_s"]
-        rows = [[tr["trial"], *(tr["values"].get(k, "") for k in keys), tr["objective"], tr["not_ok"], tr["wall_s"]]
-                for tr in self.trials]
+        header = ["trial", *keys, "objective_mm2", "scenarios", "pruned", "not_ok", "wall_s"]
+        rows = [[tr["trial"], *(tr["values"].get(k, "") for k in keys), tr["objective"], tr["scenarios"],
+                 int(tr["pruned"]), tr["not_ok"], tr["wall_s"]] for tr in self.trials]
         return header, rows
 
 
 def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, budget: int = 50,
          scenarios: int | None = None, seed: int = 0, batch: int = 4, executor: ExecutorSpec | None = None,
-         source_file: str | None = None, progress: Callable[[int, int], None] | None = None) -> TuneResult:
+         source_file: str | None = None, progress: Callable[[int, int], None] | None = None,
+         prune: bool = True) -> TuneResult:
     """Tune ``strategy``'s declared settings on the train split.
 
     Parameters
@@ -132,6 +152,8 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
         The sampler's seed.
     batch : int
         Trials evaluated together (their runs share the executor).
+    prune : bool
+        Stop unpromising trials after a rung of the train scenarios (module docstring).
 
     Raises
     ------
@@ -156,9 +178,13 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     dists = {t.key: (optuna.distributions.IntDistribution(int(t.low), int(t.high), log=t.log) if t.integer else
                      optuna.distributions.FloatDistribution(t.low, t.high, log=t.log)) for t in tunables}
     sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=True, n_startup_trials=min(10, budget))
-    study = optuna.create_study(direction="minimize", sampler=sampler)
+    pruner = (optuna.pruners.MedianPruner(n_startup_trials=PRUNE_STARTUP, n_warmup_steps=0) if prune
+              else optuna.pruners.NopPruner())
+    study = optuna.create_study(direction="minimize", sampler=sampler, pruner=pruner)
     study.enqueue_trial(default_values(base, tunables))
-    result = TuneResult(strategy, tunables, len(train), budget, seed)
+    result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune)
+    n = len(train)
+    stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
     done = 0
     while done < budget:
@@ -167,18 +193,35 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
         entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy,
                                  tuple(Override(tuple(k.split(".")), v).to_text() for k, v in vals.items()))
                    for tr, vals in zip(trials, values)]
-        tasks = [SuiteTask(data, source_file, tuple(sets), sc, e) for e in entries for sc in train]
-        rows: list[dict | None] = [None] * len(tasks)
+        rows: list[list[dict]] = [[] for _ in trials]
+        live, start = list(range(len(trials))), 0
         tb = time.perf_counter()
-        for i, row in iter_tasks(run_suite_task, tasks, executor=executor or ExecutorSpec()):
-            rows[i] = row
+        for stop in stops:
+            where = [(k, i) for k in live for i in range(start, stop)]
+            tasks = [SuiteTask(data, source_file, tuple(sets), train[i], entries[k]) for k, i in where]
+            got: list[dict | None] = [None] * len(tasks)
+            for j, row in iter_tasks(run_suite_task, tasks, executor=executor or ExecutorSpec()):
+                got[j] = row
+            for (k, _i), row in zip(where, got):
+                if row is not None:
+                    rows[k].append(row)
+            start = stop
+            if stop == n:
+                break
+            for k in live:
+                trials[k].report(objective(rows[k], eps, cost), stop)
+            cut = [k for k in live if trials[k].should_prune()]
+            for k in cut:
+                study.tell(trials[k], state=optuna.trial.TrialState.PRUNED)
+            live = [k for k in live if k not in cut]
+        wall = (time.perf_counter() - tb) / len(trials)
         for k, (tr, vals) in enumerate(zip(trials, values)):
-            mine = [r for r in rows[k * len(train):(k + 1) * len(train)] if r is not None]
-            obj = objective(mine, eps, cost)
-            study.tell(tr, obj)
-            result.trials.append({"trial": tr.number, "values": vals, "objective": obj,
-                                  "not_ok": sum(r["status"] != "ok" for r in mine),
-                                  "wall_s": (time.perf_counter() - tb) / len(trials)})
+            obj = objective(rows[k], eps, cost)
+            if k in live:
+                study.tell(tr, obj)
+            result.trials.append({"trial": tr.number, "values": vals, "objective": obj, "scenarios": len(rows[k]),
+                                  "pruned": k not in live, "not_ok": sum(r["status"] != "ok" for r in rows[k]),
+                                  "wall_s": wall})
         done += len(trials)
         if progress:
             progress(done, budget)
