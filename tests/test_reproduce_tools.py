@@ -143,3 +143,30 @@ def test_the_integrator_reference_is_package_data_and_its_section_checks(tmp_pat
     assert n == 1 and problems == [], problems
     assert section_folders(("table6",)) == {"table6", "integrator"}
     assert section_folders(("planning", "noise")) == {"planning", "noise"}
+
+
+def test_committed_results_name_no_path_of_the_machine_they_were_made_on() -> None:
+    """A committed result compared by ``reproduce --check`` must not hold an absolute file path (it
+    would differ on every other machine); the manifests, which are not compared, may, and so may
+    the emulated bench's pseudo-terminal names (/dev/pts/N, compared coarsely with the bench)."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "results" / "paper"
+    found = []
+
+    def walk(v, where):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(x, f"{where}.{k}")
+        elif isinstance(v, list):
+            for i, x in enumerate(v):
+                walk(x, f"{where}[{i}]")
+        elif isinstance(v, str) and v.startswith("/") and "/" in v[1:] and not v.startswith("/dev/"):
+            found.append(f"{where}: {v}")
+
+    files = [f for f in root.rglob("*.json") if f.name != "manifest.json"]
+    assert len(files) >= 20
+    for f in files:
+        walk(json.loads(f.read_text(encoding="utf-8")), str(f.relative_to(root)))
+    assert not found, found

@@ -23,6 +23,7 @@ the caller hands them in: a callable that runs the bench, and the loaded referen
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from pathlib import PurePath
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -91,7 +92,8 @@ def generalisation_study(suites: Sequence[SuiteInput], *, scenarios: int = GENER
         summary = summarize_suite(rows, plan.strategies, plan.eps_mm2)
         tags = {sc.name: sc.tags for sc in plan.scenarios}
         keep = ["scenario", "strategy", "status", *(m for m in METRICS if m != "wall_s")]
-        out[s.label] = {"config": s.source_file, "plan": plan.to_dict(), "summary": summary,
+        out[s.label] = {"config": PurePath(s.source_file).name,  # the file's name: a path would differ per machine
+                        "plan": plan.to_dict(), "summary": summary,
                         "by_family": tag_ratios(rows, [e.label for e in plan.strategies], plan.eps_mm2, tags),
                         "rows": [{k: r.get(k) for k in keep} | {"tags": list(tags[r["scenario"]])} for r in rows]}
     return out
