@@ -101,10 +101,6 @@ class StrategySpec:
         """Where it runs, a subset of :data:`WHERE`."""
         return tuple(w for w, f in zip(WHERE, (self.factory, self.bench)) if f is not None)
 
-    def to_dict(self) -> dict:
-        return {"name": self.name, "summary": self.summary, "family": self.family, "runs_on": list(self.runs_on),
-                "tunables": [t.to_dict() for t in self.tunables]}
-
 
 _REGISTRY: dict[str, StrategySpec] = {}
 
