@@ -174,8 +174,9 @@ def settings_model(settings: type, name: str, module: str, doc: str | None = Non
     for f in dataclasses.fields(settings):
         hint = hints[f.name]
         extra: dict[str, Any] = {"allow_inf_nan": False} if float in (hint, *typing.get_args(hint)) else {}
-        if alias_of(f):
-            extra["alias"], aliased = alias_of(f), True
+        alias = alias_of(f)
+        if alias:
+            extra["alias"], aliased = alias, True
         spec[f.name] = (hint, Field(f.default, description=doc_of(f) or None, **bounds_of(f), **extra))
 
     def _build(model):  # the dataclass's own checks, reported as a validation error of the section

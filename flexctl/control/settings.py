@@ -5,7 +5,7 @@ The dataclasses here are the domain objects the controllers take
 :class:`TrackingSettings` for ``hierarchical-ff``). The config sections that set them
 (``control.mpc.estimator``, ``control.mpc_ff``) are generated from them by
 :func:`flexctl.config.base.settings_model`, so a setting has one default and one set of
-bounds, and the config-to-domain translation is ``Settings(**section.model_dump())``.
+bounds, and the config-to-domain translation is ``Settings.of(section)``.
 
 This module imports only the standard library: the config layer imports it at every
 command's start-up.

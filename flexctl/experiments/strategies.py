@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Callable, Literal
+from typing import TYPE_CHECKING, Callable, Literal, get_args
 
 from flexctl.errors import InputError
 
@@ -48,10 +48,9 @@ __all__ = ["StrategySpec", "Tunable", "PD_TUNABLES", "FAMILIES", "WHERE", "regis
 
 
 FAMILIES = ("baseline", "mpc")
-WHERE = ("sim", "bench")
-"""Where a strategy can run: the simulation runner, the bench loop."""
-
 Where = Literal["sim", "bench"]
+WHERE: tuple[str, ...] = get_args(Where)
+"""Where a strategy can run: the simulation runner, the bench loop."""
 
 
 @dataclass(frozen=True)
@@ -126,9 +125,9 @@ def register(name: str, factory: Callable[[Scenario], Strategy] | None, summary:
     _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench)
 
 
-def strategy_spec(name: str, runs_on: Where = "sim") -> StrategySpec:
-    """The registration of ``name`` (:class:`InputError` if unknown or not runnable ``runs_on``)."""
-    check_strategy_names([name], "strategy", runs_on)
+def strategy_spec(name: str, runs_on: Where = "sim", where: str = "strategy") -> StrategySpec:
+    """The registration of ``name`` (:class:`InputError` naming ``where`` if unknown or not runnable ``runs_on``)."""
+    check_strategy_names([name], where, runs_on)
     return _REGISTRY[name]
 
 
@@ -166,8 +165,7 @@ def make_strategy(name: str, sc: Scenario) -> Strategy:
 
 def make_bench_strategy(name: str, hw: HwConfig, where: str = "strategy") -> Strategy:
     """A fresh strategy ``name`` for a bench run with the ``hw:`` section ``hw``."""
-    check_strategy_names([name], where, "bench")
-    factory = _REGISTRY[name].bench
+    factory = strategy_spec(name, "bench", where).bench
     if isinstance(factory, str):
         module, attr = factory.split(":")
         factory = getattr(importlib.import_module(module), attr)

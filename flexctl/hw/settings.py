@@ -5,7 +5,7 @@ The config sections that set them (``hw.mpc``, ``hw.metrics``, ``hw.guard``,
 ``hw.calibrate``, ``hw.identify``) are generated from these dataclasses by
 :func:`flexctl.config.base.settings_model`, so a setting has one default, one set of
 bounds and one description, and the config-to-domain step is
-``Settings(**section.model_dump())``. Cross-field rules live in ``__post_init__`` and are
+``Settings.of(section)``. Cross-field rules live in ``__post_init__`` and are
 checked when a config is validated.
 
 This module imports only the standard library (and the stdlib-only
