@@ -121,11 +121,13 @@ def test_extra_edges_are_light(modname: str) -> None:
     assert not bad, f"{modname} imports {bad} when imported"
 
 
-# hw/ modules that read the validated `hw:` section (HwConfig) themselves: the bench's set-up
-# and the parts built straight from the whole section. Every other hw/ module receives domain
-# objects (the settings dataclasses of flexctl.hw.settings, arrays, models).
-HW_READS_CONFIG = {"loop", "bringup", "calibration", "emulator", "estimator", "family_check", "session",
-                   "strategies"}
+# hw/ modules that read the validated `hw:` section (HwConfig) themselves: its translation into
+# domain objects (setup) and the set-up around a run: a session end to end (session), the
+# bring-up, whose results are config files (bringup), the emulated rig built from the
+# `hw.emulator` section (emulator) and the servo-family study over configs (family_check).
+# Every other hw/ module, the bench loop among them, receives domain objects (a Rig, a
+# Calibration, a SensorChain, a ServoModel, the settings dataclasses of flexctl.hw.settings).
+HW_READS_CONFIG = {"setup", "session", "bringup", "emulator", "family_check"}
 
 
 HW_DOMAIN = [m for m in MODULES if m[0].startswith("flexctl.hw.") and m[0].split(".")[2] not in HW_READS_CONFIG]
@@ -133,7 +135,7 @@ HW_DOMAIN = [m for m in MODULES if m[0].startswith("flexctl.hw.") and m[0].split
 
 def test_hw_config_readers_exist() -> None:
     names = {m.split(".")[2] for m, _ in MODULES if m.startswith("flexctl.hw.")}
-    assert HW_READS_CONFIG <= names and len(HW_DOMAIN) >= 8
+    assert HW_READS_CONFIG <= names and "flexctl.hw.loop" in {m for m, _ in HW_DOMAIN}
 
 
 @pytest.mark.parametrize("modname,path", HW_DOMAIN, ids=[m for m, _ in HW_DOMAIN])

@@ -72,7 +72,7 @@ def test_one_registration_runs_in_the_simulation(offset_registered) -> None:
 
 
 def test_one_registration_runs_on_the_bench(offset_registered) -> None:
-    from flexctl.hw.loop import Bench
+    from flexctl.hw.setup import make_bench
     from flexctl.hw.emulator import SimulatedBench
 
     hw = load_config(ROOT / "configs" / "learm.yaml").hw
@@ -85,7 +85,7 @@ def test_one_registration_runs_on_the_bench(offset_registered) -> None:
             self.rows.append(list(values))
 
     sim = SimulatedBench(hw, np.random.default_rng(0))
-    bench = Bench(hw, "offset-test", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+    bench = make_bench(hw, "offset-test", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
     cols, log = bench.columns(), Log()
     bench.run(log)
     assert cols[-1] == "offset_deg"

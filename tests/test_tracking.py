@@ -224,11 +224,12 @@ def test_the_rotor_states_learn_an_inertia_error_from_the_planned_acceleration()
                          np.array([1.0]))
     dJ = 0.3
     x = np.zeros(4)
-    z = kf.update(x, None, np.zeros(n))
+    z = kf.correct(x)
     for k in range(300):
         a = np.array([np.sin(2 * np.pi * k * T)])  # the planned motor acceleration of sample k
         x = A @ x + E[:, 1] * (-dJ * a[0])
-        z = kf.update(x, (A, np.zeros((4, n)), a), np.zeros(n))
+        kf.predict(np.zeros(4), (A, np.zeros((4, n)), a))
+        z = kf.correct(x)
     assert z[6] == pytest.approx(dJ, rel=0.02)
     assert abs(z[5]) < 0.02 * dJ
 

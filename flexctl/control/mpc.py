@@ -58,6 +58,7 @@ class ClosedLoopModel:
         self.plant = plant
         self.gains = gains
         self.n = n = plant.n
+        self.dt_s = dt_s
         self.h = dt_s / pd_substeps
         self.m = pd_substeps
         self._Kx = pd_feedback_matrix(gains)

@@ -84,6 +84,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexctl.control.estimator import Estimator
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.control.settings import V1_PRESET, TrackingSettings
@@ -168,7 +169,7 @@ def link_modes(plant: FlexibleJointPlant, H0: np.ndarray) -> np.ndarray:
     return np.sqrt(plant.K / np.diag(H0) + plant.K / plant.J)
 
 
-class DeviationKalman:
+class DeviationKalman(Estimator):
     """Kalman filter on ``z = [e (4n), d, dJ]`` with ``e`` the deviation from the planned state.
 
     ``d`` is ``[link torque, motor torque]`` (2n, N m) or the offsets of the measured ``[q, theta]`` (2n, rad);
@@ -225,6 +226,7 @@ class DeviationKalman:
         self.P: np.ndarray | None = None
         self.gated = self.jumps = self.biased = 0
         self.updates = 0
+        self._predicted = False
 
     def _start(self, e_meas: np.ndarray) -> None:
         """Initialise at the first measurement ``e_meas`` (4n,) (module doc, point 9).
@@ -298,22 +300,36 @@ class DeviationKalman:
             F[:4 * n, 6 * n:] = self.E[:, n:] * -accel  # motor torque -dJ a
         return F
 
-    def update(self, e_meas: np.ndarray, model: tuple[np.ndarray, ...] | None,
-               input_effect: np.ndarray) -> np.ndarray:
-        """Predict with the last sample's model ``(A, B[, accel])`` and corrections, fuse ``e_meas`` (4n,).
+    def predict(self, u: np.ndarray, model: tuple[np.ndarray, ...] | None = None) -> None:
+        """Advance across the sample just ended with its model ``model = (A, B[, accel])``.
 
-        ``input_effect`` (4n,) is what the corrections acting over the last sample did to the state
-        (``B delta`` without a compute delay; with one, the delayed corrections' share of it).
+        ``u`` (4n,) is what the corrections acting over the sample did to the state
+        (``B delta`` without a compute delay; with one, the delayed corrections' share of it);
         ``accel`` (n,) is that sample's planned motor acceleration (for the rotor states).
-        Returns ``z_hat``. The first call (``model`` None) initialises the filter at the measurement.
         """
-        if self.z is None or model is None:
-            self._start(e_meas)
-            return self.z.copy()
+        if self.z is None:
+            raise RuntimeError("DeviationKalman.predict before the first correct")
+        if model is None:
+            raise ValueError("DeviationKalman.predict needs the sample's model (A, B[, accel])")
         F = self._transition(model[0], model[1], model[2] if len(model) > 2 else None)
         self.z = F @ self.z
-        self.z[:4 * self.n] += input_effect
+        self.z[:4 * self.n] += np.asarray(u, dtype=float)
         self.P = F @ self.P @ F.T + self.Qd
+        self._predicted = True
+
+    def correct(self, y: np.ndarray) -> np.ndarray:
+        """Fuse the measured deviation ``y = e_meas`` (4n,); return ``z_hat``.
+
+        The first call initialises the filter at the measurement; each later one follows a
+        :meth:`predict`.
+        """
+        e_meas = np.asarray(y, dtype=float)
+        if self.z is None:
+            self._start(e_meas)
+            return self.z.copy()
+        if not self._predicted:
+            raise RuntimeError("DeviationKalman.correct called twice without predict in between")
+        self._predicted = False
         HP = self.Hm @ self.P
         R = self._noise(e_meas)
         S = HP @ self.Hm.T + R

@@ -280,7 +280,7 @@ register("torque-feedback", _torque_feedback,
          "feedforward + sample-rate feedback of the measured spring torque K (theta - q)",
          tunables=(*PD_TUNABLES, Tunable("control.baselines.torque_feedback_gain", 0.0, 3.0)))
 register("hierarchical", _hierarchical, "MPC set points over PD (the paper's strategy); on the bench over the servos",
-         bench="flexctl.hw.strategies:servo_hierarchical", family="mpc",
+         bench="flexctl.hw.setup:servo_hierarchical", family="mpc",
          tunables=(*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,

@@ -24,15 +24,15 @@ from flexctl.config.hw import CalibrationFile, HwConfig, ServoModelConfig, Targe
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.errors import HardwareError
 from flexctl.hw import witmotion
-from flexctl.hw.loop import Bench, BenchResult, BoardLink
+from flexctl.hw.loop import BenchResult, BoardLink
 from flexctl.hw.calibration import Calibration
-from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.fit import fit_calibration, fit_servo_model
 from flexctl.hw.settings import CalibrateSettings, IdentifySettings
 from flexctl.hw.script import Program, ProgramStrategy, calibration_program, identification_program
 from flexctl.hw.session import BenchSession, resolved_config, run_session
 from flexctl.hw.transport import open_port
 from flexctl.io.results import atomic_write_text, read_csv_columns, write_csv, write_json
+from flexctl.hw.setup import calibration, make_bench, rig, sensor_chain
 
 __all__ = ["sensed_joints", "ProbeResult", "probe", "BringupResult", "calibrate", "identify",
            "calibration_content", "servo_model_content", "simulated_bringup"]
@@ -70,8 +70,8 @@ class ProbeResult:
 
 
 def _probe_board(arm, hw: HwConfig) -> dict:
-    link = BoardLink(arm, hw)
-    servo_id = Calibration.from_config(hw).servo_id
+    link = BoardLink(arm, rig(hw))
+    servo_id = calibration(hw).servo_id
     errors = []
     for board in (hw.board, "lsc6" if hw.board == "esp32" else "esp32"):
         try:
@@ -85,7 +85,7 @@ def _probe_board(arm, hw: HwConfig) -> dict:
 
 
 def _probe_sensors(ports: dict, hw: HwConfig, listen_s: float) -> dict:
-    est = JointEstimator(hw)
+    est = sensor_chain(hw)
     parsers = {n: witmotion.StreamParser() for n in ports}
     if hw.configure_sensors:
         for p in ports.values():
@@ -175,7 +175,7 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
     disagrees on every joint below it): :func:`diagnose_signs`.
     """
     chain = list(hw.planar_chain)
-    calib = Calibration.from_config(hw)
+    calib = calibration(hw)
     step = math.radians(move_deg)
 
     def build(q0):
@@ -190,7 +190,7 @@ def _probe_links(hw: HwConfig, arm, sensors: dict, move_deg: float,
     strat = ProgramStrategy("probe", build)
     short = hw.model_copy(update={"lead_in_s": 0.0,
                                   "targets": [TargetConfig(pose_deg=hw.start_pose_deg, hold_s=60.0)]})
-    bench = Bench(short, strat, arm, sensors, on_event=on_event, clock=clock, sleep=sleep)
+    bench = make_bench(short, strat, arm, sensors, on_event=on_event, clock=clock, sleep=sleep)
     log = _ListLog(bench.columns())
     result = bench.run(log)
     links: dict = {}
@@ -346,7 +346,7 @@ def _run_program(cfg: FlexctlConfig, session: BenchSession, folder: Path, comman
 def _limits(hw: HwConfig, cfg: FlexctlConfig) -> Calibration:
     model = cfg.robot.to_model()
     lim = np.degrees(model.limits)
-    return Calibration.from_config(hw, lim if lim.shape == (6, 2) else None)
+    return calibration(hw, lim if lim.shape == (6, 2) else None)
 
 
 def _finish(res: BringupResult) -> BringupResult:
@@ -374,7 +374,7 @@ def calibration_content(hw: HwConfig, fits: list) -> dict:
 
 def _fit_servo_model(hw: HwConfig, cols: dict, joints: list[int]) -> list:
     sm = hw.servo_model
-    return fit_servo_model(cols, joints, Calibration.from_config(hw), hw.period_s, _vec6(sm.time_constant_s),
+    return fit_servo_model(cols, joints, calibration(hw), hw.period_s, _vec6(sm.time_constant_s),
                            _vec6(sm.rate_limit_deg_s))
 
 
@@ -413,7 +413,7 @@ def simulated_bringup(cfg: FlexctlConfig, rng: np.random.Generator) -> tuple[HwC
     def play(run_hw: HwConfig, name: str, program) -> dict:
         strat = ProgramStrategy(name, program)
         short = _program_config(cfg.model_copy(update={"hw": run_hw}), strat).hw
-        bench = Bench(short, strat, sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+        bench = make_bench(short, strat, sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
         log = _ListLog(bench.columns())
         res = bench.run(log)
         if res.status != "completed":

@@ -14,8 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexctl.config.hw import HwConfig
-
 __all__ = ["Calibration", "PulseCommand"]
 
 
@@ -40,7 +38,7 @@ class PulseCommand:
 
 @dataclass(frozen=True)
 class Calibration:
-    """Per-joint calibration arrays (joint order 1..6), SI angles.
+    """Per-joint calibration arrays (joint order 1..6), SI angles (built by :func:`flexctl.hw.setup.calibration`).
 
     Attributes
     ----------
@@ -68,28 +66,6 @@ class Calibration:
     upper: np.ndarray
     sag: np.ndarray = field(default_factory=lambda: np.zeros(6))
     chain: tuple[int, ...] = ()
-
-    @classmethod
-    def from_config(cls, hw: HwConfig, robot_limits_deg: np.ndarray | None = None) -> "Calibration":
-        """Build from the ``hw`` section; ``robot_limits_deg`` (6, 2) narrows the joint limits."""
-        servos = [hw.servo_for_joint(j) for j in range(1, 7)]
-        lim = np.array([s.limits_deg for s in servos], dtype=float)
-        if robot_limits_deg is not None:
-            rl = np.asarray(robot_limits_deg, dtype=float).reshape(6, 2)
-            lim = np.column_stack([np.maximum(lim[:, 0], rl[:, 0]), np.minimum(lim[:, 1], rl[:, 1])])
-        return cls(
-            servo_id=np.array([s.servo_id for s in servos], dtype=int),
-            centre_us=np.array([s.centre_us for s in servos], dtype=float),
-            sign=np.array([s.sign for s in servos], dtype=float),
-            us_per_rad=np.degrees(np.array([s.us_per_deg for s in servos], dtype=float)),
-            min_us=np.array([s.min_us for s in servos], dtype=int),
-            max_us=np.array([s.max_us for s in servos], dtype=int),
-            lower=np.radians(lim[:, 0]),
-            upper=np.radians(lim[:, 1]),
-            sag=np.array([np.radians(s.gravity_sag_deg) if s.joint in hw.planar_chain else 0.0
-                          for s in servos]),
-            chain=tuple(j - 1 for j in hw.planar_chain),
-        )
 
     def _sag_term(self, angle: np.ndarray) -> np.ndarray:
         out = np.zeros(6)

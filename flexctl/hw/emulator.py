@@ -34,8 +34,8 @@ import numpy as np
 from flexctl.config.hw import HwConfig
 from flexctl.errors import HardwareError, InputError
 from flexctl.hw import learm, witmotion
-from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.servo import EmulatedServos
+from flexctl.hw.setup import sensor_chain
 
 __all__ = ["Faults", "parse_faults", "BenchPhysics", "BenchEmulator", "SimulatedBench", "FAULTS_HELP",
            "SERVO_FAMILY_RANGES", "draw_servo_family"]
@@ -163,7 +163,7 @@ class BenchPhysics:
         self.t = 0.0
         self._pwm_next = 0.0
         self._cmd = self._command(self.board_pulse(0.0))
-        self.estimator = JointEstimator(hw)
+        self.estimator = sensor_chain(hw)
         self.latency = em.sensor_latency_s
         self.noise = math.radians(em.sensor_noise_deg)
         n_hist = int(round(max(self.latency, 0.0) / _DT)) + 3

@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexctl.config.schema import FlexctlConfig
-from flexctl.hw.loop import Bench
 from flexctl.hw.bringup import simulated_bringup
 from flexctl.hw.calibration import Calibration
+from flexctl.hw.setup import calibration, make_bench
 
 __all__ = ["RunCheck", "FamilyCheck", "check_family", "SSE_AIM_DEG", "OVERSHOOT_AIM_PCT"]
 
@@ -81,7 +81,7 @@ def _run(run_hw, truth_hw, strategy: str, seed: int, cal: Calibration):
         q = sim.physics.joints
         inside[0] &= bool(np.all(q >= cal.lower - 1e-9) and np.all(q <= cal.upper + 1e-9))
 
-    res = Bench(run_hw, strategy, sim.arm, sim.sensors, clock=sim.clock, sleep=watched_sleep).run(_Sink())
+    res = make_bench(run_hw, strategy, sim.arm, sim.sensors, clock=sim.clock, sleep=watched_sleep).run(_Sink())
     segs = [s for j in CHAIN for s in res.joints[j - 1].segments]
     return res, segs, inside[0]
 
@@ -89,7 +89,7 @@ def _run(run_hw, truth_hw, strategy: str, seed: int, cal: Calibration):
 def check_family(cfg: FlexctlConfig, seeds: tuple[int, ...] = (0, 1, 2, 3, 4)) -> FamilyCheck:
     """Bring-up then the run, per seed, on ``cfg.hw.emulator`` (the truth); see the module docstring."""
     truth = cfg.hw
-    cal = Calibration.from_config(truth)
+    cal = calibration(truth)
     runs = []
     for seed in seeds:
         hw, _, sm = simulated_bringup(cfg, np.random.default_rng(seed))

@@ -4,7 +4,7 @@ Every period ``T`` (``hw.period_s``, 0.02 s):
 
 1. read every sensor port, parse the BWT901CL stream, keep the latest angle of each;
    a sensor silent for longer than ``sensor_timeout_s`` stops the run;
-2. estimate the joints (:class:`flexctl.hw.estimator.JointEstimator`): sensed chain
+2. estimate the joints (:class:`flexctl.hw.sensor_chain.SensorChain`): sensed chain
    joints from the link pitches, the others from the servo model's prediction;
 3. run the strategy (:mod:`flexctl.hw.strategies`, the simulation's strategy interface of
    :mod:`flexctl.control.strategy`) on the period's observation; the target of period k
@@ -32,16 +32,12 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from flexctl.config.hw import HwConfig
 from flexctl.errors import HardwareError
 from flexctl.hw import learm, witmotion
-from flexctl.hw.calibration import Calibration
-from flexctl.hw.estimator import JointEstimator
 from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.metrics import JointSummary, summarise
-from flexctl.hw.settings import MetricsSettings
-from flexctl.experiments.strategies import make_bench_strategy
-from flexctl.hw.strategies import BenchContext, BenchObservation, servo_model
+from flexctl.hw.strategies import BenchContext, BenchObservation
+from flexctl.hw.rig import Rig
 
 __all__ = ["Port", "LogSink", "BenchResult", "Bench", "BoardLink", "max_servos_per_move"]
 
@@ -88,19 +84,19 @@ class BoardLink:
     Parameters
     ----------
     arm : Port
-    hw : HwConfig
-        Baud rate and reply timeout (for the messages).
+    rig : Rig
+        Board generation, baud rate and reply timeout (for the messages).
     parser : learm.FrameParser, optional
         Reply parser (kept by the caller to count dropped bytes).
     clock, sleep : callables
     """
 
-    def __init__(self, arm: Port, hw: HwConfig, parser: learm.FrameParser | None = None,
+    def __init__(self, arm: Port, rig: Rig, parser: learm.FrameParser | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  stop_requested: Callable[[], bool] | None = None) -> None:
         self.arm = arm
-        self.hw = hw
+        self.rig = rig
         self.parser = parser if parser is not None else learm.FrameParser("to_host")
         self.clock = clock
         self.sleep = sleep
@@ -108,9 +104,9 @@ class BoardLink:
 
     def request(self, frame: bytes, reply_type: type, what: str, board: str | None = None):
         """Send ``frame`` and wait for a ``reply_type`` frame; :class:`HardwareError` on timeout."""
-        board = board or self.hw.board
+        board = board or self.rig.board
         self.arm.write(frame)
-        end = self.clock() + self.hw.reply_timeout_s
+        end = self.clock() + self.rig.reply_timeout_s
         while True:
             for f in self.parser.feed(self.arm.read_available()):
                 if isinstance(f, reply_type):
@@ -121,7 +117,7 @@ class BoardLink:
                         if board == "esp32" else
                         "is the LSC-6 board powered? For the ESP32 board set hw.board: esp32")
                 raise HardwareError(f"no reply from the LeArm board on {self.arm.path} to the {what} "
-                                    f"within {self.hw.reply_timeout_s} s ({self.hw.arm_baud} baud); "
+                                    f"within {self.rig.reply_timeout_s} s ({self.rig.arm_baud} baud); "
                                     f"{hint}")
             if self.stop_requested():  # Ctrl-C while waiting for the board: stop at once
                 raise KeyboardInterrupt
@@ -146,7 +142,7 @@ class BoardLink:
 
     def read_back(self, servo_id: np.ndarray, board: str | None = None) -> np.ndarray:
         """The board's commanded pulses (us) of ``servo_id``, in that order: Cmd 13 (ESP32) or 21 (LSC-6)."""
-        board = board or self.hw.board
+        board = board or self.rig.board
         if board == "esp32":
             got = self.request(learm.encode_read_back(), learm.ReadBackReply, "read-back", board).pulses_us
         else:
@@ -218,11 +214,13 @@ class Bench:
 
     Parameters
     ----------
-    hw : HwConfig
-    strategy : str or strategy object
-        A name the strategy registry runs on the bench
-        (:func:`flexctl.experiments.strategies.strategy_names` ``("bench")``), or an object
-        with the strategy interface of :mod:`flexctl.control.strategy` (``reset(ctx)``
+    rig : Rig
+        The board, servos, sensors and schedule (:func:`flexctl.hw.setup.rig`;
+        :func:`flexctl.hw.setup.bench` builds the whole run from the ``hw`` config section).
+    strategy : strategy object
+        A bench strategy (:func:`flexctl.experiments.strategies.make_bench_strategy` makes
+        the registered ones), an object with the strategy interface of
+        :mod:`flexctl.control.strategy` (``reset(ctx)``
         with a :class:`~flexctl.hw.strategies.BenchContext`, ``command(obs)`` with a
         :class:`~flexctl.hw.strategies.BenchObservation`; its ``log_columns`` and
         ``log_values()`` end each log row, a true ``finished`` ends the run early, as the
@@ -231,8 +229,6 @@ class Bench:
         The LeArm board; None only with ``dry_run``.
     sensors : dict of name -> Port
         One port per configured sensor.
-    robot_limits_deg : ndarray (6, 2), optional
-        The robot model's joint limits, intersected with the servo limits.
     fk : callable, optional
         ``fk(q_rad) -> xyz_m`` for logging the terminal point; omitted columns are nan.
     dry_run : bool
@@ -246,38 +242,37 @@ class Bench:
         session sets it from SIGINT/SIGTERM so a period is never cut in half).
     """
 
-    def __init__(self, hw: HwConfig, strategy, arm: Port | None, sensors: dict[str, Port], *,
-                 robot_limits_deg: np.ndarray | None = None,
+    def __init__(self, rig: Rig, strategy, arm: Port | None, sensors: dict[str, Port], *,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None, dry_run: bool = False,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  on_event: Callable[[str], None] | None = None,
                  stop_requested: Callable[[], bool] | None = None) -> None:
-        missing = sorted(set(hw.sensors) - set(sensors))
+        missing = sorted(set(rig.sensors) - set(sensors))
         if missing:
             raise HardwareError(f"no port for sensor(s) {', '.join(missing)}")
         if arm is None and not dry_run:
             raise HardwareError("no arm port (only --dry-run runs without one)")
-        self.hw = hw
+        self.rig = rig
         self.arm = arm
         self.dry_run = dry_run
-        self.sensors = {n: _Sensor(n, sensors[n]) for n in hw.sensors}
-        self.calib = Calibration.from_config(hw, robot_limits_deg)
-        self.model = servo_model(hw)
-        self.estimator = JointEstimator(hw)
-        self.measured = self.estimator.measured
-        self.strategy = make_bench_strategy(strategy, hw) if isinstance(strategy, str) else strategy
+        self.sensors = {n: _Sensor(n, sensors[n]) for n in rig.sensors}
+        self.calib = rig.calibration
+        self.model = rig.servo
+        self.chain = rig.chain
+        self.measured = self.chain.measured
+        self.strategy = strategy
         self.fk = fk
         self.clock = clock
         self.sleep = sleep
         self.on_event = on_event or (lambda msg: None)
         self.stop_requested = stop_requested or (lambda: False)
         self.arm_parser = learm.FrameParser("to_host")
-        self.budget = max_servos_per_move(hw.period_s, hw.arm_baud)
-        self.time_ms = int(min(max(round(hw.period_s * 1000), learm.MOTION_TIME_MS_RANGE[0]),
+        self.budget = max_servos_per_move(rig.period_s, rig.arm_baud)
+        self.time_ms = int(min(max(round(rig.period_s * 1000), learm.MOTION_TIME_MS_RANGE[0]),
                                learm.MOTION_TIME_MS_RANGE[1]))
-        self.board_info: dict = {"generation": hw.board}
-        g = hw.guard
+        self.board_info: dict = {"generation": rig.board}
+        g = rig.guard
         on = g.enabled and not dry_run  # a dry run moves nothing: its set points are reported, never stopped
         self.guard = SetpointGuard(g.max_reversal_deg if on else math.inf, g.max_excursion_deg if on else math.inf)
         self._hold_q: np.ndarray | None = None  # the model's joints once a move was sent (rad)
@@ -308,26 +303,26 @@ class Bench:
 
     # --- startup ---------------------------------------------------------------------
     def configure_sensors(self) -> None:
-        if not self.hw.configure_sensors:
+        if not self.rig.configure_sensors:
             return
         for s in self.sensors.values():
             s.port.write(witmotion.UNLOCK_FRAME)
         self.sleep(0.1)
-        frame = witmotion.rate_frame(self.hw.sensor_rate_hz)
+        frame = witmotion.rate_frame(self.rig.sensor_rate_hz)
         for s in self.sensors.values():
             s.port.write(frame)
         self.sleep(0.1)
-        self.on_event(f"sensors: output rate set to {self.hw.sensor_rate_hz} Hz (not saved)")
+        self.on_event(f"sensors: output rate set to {self.rig.sensor_rate_hz} Hz (not saved)")
 
     def handshake(self) -> np.ndarray | None:
         """Talk to the board; return the six commanded pulses (joint order) if it can tell."""
         if self.dry_run or self.arm is None:
             self.board_info["handshake"] = "skipped (dry run)"
             return None
-        link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep, self.stop_requested)
-        info, pulses = link.handshake(self.hw.board, self.calib.servo_id)
+        link = BoardLink(self.arm, self.rig, self.arm_parser, self.clock, self.sleep, self.stop_requested)
+        info, pulses = link.handshake(self.rig.board, self.calib.servo_id)
         self.board_info.update(info)
-        if self.hw.board == "esp32":
+        if self.rig.board == "esp32":
             if info["servo_type"] != 1:
                 self.on_event(f"warning: board reports servo type {info['servo_type']}, not 1 (PWM)")
             self.on_event(f"board: ESP32 generation, servo type {info['servo_type']}, "
@@ -346,14 +341,14 @@ class Bench:
         identify`` measures includes it). The mean is taken across the +-180 deg wrap.
         """
         for s in self.sensors.values():
-            axes = [self.estimator.sensor_axis_deg(s.name, pkt.roll_deg, pkt.pitch_deg, pkt.yaw_deg)
+            axes = [self.chain.sensor_axis_deg(s.name, pkt.roll_deg, pkt.pitch_deg, pkt.yaw_deg)
                     for pkt in s.parser.feed(s.port.read_available()) if isinstance(pkt, witmotion.Angle)]
             if axes:
                 s.angle_packets += len(axes)
                 s.last_time = now
                 first = axes[0]
                 s.axis_deg = first + float(np.mean([(a - first + 180.0) % 360.0 - 180.0 for a in axes]))
-                s.pitch = self.estimator.link_pitch(s.name, s.axis_deg)
+                s.pitch = self.chain.link_pitch(s.name, s.axis_deg)
 
     def wait_first_packets(self) -> None:
         start = self.clock()
@@ -363,13 +358,13 @@ class Bench:
             waiting = [s for s in self.sensors.values() if s.last_time is None]
             if not waiting:
                 return
-            if now - start > self.hw.startup_timeout_s:
+            if now - start > self.rig.startup_timeout_s:
                 s = waiting[0]
                 raise HardwareError(
                     f"no angle packets from sensor {s.name!r} on {s.port.path} within "
-                    f"{self.hw.startup_timeout_s} s ({s.parser.dropped_bytes} bytes dropped, "
+                    f"{self.rig.startup_timeout_s} s ({s.parser.dropped_bytes} bytes dropped, "
                     f"{s.parser.bad_checksums} bad checksums): check the port, the baud rate "
-                    f"({self.hw.sensors[s.name].baud}) and that the sensor is on and paired")
+                    f"({self.rig.sensor_baud[s.name]}) and that the sensor is on and paired")
             if self.stop_requested():  # Ctrl-C while waiting for the sensors: stop at once
                 raise KeyboardInterrupt
             self.sleep(0.005)
@@ -381,13 +376,13 @@ class Bench:
         Segment 0 is the lead-in (hold ``q0``), segment i the i-th target; period k takes the
         pose scheduled at ``k T``, clamped to the joint limits.
         """
-        hw, T = self.hw, self.hw.period_s
-        starts = np.cumsum([hw.lead_in_s] + [tg.hold_s for tg in hw.targets[:-1]])
-        total = hw.lead_in_s + sum(tg.hold_s for tg in hw.targets)
+        rig, T = self.rig, self.rig.period_s
+        starts = np.cumsum([rig.lead_in_s] + [tg.hold_s for tg in rig.targets[:-1]])
+        total = rig.lead_in_s + sum(tg.hold_s for tg in rig.targets)
         periods = max(1, int(math.ceil((total - 1e-6) / T)))
         k = np.arange(periods + TARGET_PAD)
         seg = np.searchsorted(starts, k * T + 1e-9, side="right")
-        poses = np.vstack([q0] + [np.radians(tg.pose_deg) for tg in hw.targets])
+        poses = np.vstack([q0] + [tg.pose for tg in rig.targets])
         return periods, seg, np.clip(poses[seg], self.calib.lower, self.calib.upper)
 
     def _send(self, want: np.ndarray, last: np.ndarray) -> np.ndarray:
@@ -419,7 +414,7 @@ class Bench:
             self.poll_sensors(now)
         except HardwareError as exc:
             self.on_event(f"warning: sensors not read for the hold: {exc}")
-        q = self.estimator.estimate({n: s.pitch for n, s in self.sensors.items()}, self._hold_q)
+        q = self.chain.estimate({n: s.pitch for n, s in self.sensors.items()}, self._hold_q)
         return np.where(self.measured, q - self._rest_offset, self._hold_q)
 
     def _track_rest(self, q_est: np.ndarray, applied: np.ndarray, changed: np.ndarray) -> None:
@@ -430,14 +425,14 @@ class Bench:
         """
         self._still = np.where(changed, 0, self._still + 1)
         self._rest_window.append(q_est)
-        n = int(round(0.1 / self.hw.period_s)) + 1
+        n = int(round(0.1 / self.rig.period_s)) + 1
         if len(self._rest_window) > n:
             self._rest_window.pop(0)
         if len(self._rest_window) < n:
             return
         window = np.array(self._rest_window)
         still = np.ptp(window, axis=0) < math.radians(0.25)  # no motion beyond the sensor noise
-        rest = (self._still >= int(round(0.3 / self.hw.period_s))) & self.measured & still
+        rest = (self._still >= int(round(0.3 / self.rig.period_s))) & self.measured & still
         self._rest_offset = np.where(rest, window.mean(axis=0) - applied, self._rest_offset)
 
     def send_hold(self) -> dict:
@@ -473,10 +468,10 @@ class Bench:
                 self.arm.write(learm.encode_move([(int(self.calib.servo_id[j]), int(pulses[j])) for j in chunk],
                                                  self.time_ms))
             out["sent"] = True
-            link = BoardLink(self.arm, self.hw, self.arm_parser, self.clock, self.sleep)
+            link = BoardLink(self.arm, self.rig, self.arm_parser, self.clock, self.sleep)
             # read back once the hold is on the wire and the board's ramp has ended
-            self.sleep(learm.move_frame_len(6) * 20.0 / self.hw.arm_baud + self.time_ms / 1000.0
-                       + self.hw.period_s)
+            self.sleep(learm.move_frame_len(6) * 20.0 / self.rig.arm_baud + self.time_ms / 1000.0
+                       + self.rig.period_s)
             rb = link.read_back(self.calib.servo_id).astype(int)
             out["read_back_us"] = rb.tolist()
             out["verified"] = bool(np.all(np.abs(rb - pulses) <= 1))
@@ -517,7 +512,7 @@ class Bench:
         stats = self.strategy.stats() if state["k"] else {}
         return BenchResult(
             status=status, reason=reason, strategy=self.strategy.name, dry_run=self.dry_run,
-            period_s=self.hw.period_s, periods=state["k"], duration_s=self.clock() - t_begin,
+            period_s=self.rig.period_s, periods=state["k"], duration_s=self.clock() - t_begin,
             overruns=state["overruns"], max_loop_ms=state["max_loop"],
             deferred_servo_updates=state["deferred"], clamped_commands=state["clamped"],
             mpc_failures=int(stats.get("mpc", {}).get("fallbacks", 0)), stop_sent=stop_sent, hold=hold,
@@ -526,7 +521,7 @@ class Bench:
             sensors={n: {"port": s.port.path, "angle_packets": s.angle_packets,
                          "packets": s.parser.packets, "dropped_bytes": s.parser.dropped_bytes,
                          "bad_checksums": s.parser.bad_checksums,
-                         "joint": self.hw.sensors[n].link} for n, s in self.sensors.items()},
+                         "joint": self.chain.mounts[n].link} for n, s in self.sensors.items()},
             arm_dropped_bytes=self.arm_parser.dropped_bytes, joints=joints,
             log_rows=state["k"], strategy_stats=stats)
 
@@ -535,10 +530,10 @@ class Bench:
             return [JointSummary(j, bool(self.measured[j - 1])) for j in range(1, 7)]
         return summarise(np.array(series["t"]), np.array(series["seg"]),
                          np.degrees(np.array(series["target"])), np.degrees(np.array(series["q"])),
-                         self.measured, MetricsSettings.of(self.hw.metrics), completed)
+                         self.measured, self.rig.metrics, completed)
 
     def _loop(self, log: LogSink, series: dict, state: dict) -> None:
-        hw, T = self.hw, self.hw.period_s
+        rig, T = self.rig, self.rig.period_s
         self.configure_sensors()
         read_back = self.handshake()
         self.wait_first_packets()
@@ -546,10 +541,10 @@ class Bench:
             q_model = self.calib.to_angle(read_back)
             last_sent = read_back.astype(int)
         else:
-            q_model = np.radians(hw.start_pose_deg)
+            q_model = rig.start_pose.copy()
             last_sent = np.full(6, -1, dtype=int)
         pitch = {n: s.pitch for n, s in self.sensors.items()}
-        q0 = self.estimator.estimate(pitch, q_model)
+        q0 = self.chain.estimate(pitch, q_model)
         if read_back is not None:  # the servos rest at the read-back pulses: the sensors' offset from them
             self._rest_offset = np.where(self.measured, q0 - q_model, 0.0)
         q_model = q0.copy()
@@ -570,16 +565,16 @@ class Bench:
                 break
             self.poll_sensors(tick)
             for s in self.sensors.values():
-                if tick - s.last_time > hw.sensor_timeout_s:
+                if tick - s.last_time > rig.sensor_timeout_s:
                     raise _SensorTimeout(
                         f"sensor {s.name!r} on {s.port.path} sent no angle packet for "
-                        f"{tick - s.last_time:.2f} s (timeout {hw.sensor_timeout_s} s) at t = {t:.2f} s")
+                        f"{tick - s.last_time:.2f} s (timeout {rig.sensor_timeout_s} s) at t = {t:.2f} s")
             for f in self.arm_parser.feed(self.arm.read_available() if self.arm is not None
                                           and not self.dry_run else b""):
                 self.on_event(f"board sent an unexpected {type(f).__name__}")
             seg, target = int(segments[k]), targets[k]
             pitch = {n: s.pitch for n, s in self.sensors.items()}
-            q_est = self.estimator.estimate(pitch, q_model)
+            q_est = self.chain.estimate(pitch, q_model)
             qd = (q_est - q_prev) / T
             command = self.strategy.command(BenchObservation(k, t, q_est, qd, q_est, qd, self.measured, applied))
             if command.tau_ff is not None and np.any(command.tau_ff != 0.0):

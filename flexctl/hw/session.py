@@ -17,7 +17,8 @@ from flexctl.config.hw import apply_bringup_files
 from flexctl.config.schema import FlexctlConfig, require
 from flexctl.core.kinematics import fk
 from flexctl.errors import InputError
-from flexctl.hw.loop import Bench, BenchResult
+from flexctl.hw.loop import BenchResult
+from flexctl.hw.setup import make_bench
 from flexctl.experiments.strategies import check_strategy_names
 from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json
@@ -102,10 +103,10 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
         model = cfg.robot.to_model()
         limits = np.degrees(model.limits)
         stop = threading.Event()
-        bench = Bench(hw, session.strategy if program is None else program, arm, sensors,
-                      robot_limits_deg=limits if limits.shape == (6, 2) else None,
-                      fk=(lambda q: fk(model, np.asarray(q, dtype=float))[0]) if model.n == 6 else None,
-                      dry_run=session.dry_run, on_event=on_event, stop_requested=stop.is_set)
+        bench = make_bench(hw, session.strategy if program is None else program, arm, sensors,
+                           robot_limits_deg=limits if limits.shape == (6, 2) else None,
+                           fk=(lambda q: fk(model, np.asarray(q, dtype=float))[0]) if model.n == 6 else None,
+                           dry_run=session.dry_run, on_event=on_event, stop_requested=stop.is_set)
         main = threading.current_thread() is threading.main_thread()
         previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
         for sig in previous:  # Ctrl-C / SIGTERM finish the current period, then stop safely

@@ -14,7 +14,7 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
 
 ``hierarchical``
     The paper's hierarchy on the servos (:class:`ServoHierarchicalStrategy`, the bench
-    factory :func:`servo_hierarchical` of the registry's ``hierarchical``): the
+    factory :func:`flexctl.hw.setup.servo_hierarchical` of the registry's ``hierarchical``): the
     simulation's MPC class, :class:`flexctl.control.mpc.SetpointMPC`, predicting with
     the servo model (:class:`flexctl.control.servo_model.ServoModel`: first-order lag,
     input bias as a constant state) instead of the arm's closed loop. Cost over ``np``
@@ -82,15 +82,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from flexctl.config.hw import HwConfig
+from flexctl.control.estimator import Estimator
 from flexctl.control.mpc import MPCSettings, SetpointMPC
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import Command, Observation, StrategyBase
 from flexctl.hw.landing import Landing
 from flexctl.hw.settings import BenchMPCSettings
 
-__all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "ServoHierarchicalStrategy", "servo_hierarchical",
-           "servo_model", "REST_WINDOW"]
+__all__ = ["BenchContext", "BenchObservation", "BiasEstimator", "ServoHierarchicalStrategy",
+           "REST_WINDOW"]
 
 #: Periods over which the measured joint speed is taken for ``bias_rest_measured_deg_s``.
 REST_WINDOW = 5
@@ -135,7 +135,7 @@ class BenchContext:
 class BenchObservation(Observation):
     """The bench's observation at period k (rad, rad/s).
 
-    ``q`` is the joint estimate (:class:`flexctl.hw.estimator.JointEstimator`: sensed
+    ``q`` is the joint estimate (:class:`flexctl.hw.sensor_chain.SensorChain`: sensed
     joints from the sensors, the others from the servo model), ``qd`` its change over the
     last period divided by T. A servo has no elastic element between its motor and the
     joint that the bench could sense, so ``theta``/``thetad`` equal ``q``/``qd``.
@@ -148,8 +148,13 @@ class BenchObservation(Observation):
     applied: np.ndarray
 
 
-class BiasEstimator:
+class BiasEstimator(Estimator):
     """The hierarchical bench strategy's estimator: servo model open loop plus an input bias.
+
+    :meth:`correct` takes the period's joint estimate ``q`` (6,) (rad, sensed joints from
+    the sensors, the rest the model's) and returns the MPC state (:meth:`ServoModel.state`);
+    :meth:`predict` runs the model across the period under the set points actually sent;
+    :meth:`retarget` is told each period's target before :meth:`correct`.
 
     Parameters
     ----------
@@ -158,17 +163,21 @@ class BiasEstimator:
         ``bias_*`` settings (module docstring).
     q0 : ndarray (6,)
         Start at rest here (rad) with no bias.
+    measured : ndarray (6,) of bool
+        The sensed joints; only they learn a bias.
     """
 
-    def __init__(self, model: ServoModel, cfg: BenchMPCSettings, q0: np.ndarray) -> None:
+    def __init__(self, model: ServoModel, cfg: BenchMPCSettings, q0: np.ndarray, measured: np.ndarray) -> None:
         self.model = model
         self.cfg = cfg
+        self.measured = np.asarray(measured, dtype=bool).reshape(model.n)
         self.z = model.initial(q0)
         self._x_prev = model.position(self.z).copy()
         self.bias = np.zeros(model.n)
         self._bias_slow = np.zeros(model.n)
         self._target: np.ndarray | None = None
         self._q_hist = [self._x_prev.copy()] * (REST_WINDOW + 1)
+        self._x_hist = list(self._q_hist)  # the model's angles over the same periods
         self._way = np.zeros(model.n)  # the way each joint came last (+1 up, -1 down, 0 unknown)
         self._rest_step = cfg.rest_step and not model.first_order
         self._wait = np.zeros(model.n, dtype=int)
@@ -182,7 +191,7 @@ class BiasEstimator:
         """The model's joint angles (rad)."""
         return self.model.position(self.z)
 
-    def advance(self, u: np.ndarray) -> None:
+    def predict(self, u: np.ndarray, model=None) -> None:
         """One period of the model under the set points ``u`` (rad) actually sent."""
         self._x_prev = self.x
         self.z = self.model.advance(self.z, np.asarray(u, dtype=float), self.bias)
@@ -200,24 +209,28 @@ class BiasEstimator:
         """The estimate's speed over the last :data:`REST_WINDOW` periods (rad/s)."""
         return np.abs(self._q_hist[-1] - self._q_hist[0]) / (REST_WINDOW * self.model.period_s)
 
-    def update(self, target: np.ndarray, q_est: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """Learn from this period's estimate; return the model state for the MPC (:meth:`ServoModel.state`)."""
-        self._q_hist = self._q_hist[1:] + [q_est.copy()]
-        if self._rest_step:
-            self._target = np.array(target, dtype=float)
-            self.bias = self._step(measured)
-            return self.model.state(self.z, self.bias)
-        if self._target is not None and np.any(target != self._target):
-            # a new target: keep only the persistent part of the bias (see module docstring)
+    def retarget(self, target: np.ndarray) -> None:
+        """This period's target (rad); a new one keeps only the bias's persistent part (module docstring)."""
+        target = np.array(target, dtype=float)
+        if not self._rest_step and self._target is not None and np.any(target != self._target):
             self._bias_slow += self.cfg.bias_carry * (self.bias - self._bias_slow)
             self.bias = self._bias_slow.copy()
             # and re-sign the deadband's share for the way the joint comes now
             way = np.where(target != self._target, np.sign(target - self.x), self._way)
             self.bias += (self._way - way) * self.model.deadband
             self._way = way
-        self._target = np.array(target, dtype=float)
+        self._target = target
+
+    def correct(self, y: np.ndarray) -> np.ndarray:
+        """Learn from this period's joint estimate ``y`` (6,); return the model state for the MPC."""
+        q_est = np.array(y, dtype=float)
+        self._q_hist = self._q_hist[1:] + [q_est.copy()]
+        self._x_hist = self._x_hist[1:] + [self.x]
+        if self._rest_step:
+            self.bias = self._step()
+            return self.model.state(self.z, self.bias)
         T = self.model.period_s
-        rest = measured & (np.abs(self.x - self._x_prev) / T < np.radians(self.cfg.bias_rest_deg_s))
+        rest = self.measured & (np.abs(self.x - self._x_prev) / T < np.radians(self.cfg.bias_rest_deg_s))
         if self.cfg.bias_rest_measured_deg_s is not None:
             rest &= self.measured_speed() < np.radians(self.cfg.bias_rest_measured_deg_s)
         innov = np.where(rest, q_est - self.x, 0.0)
@@ -225,7 +238,10 @@ class BiasEstimator:
         self.bias = np.clip(self.bias + self.cfg.bias_gain * innov, -lim, lim)
         return self.model.state(self.z, self.bias)
 
-    def _step(self, measured: np.ndarray) -> np.ndarray:
+    def describe(self) -> dict:
+        return {"kind": "servo model + input bias", "final_bias_deg": np.degrees(self.bias).tolist()}
+
+    def _step(self) -> np.ndarray:
         """The bias after this period's rest step (module docstring), clamped to ``bias_limit_deg``."""
         T = self.model.period_s
         self._wait = np.maximum(self._wait - 1, 0)
@@ -233,16 +249,16 @@ class BiasEstimator:
         if self._seen <= REST_WINDOW:  # the window holds measurements only from now on
             return self.bias
         model_speed = np.abs(self.x - self._x_prev) / T
-        rest = (measured & (self._wait == 0) & (model_speed < np.radians(self.cfg.rest_step_model_deg_s))
+        rest = (self.measured & (self._wait == 0) & (model_speed < np.radians(self.cfg.rest_step_model_deg_s))
                 & (self.measured_speed() < np.radians(self.cfg.rest_step_measured_deg_s)))
-        innov = self.rest_mean() - self.x
+        innov = self.rest_mean() - np.mean(self._x_hist[1:], axis=0)  # both over the same window
         step = rest & (np.abs(innov) > np.radians(self.cfg.rest_step_tol_deg))
         self._wait = np.where(step, self._settle, self._wait)
         lim = np.radians(self.cfg.bias_limit_deg)
         return np.clip(self.bias + np.where(step, innov, 0.0), -lim, lim)
 
 
-def mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
+def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
     """The bench MPC's :class:`MPCSettings` (the input itself held from ``nc`` on)."""
     n = model.n
     return MPCSettings(np_=cfg.np_, nc=cfg.nc, q_weight=np.full(n, cfg.q_weight), r_weight=np.full(n, cfg.r_weight),
@@ -317,8 +333,8 @@ class ServoHierarchicalStrategy(StrategyBase):
 
     def reset(self, ctx: BenchContext) -> None:
         self.ctx = ctx
-        self.mpc = SetpointMPC(ctx.servo, mpc_settings(self.cfg, ctx.servo, ctx.lower, ctx.upper))
-        self.estimator = BiasEstimator(ctx.servo, self.cfg, ctx.q0)
+        self.mpc = SetpointMPC(ctx.servo, servo_mpc_settings(self.cfg, ctx.servo, ctx.lower, ctx.upper))
+        self.estimator = BiasEstimator(ctx.servo, self.cfg, ctx.q0, ctx.measured)
         self.u_prev = np.array(ctx.q0, dtype=float)
         self.last_ok = True
         self._problem = self.mpc.problem
@@ -339,7 +355,7 @@ class ServoHierarchicalStrategy(StrategyBase):
 
     def command(self, obs: BenchObservation) -> Command:
         if obs.k > 0:
-            self.estimator.advance(obs.applied)
+            self.estimator.predict(obs.applied)
             if self.landing is not None:
                 self.landing.advance(obs.applied)
         self.u_prev = np.array(obs.applied, dtype=float)
@@ -347,7 +363,8 @@ class ServoHierarchicalStrategy(StrategyBase):
         q = np.asarray(obs.q, dtype=float)
         measured = np.asarray(obs.measured, bool)
         if self.landing is None:
-            state = self.estimator.update(target, q, measured)
+            self.estimator.retarget(target)
+            state = self.estimator.correct(q)
         else:
             state = self._land(target, q, measured)
         box = None if self._path is None else self._path.bounds(target, state, self.u_prev)
@@ -403,17 +420,5 @@ class ServoHierarchicalStrategy(StrategyBase):
         return [*np.degrees(bias).tolist(), 1.0 if self.last_ok else 0.0]
 
     def stats(self) -> dict:
-        return {"mpc": self.mpc.stats()}
+        return {"mpc": self.mpc.stats(), "estimator": self.estimator.describe()}
 
-
-def servo_model(hw: HwConfig) -> ServoModel:
-    """The controller's servo model of ``hw`` (``hw.servo_model`` at ``hw.period_s``)."""
-    sm = hw.servo_model
-    return ServoModel.from_params(sm.time_constant_s, sm.rate_limit_deg_s, hw.period_s,
-                                  motor_lag_s=sm.motor_lag_s, dead_time_s=sm.dead_time_s,
-                                  deadband_deg=sm.deadband_deg)
-
-
-def servo_hierarchical(hw: HwConfig) -> ServoHierarchicalStrategy:
-    """The bench factory of ``hierarchical``: the MPC of ``hw.mpc`` over the servos."""
-    return ServoHierarchicalStrategy(BenchMPCSettings.of(hw.mpc))

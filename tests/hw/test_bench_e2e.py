@@ -363,7 +363,7 @@ def test_lsc6_board_generation_end_to_end(bench_config, tmp_path):
     import yaml
 
     from flexctl.config.schema import load_config
-    from flexctl.hw.loop import Bench
+    from flexctl.hw.setup import make_bench
     from flexctl.hw.emulator import BenchEmulator
     from flexctl.hw.transport import open_port
     from flexctl.io.runlog import RunLog
@@ -377,7 +377,7 @@ def test_lsc6_board_generation_end_to_end(bench_config, tmp_path):
     with BenchEmulator(hw) as em:
         arm = open_port(em.ports["arm"], hw.arm_baud, label="arm")
         sensors = {n: open_port(p, 115200, label=n) for n, p in em.ports["sensors"].items()}
-        bench = Bench(hw, "pd", arm, sensors)
+        bench = make_bench(hw, "pd", arm, sensors)
         with RunLog(tmp_path / "log.csv", bench.columns()) as log:
             result = bench.run(log)
         counts = em.counts

@@ -151,16 +151,21 @@ def test_deadband_share_of_the_bias_is_resigned_with_the_way_the_joint_comes():
 
     db = 0.2
     model = ServoModel.from_params(0.08, 200.0, 0.02, deadband_deg=db)
-    est = BiasEstimator(model, BenchMPCSettings(), np.zeros(6))
     meas = np.zeros(6, bool)  # nothing learned: only the re-signing acts
-    est.update(np.zeros(6), np.zeros(6), meas)
+    est = BiasEstimator(model, BenchMPCSettings(), np.zeros(6), meas)
+
+    def period(e, target):
+        e.retarget(target)
+        e.correct(np.zeros(6))
+
+    period(est, np.zeros(6))
     up = np.radians([0, 10, 10, 0, 0, 0])
-    est.update(up, np.zeros(6), meas)  # first move up: the joint will stop db short below
+    period(est, up)  # first move up: the joint will stop db short below
     assert np.allclose(np.degrees(est.bias), [0, -db, -db, 0, 0, 0])
     down = np.radians([0, -10, 10, 0, 0, 0])
-    est.update(down, np.zeros(6), meas)  # joint 2 now comes down: its share flips sign
+    period(est, down)  # joint 2 now comes down: its share flips sign
     assert np.allclose(np.degrees(est.bias), [0, db, -db, 0, 0, 0])
-    plain = BiasEstimator(ServoModel.from_params(0.08, 200.0, 0.02), BenchMPCSettings(), np.zeros(6))
-    plain.update(np.zeros(6), np.zeros(6), meas)
-    plain.update(up, np.zeros(6), meas)
+    plain = BiasEstimator(ServoModel.from_params(0.08, 200.0, 0.02), BenchMPCSettings(), np.zeros(6), meas)
+    period(plain, np.zeros(6))
+    period(plain, up)
     assert np.all(plain.bias == 0.0)  # no identified deadband: the first-order estimator

@@ -22,9 +22,9 @@ from flexctl.config.hw import HwConfig, apply_bringup_files
 from flexctl.config.loader import validate
 from flexctl.config.schema import load_config
 from flexctl.errors import ConfigError
-from flexctl.hw.calibration import Calibration
 from flexctl.hw.emulator import Faults
 from flexctl.hw.fit import fit_calibration
+from flexctl.hw.setup import calibration
 
 from hw_bench_helpers import ROOT, SHORT_TARGETS, cli, port_args, read_log, start_emulator
 
@@ -59,7 +59,7 @@ def test_calibration_fit_recovers_a_synthetic_servo_exactly():
 def test_calibration_with_sag_round_trips_and_matches_the_formula():
     hw = validate({"servos": [{"joint": j, "servo_id": 7 - j, "gravity_sag_deg": 1.0 if j == 3 else 0.0}
                               for j in range(1, 7)]}, HwConfig, "x")
-    cal = Calibration.from_config(hw)
+    cal = calibration(hw)
     a = np.radians([10, 20, -30, 5, 0, 0])
     p = cal.to_pulse(a)
     k = 2000.0 / 180.0
@@ -283,7 +283,7 @@ TUNED = ["hw.mpc.speed_weight=50", "hw.mpc.bias_gain=0.2", "hw.mpc.bias_rest_mea
 
 
 def _simulated_run(run_hw, truth_hw, seed, rms=False):
-    from flexctl.hw.loop import Bench
+    from flexctl.hw.setup import make_bench
     from flexctl.hw.emulator import SimulatedBench
 
     class Sink:
@@ -291,7 +291,7 @@ def _simulated_run(run_hw, truth_hw, seed, rms=False):
             pass
 
     sim = SimulatedBench(truth_hw, np.random.default_rng(seed))
-    res = Bench(run_hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
+    res = make_bench(run_hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
     assert res.status == "completed" and res.overruns == 0
     if rms:
         errors = [s.steady_state_error_deg for j in (2, 3, 4) for s in res.joints[j - 1].segments]
@@ -370,7 +370,7 @@ def test_run_target_after_bring_up():
     far off (0.12 deg, 1.2 %). Ten runs of 6-11 s here, so ``slow``. Measured with the set-point
     path box: 119 of 120 segments, the one outside emulator B seed 3 joint 4 at 0.1018 deg.
     """
-    from flexctl.hw.loop import Bench
+    from flexctl.hw.setup import make_bench
     from flexctl.hw.bringup import simulated_bringup
     from flexctl.hw.emulator import SimulatedBench
 
@@ -384,7 +384,7 @@ def test_run_target_after_bring_up():
         for seed in range(5):
             hw, _, _ = simulated_bringup(cfg, np.random.default_rng(seed))
             sim = SimulatedBench(cfg.hw, np.random.default_rng(1000 + seed))
-            res = Bench(hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
+            res = make_bench(hw, "hierarchical", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(Sink())
             assert res.status == "completed" and res.overruns == 0
             segments += [(emulator, seed, j, abs(sg.steady_state_error_deg), sg.overshoot_pct or 0.0)
                          for j in (2, 3, 4) for sg in res.joints[j - 1].segments]
@@ -429,11 +429,12 @@ def test_a_rest_step_takes_the_whole_offset_once_then_waits_for_the_servo():
     q0 = np.radians([0, 20, -10, 5, 0, 0])
     offset = np.radians([0, 0.25, -0.15, 0.02, 0, 0])  # joint 4: below the tolerance
     measured = np.array([False, True, True, True, False, False])
-    est = BiasEstimator(model, cfg, q0)
+    est = BiasEstimator(model, cfg, q0, measured)
     biases = []
     for _ in range(60):
-        est.advance(q0)
-        est.update(q0, q0 + offset, measured)
+        est.predict(q0)
+        est.retarget(q0)
+        est.correct(q0 + offset)
         biases.append(est.bias.copy())
     b = np.degrees(np.array(biases))
     changes = np.count_nonzero(np.abs(np.diff(b, axis=0)) > 1e-12, axis=0)
@@ -443,12 +444,13 @@ def test_a_rest_step_takes_the_whole_offset_once_then_waits_for_the_servo():
     first = int(np.flatnonzero(np.abs(b[:, 1]) > 0)[0])
     assert first >= REST_WINDOW - 1  # only after the rest window has seen the joint still
     # with the model held at the wrong place, a second step waits for the servo's answer
-    est = BiasEstimator(model, cfg, q0)
+    est = BiasEstimator(model, cfg, q0, measured)
     steps = []
     for k in range(80):
-        est.advance(q0 - est.bias)  # the MPC's steady command: the model stays at q0
+        est.predict(q0 - est.bias)  # the MPC's steady command: the model stays at q0
         before = est.bias.copy()
-        est.update(q0, q0 + offset + est.bias, measured)  # a servo that never answers
+        est.retarget(q0)
+        est.correct(q0 + offset + est.bias)  # a servo that never answers
         if abs(est.bias[1] - before[1]) > 0:
             steps.append(k)
     assert len(steps) >= 2 and min(np.diff(steps)) >= est._settle[1]

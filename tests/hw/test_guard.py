@@ -10,7 +10,7 @@ import pytest
 from flexctl.config.hw import HwConfig
 from flexctl.control.strategy import Command, StrategyBase
 from flexctl.errors import SafetyStop, SetpointGuardStop
-from flexctl.hw.loop import Bench
+from flexctl.hw.setup import make_bench
 from flexctl.hw.emulator import SimulatedBench
 from flexctl.hw.guard import SetpointGuard
 from flexctl.hw.strategies import SetpointPath
@@ -73,7 +73,7 @@ class _Chatter(StrategyBase):
 def test_bench_stops_a_chattering_strategy_with_a_hold_and_exit_9():
     hw = HwConfig()
     sim = SimulatedBench(hw, np.random.default_rng(0))
-    res = Bench(hw, _Chatter(), sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(_Rows())
+    res = make_bench(hw, _Chatter(), sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(_Rows())
     assert res.status == "setpoint_guard" and res.exit_code == 9 == SetpointGuardStop.exit_code
     assert issubclass(SetpointGuardStop, SafetyStop)
     assert res.hold["sent"] and res.hold["verified"]
@@ -90,7 +90,7 @@ class _Rows:
 def test_every_completed_run_reports_its_setpoints():
     hw = HwConfig()
     sim = SimulatedBench(hw, np.random.default_rng(0))
-    res = Bench(hw, "pd", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(_Rows())
+    res = make_bench(hw, "pd", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep).run(_Rows())
     assert res.status == "completed"
     d = res.to_dict()["setpoints"]
     # pd sends the targets: no reversal, and off the path by the pulse rounding only (half of 1/11.1 deg)

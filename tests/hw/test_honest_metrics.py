@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexctl.config.hw import HwConfig
-from flexctl.hw.loop import Bench
+from flexctl.hw.setup import make_bench
 from flexctl.hw.bringup import _ListLog
 from flexctl.hw.emulator import SimulatedBench
 
@@ -15,7 +15,7 @@ def test_unsensed_joints_have_no_measured_errors_and_the_log_says_which_is_which
     hw = HwConfig.model_validate({"targets": [{"pose_deg": [20, 30, -30, 25, 10, 20], "hold_s": 1.0}],
                                   "lead_in_s": 0.5})
     sim = SimulatedBench(hw, np.random.default_rng(0))
-    bench = Bench(hw, "pd", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+    bench = make_bench(hw, "pd", sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
     log = _ListLog(bench.columns())
     res = bench.run(log)
     assert res.status == "completed"

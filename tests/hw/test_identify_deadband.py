@@ -16,9 +16,9 @@ import pytest
 
 from flexctl.config.hw import HwConfig
 from flexctl.config.schema import load_config
-from flexctl.hw.calibration import Calibration
 from flexctl.hw.fit import fit_servo_model, simulate_servo
 from flexctl.hw.script import identification_program
+from flexctl.hw.setup import calibration
 
 from hw_bench_helpers import ROOT
 from test_bringup import TRUTH
@@ -42,7 +42,7 @@ def _synthetic_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, dead_s, offset
     once a period plus noise.
     """
     hw = HwConfig()
-    cal = Calibration.from_config(hw)
+    cal = calibration(hw)
     q0 = np.radians([0.0, 10.0, -20.0, 15.0, 0.0, 0.0])
     off, lab = identification_program(hw.identify, hw.period_s, [2], q0, cal.lower, cal.upper)
     period = hw.period_s

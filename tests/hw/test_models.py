@@ -11,8 +11,7 @@ from flexctl.config.hw import HwConfig
 from flexctl.config.loader import validate
 from flexctl.config.schema import load_config
 from flexctl.errors import ConfigError
-from flexctl.hw.calibration import Calibration
-from flexctl.hw.estimator import JointEstimator, Unwrapper
+from flexctl.hw.sensor_chain import Unwrapper
 from flexctl.hw.metrics import step_metrics
 from flexctl.control.servo_model import ServoModel
 from flexctl.control.strategy import PDStrategy
@@ -20,6 +19,7 @@ from flexctl.hw.servo import EmulatedServos
 from flexctl.hw.settings import BenchMPCSettings
 from flexctl.hw.strategies import BenchContext, BenchObservation, ServoHierarchicalStrategy
 from flexctl.hw.loop import max_servos_per_move
+from flexctl.hw.setup import calibration, sensor_chain
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
@@ -52,7 +52,7 @@ def test_calibration_maps_and_clamps_in_both_spaces():
     hw = validate({"servos": [{"joint": j, "servo_id": 7 - j, "sign": -1 if j == 3 else 1,
                                "centre_us": 1510, "min_us": 700, "max_us": 2300,
                                "limits_deg": [-60, 80]} for j in range(1, 7)]}, HwConfig, "x")
-    cal = Calibration.from_config(hw, np.tile([-90.0, 70.0], (6, 1)))
+    cal = calibration(hw, np.tile([-90.0, 70.0], (6, 1)))
     assert np.allclose(np.degrees(cal.upper), 70.0) and np.allclose(np.degrees(cal.lower), -60.0)
     cmd = cal.command(np.radians([10, 0, 10, -100, 75, math.nan]))
     assert cmd.pulse_us.tolist()[:3] == [1621, 1510, 1399]
@@ -62,7 +62,7 @@ def test_calibration_maps_and_clamps_in_both_spaces():
     # a tight pulse limit wins over the joint limit
     hw2 = validate({"servos": [{"joint": j, "servo_id": 7 - j, "max_us": 1600} for j in range(1, 7)]},
                    HwConfig, "x")
-    c2 = Calibration.from_config(hw2).command(np.radians([30.0] * 6))
+    c2 = calibration(hw2).command(np.radians([30.0] * 6))
     assert c2.pulse_us.tolist() == [1600] * 6 and c2.clamped.all()
     assert np.allclose(np.degrees(c2.angle), 9.0, atol=0.01)
 
@@ -70,7 +70,7 @@ def test_calibration_maps_and_clamps_in_both_spaces():
 def test_estimator_differences_link_pitches_and_uses_model_for_gaps():
     hw = validate({"sensors": {"a": {"link": 2}, "c": {"link": 4, "sign": -1, "zero_deg": 5.0}}},
                   HwConfig, "x")
-    est = JointEstimator(hw)
+    est = sensor_chain(hw)
     assert est.measured.tolist() == [False, True, False, True, False, False]
     q_true = np.radians([5, 20, -10, 15, 3, 1])
     pitch = est.pitches_from_joints(q_true)

@@ -20,7 +20,7 @@ import pytest
 
 from flexctl.config.hw import HwConfig
 from flexctl.config.schema import load_config
-from flexctl.hw.loop import Bench
+from flexctl.hw.setup import make_bench
 from flexctl.hw.emulator import SimulatedBench, draw_servo_family
 from flexctl.experiments.strategies import strategy_names
 
@@ -53,7 +53,7 @@ def _ideal_hold_excursion(servos, stale_command: np.ndarray, seconds: float = 1.
 
 def _stop_at(hw: HwConfig, strategy: str, k_stop: int, seed: int = 0):
     sim = SimulatedBench(hw, np.random.default_rng(seed))
-    bench = Bench(hw, strategy, sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
+    bench = make_bench(hw, strategy, sim.arm, sim.sensors, clock=sim.clock, sleep=sim.sleep)
     rows, at_stop = _Rows(), {}
 
     def stop() -> bool:

@@ -32,7 +32,7 @@ class HierarchicalStrategy(StrategyBase):
         self.ctx = ctx
         self.model = ClosedLoopModel(ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
         self.mpc = SetpointMPC(self.model, self.settings)
-        self.estimator = make_estimator(self.est_settings, ctx.model, ctx.gains, ctx.dt_s, ctx.pd_substeps)
+        self.estimator = make_estimator(self.est_settings, self.model)
         self.u_prev = ctx.target_q[0].copy()
         self.np_ = self.settings.np_
         self._times: list[tuple[float, float]] = []
@@ -40,13 +40,14 @@ class HierarchicalStrategy(StrategyBase):
     def command(self, obs: Observation) -> Command:
         k = obs.k
         t0 = time.perf_counter()
-        x_hat, affine = self.estimator.update(obs, self.u_prev, self.model)  # estimate + linearise
+        x_hat = self.estimator.correct(obs.state)  # estimate + linearise
+        affine = self.estimator.mpc_model
         t1 = time.perf_counter()
         ref = self.ctx.target_q[k + 1:k + 1 + self.np_]
         u_ff = self.ctx.target_q[k:k + self.np_]
         step = self.mpc.step(x_hat, ref, self.u_prev, affine, u_ff)
         self.u_prev = step.u0
-        self.estimator.applied(step.u0)
+        self.estimator.predict(step.u0)
         self._times.append((t1 - t0, time.perf_counter() - t0))
         return Command(step.u0)
 

@@ -81,7 +81,6 @@ class FeedforwardMPCStrategy(StrategyBase):
                                 np.asarray(s.u_lo, float), np.asarray(s.u_hi, float))
         self.delta = np.zeros(n)
         self._sent: list[np.ndarray] = []  # the corrections sent, sample by sample
-        self._AB: tuple[np.ndarray, ...] | None = None
         self._effect = np.zeros(4 * n)
         self._times: list[float] = []
 
@@ -103,7 +102,7 @@ class FeedforwardMPCStrategy(StrategyBase):
         t0 = time.perf_counter()
         k, n = obs.k, self.x_d.shape[1] // 4
         e_meas = obs.state - self.x_d[k]
-        z = self.kf.update(e_meas, self._AB, self._effect)
+        z = self.kf.correct(e_meas)
         beta = 1.0 if self.trust is None else self.trust.update(self.kf.true_deviation(e_meas, z), self.W[k])
         A, B_early, B_late = self._models(k)
         B = B_early + B_late
@@ -124,7 +123,7 @@ class FeedforwardMPCStrategy(StrategyBase):
         self._sent.append(self.delta.copy())
         # what the corrections acting over this sample do to the next state (the filter's input)
         self._effect = B_early @ self._sent_at(k - self.lag_i - 1) + B_late @ self._sent_at(k - self.lag_i)
-        self._AB = (A, B, self.accel[k])
+        self.kf.predict(self._effect, (A, B, self.accel[k]))
         if self.trust is not None:
             self.trust.predict(A, self._effect)
         self._times.append(time.perf_counter() - t0)

@@ -15,9 +15,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexctl.config.hw import HwConfig, SensorConfig
+__all__ = ["Unwrapper", "SensorMount", "SensorChain"]
 
-__all__ = ["Unwrapper", "JointEstimator"]
+
+@dataclass(frozen=True)
+class SensorMount:
+    """A BWT901CL on link ``link`` (1..6): the reading on ``axis`` is ``zero_deg + sign * pitch``."""
+
+    link: int
+    axis: str = "roll"
+    sign: int = 1
+    zero_deg: float = 0.0
 
 
 @dataclass
@@ -38,21 +46,24 @@ class Unwrapper:
 
 
 @dataclass
-class JointEstimator:
-    """Sensor readings -> link pitches -> joint angles (rad).
+class SensorChain:
+    """Sensor readings -> link pitches -> joint angles (rad) along the planar chain.
 
     Parameters
     ----------
-    hw : HwConfig
-        Sensor mounting (link, axis, sign, zero) and the planar chain.
+    mounts : dict of str to SensorMount
+        The sensors by name.
+    planar_chain : tuple of int
+        The chain's joints (1..6), base first.
     """
 
-    hw: HwConfig
+    mounts: dict[str, SensorMount]
+    planar_chain: tuple[int, ...]
     _unwrap: dict[str, Unwrapper] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
-        self._unwrap = {name: Unwrapper() for name in self.hw.sensors}
-        self._by_link: dict[int, str] = {s.link: n for n, s in self.hw.sensors.items()}
+        self._unwrap = {name: Unwrapper() for name in self.mounts}
+        self._by_link: dict[int, str] = {s.link: n for n, s in self.mounts.items()}
 
     @property
     def measured(self) -> np.ndarray:
@@ -64,20 +75,20 @@ class JointEstimator:
 
     def sensor_axis_deg(self, name: str, roll_deg: float, pitch_deg: float, yaw_deg: float) -> float:
         """The unwrapped reading (deg) on the sensor's configured axis."""
-        s: SensorConfig = self.hw.sensors[name]
+        s = self.mounts[name]
         raw = {"roll": roll_deg, "pitch": pitch_deg, "yaw": yaw_deg}[s.axis]
         return self._unwrap[name](raw)
 
     def link_pitch(self, name: str, axis_deg: float) -> float:
         """Link pitch (rad) from the unwrapped axis reading (deg)."""
-        s = self.hw.sensors[name]
+        s = self.mounts[name]
         return math.radians(s.sign * (axis_deg - s.zero_deg))
 
     def estimate(self, pitch: dict[str, float], model_q: np.ndarray) -> np.ndarray:
         """Joint angles (rad): sensed chain joints from ``pitch``, the rest from ``model_q``."""
         q = np.array(model_q, dtype=float).reshape(6)
         below = 0.0
-        for j in self.hw.planar_chain:
+        for j in self.planar_chain:
             name = self._by_link.get(j)
             if name is not None and name in pitch:
                 q[j - 1] = pitch[name] - below
@@ -91,7 +102,7 @@ class JointEstimator:
         q = np.asarray(q, dtype=float)
         out: dict[str, float] = {}
         acc = 0.0
-        for j in self.hw.planar_chain:
+        for j in self.planar_chain:
             acc += q[j - 1]
             name = self._by_link.get(j)
             if name is not None:
