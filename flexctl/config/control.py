@@ -1,6 +1,6 @@
 """Controller schemas (``control:`` section): the PD bottom layer and the MPC layer."""
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -95,3 +95,7 @@ class ControlConfig(StrictModel):
     mpc: MPCConfig = MPCConfig()
     baselines: BaselinesConfig = BaselinesConfig()
     mpc_ff: TrackingConfig = TrackingConfig()
+    strategies: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="Settings of registered strategies that declare their own (flexctl strategies), by strategy "
+                    "name; validated against that strategy's settings when it is built and by flexctl check")

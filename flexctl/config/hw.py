@@ -7,7 +7,7 @@ BWT901CL sensors on links 2-4, so ``HwConfig()`` is a valid bench description.
 
 import re
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -248,6 +248,10 @@ class HwConfig(StrictModel):
         "hierarchical", description="What drives the servos: a strategy that runs on the bench (pd, hierarchical; "
                                     "checked against the strategy registry when the bench runs)")
     mpc: BenchMPCConfig = BenchMPCConfig()
+    strategies: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="Settings of bench strategies that declare their own, by strategy name; validated against "
+                    "that strategy's settings when the bench builds it")
     metrics: MetricsConfig = MetricsConfig()
     guard: GuardConfig = GuardConfig()
     emulator: EmulatorConfig = EmulatorConfig()

@@ -5,9 +5,16 @@ A strategy is a class following :class:`flexctl.control.strategy.Strategy` (a
 available everywhere by one registration line here (or, for code outside flexctl, a call
 to :func:`register`)::
 
-    register("my-ctrl", lambda sc: MyStrategy(sc.cfg.control.my), "one-line description",
-             bench=lambda hw: MyStrategy(hw.my),
-             tunables=(*PD_TUNABLES, Tunable("control.my.gain", 0.1, 10.0, log=True)))
+    register("my-ctrl", lambda sc, s: MyStrategy(s), "one-line description",
+             bench=lambda hw, s: MyStrategy(s), settings=MySettings,
+             tunables=(*PD_TUNABLES, Tunable("control.strategies.my-ctrl.gain", 0.1, 10.0, log=True)))
+
+With ``settings`` (a :class:`flexctl.control.settings.Settings` dataclass whose fields are
+made with :func:`~flexctl.control.settings.setting`) the strategy has its config section
+without a change to the config schema: ``control.strategies.<name>`` for the simulation,
+``hw.strategies.<name>`` for the bench, validated against those fields (bounds, defaults,
+``__post_init__``) when the strategy is built and by ``flexctl check``; the factories then
+receive the settings object as their second argument.
 
 Each registration says where the strategy runs by the factories it gives: ``sim``
 receives the :class:`~flexctl.experiments.scenario.Scenario` (config, nominal model,
@@ -28,11 +35,12 @@ suite's "best baseline" is the best of the baselines) and which config values
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Callable, Literal, get_args
 
-from flexctl.errors import InputError
+from flexctl.errors import ConfigError, InputError
 
 if TYPE_CHECKING:  # this module stays light: the CLI lists the names without loading numpy/scipy
     from flexctl.config.control import MPCConfig
@@ -44,7 +52,7 @@ if TYPE_CHECKING:  # this module stays light: the CLI lists the names without lo
 
 __all__ = ["StrategySpec", "Tunable", "PD_TUNABLES", "FAMILIES", "WHERE", "register", "strategy_spec",
            "strategy_names", "strategy_specs", "make_strategy", "make_bench_strategy", "check_strategy_names",
-           "mpc_settings", "estimator_settings"]
+           "strategy_settings", "mpc_settings", "estimator_settings"]
 
 
 FAMILIES = ("baseline", "mpc")
@@ -85,7 +93,8 @@ class StrategySpec:
     """A registered strategy: name, factories per side, one-line description, family, tunable settings.
 
     ``factory`` builds it for a simulation run (None: bench only); ``bench`` for a bench
-    run (a callable or a ``"module:function"`` path; None: simulation only).
+    run (a callable or a ``"module:function"`` path; None: simulation only); ``settings``
+    the dataclass of its own config section (None: it has none).
     """
 
     name: str
@@ -94,6 +103,7 @@ class StrategySpec:
     family: str = "baseline"
     tunables: tuple[Tunable, ...] = PD_TUNABLES
     bench: BenchFactory | str | None = None
+    settings: type | None = None
 
     @property
     def runs_on(self) -> tuple[str, ...]:
@@ -104,15 +114,16 @@ class StrategySpec:
 _REGISTRY: dict[str, StrategySpec] = {}
 
 
-def register(name: str, factory: Callable[[Scenario], Strategy] | None, summary: str, *,
+def register(name: str, factory: Callable[..., Strategy] | None, summary: str, *,
              bench: BenchFactory | str | None = None, family: str = "baseline",
-             tunables: tuple[Tunable, ...] = PD_TUNABLES) -> None:
+             tunables: tuple[Tunable, ...] = PD_TUNABLES, settings: type | None = None) -> None:
     """Make ``name`` available to every command where it can run; re-registering a name replaces it.
 
     ``factory`` builds it for the simulation and ``bench`` for the bench (either may be
     None, not both; ``bench`` may be a ``"module:function"`` path). ``family`` is
     ``baseline`` (no MPC) or ``mpc``; ``tunables`` are the settings ``flexctl tune``
-    searches (default: the PD bandwidth and damping).
+    searches (default: the PD bandwidth and damping); ``settings`` the dataclass of the
+    strategy's own config section (module docstring), passed to both factories.
     """
     if not name or any(c in name for c in " ,=+"):
         raise ValueError(f"strategy names must be non-empty without spaces, commas, '=' or '+': {name!r}")
@@ -122,7 +133,9 @@ def register(name: str, factory: Callable[[Scenario], Strategy] | None, summary:
         raise ValueError(f"strategy {name!r}: give a simulation factory, a bench factory or both")
     if isinstance(bench, str) and (bench.count(":") != 1 or not all(bench.split(":"))):
         raise ValueError(f"strategy {name!r}: a bench factory path is 'module:function', got {bench!r}")
-    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench)
+    if settings is not None and not (dataclasses.is_dataclass(settings) and hasattr(settings, "of")):
+        raise ValueError(f"strategy {name!r}: settings must be a Settings dataclass, got {settings!r}")
+    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench, settings)
 
 
 def strategy_spec(name: str, runs_on: Where = "sim", where: str = "strategy") -> StrategySpec:
@@ -158,18 +171,59 @@ def check_strategy_names(names: list[str] | tuple[str, ...], where: str, runs_on
     return list(names)
 
 
+_SECTION = {"sim": "control.strategies", "bench": "hw.strategies"}
+_MODELS: dict[type, type] = {}
+
+
+def strategy_settings(sections: dict[str, dict], runs_on: Where, name: str | None = None,
+                      file: str | None = None):
+    """Check the per-strategy config sections ``sections`` and return the settings of ``name``.
+
+    ``sections`` is ``control.strategies`` (``runs_on="sim"``) or ``hw.strategies``
+    (``"bench"``): every key must be a strategy registered with ``settings`` that runs there,
+    every value valid for those settings. Returns ``name``'s settings object (its defaults
+    where the section is absent), or None if ``name`` is None or has no settings.
+    :class:`ConfigError` naming ``file`` and the field otherwise.
+    """
+    from flexctl.config.base import settings_model
+    from flexctl.config.loader import validate
+
+    where, file = _SECTION[runs_on], file or "the config"
+    for key in sections:
+        spec = _REGISTRY.get(key)
+        if spec is None or runs_on not in spec.runs_on or spec.settings is None:
+            why = ("a strategy without settings of its own" if spec is not None and runs_on in spec.runs_on else
+                   f"not a strategy that runs {'in the simulation' if runs_on == 'sim' else 'on the bench'}")
+            with_settings = [n for n in strategy_names(runs_on) if _REGISTRY[n].settings is not None]
+            raise ConfigError(file, [f"{where}.{key}: {why}; expected one of {', '.join(with_settings) or 'none'}"])
+    out = None
+    for key, raw in sections.items():
+        cls = _REGISTRY[key].settings
+        model = _MODELS.setdefault(cls, settings_model(cls, f"{cls.__name__}Section", __name__))
+        section = validate(raw, model, file, prefix=f"{where}.{key}")
+        if key == name:
+            out = cls.of(section)
+    if out is None and name is not None and _REGISTRY[name].settings is not None:
+        out = _REGISTRY[name].settings()
+    return out
+
+
 def make_strategy(name: str, sc: Scenario) -> Strategy:
     """A fresh strategy ``name`` for a simulation run on ``sc``."""
-    return strategy_spec(name, "sim").factory(sc)
+    spec = strategy_spec(name, "sim")
+    settings = strategy_settings(sc.cfg.control.strategies, "sim", name, sc.cfg.source_file)
+    return spec.factory(sc) if spec.settings is None else spec.factory(sc, settings)
 
 
 def make_bench_strategy(name: str, hw: HwConfig, where: str = "strategy") -> Strategy:
     """A fresh strategy ``name`` for a bench run with the ``hw:`` section ``hw``."""
-    factory = strategy_spec(name, "bench", where).bench
+    spec = strategy_spec(name, "bench", where)
+    settings = strategy_settings(hw.strategies, "bench", name)
+    factory = spec.bench
     if isinstance(factory, str):
         module, attr = factory.split(":")
         factory = getattr(importlib.import_module(module), attr)
-    return factory(hw)
+    return factory(hw) if spec.settings is None else factory(hw, settings)
 
 
 def _vec(x, n: int):

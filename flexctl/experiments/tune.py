@@ -30,7 +30,7 @@ from flexctl.config.overrides import Override, parse_override
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.errors import InputError
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks
-from flexctl.experiments.strategies import Tunable, strategy_spec
+from flexctl.experiments.strategies import Tunable, strategy_settings, strategy_spec
 from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
 
 __all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET", "RUNG_SHARES"]
@@ -59,8 +59,14 @@ def objective(rows: Sequence[Mapping[str, Any]], eps: float, divergence_cost: fl
 
 
 def _get(cfg: FlexctlConfig, key: str) -> Any:
+    """The config value at dotted ``key``; a strategy's own setting absent from the config is its default."""
+    parts = key.split(".")
+    if parts[:2] == ["control", "strategies"] and len(parts) == 4:
+        settings = strategy_settings(cfg.control.strategies, "sim", parts[2], cfg.source_file)
+        section = dict(cfg.control.strategies.get(parts[2], {}))
+        return section.get(parts[3], getattr(settings, parts[3], None))
     node: Any = cfg.resolved()
-    for part in key.split("."):
+    for part in parts:
         node = node[part]
     return node
 
@@ -171,8 +177,9 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
         raise InputError(f"--strategy: {strategy!r} declares no tunable settings")
     base = config_from_mapping(dict(data), list(sets), source_file=source_file)
     for t in tunables:  # every declared key must be a config value the strategy can take
-        config_from_mapping(dict(data), [*sets, parse_override(f"{t.key}={_value(t, t.low)}").to_text()],
-                            source_file=source_file)
+        probe = config_from_mapping(dict(data), [*sets, parse_override(f"{t.key}={_value(t, t.low)}").to_text()],
+                                    source_file=source_file)
+        strategy_settings(probe.control.strategies, "sim", strategy, source_file)
     train = suite_scenarios(base, "train", scenarios)
     eps, cost = base.suite.eps_mm2, base.suite.divergence_cost_mm2
     dists = {t.key: (optuna.distributions.IntDistribution(int(t.low), int(t.high), log=t.log) if t.integer else

@@ -61,6 +61,8 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
         for name in strategy_names():
             try:
                 res = run_strategy(short, make_strategy(name, short))
+            except ConfigError:
+                raise
             except FlexctlError as exc:
                 raise _fail(cfg, "sim" if name == "pd" else "control",
                             f"the {name} strategy fails on its first samples: {exc}") from None
