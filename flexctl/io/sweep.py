@@ -228,8 +228,7 @@ def plot_sweep_study(folder: Path, rows: Sequence[Mapping[str, str]], grid: Mapp
             for (px, py), v in means[s].items():
                 if px in grid[kx] and py in grid[ky] and not math.isnan(v) and v > 0:
                     z[list(grid[ky]).index(py), list(grid[kx]).index(px)] = math.log10(v)
-            cmap = plt.get_cmap("viridis").copy()
-            cmap.set_bad("0.8")
+            cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
             im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", cmap=cmap)
             for (iy, ix), v in np.ndenumerate(z):
                 ax.text(ix, iy, "x" if np.isnan(v) else f"{10 ** v:.3g}", ha="center", va="center", fontsize=7,
