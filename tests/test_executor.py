@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from flexctl.errors import InputError
-from flexctl.experiments.executor import DASK_MISSING, ExecutorSpec, check_executor, iter_tasks, run_tasks
+from flexctl.experiments.executor import DASK_MISSING, ExecutorSpec, check_executor, iter_tasks, run_tasks, task_pool
 from tests.conftest import PAPER_CFG, ROOT
 
 
@@ -93,6 +93,37 @@ def test_a_failing_task_raises_and_stops_the_pool() -> None:
     while _alive(_children(os.getpid()) - before) and time.time() < deadline:
         time.sleep(0.1)
     assert not _alive(_children(os.getpid()) - before)
+
+
+@pytest.mark.parametrize("executor", ["local", pytest.param("dask", marks=pytest.mark.slow)])
+def test_a_task_pool_keeps_its_workers_across_calls_and_stops_them_at_the_end(executor: str) -> None:
+    """``tune`` runs many small batches: one set of workers serves them all, none outlives the block."""
+    before = _children(os.getpid())
+    with task_pool(executor, workers=2) as pool:
+        first = dict(iter_tasks(slow_square, list(range(6)), pool=pool))
+        second = dict(iter_tasks(slow_square, list(range(6, 12)), pool=pool))
+        assert [first[i][0] for i in range(6)] == [x * x for x in range(6)]
+        assert [second[i][0] for i in range(6)] == [x * x for x in range(6, 12)]
+        pids = {p for _, p in [*first.values(), *second.values()]}
+        assert os.getpid() not in pids and len(pids) <= 2
+        if executor == "local":  # the same two processes both times
+            assert pids <= _alive(_children(os.getpid()) - before)
+    deadline = time.time() + 10
+    while _alive(_children(os.getpid()) - before) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not _alive(_children(os.getpid()) - before)
+
+
+def test_a_failing_task_stops_the_pool_of_a_block_which_starts_afresh() -> None:
+    before = _children(os.getpid())
+    with task_pool("local", workers=2) as pool:
+        with pytest.raises(ZeroDivisionError, match="task 3"):
+            list(iter_tasks(fail_on_three, list(range(6)), pool=pool))
+        deadline = time.time() + 10
+        while _alive(_children(os.getpid()) - before) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _alive(_children(os.getpid()) - before)  # stopped at once, not at the block's end
+        assert sorted(r for _, (r, _p) in iter_tasks(slow_square, [1, 2], pool=pool)) == [1, 4]
 
 
 def test_bad_choices_are_input_errors(monkeypatch) -> None:

@@ -189,11 +189,13 @@ def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenari
     """Suite throughput by strategy (simulated s per CPU s, in process) and the suite's wall time.
 
     The wall time of ``scenarios`` test scenarios x every strategy is measured on 1 and 2 local
-    workers; the REPORT's suite (``report_scenarios`` scenarios) is that scaled by the count
-    (each scenario is drawn independently, so the mean cost per scenario carries over).
+    workers, the workers' start-up apart; the REPORT's suite (``report_scenarios`` scenarios)
+    is the start-up plus the tasks' time scaled by the count: an estimate unless
+    ``scenarios == report_scenarios`` (scenarios with encoder sensing cost up to 20x others, so a
+    small sample can be far off; the row says which it is).
     """
-    from flexctl.experiments.executor import ExecutorSpec
-    from flexctl.experiments.suite import plan_suite, run_suite, run_suite_task
+    from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
+    from flexctl.experiments.suite import plan_suite, run_suite_task
 
     say = progress or (lambda _msg: None)
     plan = plan_suite(data, split="test", scenarios=scenarios, source_file=source_file)
@@ -214,19 +216,31 @@ def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenari
         simulated = sum(sim[t.scenario.name] * dt for t in tasks)
         rows.append(bench_row(f"suite throughput: {e.label}", simulated / cpu, "sim s / CPU s",
                               f"{len(tasks)} test scenarios, {simulated:.0f} s simulated in {cpu:.1f} s CPU"))
-    walls = {}
+    walls, startup = {}, {}
     for w in (1, 2):
         say(f"suite on {w} worker(s)")
-        t0 = time.perf_counter()
-        run_suite(plan, ExecutorSpec("local", w))
-        walls[w] = time.perf_counter() - t0
+        with task_pool(ExecutorSpec("local", w)) as pool:
+            t0 = time.perf_counter()  # start the workers (imports, compiled kernels) on one task each
+            for _ in iter_tasks(run_suite_task, plan.tasks[:w], pool=pool):
+                pass
+            startup[w] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            for _ in iter_tasks(run_suite_task, plan.tasks[w:], pool=pool):
+                pass
+            walls[w] = time.perf_counter() - t0
     n = len(plan.tasks)
-    scale = report_scenarios / scenarios
+    measured = n == report_scenarios * len(plan.strategies)
     for w in (1, 2):
+        # the workers start once per command; the tasks' time scales with their count
+        per_task = walls[w] / (n - w)
+        total = startup[w] + per_task * report_scenarios * len(plan.strategies)
+        how = (f"measured on all {n} runs" if measured else
+               f"estimated from {scenarios} scenarios ({n} runs; scenarios differ in cost by up to 20x, "
+               f"measure with --suite-scenarios {report_scenarios})")
         rows.append(bench_row(f"REPORT suite ({report_scenarios} test scenarios x {len(plan.strategies)} strategies), "
-                              f"{w} worker{'s' if w > 1 else ''}", walls[w] * scale, "s",
-                              f"measured {walls[w]:.1f} s on {scenarios} scenarios ({n} runs), scaled",
+                              f"{w} worker{'s' if w > 1 else ''}", total, "s",
+                              f"{how}; worker start-up {startup[w]:.1f} s",
                               "suite_report_2w" if w == 2 else None))
-    rows.append(bench_row("suite: 2 workers against 1", walls[1] / walls[2], "x", "same tasks, wall time ratio",
-                          "suite_speedup"))
+    rows.append(bench_row("suite: 2 workers against 1", walls[1] / walls[2] * (n - 2) / (n - 1), "x",
+                          "same tasks on started workers, wall time ratio", "suite_speedup"))
     return rows

@@ -26,6 +26,7 @@ cancels what has not started and terminates the workers.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -40,7 +41,8 @@ from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence, TypeVa
 
 from flexctl.errors import InputError
 
-__all__ = ["run_rows", "EXECUTORS", "ExecutorSpec", "TaskLog", "iter_tasks", "run_tasks", "check_executor", "DASK_MISSING"]
+__all__ = ["run_rows", "EXECUTORS", "ExecutorSpec", "TaskLog", "iter_tasks", "run_tasks", "task_pool",
+           "check_executor", "DASK_MISSING"]
 
 EXECUTORS = ("local", "dask")
 
@@ -137,65 +139,108 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=True)  # the pool's manager thread sees the dead workers and closes its queues
 
 
-def _iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[tuple[int, R]]:
-    if workers == 1:
-        for i, t in enumerate(tasks):
-            yield i, fn(t)
-        return
-    # spawn: fresh interpreters (no inherited threads or locks), the same on every platform
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
-    try:
-        pending: dict[Future, int] = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=pending.__getitem__):
-                yield pending.pop(fut), fut.result()
-    except BaseException:  # Ctrl-C, a task's exception, or the caller closed the generator
-        _stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
+class _LocalPool:
+    """``workers`` processes, started at the first call of :meth:`iter` and kept until :meth:`close`."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def iter(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterator[tuple[int, R]]:
+        if self.workers == 1:
+            for i, t in enumerate(tasks):
+                yield i, fn(t)
+            return
+        if self._pool is None:  # spawn: fresh interpreters (no inherited threads or locks), on every platform
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_worker_init, initargs=(os.getpid(),))
+        try:
+            pending: dict[Future, int] = {self._pool.submit(fn, t): i for i, t in enumerate(tasks)}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in sorted(done, key=pending.__getitem__):
+                    yield pending.pop(fut), fut.result()
+        except BaseException:  # Ctrl-C, a task's exception, or the caller closed the generator
+            _stop_pool(self._pool)
+            self._pool = None
+            raise
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 # -- Dask ---------------------------------------------------------------------------------------
-def _iter_dask(fn: Callable[[T], R], tasks: Sequence[T], workers: int | None,
-               scheduler: str | None) -> Iterator[tuple[int, R]]:
-    distributed = _import_dask()
-    import logging
+class _DaskPool:
+    """A Dask client (and a ``LocalCluster`` without ``scheduler``), made at the first :meth:`iter`."""
 
-    cluster = None
+    def __init__(self, workers: int | None, scheduler: str | None) -> None:
+        self.workers, self.scheduler = workers, scheduler
+        self._client = self._cluster = None
+
+    def _connect(self):
+        distributed = _import_dask()
+        import logging
+
+        try:
+            if self.scheduler:
+                self._client = distributed.Client(self.scheduler, timeout="10s")
+            else:
+                self._cluster = distributed.LocalCluster(n_workers=self.workers or os.cpu_count() or 1,
+                                                         threads_per_worker=1, processes=True, host="127.0.0.1",
+                                                         dashboard_address=None, silence_logs=logging.ERROR)
+                self._client = distributed.Client(self._cluster)
+        except (OSError, TimeoutError) as exc:
+            self.close()
+            where = f"the Dask scheduler at {self.scheduler}" if self.scheduler else "a Dask LocalCluster"
+            raise InputError(f"--scheduler: cannot reach {where}: {exc}") from None
+        return distributed
+
+    def iter(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterator[tuple[int, R]]:
+        distributed = _import_dask() if self._client is not None else self._connect()
+        run = uuid.uuid4().hex[:12]
+        futures = [self._client.submit(fn, t, key=f"flexctl-{run}-{i}", pure=False) for i, t in enumerate(tasks)]
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in distributed.as_completed(futures):
+                yield index[fut.key], fut.result()
+        except BaseException:
+            self._client.cancel(futures)
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = None
+
+
+@contextlib.contextmanager
+def task_pool(executor: str | ExecutorSpec = "local", workers: int | None = None,
+              scheduler: str | None = None) -> Iterator[_LocalPool | _DaskPool]:
+    """Workers kept for several :func:`iter_tasks` calls (``pool=``), e.g. the batches of ``tune``.
+
+    Its processes (or Dask cluster) start with the first call and stop when the ``with``
+    block ends, or at once on Ctrl-C or a task's exception, as :func:`iter_tasks` alone does.
+    """
+    spec = executor if isinstance(executor, ExecutorSpec) else ExecutorSpec(executor, workers, scheduler)
+    check_executor(spec)
+    n = max(1, spec.workers or os.cpu_count() or 1)
+    pool = _LocalPool(n) if spec.kind == "local" else _DaskPool(n, spec.scheduler)
     try:
-        if scheduler:
-            client = distributed.Client(scheduler, timeout="10s")
-        else:
-            cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                               processes=True, host="127.0.0.1", dashboard_address=None,
-                                               silence_logs=logging.ERROR)
-            client = distributed.Client(cluster)
-    except (OSError, TimeoutError) as exc:
-        if cluster is not None:
-            cluster.close()
-        where = f"the Dask scheduler at {scheduler}" if scheduler else "a Dask LocalCluster"
-        raise InputError(f"--scheduler: cannot reach {where}: {exc}") from None
-    run = uuid.uuid4().hex[:12]
-    futures = [client.submit(fn, t, key=f"flexctl-{run}-{i}", pure=False) for i, t in enumerate(tasks)]
-    index = {f.key: i for i, f in enumerate(futures)}
-    try:
-        for fut in distributed.as_completed(futures):
-            yield index[fut.key], fut.result()
-    except BaseException:
-        client.cancel(futures)
-        raise
+        yield pool
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        pool.close()
 
 
 # -- the one entry point --------------------------------------------------------------------
 def iter_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | ExecutorSpec = "local",
                workers: int | None = None, scheduler: str | None = None,
-               progress: Progress | None = None) -> Iterator[tuple[int, R]]:
+               progress: Progress | None = None, pool: _LocalPool | _DaskPool | None = None
+               ) -> Iterator[tuple[int, R]]:
     """Run ``fn`` on every task; yield ``(task index, result)`` in completion order.
 
     Parameters
@@ -213,6 +258,9 @@ def iter_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | Exec
         Address of a running Dask scheduler (``dask`` only).
     progress : callable, optional
         ``progress(done, total)`` after every finished task (and ``(0, total)`` first).
+    pool : optional
+        Workers of a :func:`task_pool` to run on (its executor, not ``executor``);
+        without it the call starts its own and stops them when it ends.
 
     Raises
     ------
@@ -229,15 +277,18 @@ def iter_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | Exec
         progress(0, total)
     if not tasks:
         return
-    n = max(1, min(spec.workers or os.cpu_count() or 1, total))
-    it = _iter_local(fn, tasks, n) if spec.kind == "local" else _iter_dask(fn, tasks, n, spec.scheduler)
-    try:
-        for done, (i, res) in enumerate(it, start=1):
-            yield i, res
-            if progress:
-                progress(done, total)
-    finally:
-        it.close()  # stops the pool or the cluster when the caller stops early
+    with contextlib.ExitStack() as stack:
+        if pool is None:
+            n = max(1, min(spec.workers or os.cpu_count() or 1, total))
+            pool = stack.enter_context(task_pool(ExecutorSpec(spec.kind, n, spec.scheduler)))
+        it = pool.iter(fn, tasks)
+        try:
+            for done, (i, res) in enumerate(it, start=1):
+                yield i, res
+                if progress:
+                    progress(done, total)
+        finally:
+            it.close()  # stops the pool or the cluster when the caller stops early
 
 
 def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, executor: str | ExecutorSpec = "local",

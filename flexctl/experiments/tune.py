@@ -29,7 +29,7 @@ import numpy as np
 from flexctl.config.overrides import Override, parse_override
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.errors import InputError
-from flexctl.experiments.executor import ExecutorSpec, iter_tasks
+from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
 from flexctl.experiments.strategies import Tunable, strategy_settings, strategy_spec
 from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
 
@@ -194,43 +194,44 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
     done = 0
-    while done < budget:
-        trials = [study.ask(dists) for _ in range(min(batch, budget - done))]
-        values = [{t.key: _value(t, tr.params[t.key]) for t in tunables} for tr in trials]
-        entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy,
-                                 tuple(Override(tuple(k.split(".")), v).to_text() for k, v in vals.items()))
-                   for tr, vals in zip(trials, values)]
-        rows: list[list[dict]] = [[] for _ in trials]
-        live, start = list(range(len(trials))), 0
-        tb = time.perf_counter()
-        for stop in stops:
-            where = [(k, i) for k in live for i in range(start, stop)]
-            tasks = [SuiteTask(data, source_file, tuple(sets), train[i], entries[k]) for k, i in where]
-            got: list[dict | None] = [None] * len(tasks)
-            for j, row in iter_tasks(run_suite_task, tasks, executor=executor or ExecutorSpec()):
-                got[j] = row
-            for (k, _i), row in zip(where, got):
-                if row is not None:
-                    rows[k].append(row)
-            start = stop
-            if stop == n:
-                break
-            for k in live:
-                trials[k].report(objective(rows[k], eps, cost), stop)
-            cut = [k for k in live if trials[k].should_prune()]
-            for k in cut:
-                study.tell(trials[k], state=optuna.trial.TrialState.PRUNED)
-            live = [k for k in live if k not in cut]
-        wall = (time.perf_counter() - tb) / len(trials)
-        for k, (tr, vals) in enumerate(zip(trials, values)):
-            obj = objective(rows[k], eps, cost)
-            if k in live:
-                study.tell(tr, obj)
-            result.trials.append({"trial": tr.number, "values": vals, "objective": obj, "scenarios": len(rows[k]),
-                                  "pruned": k not in live, "not_ok": sum(r["status"] != "ok" for r in rows[k]),
-                                  "wall_s": wall})
-        done += len(trials)
-        if progress:
-            progress(done, budget)
+    with task_pool(executor or ExecutorSpec()) as pool:  # one set of workers for every batch and rung
+        while done < budget:
+            trials = [study.ask(dists) for _ in range(min(batch, budget - done))]
+            values = [{t.key: _value(t, tr.params[t.key]) for t in tunables} for tr in trials]
+            entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy,
+                                     tuple(Override(tuple(k.split(".")), v).to_text() for k, v in vals.items()))
+                       for tr, vals in zip(trials, values)]
+            rows: list[list[dict]] = [[] for _ in trials]
+            live, start = list(range(len(trials))), 0
+            tb = time.perf_counter()
+            for stop in stops:
+                where = [(k, i) for k in live for i in range(start, stop)]
+                tasks = [SuiteTask(data, source_file, tuple(sets), train[i], entries[k]) for k, i in where]
+                got: list[dict | None] = [None] * len(tasks)
+                for j, row in iter_tasks(run_suite_task, tasks, pool=pool):
+                    got[j] = row
+                for (k, _i), row in zip(where, got):
+                    if row is not None:
+                        rows[k].append(row)
+                start = stop
+                if stop == n:
+                    break
+                for k in live:
+                    trials[k].report(objective(rows[k], eps, cost), stop)
+                cut = [k for k in live if trials[k].should_prune()]
+                for k in cut:
+                    study.tell(trials[k], state=optuna.trial.TrialState.PRUNED)
+                live = [k for k in live if k not in cut]
+            wall = (time.perf_counter() - tb) / len(trials)
+            for k, (tr, vals) in enumerate(zip(trials, values)):
+                obj = objective(rows[k], eps, cost)
+                if k in live:
+                    study.tell(tr, obj)
+                result.trials.append({"trial": tr.number, "values": vals, "objective": obj, "scenarios": len(rows[k]),
+                                      "pruned": k not in live, "not_ok": sum(r["status"] != "ok" for r in rows[k]),
+                                      "wall_s": wall})
+            done += len(trials)
+            if progress:
+                progress(done, budget)
     result.wall_s = time.perf_counter() - t0
     return result
