@@ -122,6 +122,32 @@ def test_encoder_angles_are_whole_counts_and_velocities_differences(sc):
     assert not np.allclose(res.theta[1:] / c, np.round(res.theta[1:] / c), atol=1e-6)
 
 
+@pytest.mark.parametrize("limit", [None, 8.0])
+def test_the_compiled_encoder_window_is_the_python_loop_bit_for_bit(sc, monkeypatch, limit):
+    """Encoder runs integrate update by update; the kernel must give exactly the loop's numbers.
+
+    With a torque pulse starting mid-sample and a payload change (sub-windows, a changed
+    plant), a compute delay (set points changing within a sample), noise-free quantisation,
+    and with and without a torque limit (the saturated PD).
+    """
+    from flexctl.sim import disturbances
+
+    tau = np.zeros(sc.model.n)
+    tau[1] = 3.0
+    cond = RunConditions((ExternalTorque(tau, 0.305, 0.2), PayloadChange(0.5, 0.5)), encoder_counts_per_rev=1024,
+                         compute_delay_s=0.005)
+    gains = dataclasses.replace(sc.gains, torque_limit=None if limit is None else np.full(sc.model.n, limit))
+    st = SimSettings(dt_s=T, pd_substeps=M, k_max=60)
+    runs = []
+    for compiled in (True, False):
+        monkeypatch.setattr(disturbances, "ENCODER_KERNEL", compiled)
+        runs.append(simulate(sc.plant, gains, sc.target.evaluate, PDStrategy(), st, conditions=cond))
+    a, b = runs
+    for name in ("q", "theta", "qd", "thetad", "tau", "set_points"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.isfinite(a.q).all() and not np.array_equal(a.q[-1], runs[0].q[0])  # it moved
+
+
 def test_encoder_sensing_backward_difference():
     enc = EncoderSensing(1, 8, 0.5)  # count = pi/4 rad
     c = np.pi / 4

@@ -971,6 +971,119 @@ def _spd_solve_rows(M, X):
     return True
 
 
+@njit(cache=True)
+def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0, C1, C2, offset, ax, pt, mass, com,
+                   inertia, tau_ext, S, Dm, J, tol, max_passes, last, has_last):
+    """PD updates on encoder measurements, one trapezoidal sub-step each (``flexctl.sim.disturbances``).
+
+    The compiled form of the loop the runner otherwise takes update by update, with the same
+    arithmetic: per update ``i`` the measurement (``meas`` for ``i = 0``, as the sensing
+    committed it; then ``round((angle + offset) / c) * c`` and backward differences over
+    ``h``), the PD torque ``-kp (theta - sp) - kd theta' + ff`` (clipped at ``tau_max``), and
+    one sub-step of :class:`flexctl.core.integrator.TrapezoidWindowIntegrator` (prediction
+    from ``last``, Picard passes on :func:`rigid_body_terms` and :func:`trapezoid_sweep` until
+    the node change is below ``tol``). No Coulomb friction (the caller keeps the Python loop
+    for it).
+
+    Parameters
+    ----------
+    s0 : ndarray (4n,)
+    sp, ff : ndarray (L, n)
+        Set point and feed-forward of each update; ``offs`` (L, 2, n) the measurement
+        offsets (theta, q).
+    meas : ndarray (4, n)
+        Update 0's measured ``(q, q', theta, theta')``; overwritten with the last update's.
+    last : ndarray (2, 4n)
+        The previous sub-step's nodes (used if ``has_last``); overwritten with this window's last.
+
+    Returns
+    -------
+    state : ndarray (4n,)
+    passes : int
+    converged : bool
+    """
+    L, n = sp.shape
+    N = 4 * n
+    Kx = np.zeros((n, N))
+    u = np.empty((1, n))
+    nodes = np.empty((2, N))
+    new = np.empty((2, N))
+    torques = np.empty((1, n))
+    q2 = np.empty((2, n))
+    qd2 = np.empty((2, n))
+    qdd2 = np.zeros((2, n))
+    s = s0.copy()
+    passes, converged = 0, True
+    for i in range(L):
+        if i > 0:
+            for k in range(n):
+                qm = np.round((s[k] + offs[i, 1, k]) / count_rad) * count_rad
+                tm = np.round((s[n + k] + offs[i, 0, k]) / count_rad) * count_rad
+                meas[1, k] = (qm - meas[0, k]) / h
+                meas[3, k] = (tm - meas[2, k]) / h
+                meas[0, k] = qm
+                meas[2, k] = tm
+        for k in range(n):
+            t = -kp[k] * (meas[2, k] - sp[i, k]) - kd[k] * meas[3, k] + ff[i, k]
+            if t > tau_max[k]:
+                t = tau_max[k]
+            elif t < -tau_max[k]:
+                t = -tau_max[k]
+            u[0, k] = t
+        near = has_last
+        if near:  # as np.max(np.abs(last[-1] - s)) <= 1e-6, a NaN anywhere meaning no
+            for c in range(N):
+                if not abs(last[1, c] - s[c]) <= 1e-6:
+                    near = False
+                    break
+        for c in range(N):
+            nodes[0, c] = s[c]
+            nodes[1, c] = s[c] + (last[1, c] - last[0, c]) if near else s[c]
+        ok_window = False
+        p = 0
+        while p < max_passes:
+            p += 1
+            for r in range(2):
+                for k in range(n):
+                    q2[r, k] = nodes[r, k]
+                    qd2[r, k] = nodes[r, 2 * n + k]
+            H, b = rigid_body_terms(q2, qd2, qdd2, g, True, C0, C1, C2, offset, ax, pt, mass, com, inertia)
+            for r in range(2):
+                for k in range(n):
+                    b[r, k] = b[r, k] - tau_ext[k]
+            ok = trapezoid_sweep(s, H, b, Kx, u, np.full(n, np.inf), S, Dm, J, h, new, torques)
+            if not ok:
+                for c in range(N):
+                    new[1, c] = np.nan
+            dq = 0.0
+            dv = 0.0
+            nan = False
+            for k in range(n):  # as numpy's max: a NaN makes the change NaN
+                a = abs(new[1, k] - nodes[1, k])
+                v = abs(new[1, 2 * n + k] - nodes[1, 2 * n + k])
+                nan = nan or a != a or v != v
+                dq = a if a > dq else dq
+                dv = v if v > dv else dv
+            change = np.nan if nan else dq + h * dv
+            for r in range(2):
+                for c in range(N):
+                    nodes[r, c] = new[r, c]
+            if not ok or not np.isfinite(change):
+                break
+            if change < tol:
+                ok_window = True
+                break
+        for r in range(2):
+            for c in range(N):
+                last[r, c] = nodes[r, c]
+        has_last = True
+        passes += p
+        converged = converged and ok_window
+        for c in range(N):
+            s[c] = nodes[1, c]
+    return s, passes, converged
+
+
 def _lean_cache_loading(dispatchers: list) -> None:
     """Load the cached machine code of ``dispatchers`` without numba's compiler refresh (module doc)."""
     try:
@@ -998,7 +1111,7 @@ def _lean_cache_loading(dispatchers: list) -> None:
 _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
                      block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
                      modal_substep, kalman_step, _spd_solve_rows,
-                     _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp])
+                     _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp, encoder_window])
 
 
 @njit(cache=True)

@@ -27,12 +27,17 @@ import numpy as np
 from flexctl.control.pd import PDGains, pd_feedback_matrix, pd_torque
 from flexctl.core.dynamics import Dynamics
 from flexctl.core.integrator import TrapezoidWindowIntegrator
+from flexctl.core.kernels import encoder_window
 from flexctl.core.perturb import add_point_mass
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.sim.feedback import EncoderSensing, ExactSensing
 
 __all__ = ["ExternalTorque", "StateStep", "PayloadChange", "RunConditions", "RunHooks", "CommandHold",
            "update_index"]
+
+ENCODER_KERNEL = True
+"""Run encoder windows in :func:`flexctl.core.kernels.encoder_window`; False: the Python loop it
+is tested against (bit for bit)."""
 
 
 def update_index(t_s: float, h: float) -> int:
@@ -251,13 +256,37 @@ class RunHooks:
 
         The torque of each update depends on the quantised measurement of its node
         (a discontinuous function of the state), so the window is integrated one PD
-        update at a time with that torque held (about 20x slower than the window
-        integrator; only encoder runs pay for it).
+        update at a time with that torque held. The loop below is the reference; without
+        Coulomb friction the same arithmetic runs compiled (:func:`flexctl.core.kernels.
+        encoder_window`, about 10x faster, equal bit for bit: tests/test_disturbances.py).
         """
         integ, zero, g = self._integrator(1), np.zeros_like(self._Kx), self.gains
+        if ENCODER_KERNEL and not self.plant.coulomb.any():  # the same arithmetic, compiled (about 10x faster)
+            return self._encoder_window_compiled(j, s, sp, ff, offs, integ)
         passes, converged = 0, True
         for i in range(sp.shape[0]):
             _, _, th, thd = self.sensing.measure(j + i, s, offs[i])
             res = integ.step(s, zero, pd_torque(g, th, thd, sp[i], ff[i])[None, :], None)
             s, passes, converged = res.states[-1], passes + res.passes, converged and res.converged
         return s, passes, converged
+
+    def _encoder_window_compiled(self, j: int, s: np.ndarray, sp: np.ndarray, ff: np.ndarray, offs: np.ndarray,
+                                 integ: TrapezoidWindowIntegrator) -> tuple[np.ndarray, int, bool]:
+        """:meth:`_encoder_window` in one compiled call (:func:`flexctl.core.kernels.encoder_window`)."""
+        sensing, g, n = self.sensing, self.gains, self.plant.n
+        meas = np.array(sensing.measure(j, s, offs[0]), dtype=float)  # update j as the sensing commits it
+        last = np.zeros((2, 4 * n)) if integ._last is None else np.array(integ._last, dtype=float)
+        limit = np.full(n, np.inf) if g.torque_limit is None else np.broadcast_to(
+            np.asarray(g.torque_limit, dtype=float), (n,)).copy()
+        dyn = self.plant.dyn
+        C0, C1, C2, ax, pt = dyn._basis
+        state, passes, converged = encoder_window(
+            np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(sp, dtype=float),
+            np.ascontiguousarray(ff, dtype=float), np.ascontiguousarray(offs, dtype=float), meas,
+            sensing.count_rad, np.ascontiguousarray(g.kp, dtype=float), np.ascontiguousarray(g.kd, dtype=float),
+            limit, integ.h, dyn._g, C0, C1, C2, dyn._offset, ax, pt, dyn._mass, dyn._com, dyn._inertia,
+            np.ascontiguousarray(self.plant.tau_ext, dtype=float), integ._S, integ._Dm, integ._J, integ.tol,
+            integ.max_passes, last, integ._last is not None)
+        integ._last = last
+        sensing.commit(j + sp.shape[0] - 1, meas)
+        return state, int(passes), bool(converged)

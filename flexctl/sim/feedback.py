@@ -151,6 +151,10 @@ class EncoderSensing:
         self._j, self._meas = j, (q, qd, th, thd)
         return self._meas
 
+    def commit(self, j: int, meas: np.ndarray) -> None:
+        """Take ``meas`` (4, n): ``(q, q', theta, theta')`` as the measurement of update ``j`` (made elsewhere)."""
+        self._j, self._meas = j, tuple(np.array(m, dtype=float) for m in meas)
+
     def describe(self) -> dict:
         return {"kind": "encoder", "counts_per_rev": self.counts_per_rev, "count_rad": self.count_rad,
                 "velocity": "backward difference over one PD update"}
