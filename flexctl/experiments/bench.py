@@ -191,8 +191,8 @@ def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenari
     The wall time of ``scenarios`` test scenarios x every strategy is measured on 1 and 2 local
     workers, the workers' start-up apart; the REPORT's suite (``report_scenarios`` scenarios)
     is the start-up plus the tasks' time scaled by the count: an estimate unless
-    ``scenarios == report_scenarios`` (scenarios with encoder sensing cost up to 20x others, so a
-    small sample can be far off; the row says which it is).
+    ``scenarios == report_scenarios`` (runs differ in cost by more than 10x, so a small sample
+    can be far off; the row says which it is).
     """
     from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
     from flexctl.experiments.suite import plan_suite, run_suite_task
@@ -235,7 +235,7 @@ def bench_suite(data: dict, source_file: str, scenarios: int = 8, report_scenari
         per_task = walls[w] / (n - w)
         total = startup[w] + per_task * report_scenarios * len(plan.strategies)
         how = (f"measured on all {n} runs" if measured else
-               f"estimated from {scenarios} scenarios ({n} runs; scenarios differ in cost by up to 20x, "
+               f"estimated from {scenarios} scenarios ({n} runs; runs differ in cost by more than 10x, "
                f"measure with --suite-scenarios {report_scenarios})")
         rows.append(bench_row(f"REPORT suite ({report_scenarios} test scenarios x {len(plan.strategies)} strategies), "
                               f"{w} worker{'s' if w > 1 else ''}", total, "s",
