@@ -177,3 +177,15 @@ def test_tune_starts_from_a_strategy_settings_default_or_its_config_value(offset
     assert default_values(load_config(ROOT / "configs" / "paper.yaml"), [t]) == {t.key: 0.25}
     cfg = load_config(ROOT / "configs" / "paper.yaml", [f"{t.key}={DELTA_DEG}"])
     assert default_values(cfg, [t]) == {t.key: DELTA_DEG}
+
+
+def test_a_bad_bench_strategy_section_stops_hw_run_and_check_before_anything_starts(tmp_path, cli) -> None:
+    out = tmp_path / "run"
+    ports = [a for n in ("upper_arm", "forearm", "hand") for a in ("--sensor-port", f"{n}=/dev/null")]
+    bad = ["--set", "hw.strategies.pd.gain=1.0"]
+    r = cli("hw", "run", str(ROOT / "configs" / "learm.yaml"), *bad, "--dry-run", *ports, "-o", str(out))
+    assert r.returncode == 2, r.stderr
+    assert "hw.strategies.pd: a strategy without settings of its own" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+    r = cli("check", str(ROOT / "configs" / "learm.yaml"), *bad)
+    assert r.returncode == 2 and "hw.strategies.pd" in r.stderr, r.stdout + r.stderr

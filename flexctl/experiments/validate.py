@@ -80,5 +80,8 @@ def check_config(cfg: FlexctlConfig) -> list[str]:
             case_setup(cfg, list(cfg.robust.cases), model.n)
             done.append(f"robust.cases: {', '.join(cfg.robust.cases)} can be set up")
     if cfg.hw is not None:
+        from flexctl.experiments.strategies import strategy_settings
+
+        strategy_settings(cfg.hw.strategies, "bench", file=cfg.source_file)
         done.append(f"hw: {len(cfg.hw.targets)} targets within the servo and robot limits")
     return done

@@ -19,7 +19,7 @@ from flexctl.core.kinematics import fk
 from flexctl.errors import InputError
 from flexctl.hw.loop import BenchResult
 from flexctl.hw.setup import make_bench
-from flexctl.experiments.strategies import check_strategy_names
+from flexctl.experiments.strategies import check_strategy_names, strategy_settings
 from flexctl.hw.transport import open_port
 from flexctl.io.results import Manifest, prepare_run_dir, write_json
 from flexctl.io.runlog import RunLog
@@ -79,6 +79,7 @@ def run_session(cfg: FlexctlConfig, session: BenchSession, folder: Path, *, over
     hw = require(cfg, "hw", "hw")
     if program is None:
         check_strategy_names([session.strategy], "--strategy", "bench")
+    strategy_settings(hw.strategies, "bench", session.strategy if program is None else None, config_file)
     if session.arm_port is None and not session.dry_run:
         raise InputError("--port: the LeArm board's serial port is required (or set hw.arm_port, "
                          "or use --dry-run)")

@@ -199,6 +199,7 @@ class BiasEstimator(Estimator):
     def observe(self, q_est: np.ndarray) -> np.ndarray:
         """Record this period's estimate without learning; return the MPC state (:meth:`ServoModel.state`)."""
         self._q_hist = self._q_hist[1:] + [q_est.copy()]
+        self._x_hist = self._x_hist[1:] + [self.x]
         return self.model.state(self.z, self.bias)
 
     def rest_mean(self) -> np.ndarray:
