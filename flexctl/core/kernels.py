@@ -1012,6 +1012,7 @@ def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0,
     q2 = np.empty((2, n))
     qd2 = np.empty((2, n))
     qdd2 = np.zeros((2, n))
+    no_limit = np.full(n, np.inf)  # the sweep's own clip: the PD torque above is already clipped
     s = s0.copy()
     passes, converged = 0, True
     for i in range(L):
@@ -1051,7 +1052,7 @@ def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0,
             for r in range(2):
                 for k in range(n):
                     b[r, k] = b[r, k] - tau_ext[k]
-            ok = trapezoid_sweep(s, H, b, Kx, u, np.full(n, np.inf), S, Dm, J, h, new, torques)
+            ok = trapezoid_sweep(s, H, b, Kx, u, no_limit, S, Dm, J, h, new, torques)
             if not ok:
                 for c in range(N):
                     new[1, c] = np.nan

@@ -76,7 +76,7 @@ def rig(hw: HwConfig, robot_limits_deg: np.ndarray | None = None) -> Rig:
 
 
 def make_bench(hw: HwConfig, strategy, arm: Port | None, sensors: dict[str, Port], *,
-          robot_limits_deg: np.ndarray | None = None, **options) -> Bench:
+               robot_limits_deg: np.ndarray | None = None, **options) -> Bench:
     """A :class:`~flexctl.hw.loop.Bench` run of ``hw`` with ``strategy`` (a registered name or an object).
 
     ``options`` are :class:`~flexctl.hw.loop.Bench`'s keywords (``fk``, ``dry_run``, ``clock``,

@@ -260,9 +260,10 @@ class RunHooks:
         Coulomb friction the same arithmetic runs compiled (:func:`flexctl.core.kernels.
         encoder_window`, about 10x faster, equal bit for bit: tests/test_disturbances.py).
         """
-        integ, zero, g = self._integrator(1), np.zeros_like(self._Kx), self.gains
+        integ = self._integrator(1)
         if ENCODER_KERNEL and not self.plant.coulomb.any():  # the same arithmetic, compiled (about 10x faster)
             return self._encoder_window_compiled(j, s, sp, ff, offs, integ)
+        zero, g = np.zeros_like(self._Kx), self.gains
         passes, converged = 0, True
         for i in range(sp.shape[0]):
             _, _, th, thd = self.sensing.measure(j + i, s, offs[i])
