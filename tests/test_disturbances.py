@@ -13,7 +13,8 @@ from flexctl.core.plant import FlexibleJointPlant
 from flexctl.experiments.cases import case_setup
 from flexctl.experiments.scenario import scenario_from_config
 from flexctl.sim.disturbances import CommandHold, ExternalTorque, PayloadChange, RunConditions, StateStep
-from flexctl.sim.feedback import EncoderSensing
+from flexctl.core import integrator
+from flexctl.sim.feedback import EncoderSensing, UniformNoise
 from flexctl.sim.runner import Command, PDStrategy, SimSettings, simulate
 from tests.conftest import PAPER_CFG
 
@@ -139,13 +140,39 @@ def test_the_compiled_encoder_window_is_the_python_loop_bit_for_bit(sc, monkeypa
     gains = dataclasses.replace(sc.gains, torque_limit=None if limit is None else np.full(sc.model.n, limit))
     st = SimSettings(dt_s=T, pd_substeps=M, k_max=60)
     runs = []
-    for compiled in (True, False):
+    for compiled in (True, False):  # the reference: every window in Python
         monkeypatch.setattr(disturbances, "ENCODER_KERNEL", compiled)
+        monkeypatch.setattr(integrator, "WINDOW_KERNEL", compiled)
         runs.append(simulate(sc.plant, gains, sc.target.evaluate, PDStrategy(), st, conditions=cond))
-    a, b = runs
+    _assert_same_runs(*runs)
+
+
+def _assert_same_runs(a, b):
     for name in ("q", "theta", "qd", "thetad", "tau", "set_points"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert np.isfinite(a.q).all() and not np.array_equal(a.q[-1], runs[0].q[0])  # it moved
+    assert a.integrator == b.integrator  # the same Picard passes
+    assert np.isfinite(a.q).all() and not np.array_equal(a.q[-1], a.q[0])  # it moved
+
+
+@pytest.mark.parametrize("limit", [None, 8.0])
+def test_the_compiled_window_is_the_integrators_loop_bit_for_bit(sc, monkeypatch, limit):
+    """Plain windows (the PD on the true angles) run their Picard passes compiled: exactly the loop's numbers.
+
+    With a torque pulse from mid-sample (``tau_ext`` in the rigid-body terms, sub-windows), a
+    payload change (the plant's dynamics replaced), a compute delay, measurement noise, and
+    with and without a torque limit.
+    """
+    tau = np.zeros(sc.model.n)
+    tau[1] = 3.0
+    cond = RunConditions((ExternalTorque(tau, 0.305, 0.2), PayloadChange(0.5, 0.5)), compute_delay_s=0.005)
+    gains = dataclasses.replace(sc.gains, torque_limit=None if limit is None else np.full(sc.model.n, limit))
+    st = SimSettings(dt_s=T, pd_substeps=M, k_max=60)
+    runs = []
+    for compiled in (True, False):
+        monkeypatch.setattr(integrator, "WINDOW_KERNEL", compiled)
+        noise = UniformNoise(2e-4, np.random.default_rng(3))
+        runs.append(simulate(sc.plant, gains, sc.target.evaluate, PDStrategy(), st, noise, conditions=cond))
+    _assert_same_runs(*runs)
 
 
 def test_encoder_sensing_backward_difference():

@@ -31,7 +31,9 @@ observations make it cheap:
 
 The converged result is the trapezoidal solution of the full nonlinear system,
 independent of the prediction; accuracy against a tight ``solve_ivp`` reference is
-checked in the tests and by ``flexctl bench``.
+checked in the tests and by ``flexctl bench``. Without Coulomb friction the passes run in one
+compiled call (:func:`flexctl.core.kernels.picard_window`, equal bit for bit to the loop of
+:meth:`TrapezoidWindowIntegrator.step`; :data:`WINDOW_KERNEL` switches it off for a check).
 """
 
 from __future__ import annotations
@@ -40,8 +42,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexctl.core.kernels import trapezoid_sweep
+from flexctl.core.kernels import picard_window, trapezoid_sweep
 from flexctl.core.plant import FlexibleJointPlant
+
+WINDOW_KERNEL = True
+"""Run a window's Picard passes compiled where the plant allows it (no Coulomb friction)."""
 
 __all__ = ["WindowResult", "TrapezoidWindowIntegrator"]
 
@@ -136,9 +141,20 @@ class TrapezoidWindowIntegrator:
         limit = self._no_limit if tau_max is None else np.ascontiguousarray(
             np.broadcast_to(np.asarray(tau_max, dtype=float), (n,)))
         nodes = self._predict(s0)
+        torques = np.empty((m, n))
+        plant = self.plant
+        if WINDOW_KERNEL and not plant.coulomb.any():  # the loop below, compiled
+            dyn = plant.dyn
+            C0, C1, C2, ax, pt = dyn._basis
+            nodes = np.array(nodes, dtype=float)
+            passes, converged = picard_window(
+                s0, nodes, Kx, u, limit, self.h, dyn._g, C0, C1, C2, dyn._offset, ax, pt, dyn._mass, dyn._com,
+                dyn._inertia, np.ascontiguousarray(plant.tau_ext, dtype=float), self._S, self._Dm, self._J,
+                self.tol, self.max_passes, torques)
+            self._last = nodes
+            return WindowResult(nodes, torques, int(passes), bool(converged))
         passes = 0
         converged = False
-        torques = np.empty((m, n))
         while passes < self.max_passes:
             passes += 1
             H, b = self._rigid_body(nodes)

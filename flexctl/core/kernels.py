@@ -972,6 +972,74 @@ def _spd_solve_rows(M, X):
 
 
 @njit(cache=True)
+def picard_window(s0, nodes, Kx, u, tau_max, h, g, C0, C1, C2, offset, ax, pt, mass, com, inertia, tau_ext,
+                  S, Dm, J, tol, max_passes, torques):
+    """One window of :class:`flexctl.core.integrator.TrapezoidWindowIntegrator`: Picard passes.
+
+    Each pass evaluates :func:`rigid_body_terms` at the ``nodes`` (``b`` less ``tau_ext``) and
+    sweeps :func:`trapezoid_sweep` over them, until the node change (the largest angle
+    change plus ``h`` times the largest link-speed change, over nodes 1 .. m) is below
+    ``tol`` or ``max_passes`` are spent; a failed sweep sets nodes 1 .. m to NaN and stops.
+    The same arithmetic as the integrator's Python loop, bit for bit (no Coulomb friction:
+    the caller keeps the Python loop for it).
+
+    Parameters
+    ----------
+    s0 : ndarray (4n,)
+    nodes : ndarray (m+1, 4n)
+        The predicted nodes; overwritten with the window's nodes.
+    Kx, u, tau_max : ndarray (n, 4n), (m, n), (n,)
+        As :func:`trapezoid_sweep`; ``torques`` (m, n) filled with the last pass's torques.
+
+    Returns
+    -------
+    passes : int
+    converged : bool
+    """
+    M1, N = nodes.shape
+    n = N // 4
+    new = np.empty_like(nodes)
+    q2 = np.empty((M1, n))
+    qd2 = np.empty((M1, n))
+    qdd2 = np.zeros((M1, n))
+    p = 0
+    while p < max_passes:
+        p += 1
+        for r in range(M1):
+            for k in range(n):
+                q2[r, k] = nodes[r, k]
+                qd2[r, k] = nodes[r, 2 * n + k]
+        H, b = rigid_body_terms(q2, qd2, qdd2, g, True, C0, C1, C2, offset, ax, pt, mass, com, inertia)
+        for r in range(M1):
+            for k in range(n):
+                b[r, k] = b[r, k] - tau_ext[k]
+        ok = trapezoid_sweep(s0, H, b, Kx, u, tau_max, S, Dm, J, h, new, torques)
+        if not ok:
+            for r in range(1, M1):
+                for c in range(N):
+                    new[r, c] = np.nan
+        dq = 0.0
+        dv = 0.0
+        nan = False
+        for r in range(1, M1):  # as numpy's max: a NaN makes the change NaN
+            for k in range(n):
+                a = abs(new[r, k] - nodes[r, k])
+                v = abs(new[r, 2 * n + k] - nodes[r, 2 * n + k])
+                nan = nan or a != a or v != v
+                dq = a if a > dq else dq
+                dv = v if v > dv else dv
+        change = np.nan if nan else dq + h * dv
+        for r in range(M1):
+            for c in range(N):
+                nodes[r, c] = new[r, c]
+        if not ok or not np.isfinite(change):
+            return p, False
+        if change < tol:
+            return p, True
+    return p, False
+
+
+@njit(cache=True)
 def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0, C1, C2, offset, ax, pt, mass, com,
                    inertia, tau_ext, S, Dm, J, tol, max_passes, last, has_last):
     """PD updates on encoder measurements, one trapezoidal sub-step each (``flexctl.sim.disturbances``).
@@ -1007,11 +1075,7 @@ def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0,
     Kx = np.zeros((n, N))
     u = np.empty((1, n))
     nodes = np.empty((2, N))
-    new = np.empty((2, N))
     torques = np.empty((1, n))
-    q2 = np.empty((2, n))
-    qd2 = np.empty((2, n))
-    qdd2 = np.zeros((2, n))
     no_limit = np.full(n, np.inf)  # the sweep's own clip: the PD torque above is already clipped
     s = s0.copy()
     passes, converged = 0, True
@@ -1040,40 +1104,8 @@ def encoder_window(s0, sp, ff, offs, meas, count_rad, kp, kd, tau_max, h, g, C0,
         for c in range(N):
             nodes[0, c] = s[c]
             nodes[1, c] = s[c] + (last[1, c] - last[0, c]) if near else s[c]
-        ok_window = False
-        p = 0
-        while p < max_passes:
-            p += 1
-            for r in range(2):
-                for k in range(n):
-                    q2[r, k] = nodes[r, k]
-                    qd2[r, k] = nodes[r, 2 * n + k]
-            H, b = rigid_body_terms(q2, qd2, qdd2, g, True, C0, C1, C2, offset, ax, pt, mass, com, inertia)
-            for r in range(2):
-                for k in range(n):
-                    b[r, k] = b[r, k] - tau_ext[k]
-            ok = trapezoid_sweep(s, H, b, Kx, u, no_limit, S, Dm, J, h, new, torques)
-            if not ok:
-                for c in range(N):
-                    new[1, c] = np.nan
-            dq = 0.0
-            dv = 0.0
-            nan = False
-            for k in range(n):  # as numpy's max: a NaN makes the change NaN
-                a = abs(new[1, k] - nodes[1, k])
-                v = abs(new[1, 2 * n + k] - nodes[1, 2 * n + k])
-                nan = nan or a != a or v != v
-                dq = a if a > dq else dq
-                dv = v if v > dv else dv
-            change = np.nan if nan else dq + h * dv
-            for r in range(2):
-                for c in range(N):
-                    nodes[r, c] = new[r, c]
-            if not ok or not np.isfinite(change):
-                break
-            if change < tol:
-                ok_window = True
-                break
+        p, ok_window = picard_window(s, nodes, Kx, u, no_limit, h, g, C0, C1, C2, offset, ax, pt, mass, com,
+                                     inertia, tau_ext, S, Dm, J, tol, max_passes, torques)
         for r in range(2):
             for c in range(N):
                 last[r, c] = nodes[r, c]
@@ -1111,7 +1143,7 @@ def _lean_cache_loading(dispatchers: list) -> None:
 
 _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesky_factor, spd_solve, trapezoid_sweep,
                      block_toeplitz, toeplitz_apply, _cross, _matmul, modal_prep, _compose, closed_loop_sample,
-                     modal_substep, kalman_step, _spd_solve_rows,
+                     modal_substep, kalman_step, _spd_solve_rows, picard_window,
                      _matmul_structured_b, condense_affine, condensed_qp, unconstrained_qp, encoder_window])
 
 
