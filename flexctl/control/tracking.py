@@ -88,6 +88,7 @@ from flexctl.control.estimator import Estimator
 from flexctl.control.linear_mpc import AffineModel, MPCProblem, condense, solve_condensed
 from flexctl.control.mpc import ClosedLoopModel
 from flexctl.control.settings import V1_PRESET, TrackingSettings
+from flexctl.core.kernels import toeplitz_apply
 from flexctl.core.plant import FlexibleJointPlant
 
 __all__ = ["V1_PRESET", "SensorModel", "TrackingSettings", "DeviationKalman", "DeviationMPC", "TrustMonitor",
@@ -528,10 +529,9 @@ class DeviationMPC:
         prob = MPCProblem(self.q_weight, self.r_weight, self.u_lo - theta_nominal, self.u_hi - theta_nominal)
         ref = np.zeros((self.np_, n))
         if offset_varying is not None and np.any(offset_varying):
-            x = np.zeros(A.shape[0])
-            for m in range(self.np_):  # y(m+1) of x+ = A x + c(m) from x(0) = 0
-                x = A @ x + offset_varying[m]
-                ref[m] = -x[:n]
+            # y(m+1) of x+ = A x + c(m) from x(0) = 0: sum_{j <= m} C A^(m-j) c(j), with C A^i from condensing
+            CA = np.concatenate((C[None], pred.Fx.reshape(self.np_, n, -1)[:-1]))
+            ref = -toeplitz_apply(CA, np.ascontiguousarray(offset_varying, dtype=float)).reshape(self.np_, n)
         sol = solve_condensed(pred, e_hat, ref, delta_prev, prob, unconstrained_first=True)
         self.status[sol.qp.status] = self.status.get(sol.qp.status, 0) + 1
         if not sol.ok:
