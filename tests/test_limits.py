@@ -145,3 +145,18 @@ def test_numpy_warnings_do_not_leak(tmp_path):
     assert "simulation diverged" in r.stderr
     assert "Warning" not in r.stderr, r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_parsed_documents_are_fresh_objects_and_refusals_are_not_remembered():
+    """A parsed text is kept per process (suite tasks re-read the same files): callers still own what they get."""
+    from flexctl.config.loader import parse_yaml_text
+    from flexctl.errors import ConfigError
+
+    first = parse_yaml_text("joints: [{k: 1.0}, {k: 2.0}]\n", "a.yaml")
+    first["joints"][0]["k"] = 99.0
+    first["joints"].append({})
+    assert parse_yaml_text("joints: [{k: 1.0}, {k: 2.0}]\n", "a.yaml") == {"joints": [{"k": 1.0}, {"k": 2.0}]}
+    for name in ("b.yaml", "c.yaml"):  # the same bad text names each file it came from
+        with pytest.raises(ConfigError) as err:
+            parse_yaml_text("a: 1\na: 2\n", name)
+        assert name in str(err.value)

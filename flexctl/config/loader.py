@@ -7,6 +7,8 @@ traceback reach the user.
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import os
 from pathlib import Path
@@ -143,13 +145,29 @@ _UniqueKeyLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 _UniqueKeyLoader.add_constructor("tag:yaml.org,2002:str", _construct_str)
 
 
+_CACHED_TEXT_CHARS = 1 << 16
+
+
+def _parse(text: str) -> Any:
+    return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - SafeLoader subclass
+
+
+@functools.lru_cache(maxsize=256)  # at most 256 x 64 K characters; a document that fails is not kept
+def _parse_cached(text: str) -> Any:
+    return _parse(text)
+
+
 def parse_yaml_text(text: str, name: str) -> Any:
     """Parse YAML ``text`` with the bounded loader; errors become :class:`ConfigError` naming ``name``.
 
-    Returns whatever the document holds (None for an empty document).
+    Returns whatever the document holds (None for an empty document), a fresh object on every
+    call (documents up to :data:`_CACHED_TEXT_CHARS` characters are parsed once per process and
+    copied: a suite or tune task re-reads the same robot file and ``--set`` values per run).
     """
     try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - SafeLoader subclass
+        if len(text) <= _CACHED_TEXT_CHARS:
+            return copy.deepcopy(_parse_cached(text))
+        return _parse(text)
     except _LimitError as exc:
         raise ConfigError(name, [f"YAML refused at {exc.where()}{exc.message} "
                                  "(the bounds are listed in docs/conventions.md)"]) from None
