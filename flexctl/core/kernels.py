@@ -1148,18 +1148,20 @@ _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesk
 
 
 @njit(cache=True)
-def deadband_servo(p, v, c, gain, rate, k, deadband, dt, steps, still):
-    """A deadband servo under constant commands for ``steps`` sub-steps (flexctl.hw.landing).
+def deadband_servo(p, v, x, c, gain, rate, k, deadband, half, dt, steps, still):
+    """A deadband servo with play under constant commands for ``steps`` sub-steps (flexctl.hw.landing).
 
-    Per element ``i`` (all arrays (m,), float64): ``e = c - p``; drive 0 inside the
-    deadband, else ``clip(gain e, +-rate)``; ``v += (drive - v) k``; ``p += v dt``
-    (semi-implicit Euler, ``k = min(1, dt / lag)``). ``p`` and ``v`` are updated in place.
+    Per element ``i`` (all arrays (m,), float64): ``e = c - p`` on the servo output ``p``;
+    drive 0 inside the deadband, else ``clip(gain e, +-rate)``; ``v += (drive - v) k``;
+    ``p += v dt`` (semi-implicit Euler, ``k = min(1, dt / lag)``); the link ``x`` moves only
+    when one side of the play pushes it, ``x = clip(x, p - half, p + half)`` (``half`` the
+    half play, 0: rigid). ``p``, ``v`` and ``x`` are updated in place.
     Returns (m,) int64: the number of sub-steps after which ``|v|`` stays below ``still``.
     """
     m = p.size
     moving = np.zeros(m, np.int64)
     for i in range(m):
-        pi, vi, ci, g, r, ki, db = p[i], v[i], c[i], gain[i], rate[i], k[i], deadband[i]
+        pi, vi, xi, ci, g, r, ki, db, h = p[i], v[i], x[i], c[i], gain[i], rate[i], k[i], deadband[i], half[i]
         last = 0
         for s in range(steps):
             e = ci - pi
@@ -1169,9 +1171,11 @@ def deadband_servo(p, v, c, gain, rate, k, deadband, dt, steps, still):
                 drive = min(max(g * e, -r), r)
             vi = vi + (drive - vi) * ki
             pi = pi + vi * dt
+            xi = min(max(xi, pi - h), pi + h)
             if abs(vi) >= still:
                 last = s + 1
         p[i] = pi
         v[i] = vi
+        x[i] = xi
         moving[i] = last
     return moving

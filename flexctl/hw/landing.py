@@ -15,7 +15,12 @@ describe that; this module simulates the identified servo itself (``hw identify`
     L v' = v_drive - v,   p' = v
 
 with ``c`` the set point sent (reaching the servo the model's delay later), ``o`` the
-joint's offset (calibration residual, gravity sag) and ``p`` the joint angle.
+joint's offset (calibration residual, gravity sag) and ``p`` the joint angle. Given a
+play ``b`` between the servo's output and the link (``backlash``; none by default: no
+identified model has one yet), ``p`` is the output and the link ``x`` moves only when one
+side of the play pushes it, ``x = clip(x, p - b/2, p + b/2)``; the joint angle is then
+``x`` (:class:`Landing` keeps the link as ``p`` and the output as ``m``), and the MPC's
+bias carries the side of the play (its servo has none).
 
 :class:`Landing` runs that simulation alongside the bench on the set points actually
 sent, and for the sensed joints:
@@ -57,13 +62,14 @@ __all__ = ["simulate_servo", "Landing"]
 
 def simulate_servo(p: np.ndarray, v: np.ndarray, c: np.ndarray, gain: np.ndarray, rate: np.ndarray,
                    lag: np.ndarray, deadband: np.ndarray, dt_s: float, steps: int,
-                   still_rad_s: float | None = None) -> tuple[np.ndarray, ...]:
+                   still_rad_s: float | None = None, *, link: np.ndarray | None = None,
+                   backlash: np.ndarray | float = 0.0) -> tuple[np.ndarray, ...]:
     """The deadband servo (module docstring) under a constant command for ``steps`` sub-steps.
 
     Parameters
     ----------
     p, v : ndarray (...)
-        Joint angle (rad) and speed (rad/s); any shape, broadcast with the others.
+        Servo output angle (rad) and speed (rad/s); any shape, broadcast with the others.
     c : ndarray (...)
         What the servo sees, offset included (rad).
     gain, rate, lag, deadband : ndarray (...)
@@ -71,23 +77,30 @@ def simulate_servo(p: np.ndarray, v: np.ndarray, c: np.ndarray, gain: np.ndarray
     dt_s : float
         Sub-step (s); semi-implicit Euler like the emulator.
     steps : int
-
     still_rad_s : float, optional
         Also return the number of sub-steps after which the speed stays below this.
+    link : ndarray (...), optional
+        The link angle (rad), within ``backlash / 2`` of ``p``; None: ``p`` (rigid).
+    backlash : ndarray (...) or float
+        Total play between the servo output and the link (rad): the link moves only when
+        one side of it pushes (0: rigid).
 
     Returns
     -------
-    p, v : ndarray
+    p, v, link : ndarray
         After ``steps * dt_s`` seconds.
     moving : ndarray of int, only with ``still_rad_s``
     """
-    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (p, v, c, gain, rate, lag, deadband)))
+    link = p if link is None else link
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float)
+                                   for x in (p, v, link, c, gain, rate, lag, deadband, backlash)))
     shape = arrays[0].shape
-    p, v, c, gain, rate, lag, deadband = (np.ascontiguousarray(x, dtype=float).ravel().copy() for x in arrays)
-    moving = deadband_servo(p, v, c, gain, rate, np.minimum(1.0, dt_s / lag), deadband, float(dt_s), int(steps),
-                            -1.0 if still_rad_s is None else float(still_rad_s))
-    p, v = p.reshape(shape), v.reshape(shape)
-    return (p, v) if still_rad_s is None else (p, v, moving.reshape(shape))
+    p, v, x, c, gain, rate, lag, deadband, backlash = (np.ascontiguousarray(a, dtype=float).ravel().copy()
+                                                       for a in arrays)
+    moving = deadband_servo(p, v, x, c, gain, rate, np.minimum(1.0, dt_s / lag), deadband, 0.5 * backlash,
+                            float(dt_s), int(steps), -1.0 if still_rad_s is None else float(still_rad_s))
+    out = (p.reshape(shape), v.reshape(shape), x.reshape(shape))
+    return out if still_rad_s is None else out + (moving.reshape(shape),)
 
 
 class Landing:
@@ -117,11 +130,16 @@ class Landing:
         Share of the measured difference taken per period while a joint moves (:meth:`track`).
     track_speed_rad_s : float
         :meth:`track` acts only while the simulated joint is faster than this.
+    backlash : ndarray (n,), optional
+        Total play between each servo's output and its link (rad; None: rigid). The
+        simulation then carries the servo output :attr:`m` beside the link :attr:`p`
+        (the MPC's joint), starting in the middle of the play.
     """
 
     def __init__(self, model: ServoModel, pulse_step: np.ndarray, q0: np.ndarray, *, tol_rad: float,
                  rest_rad_s: float, window: int, search: int = 12, settle_s: float = 0.4, dt_s: float = 0.002,
-                 track_gain: float = 0.1, track_speed_rad_s: float = np.radians(5.0)) -> None:
+                 track_gain: float = 0.1, track_speed_rad_s: float = np.radians(5.0),
+                 backlash: np.ndarray | None = None) -> None:
         self.model = model
         T = model.period_s
         self.sub = max(1, int(round(T / dt_s)))
@@ -142,35 +160,43 @@ class Landing:
         n = model.n
         q0 = np.array(q0, dtype=float)
         self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
+        self.backlash = np.zeros(n) if backlash is None else np.asarray(backlash, dtype=float).copy()
+        self.m = q0.copy()  # the servo output; the link p moves when one side of the play pushes it
         self._delay = model.delay
         self._split = np.rint(model.frac * self.sub).astype(int)  # sub-steps of a period on the older set point
         self._reach = self._delay + (self._split > 0)  # periods until a set point is all the servo gets
         self._queue = [q0.copy() for _ in range(int(self._reach.max()) + 1)]  # set points sent, newest first
         self._p_hist = [q0.copy() for _ in range(self.window)]  # simulated angles of the last periods
         self.hold = np.full(n, np.nan)  # the landing set point per joint (nan: the MPC's)
-        self._last = np.full((n, 3), np.nan)  # the last move from rest: predicted rest, set point held, new one
+        self._last = np.full((n, 4), np.nan)  # the last move from rest: predicted rest, set point held, new one,
+        # and where the servo output sat in the play
         self.busy = np.zeros(n, dtype=int)  # periods the last move needs to slow below rest_rad_s (delay included)
         # load the compiled kernel now, before the run's first period (0.1-0.2 s from numba's cache)
-        simulate_servo(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, self.dt, 1, still_rad_s=1.0)
+        simulate_servo(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, self.dt, 1, still_rad_s=1.0, link=0.0, backlash=0.0)
 
-    def _period(self, p: np.ndarray, v: np.ndarray, idx: np.ndarray, old: np.ndarray, new: np.ndarray,
-                args: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """One period of joints ``idx``: the older set point for the model's fraction of it, then the newer."""
+    def _args(self, idx: np.ndarray) -> tuple:
+        """The servo parameters of joints ``idx`` for :func:`simulate_servo`."""
+        return self.gain[idx], self.rate[idx], self.lag[idx], self.deadband[idx], self.dt
+
+    def _period(self, state: tuple, idx: np.ndarray, old: np.ndarray, new: np.ndarray) -> tuple:
+        """One period of joints ``idx`` from ``state`` = (output, speed, link): the older set point for
+        the model's fraction of it, then the newer."""
         split = self._split[idx]
+        args, play = self._args(idx), self.backlash[idx]
         for k in np.unique(split):
             on = split == k
             c_old, c_new = np.where(on, old, np.nan), np.where(on, new, np.nan)
-            p1, v1 = simulate_servo(p, v, c_old, *args, int(k)) if k else (p, v)
-            p1, v1 = simulate_servo(p1, v1, c_new, *args, self.sub - int(k))
-            p, v = np.where(on, p1, p), np.where(on, v1, v)
-        return p, v
+            m, v, x = state
+            s1 = simulate_servo(m, v, c_old, *args, int(k), link=x, backlash=play) if k else state
+            s1 = simulate_servo(s1[0], s1[1], c_new, *args, self.sub - int(k), link=s1[2], backlash=play)
+            state = tuple(np.where(on, a1, a) for a1, a in zip(s1, state))
+        return state
 
     def advance(self, u: np.ndarray) -> None:
         """One period of the simulation; ``u`` (rad) the set points sent this period."""
         self._queue = [np.array(u, dtype=float)] + self._queue[:-1]
         idx = np.arange(self.model.n)
-        self.p, self.v = self._period(self.p, self.v, idx, self._sent(idx, -2), self._sent(idx, -1),
-                                      (self.gain, self.rate, self.lag, self.deadband, self.dt))
+        self.m, self.v, self.p = self._period((self.m, self.v, self.p), idx, self._sent(idx, -2), self._sent(idx, -1))
 
     def _sent(self, idx: np.ndarray, i: int, later: np.ndarray | None = None) -> np.ndarray:
         """The newer set point joints ``idx`` get in period ``i`` counted from the next (offset included).
@@ -192,7 +218,8 @@ class Landing:
         sets where it rests. Slower, the difference is left to :meth:`at_rest`.
         """
         on = measured & self.active & (np.abs(self.v) > self.track_speed)
-        self.p = np.where(on, self.p + self.track_gain * (q - self.p), self.p)
+        pull = np.where(on, self.track_gain * (q - self.p), 0.0)
+        self.p, self.m = self.p + pull, self.m + pull
         self._p_hist = self._p_hist[1:] + [self.p.copy()]
 
     def release(self, mask: np.ndarray) -> None:
@@ -212,7 +239,7 @@ class Landing:
         rest = rest & self.active
         innov = np.where(rest, q_mean - np.mean(self._p_hist, axis=0), 0.0)
         self.o = self.o + innov
-        self.p = self.p + innov
+        self.p, self.m = self.p + innov, self.m + innov
         self._p_hist = [p + innov for p in self._p_hist]
         self._explain(rest)
         self.hold = np.where(rest, held, self.hold)  # at rest the joint keeps its set point
@@ -222,7 +249,7 @@ class Landing:
             final[idx] = self._predict(idx, held[idx][None, :])[0][0]
         far = rest & (np.abs(target - final) > self.tol)
         new = self._choose(far, target, held, np.abs(target - final))
-        self._last[new] = np.stack([final[new], held[new], self.hold[new]], axis=1)
+        self._last[new] = np.stack([final[new], held[new], self.hold[new], (self.m - self.p)[new]], axis=1)
         return new
 
     def capture(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, within_rad: float) -> np.ndarray:
@@ -248,15 +275,12 @@ class Landing:
         From the simulation's current state; the set points already sent reach the servo
         first (the model's delay), then each candidate is held.
         """
-        p, v = self.p[idx], self.v[idx]
         c_all = cand + self.o[idx]
-        p = np.broadcast_to(p, c_all.shape).copy()
-        v = np.broadcast_to(v, c_all.shape).copy()
-        args = (self.gain[idx], self.rate[idx], self.lag[idx], self.deadband[idx], self.dt)
-
+        state = tuple(np.broadcast_to(a[idx], c_all.shape).copy() for a in (self.m, self.v, self.p))
         for i in range(int(self._reach[idx].max())):
-            p, v = self._period(p, v, idx, self._sent(idx, i - 1, c_all), self._sent(idx, i, c_all), args)
-        p, v, moving = simulate_servo(p, v, c_all, *args, self.settle_steps, still_rad_s=self.still)
+            state = self._period(state, idx, self._sent(idx, i - 1, c_all), self._sent(idx, i, c_all))
+        _, v, p, moving = simulate_servo(*state[:2], c_all, *self._args(idx), self.settle_steps,
+                                         still_rad_s=self.still, link=state[2], backlash=self.backlash[idx])
         return p, v, moving
 
     def _choose(self, mask: np.ndarray, target: np.ndarray, held: np.ndarray, now: np.ndarray) -> np.ndarray:
@@ -292,12 +316,12 @@ class Landing:
         """
         done = rest & ~np.isnan(self._last[:, 0])
         for j in np.flatnonzero(done):
-            p0, held, new = self._last[j]
+            p0, held, new, gap = self._last[j]
             ends = self._predict(np.array([j]), np.array([[new]]))[0][0, 0]
             db = self.deadband[j]
-            o = p0 - held + np.linspace(-db, db, grid)  # in-band position e0 = held + o - p0
-            p_end, _ = simulate_servo(np.full(grid, p0), 0.0, new + o, self.gain[j], self.rate[j], self.lag[j],
-                                      db, self.dt, self.settle_steps)
+            o = p0 + gap - held + np.linspace(-db, db, grid)  # in-band position e0 = held + o - (p0 + gap)
+            _, _, p_end = simulate_servo(np.full(grid, p0 + gap), 0.0, new + o, *self._args(np.array([j])),
+                                         self.settle_steps, link=p0, backlash=self.backlash[j])
             i = int(np.argmin(np.abs(p_end - ends) + 1e-9 * np.abs(o - self.o[j])))
             self.o[j] = o[i] + (ends - p_end[i])
         self._last[done] = np.nan

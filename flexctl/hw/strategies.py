@@ -410,7 +410,8 @@ class ServoHierarchicalStrategy(StrategyBase):
         state = state.copy()
         state[:n] = np.where(on, lan.p, state[:n])
         state[n:2 * n] = np.where(on, lan.v, state[n:2 * n])
-        state[2 * n:3 * n] = np.where(on, lan.o, state[2 * n:3 * n])
+        # the MPC's servo has no play: its bias puts the link where the output's side of the play leaves it
+        state[2 * n:3 * n] = np.where(on, lan.o + lan.p - lan.m, state[2 * n:3 * n])
         return state
 
     def log_values(self) -> list[float]:

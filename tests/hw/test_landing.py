@@ -15,8 +15,14 @@ GAIN, RATE, LAG, DB = 13.0, math.radians(220.0), 0.045, math.radians(0.3)
 STEP = math.radians(1.0 / 11.111)  # one pulse microsecond on the LeArm
 
 
-def _truth(p0: float) -> EmulatedServos:
-    return EmulatedServos(np.full(6, GAIN), np.full(6, RATE), LAG, DB, np.full(6, p0))
+PLAY = math.radians(0.3)
+
+
+def _truth(p0: float, play: float = 0.0, gap: float = 0.0) -> EmulatedServos:
+    """The emulator's servos at rest, link at ``p0`` (rad), output ``gap`` (rad) above it inside a play ``play``."""
+    servo = EmulatedServos(np.full(6, GAIN), np.full(6, RATE), LAG, DB, np.full(6, p0), backlash_rad=play)
+    servo.m[:] = p0 + gap
+    return servo
 
 
 def _run_truth(servo: EmulatedServos, c: float, seconds: float) -> float:
@@ -36,8 +42,34 @@ def test_the_simulation_is_the_emulators_servo():
         p0, c = rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)
         servo = _truth(p0)
         p_true = _run_truth(servo, c, 0.3)
-        p, v = simulate_servo(p0, 0.0, c, GAIN, RATE, LAG, DB, 0.001, 300)
+        p, v, _ = simulate_servo(p0, 0.0, c, GAIN, RATE, LAG, DB, 0.001, 300)
         assert abs(p - p_true) < 1e-12 and abs(v - servo.v[0]) < 1e-12
+
+
+def test_the_simulation_with_play_is_the_emulators_servo():
+    """Same equations, independent code, with a play: output, speed and link against the emulator's at 1 ms."""
+    rng = np.random.default_rng(4)
+    for _ in range(8):
+        p0, c = rng.uniform(-0.01, 0.01, 2)
+        gap = rng.uniform(-0.5, 0.5) * PLAY
+        servo = _truth(p0, PLAY, gap)
+        link = _run_truth(servo, c, 0.3)
+        m, v, x = simulate_servo(p0 + gap, 0.0, c, GAIN, RATE, LAG, DB, 0.001, 300, link=p0, backlash=PLAY)
+        assert abs(x - link) < 1e-12 and abs(m - servo.m[0]) < 1e-12 and abs(v - servo.v[0]) < 1e-12
+
+
+def test_the_link_follows_the_output_only_across_the_play():
+    """Closed forms of a play: a reversal that moves the output by less than the play leaves the link
+    where it was; after a longer one the link trails the output by half the play, on the side the
+    output pushes from."""
+    half = 0.5 * PLAY
+    c_prev = half + DB  # at rest after a move up: the output half the play above the link, DB below its command
+    for reversal, crosses in ((2 * DB + math.radians(0.05), False), (math.radians(3.0), True)):
+        m, v, x = simulate_servo(half, 0.0, c_prev - reversal, GAIN, RATE, LAG, DB, 2e-4, 5000, link=0.0,
+                                 backlash=PLAY)
+        assert abs(v) < 1e-6 and m < half - math.radians(0.05)  # the output moved down and stopped
+        assert (half - m > PLAY) == crosses
+        assert x == (pytest.approx(m + half, abs=1e-12) if crosses else 0.0)
 
 
 def test_a_step_just_past_the_band_lands_by_the_closed_form():
@@ -49,7 +81,7 @@ def test_a_step_just_past_the_band_lands_by_the_closed_form():
     """
     for eps in (2e-6, 1e-5, 3e-5):
         c = DB + eps  # the joint at 0, the command just past the band
-        p, v = simulate_servo(0.0, 0.0, c, GAIN, RATE, LAG, DB, 2e-5, 25000)
+        p, v, _ = simulate_servo(0.0, 0.0, c, GAIN, RATE, LAG, DB, 2e-5, 25000)
         expected = eps + math.sqrt(2 * GAIN * DB * LAG * eps)
         assert abs(v) < 1e-6 and abs(p - expected) < 0.05 * expected, (eps, p, expected)
 
@@ -75,6 +107,30 @@ def test_the_landing_set_point_is_the_best_one_the_emulators_servo_has():
         outcomes = [abs(_run_truth(_truth(p_rest), c0 + n * STEP, 0.6) - r) for n in range(-12, 13)]
         assert abs(chosen - r) <= min(outcomes) + math.radians(0.01), (np.degrees(chosen - r), np.degrees(min(outcomes)))
         assert abs(chosen - r) < abs(p_rest - r)
+
+
+@pytest.mark.slow
+def test_with_a_play_the_landing_set_point_is_the_best_one_the_emulators_servo_has():
+    """As above on a servo with a 0.3 deg play, resting after a move up: a correction down must cross it."""
+    c0, start = 0.0, math.radians(-0.1)
+    servo = _truth(start - 0.5 * PLAY, PLAY, 0.5 * PLAY)  # the output pushed the link up last
+
+    def outcome(c: float) -> float:
+        twin = _truth(float(servo.p[0]), PLAY, float(servo.m[0] - servo.p[0]))
+        twin.v[:] = servo.v
+        return _run_truth(twin, c, 0.6)
+
+    p_rest = _run_truth(servo, c0, 0.5)
+    r = p_rest - math.radians(0.3)
+    lan = Landing(_model(), np.full(6, STEP), np.full(6, p_rest), tol_rad=math.radians(0.05),
+                  rest_rad_s=math.radians(2.0), window=5, backlash=np.full(6, PLAY))
+    lan.m[:] = servo.m  # the simulation knows the truth's state (offset 0)
+    moved = lan.at_rest(REST, np.full(6, p_rest), np.full(6, r), np.full(6, c0))
+    assert moved[0]
+    outcomes = [abs(outcome(c0 + n * STEP) - r) for n in range(-12, 13)]
+    chosen = abs(outcome(lan.hold[0]) - r)
+    assert chosen <= min(outcomes) + math.radians(0.01), (math.degrees(chosen), math.degrees(min(outcomes)))
+    assert chosen < math.radians(0.05)
 
 
 def test_a_landing_move_shows_where_the_joint_sat_in_its_band():
