@@ -121,3 +121,30 @@ def test_identify_recovers_the_emulators_deadband(name, update, seed):
     tau, rate = sm["time_constant_s"][1:4], sm["rate_limit_deg_s"][1:4]
     assert tau == pytest.approx([1.0 / em.servo_gain_1_s] * 3, rel=0.10), (name, tau)
     assert rate == pytest.approx([em.rate_limit_deg_s] * 3, rel=0.10), (name, rate)
+
+
+def test_a_play_rests_where_a_rigid_servo_with_half_of_it_more_band_rests():
+    """Why ``hw identify``'s deadband is the band plus half the play (docs/hardware.md, servo families).
+
+    A servo that stops at its band's edge is a play operator of width ``2 db`` from command
+    to output, and a play ``b`` from output to link is another; in series they are one of
+    width ``2 db + b``. So after any sequence of moves from rest the link rests where a rigid
+    servo with band ``db + b / 2`` rests: no experiment that reads rest angles (the staircase's
+    hysteresis, approaching a target from both sides) can tell the two apart. The emulator's
+    servo without a motor lag (no coast), random steps: both rest alike to within one
+    sub-step's move at the band's edge.
+    """
+    from flexctl.hw.servo import EmulatedServos
+
+    rng = np.random.default_rng(11)
+    db, play, gain, dt = math.radians(0.13), math.radians(0.29), 8.0, 5e-4
+    with_play = EmulatedServos(gain, 10.0, 0.0, db, np.zeros(6), backlash_rad=play)
+    rigid = EmulatedServos(gain, 10.0, 0.0, db + 0.5 * play, np.zeros(6))
+    with_play.m[:] = 0.5 * play  # both links at 0 after a move up to the command db + b / 2
+    c = db + 0.5 * play
+    for _ in range(16):
+        c += math.radians(rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 1.0))
+        for _ in range(int(1.0 / dt)):
+            with_play.step(np.full(6, c), dt)
+            rigid.step(np.full(6, c), dt)
+        assert with_play.p[0] == pytest.approx(rigid.p[0], abs=gain * (db + play) * dt), np.degrees(c)
