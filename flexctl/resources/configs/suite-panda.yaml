@@ -1,6 +1,7 @@
 # The generalisation suite on a second arm: the Franka Emika Panda (7 joints) from its published URDF plus
-# elastic-joint data (robots/panda.yaml, docs/model.md). Same rules as suite.yaml; no tuned overlays are
-# shipped for it, so the reproduction judges every strategy at its defaults here.
+# elastic-joint data (robots/panda.yaml, docs/model.md). Same rules as suite.yaml; its tuned overlays
+# (flexctl/resources/tuned/suite-panda/) come from smaller searches than the paper arm's (20 trials on 20
+# train scenarios each, against 50 on 50).
 robot: panda
 
 plan:

@@ -1,6 +1,6 @@
-# flexctl tune: best values on the train split (30 scenarios, 20 trials, seed 0)
+# flexctl tune: best values on the train split (50 scenarios, 50 trials, seed 0, pruned)
 strategy: feedforward-i
 overrides:
-  control.pd.w_rad_s: 49.56694725396514
-  control.pd.zeta: 1.1362128623446763
-  control.baselines.integral_gain_per_s: 4.69073605792803
+  control.pd.w_rad_s: 79.5053414634203
+  control.pd.zeta: 1.3868125203436885
+  control.baselines.integral_gain_per_s: 16.2611045820465

@@ -1,5 +1,5 @@
-# flexctl tune: best values on the train split (20 scenarios, 12 trials, seed 0)
+# flexctl tune: best values on the train split (50 scenarios, 50 trials, seed 0, pruned)
 strategy: feedforward
 overrides:
-  control.pd.w_rad_s: 76.520962835077
-  control.pd.zeta: 1.6987378463250855
+  control.pd.w_rad_s: 79.60043148790052
+  control.pd.zeta: 1.9897933859289567

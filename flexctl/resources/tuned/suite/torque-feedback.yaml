@@ -1,6 +1,6 @@
-# flexctl tune: best values on the train split (20 scenarios, 12 trials, seed 0)
+# flexctl tune: best values on the train split (50 scenarios, 50 trials, seed 0, pruned)
 strategy: torque-feedback
 overrides:
-  control.pd.w_rad_s: 32.583321624863
-  control.pd.zeta: 1.8883949574389916
-  control.baselines.torque_feedback_gain: 0.21310817459366083
+  control.pd.w_rad_s: 74.4406875214108
+  control.pd.zeta: 0.7674086796722411
+  control.baselines.torque_feedback_gain: 0.004141391794902478
