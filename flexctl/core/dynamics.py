@@ -58,6 +58,10 @@ class Dynamics:
         self._no_g = np.zeros(3)
         self._basis = tuple(np.ascontiguousarray(C) for C in joint_basis(model))
         self._offset = np.ascontiguousarray(model.offset, dtype=float)
+        C0, C1, C2, ax, pt = self._basis
+        self.kernel_args = (self._g, C0, C1, C2, self._offset, ax, pt, self._mass, self._com, self._inertia)
+        """The arm's arguments of the compiled loops that evaluate it (``g, C0, C1, C2, offset, ax, pt,
+        mass, com, inertia``, in the order of :func:`flexctl.core.kernels.rigid_body_terms` after ``g``)."""
 
     def _terms(self, q: np.ndarray, qd, qdd, g: np.ndarray, want_h: bool) -> tuple[np.ndarray, np.ndarray]:
         """``(H, H qdd + C qd + G)`` with shapes (..., n, n), (..., n); ``qd``/``qdd`` None = zero."""

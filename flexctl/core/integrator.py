@@ -144,13 +144,10 @@ class TrapezoidWindowIntegrator:
         torques = np.empty((m, n))
         plant = self.plant
         if WINDOW_KERNEL and not plant.coulomb.any():  # the loop below, compiled
-            dyn = plant.dyn
-            C0, C1, C2, ax, pt = dyn._basis
             nodes = np.array(nodes, dtype=float)
             passes, converged = picard_window(
-                s0, nodes, Kx, u, limit, self.h, dyn._g, C0, C1, C2, dyn._offset, ax, pt, dyn._mass, dyn._com,
-                dyn._inertia, np.ascontiguousarray(plant.tau_ext, dtype=float), self._S, self._Dm, self._J,
-                self.tol, self.max_passes, torques)
+                s0, nodes, Kx, u, limit, self.h, *plant.dyn.kernel_args, np.ascontiguousarray(plant.tau_ext, dtype=float),
+                self._S, self._Dm, self._J, self.tol, self.max_passes, torques)
             self._last = nodes
             return WindowResult(nodes, torques, int(passes), bool(converged))
         passes = 0

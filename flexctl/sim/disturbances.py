@@ -279,13 +279,11 @@ class RunHooks:
         last = np.zeros((2, 4 * n)) if integ._last is None else np.array(integ._last, dtype=float)
         limit = np.full(n, np.inf) if g.torque_limit is None else np.broadcast_to(
             np.asarray(g.torque_limit, dtype=float), (n,)).copy()
-        dyn = self.plant.dyn
-        C0, C1, C2, ax, pt = dyn._basis
         state, passes, converged = encoder_window(
             np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(sp, dtype=float),
             np.ascontiguousarray(ff, dtype=float), np.ascontiguousarray(offs, dtype=float), meas,
             sensing.count_rad, np.ascontiguousarray(g.kp, dtype=float), np.ascontiguousarray(g.kd, dtype=float),
-            limit, integ.h, dyn._g, C0, C1, C2, dyn._offset, ax, pt, dyn._mass, dyn._com, dyn._inertia,
+            limit, integ.h, *self.plant.dyn.kernel_args,
             np.ascontiguousarray(self.plant.tau_ext, dtype=float), integ._S, integ._Dm, integ._J, integ.tol,
             integ.max_passes, last, integ._last is not None)
         integ._last = last
