@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -35,6 +36,16 @@ def table4_rad() -> np.ndarray:
     from flexctl import paper
 
     return np.radians(np.array(paper.TABLE4_DEG))
+
+
+def sigint_as_at_a_terminal() -> None:
+    """``preexec_fn`` of a child the test will Ctrl-C: SIGINT at its default action.
+
+    A command started in the background by a non-interactive shell (``cmd &``, ``nohup``)
+    inherits SIGINT ignored, by POSIX convention, and flexctl respects that (only SIGTERM
+    reaches it there); a test of Ctrl-C must give its child the terminal's default instead.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:

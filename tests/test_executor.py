@@ -14,7 +14,7 @@ import pytest
 
 from flexctl.errors import InputError
 from flexctl.experiments.executor import DASK_MISSING, ExecutorSpec, check_executor, iter_tasks, run_tasks, task_pool
-from tests.conftest import PAPER_CFG, ROOT
+from tests.conftest import PAPER_CFG, ROOT, sigint_as_at_a_terminal
 
 
 def slow_square(x: int) -> tuple[int, int]:
@@ -154,7 +154,8 @@ def _start_sweep(out: Path, *extra: str) -> subprocess.Popen:
                              "--grid", "control.pd.w_rad_s=20,30,40", "--strategies", "pd,hierarchical",
                              "--workers", "2", "--quiet",
                              "--out", str(out), *extra], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_at_a_terminal)
 
 
 def _wait_for_workers(proc: subprocess.Popen, n: int) -> set[int]:

@@ -21,7 +21,7 @@ from flexctl.errors import Terminated
 from flexctl.experiments.executor import run_tasks
 from flexctl.io.multirun import TASKS_FILE, TaskJournal, read_journal
 from flexctl.io.results import PARTIAL_MARKER, clean_partials, stale_partials, staged_run_dir
-from tests.conftest import PAPER_CFG
+from tests.conftest import PAPER_CFG, sigint_as_at_a_terminal
 
 FAST = ["--set", "sim.k_max=200"]
 COMPARE = ["compare", str(PAPER_CFG), *FAST, "--set", "sweep.w_rad_s=[15, 20, 30, 45, 60]",
@@ -34,7 +34,8 @@ TIMING = {"wall_time_s", "realtime_factor", "wall_s", "duration_s"}
 def _start(args: list[str], out: Path) -> subprocess.Popen:
     env = {**os.environ, "FLEXCTL_DEBUG": "", "COLUMNS": "120"}
     return subprocess.Popen([sys.executable, "-m", "flexctl", *args, "-o", str(out)], cwd=out.parent, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=sigint_as_at_a_terminal)
 
 
 def _run(args: list[str], out: Path, *extra: str) -> subprocess.CompletedProcess:
