@@ -144,7 +144,7 @@ class TrapezoidWindowIntegrator:
         torques = np.empty((m, n))
         plant = self.plant
         if WINDOW_KERNEL and not plant.coulomb.any():  # the loop below, compiled
-            nodes = np.array(nodes, dtype=float)
+            nodes = np.ascontiguousarray(nodes, dtype=float)  # _predict made it: a fresh array, written in place
             passes, converged = picard_window(
                 s0, nodes, Kx, u, limit, self.h, *plant.dyn.kernel_args, np.ascontiguousarray(plant.tau_ext, dtype=float),
                 self._S, self._Dm, self._J, self.tol, self.max_passes, torques)
