@@ -64,7 +64,7 @@ def notify_compiles(callback: Callable[[str], None]) -> None:
 
 __all__ = ["rigid_body_terms", "trapezoid_sweep", "cholesky_solve", "cholesky_resolve", "cholesky_factor", "spd_solve", "block_toeplitz",
            "toeplitz_apply", "modal_prep", "modal_substep", "closed_loop_sample", "kalman_step",
-           "condense_affine", "condensed_qp", "unconstrained_qp", "deadband_servo"]
+           "condense_affine", "condensed_qp", "unconstrained_qp", "deadband_servo", "servo_response"]
 
 
 @njit(cache=True)
@@ -1179,3 +1179,38 @@ def deadband_servo(p, v, x, c, gain, rate, k, deadband, half, dt, steps, still):
         x[i] = xi
         moving[i] = last
     return moving
+
+
+@njit(cache=True)
+def servo_response(c, gain, rate, k, deadband, half, dt, p0, resets, reset_to):
+    """The deadband servo of :func:`deadband_servo` along a varying command (flexctl.hw.fit).
+
+    ``c`` (b, n): the command per parameter set and sub-step; ``gain``, ``rate``, ``k``,
+    ``deadband``, ``half`` (b,) as in :func:`deadband_servo`; ``p0`` (b,): start angle at
+    rest. ``resets`` (r,) int64 sub-step indices, ascending, where the link is moved to
+    ``reset_to`` (r,) with the output keeping its place in the play and the velocity kept.
+    Returns (b, n): the link angle at the start of each sub-step.
+    """
+    b, n = c.shape
+    out = np.empty((b, n))
+    for i in range(b):
+        p = p0[i]
+        x = p0[i]
+        v = 0.0
+        g, r, ki, db, h = gain[i], rate[i], k[i], deadband[i], half[i]
+        nxt = 0
+        for m in range(n):
+            while nxt < resets.size and resets[nxt] == m:
+                p += reset_to[nxt] - x
+                x = reset_to[nxt]
+                nxt += 1
+            out[i, m] = x
+            e = c[i, m] - p
+            if abs(e) < db:
+                drive = 0.0
+            else:
+                drive = min(max(g * e, -r), r)
+            v = v + (drive - v) * ki
+            p = p + v * dt
+            x = min(max(x, p - h), p + h)
+    return out

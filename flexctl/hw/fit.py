@@ -22,18 +22,33 @@ Calibration (:func:`fit_calibration`)
 Servo model (:func:`fit_servo_model`)
     Per sensed joint, the logged pulses are turned into the servo's command with the
     config's calibration, delayed by a dead time ``d`` and ramped over one period (the
-    board's move time); each segment (step, ramp) is simulated from rest at the angle
-    measured before it (the command offset set so that the previous command sits there),
-    with the
-    grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a deadband), a
-    velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps), and compared with
-    the measured joint angle. Two robust fits (soft-L1 loss beyond 0.5 deg, so a stalled
-    host period does not steer them) by :func:`scipy.optimize.least_squares`: the
-    first-order model (``lag = 0``: the bench MPC's model) and the one with the lag; the
-    lag is reported only if it lowers the RMS residual by at least 5 %. A segment whose
+    board's move time). The joint's experiments (the steps, the ramp and the frequency
+    sweep) are simulated as one run from rest at the angle measured before the first step,
+    with the grey-box servo ``v_cmd = clip(gain (c - p), +-vmax)`` (zero inside a
+    deadband), a velocity lag ``v' = (v_cmd - v) / lag`` and ``p' = v`` (2 ms steps, the
+    compiled :func:`flexctl.core.kernels.servo_response`), and compared with the measured
+    joint angle. A joint that has not settled when the next step comes carries its motion
+    into it; at each step the simulated joint is moved to the angle measured there, so a
+    rest a deadband or play left off does not leak into the next step. Three nuisances are
+    fitted with the servo: the command offset (what the calibration left), and per step a
+    shift of its dead time within +-20 ms, because a hobby servo reads its command once per
+    20 ms PWM frame, so when a step reaches it varies by up to a frame (a play taken up
+    after a reversal delays a step too). The reported dead time is the mean over the steps,
+    ``dead_time_spread_s`` their range.
+
+    Two robust fits (soft-L1 loss beyond 0.5 deg, so a stalled host period does not steer
+    them) by :func:`scipy.optimize.least_squares`: the first-order model (``lag = 0``: the
+    bench MPC's model) and the one with the lag; the lag is reported only if it lowers the
+    RMS residual by at least 5 %. The lag and the dead time are told apart by the shape of
+    the response: the lag rounds the start of every move and sets the closed loop's
+    resonance, which the sweep (a chirp of ``sweep_amplitude_deg`` from ``sweep_start_hz``
+    to ``sweep_end_hz``) probes; a dead time only delays. A lag of 15 ms or less on a fast
+    loop is within the noise of a dead time, and is then left in it. A segment whose
     residual is more than 3 times the median segment's (and above 0.5 deg) is dropped and
     the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
-    ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``.
+    ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``; the large step
+    shows the rate limit only if the loop asks for more (``gain * step >= 1.2 vmax``,
+    ``rate_limit_reached``), otherwise ``vmax`` is a lower bound of what the fit could see.
 
     The deadband: where a joint stops after a step is set mostly by how fast it coasts into
     its band, so the steps hardly tell the band's width (a fit over them leaves it near its
@@ -56,6 +71,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from flexctl.core.kernels import servo_response
 from flexctl.hw.calibration import Calibration
 
 __all__ = ["JointCalibrationFit", "fit_calibration", "JointModelFit", "fit_servo_model",
@@ -69,6 +85,13 @@ LAG_STARTS_S = (0.02, 0.05, 0.1)
 #: or a late sensor packet must not steer the fit.
 ROBUST_SCALE_RAD = math.radians(0.5)
 _DT = 0.002
+#: The command offset is searched this far either side of where the joint rested before the
+#: first step (rad): the deadband leaves that rest anywhere within its band.
+OFFSET_SPAN_RAD = math.radians(3.0)
+#: The large step shows the rate limit only if the loop asks for this much more speed at its start.
+RATE_REACHED = 1.2
+#: A segment's dead time may differ from the first one's by this much (s): about a PWM frame.
+SHIFT_MAX_S = 0.02
 #: Deadbands tried by the deadband experiment's fit (from 0 to the staircase's half span).
 DEADBAND_GRID = 61
 
@@ -176,24 +199,26 @@ def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndar
     -------
     (b, n) angle (rad)
     """
-    b, n = c.shape
-    p = np.broadcast_to(np.asarray(p0, dtype=float), (b,)).copy()
-    v = np.zeros(b)
-    k = np.minimum(1.0, _DT / np.maximum(lag, 1e-12))
-    k = np.where(lag > 0.0, k, 1.0)
-    out = np.empty((b, n))
-    for m in range(n):
-        out[:, m] = p
-        e = c[:, m] - p
-        v_cmd = np.where(np.abs(e) < deadband, 0.0, np.clip(gain * e, -vmax, vmax))
-        v = v + (v_cmd - v) * k
-        p = p + v * _DT
-    return out
+    return _response(c, gain, vmax, lag, deadband, p0, np.zeros(0, np.int64), np.zeros(0))
+
+
+def _response(c, gain, vmax, lag, deadband, p0, resets, reset_to) -> np.ndarray:
+    b = c.shape[0]
+    lag = np.broadcast_to(np.asarray(lag, float), (b,))
+    k = np.where(lag > 0.0, np.minimum(1.0, _DT / np.maximum(lag, 1e-12)), 1.0)
+    return servo_response(np.ascontiguousarray(c, dtype=float), *(np.broadcast_to(np.asarray(a, float), (b,)).copy()
+                                                                  for a in (gain, vmax, k, deadband)),
+                          np.zeros(b), _DT, np.broadcast_to(np.asarray(p0, float), (b,)).copy(), resets, reset_to)
 
 
 @dataclass(frozen=True)
 class JointModelFit:
-    """One joint's servo-model fit (units in the names; ``*_first_order`` = the MPC's model)."""
+    """One joint's servo-model fit (units in the names; ``*_first_order`` = the MPC's model).
+
+    ``dead_time_s`` is the mean over the steps, ``dead_time_spread_s`` the range of the
+    steps' dead times; ``rate_limit_reached`` says whether the large step drove the servo
+    into its rate limit (otherwise ``rate_limit_deg_s`` is only a lower bound).
+    """
 
     joint: int
     time_constant_s: float
@@ -206,6 +231,8 @@ class JointModelFit:
     time_constant_first_order_s: float
     rate_limit_first_order_deg_s: float
     lag_kept: bool
+    dead_time_spread_s: float
+    rate_limit_reached: bool
     samples: int
     segments_dropped: int
     step_deg: float
@@ -222,15 +249,18 @@ class JointModelFit:
 class _Problem:
     """The data of one joint's experiments and the residual of a parameter vector.
 
-    Parameter vector: gain (1/s), vmax (rad/s), lag (s), deadband (rad), dead time (s).
-    Every experiment segment (a step or the ramp, until the next one) is simulated from
-    rest at the angle measured just before it, with the command offset that puts the
-    previous command there: so a rest position the deadband left off the command does
-    not leak into the next segment's fit.
+    Parameter vector: gain (1/s), vmax (rad/s), lag (s), deadband (rad), dead time (s),
+    command offset (rad: what the calibration left between command and angle). The
+    experiment is simulated as one run from rest at the angle measured just before its
+    first segment, through every segment (a step, the ramp, the sweep, until the next one):
+    a joint that has not settled when the next step comes carries its motion into it.
+    At each later segment's start the simulated link is moved to the angle measured there
+    (``resets``), so a rest position a deadband or play left off does not leak into the next
+    segment's fit.
     """
 
     def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, seg: np.ndarray,
-                 period_s: float, valid: np.ndarray | None = None) -> None:
+                 period_s: float, valid: np.ndarray | None = None, resets: bool = True) -> None:
         self.t_log = t_log - t_log[0]
         self.cmd = cmd_log
         self.y = y
@@ -238,38 +268,52 @@ class _Problem:
         starts = [int(k) for k in np.flatnonzero(np.diff(seg) != 0) + 1]
         self.segs = [(a, b) for a, b in zip(starts, starts[1:] + [len(seg)]) if b - a >= 5]
         self.p0 = np.array([np.mean(y[max(0, a - 3):a]) for a, _ in self.segs])
-        self.off = np.array([self.p0[k] - cmd_log[a - 1] for k, (a, _) in enumerate(self.segs)])
-        self.n = max(b - a for a, b in self.segs)
-        self.t = np.arange(0.0, (self.n + 2) * period_s, _DT)
+        #: the offset that puts the command before the first segment where the joint rests
+        self.rest_offset = float(self.p0[0] - cmd_log[self.segs[0][0] - 1])
+        self.t0 = self.t_log[self.segs[0][0] - 1]
+        self.t = np.arange(0.0, self.t_log[self.segs[-1][1] - 1] - self.t0 + 2 * _DT, _DT)
+        if resets:
+            at = np.array([self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])
+            self.resets = np.searchsorted(self.t, at - 0.5 * _DT).astype(np.int64)
+            self.reset_to = self.p0[1:].copy()
+        else:
+            self.resets, self.reset_to = np.zeros(0, np.int64), np.zeros(0)
+        edges = np.searchsorted(self.t, [self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])
+        self.windows = list(zip([0, *edges], [*edges, self.t.size]))
         self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
         self.keep = np.ones(self.rows.size, dtype=bool) if valid is None else valid[self.rows]
 
+    @property
+    def n_params(self) -> int:
+        """Length of a parameter vector: the six above and one timing shift per segment after the first."""
+        return 6 + len(self.segs) - 1
+
     def simulate(self, X: np.ndarray) -> np.ndarray:
-        """Predicted angles at the fitted log rows, (b, n_rows), for parameter rows ``X`` (b, 5)."""
+        """Predicted angles at the fitted log rows, (b, n_rows), for parameter rows ``X`` (b, 6 + shifts).
+
+        Columns 6 on, where given, shift the dead time of segments 1, 2, ... (s): a hobby
+        servo reads its command once per PWM frame, so when a step reaches it varies from
+        step to step by up to a frame.
+        """
         X = np.atleast_2d(X)
-        nb, ns = X.shape[0], len(self.segs)
-        c = np.empty((nb * ns, self.t.size))
+        c = np.empty((X.shape[0], self.t.size))
         for i, x in enumerate(X):
-            for k, (a, _) in enumerate(self.segs):
-                t0 = self.t_log[a - 1]
-                c[i * ns + k] = np.interp(t0 + self.t, self.t_log + x[4] + self.T, self.cmd) + self.off[k]
-        rep = np.repeat
-        p = simulate_servo(self.t, c, rep(X[:, 0], ns), rep(X[:, 1], ns), rep(X[:, 2], ns),
-                           rep(X[:, 3], ns), np.tile(self.p0, nb))
-        out = np.empty((nb, self.rows.size))
-        for i in range(nb):
-            parts = []
-            for k, (a, b) in enumerate(self.segs):
-                t0 = self.t_log[a - 1]
-                parts.append(np.interp(self.t_log[a:b] - t0, self.t, p[i * ns + k]))
-            out[i] = np.concatenate(parts)
-        return out
+            shifts = np.zeros(len(self.segs))
+            given = x[6:self.n_params]
+            shifts[1:1 + given.size] = given
+            for k, (lo, hi) in enumerate(self.windows):
+                c[i, lo:hi] = np.interp(self.t0 + self.t[lo:hi], self.t_log + x[4] + shifts[k] + self.T, self.cmd)
+            c[i] += x[5]
+        p = _response(c, X[:, 0], X[:, 1], X[:, 2], X[:, 3], np.full(X.shape[0], self.p0[0]), self.resets,
+                      self.reset_to)
+        tq = self.t_log[self.rows] - self.t0
+        return np.stack([np.interp(tq, self.t, pi) for pi in p])
 
 
 def _fit(prob: _Problem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, free: np.ndarray):
     """least_squares over the ``free`` parameters with a batched finite-difference Jacobian."""
     base = x0.copy()
-    scale = np.array([1.0, 0.5, 0.01, 0.002, 0.005])[free]
+    scale = np.concatenate([[1.0, 0.5, 0.01, 0.002, 0.005, 0.002], np.full(x0.size - 6, 0.005)])[free]
 
     def full(z):
         x = base.copy()
@@ -320,16 +364,22 @@ def _deadband_problem(t_all: np.ndarray, label: np.ndarray, pulses: np.ndarray, 
     rows = np.flatnonzero(label // 10 == j)
     rows = rows[rows >= start]
     phase = label[rows] % 10
-    if np.count_nonzero(phase >= 5) < 10:
+    stair = (phase >= 5) & (phase <= 8)
+    if np.count_nonzero(stair) < 10:
         return None
     cmd = np.array([calib.to_angle(p)[j - 1] for p in pulses[rows]])
-    prob = _Problem(t_all[rows], cmd, q[rows, j - 1], (phase >= 5).astype(int), period_s, valid[rows])
+    prob = _Problem(t_all[rows], cmd, q[rows, j - 1], stair.astype(int), period_s, valid[rows])
     ph = phase[prob.rows]
     use = ((ph == 6) | (ph == 7)) & prob.keep
-    span = 0.5 * float(np.ptp(cmd[phase >= 5]))
+    span = 0.5 * float(np.ptp(cmd[stair]))
     if use.sum() < 10 or span <= 0.0:
         return None
     return prob, use, span
+
+
+def _mean_dead_time(x: np.ndarray) -> float:
+    """The dead time (s) averaged over the segments of a parameter vector (its shifts, module docstring)."""
+    return float(x[4] + np.sum(x[6:]) / (x.size - 5))
 
 
 def _deadband_from_staircase(prob: _Problem, use: np.ndarray, span_rad: float, x: np.ndarray) -> float:
@@ -345,8 +395,9 @@ def _deadband_from_staircase(prob: _Problem, use: np.ndarray, span_rad: float, x
     response, so the best offset is the mean residual.
     """
     d_grid = np.linspace(0.0, span_rad, DEADBAND_GRID)
-    t_grid = np.clip(x[4] + np.linspace(-0.025, 0.025, 11), 0.0, None)
-    X = np.tile(x, (t_grid.size * d_grid.size, 1))
+    t_grid = np.clip(_mean_dead_time(x) + np.linspace(-0.025, 0.025, 11), 0.0, None)
+    X = np.tile(x[:6], (t_grid.size * d_grid.size, 1))
+    X[:, 5] = prob.rest_offset
     X[:, 4] = np.repeat(t_grid, d_grid.size)
     X[:, 3] = np.tile(d_grid, t_grid.size)
     r = prob.y[prob.rows][use] - prob.simulate(X)[:, use]
@@ -397,20 +448,25 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
     valid_all = fresh & gap
     out = []
     for j in joints:
-        rows = np.flatnonzero((label // 10 == j) & (label % 10 <= 4))
+        rows = np.flatnonzero((label // 10 == j) & ((label % 10 <= 4) | (label % 10 == 9)))
         if rows.size < 20:
             raise ValueError(f"joint {j}: only {rows.size} rows of its experiments in the log")
         i = j - 1
         cmd = np.array([calib.to_angle(p)[i] for p in pulses[rows]])
         prob = _Problem(t_all[rows], cmd, q[rows, i], label[rows], period_s, valid_all[rows])
         x0 = np.array([1.0 / guess_time_constant_s[i], math.radians(guess_rate_deg_s[i]), 0.03,
-                       math.radians(0.1), 0.03])
-        lo = np.array([0.5, math.radians(5.0), 0.0, 0.0, 0.0])
-        hi = np.array([200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2])
-        free1 = np.array([True, True, False, True, True])
+                       math.radians(0.1), 0.03, prob.rest_offset])
+        shifts = prob.n_params - 6
+        x0 = np.concatenate([x0, np.zeros(shifts)])
+        lo = np.concatenate([[0.5, math.radians(5.0), 0.0, 0.0, 0.0, prob.rest_offset - OFFSET_SPAN_RAD],
+                             np.full(shifts, -SHIFT_MAX_S)])
+        hi = np.concatenate([[200.0, math.radians(3000.0), 0.3, math.radians(3.0), 0.2,
+                              prob.rest_offset + OFFSET_SPAN_RAD], np.full(shifts, SHIFT_MAX_S)])
+        free1 = np.ones(prob.n_params, dtype=bool)
+        free1[2] = False
         x0_1 = x0.copy()
         x0_1[2] = 0.0
-        every = np.ones(5, dtype=bool)
+        every = np.ones(prob.n_params, dtype=bool)
 
         def with_lag(start: np.ndarray) -> tuple[np.ndarray, float]:
             # a dead time can mimic a short lag: start from several lags, keep the best
@@ -440,11 +496,13 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
         out.append(JointModelFit(
             joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
             motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
-            dead_time_s=float(x[4]),
+            dead_time_s=_mean_dead_time(x),
             rms_deg=float(math.degrees(rms2 if keep else rms1)),
             rms_first_order_deg=float(math.degrees(rms1)),
             time_constant_first_order_s=float(1.0 / x1[0]),
             rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
+            dead_time_spread_s=float(np.ptp(np.concatenate([[0.0], x[6:]]))),
+            rate_limit_reached=bool(x[0] * np.ptp(cmd) >= RATE_REACHED * x[1]),
             samples=int(prob.keep.sum()), segments_dropped=dropped,
             step_deg=float(math.degrees(np.ptp(cmd))),
             time_s=prob.t_log.tolist(), measured_deg=np.degrees(prob.y).tolist(),

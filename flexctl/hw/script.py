@@ -19,11 +19,13 @@ Identification program (``hw.identify``)
     One sensed joint after the other (the others hold): a baseline hold, a small step and
     back, a large step (towards the side the joint limits leave more room on, shrunk to fit
     them with a 2 deg margin), a ramp back at ``ramp_speed_deg_s``, each level held
-    ``hold_s``. Then the deadband staircase, towards the same side: a step to its bottom
+    ``hold_s``; then a frequency sweep (phase 9: a linear chirp of ``sweep_amplitude_deg``
+    from ``sweep_start_hz`` to ``sweep_end_hz`` over ``sweep_s``, on the large step's side,
+    back to the start angle and held ``hold_s``). Then the deadband staircase, towards the same side: a step to its bottom
     (phase 5), up over ``2 deadband_span_deg`` in steps of about ``deadband_step_deg``
     each held ``deadband_dwell_s`` (phase 6), the same way back down (phase 7) and a step
     back to the start angle (phase 8); the span shrinks to fit the limits. Rows of joint
-    ``j`` are labelled ``10 j + phase`` (phase 0..8).
+    ``j`` are labelled ``10 j + phase`` (phase 0..9, the sweep's 9 between 4 and 5).
 """
 
 from __future__ import annotations
@@ -139,6 +141,8 @@ def identification_program(cfg: IdentifySettings, period_s: float, joints: list[
         prog.step(np.zeros(6)).hold(cfg.hold_s, 10 * j + 2)
         prog.step(large * e).hold(cfg.hold_s, 10 * j + 3)
         prog.ramp(np.zeros(6), math.radians(cfg.ramp_speed_deg_s), 10 * j + 4).hold(cfg.hold_s, 10 * j + 4)
+        if cfg.sweep_amplitude_deg > 0.0:
+            _sweep(prog, cfg, i, up[i], down[i], direction, 10 * j + 9)
         # the deadband staircase: from the start angle towards the large step's side
         span = min(math.radians(cfg.deadband_span_deg), 0.5 * (up[i] + down[i]))
         centre = min(max(direction * span, span - down[i]), up[i] - span)
@@ -152,6 +156,22 @@ def identification_program(cfg: IdentifySettings, period_s: float, joints: list[
                 prog.hold(cfg.deadband_dwell_s, 10 * j + phase)
         prog.step(np.zeros(6)).hold(cfg.deadband_dwell_s, 10 * j + 8)
     return prog.arrays()
+
+
+def _sweep(prog: Program, cfg: IdentifySettings, i: int, up: float, down: float, direction: float,
+           label: int) -> None:
+    """A linear chirp of joint ``i`` on the large step's side of its start, then back to the start and a hold."""
+    amp = min(math.radians(cfg.sweep_amplitude_deg), 0.5 * (up + down))
+    centre = min(max(direction * amp, amp - down), up - amp)
+    t = np.arange(1, int(round(cfg.sweep_s / prog.period_s)) + 1) * prog.period_s
+    f0, f1 = cfg.sweep_start_hz, cfg.sweep_end_hz
+    phase = 2.0 * math.pi * (f0 * t + 0.5 * (f1 - f0) / cfg.sweep_s * t ** 2)
+    e = np.zeros(6)
+    e[i] = 1.0
+    prog.step(centre * e).hold(0.3, label)
+    for x in centre + amp * np.sin(phase):
+        prog.step(x * e).hold(prog.period_s, label)
+    prog.step(np.zeros(6)).hold(cfg.hold_s, label)
 
 
 Builder = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]

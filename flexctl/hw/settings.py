@@ -161,7 +161,12 @@ class IdentifySettings(Settings):
     up to a deadband short of its command, going down up to a deadband past it, so the
     hysteresis holds the band's width. ``deadband_span_deg`` must well exceed the deadband
     (the default suits a hobby servo's 0.1-0.5 deg); it shrinks to fit the joint limits.
-    About 4 s per joint with the defaults.
+
+    Between the two, a frequency sweep: a chirp of ``sweep_amplitude_deg`` from
+    ``sweep_start_hz`` to ``sweep_end_hz`` over ``sweep_s``, on the large step's side. The
+    closed loop's resonance tells the servo's motor lag from the bench's dead time. Its
+    top speed, ``2 pi sweep_end_hz sweep_amplitude_deg`` (75 deg/s with the defaults),
+    should stay below the servo's rate limit. About 11 s per joint with the defaults (4 s of them the sweep).
     """
 
     small_step_deg: float = setting(6.0, "Small step and back: the linear response (deg)", gt=0.0, le=20.0)
@@ -172,3 +177,7 @@ class IdentifySettings(Settings):
     deadband_step_deg: float = setting(0.18, "Deadband staircase: step (deg)", gt=0.0, le=2.0)
     deadband_dwell_s: float = setting(0.16, "Deadband staircase: each step held this long (s)",
                                       ge=0.04, le=2.0)
+    sweep_amplitude_deg: float = setting(3.0, "Frequency sweep: amplitude (deg; 0 = no sweep)", ge=0.0, le=10.0)
+    sweep_start_hz: float = setting(0.5, "Frequency sweep: start frequency (Hz)", gt=0.0, le=10.0)
+    sweep_end_hz: float = setting(4.0, "Frequency sweep: end frequency (Hz)", gt=0.0, le=12.0)
+    sweep_s: float = setting(3.0, "Frequency sweep: duration (s)", ge=0.5, le=20.0)

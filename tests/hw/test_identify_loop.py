@@ -1,0 +1,129 @@
+"""``hw identify`` tells the servo's motor lag from the bench's dead time (docs/hardware.md, servo families).
+
+References: the emulator's servo (:class:`flexctl.hw.servo.EmulatedServos`, independent code)
+for the fit's compiled servo simulation; a synthetic bench built here from that servo, a
+board ramp, a PWM frame hold and a sensor delay for the fit; and, in simulated time, the
+hidden parameters of emulated servo families drawn from the issue's ranges with seeds that
+were not used while the fit was developed (0-9 were).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexctl.config.hw import HwConfig
+from flexctl.core.kernels import servo_response
+from flexctl.hw.emulator import draw_servo_family
+from flexctl.hw.fit import fit_servo_model
+from flexctl.hw.script import identification_program
+from flexctl.hw.servo import EmulatedServos
+from flexctl.hw.setup import calibration
+
+from test_identify_deadband import _emulator_config
+
+
+def _emulated(c: np.ndarray, dt: float, gain, rate, lag, db, play, p0: float, shift_at=None, shift=0.0):
+    servo = EmulatedServos(gain, rate, lag, db, np.full(6, p0), backlash_rad=play)
+    out = np.empty(c.size)
+    for m, cm in enumerate(c):
+        if m == shift_at:  # the link moved by hand: the output keeps its place in the play
+            servo.p += shift
+            servo.m += shift
+        out[m] = servo.p[0]
+        servo.step(np.full(6, cm), dt)
+    return out
+
+
+def test_the_fits_servo_simulation_is_the_emulators_servo():
+    dt = 0.002
+    t = np.arange(0.0, 3.0, dt)
+    c = math.radians(4.0) * np.sin(2 * math.pi * (0.5 * t + 0.6 * t ** 2)) + math.radians(20.0) * (t > 1.5)
+    gain, rate, lag, db, play = 14.0, math.radians(160.0), 0.035, math.radians(0.25), math.radians(0.2)
+    shift_at, shift = 900, math.radians(0.3)
+    want = _emulated(c, dt, gain, rate, lag, db, play, 0.1, shift_at, shift)
+    one = np.ones(1)
+    got = servo_response(c[None, :], gain * one, rate * one, np.array([dt / lag]), db * one, 0.5 * play * one, dt,
+                         np.array([0.1]), np.array([shift_at], np.int64), np.array([want[shift_at]]))[0]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert np.ptp(want) > math.radians(20.0)  # the command was followed, not a resting servo
+
+
+def _bench_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, play_deg, frame_s, latency_s, noise_deg):
+    """An identify log of joint 2 from a synthetic bench around the emulator's servo.
+
+    The host sends the program's pulses once a period, each arriving 5 ms after its
+    period starts; the board ramps to it over one period; the servo reads that ramp once
+    per PWM frame of ``frame_s`` (not a multiple of the period, so the phase drifts and a
+    step reaches the servo between 0 and a frame later) and holds it; the sensor reports
+    the link ``latency_s`` late, plus noise. The servo runs at 1 ms.
+    """
+    hw = HwConfig()
+    cal = calibration(hw)
+    q0 = np.radians([0.0, 10.0, -20.0, 15.0, 0.0, 0.0])
+    off, lab = identification_program(hw.identify, hw.period_s, [2], q0, cal.lower, cal.upper)
+    period = hw.period_s
+    pulses = np.rint(np.array([cal.to_pulse(q0 + o) for o in off]))
+    cmd = np.array([cal.to_angle(p)[1] for p in pulses])
+    t = np.arange(len(lab)) * period
+    dt = 0.001
+    fine = np.arange(0.0, t[-1] + period, dt)
+    ramp = np.interp(fine, t + 0.005 + period, cmd)
+    frames = np.floor(fine / frame_s) * frame_s
+    held = np.interp(frames, fine, ramp)
+    link = _emulated(held, dt, gain, math.radians(rate_deg_s), lag_s, math.radians(deadband_deg),
+                     math.radians(play_deg), cmd[0])
+    y = np.degrees(np.interp(t - latency_s, fine, link)) + rng.normal(0.0, noise_deg, len(lab))
+    cols = {"t_s": t, "program_label": lab.astype(float)}
+    for j in range(1, 7):
+        cols[f"pulse{j}_us"] = pulses[:, j - 1]
+        cols[f"q{j}_est_deg"] = y if j == 2 else np.degrees(q0[j - 1] + off[:, j - 1])
+    return cols, cal, period
+
+
+@pytest.mark.parametrize("gain, lag_s", [(6.0, 0.06), (12.0, 0.03), (22.0, 0.045)])
+def test_the_fit_separates_the_motor_lag_from_the_dead_time(gain, lag_s):
+    """A synthetic bench with a PWM frame that drifts against the period, 0.1 deg of play."""
+    latency = 0.012
+    cols, cal, period = _bench_log(np.random.default_rng(3), gain=gain, rate_deg_s=170.0, lag_s=lag_s,
+                                   deadband_deg=0.2, play_deg=0.1, frame_s=0.0197, latency_s=latency,
+                                   noise_deg=0.05)
+    (f,) = fit_servo_model(cols, [2], cal, period, np.full(6, 0.08), np.full(6, 200.0))
+    assert f.lag_kept and f.motor_lag_s == pytest.approx(lag_s, abs=0.010), f
+    assert f.time_constant_s == pytest.approx(1.0 / gain, rel=0.10), f
+    assert f.rate_limit_reached and f.rate_limit_deg_s == pytest.approx(170.0, rel=0.10), f
+    # the delay between command and measurement: arrival 5 ms, half a frame on average, the sensor's
+    pipeline = 0.005 + 0.5 * 0.0197 + latency
+    assert f.dead_time_s == pytest.approx(pipeline, abs=0.010), f
+    assert 0.0 < f.dead_time_spread_s <= 0.03, f  # the frame moves a step's start by up to a frame
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", [11, 12])
+def test_identify_finds_the_loop_of_servos_it_was_not_developed_on(family):
+    """Simulated time: calibrate + identify on a drawn family (per joint: gain 5-25 /s, lag 10-70 ms,
+    deadband 0.05-0.5 deg, rate 100-300 deg/s, backlash up to 0.3 deg).
+
+    Per joint 2-4: the time constant within 10 %, the rate limit within 10 % where the large
+    step reaches it, the lag within 10 ms (a lag of 15 ms or less may be left in the dead
+    time: it is then not kept), and what lag and dead time leave for the bench's own delay
+    the same on every joint within 12 ms.
+    """
+    from flexctl.hw.bringup import simulated_bringup
+
+    cfg = _emulator_config(draw_servo_family(np.random.default_rng(family)))
+    em = cfg.hw.emulator
+    _, _, sm = simulated_bringup(cfg, np.random.default_rng(0))
+    pipeline = []
+    for j in (2, 3, 4):
+        i = j - 1
+        gain, lag, rate = em.servo_gain_1_s[i], em.motor_lag_s[i], em.rate_limit_deg_s[i]
+        assert sm["time_constant_s"][i] == pytest.approx(1.0 / gain, rel=0.10), (j, sm)
+        if gain * 35.0 >= 1.2 * rate:
+            assert sm["rate_limit_deg_s"][i] == pytest.approx(rate, rel=0.10), (j, sm)
+        if lag > 0.015 or sm["motor_lag_s"][i] > 0.0:
+            assert sm["motor_lag_s"][i] == pytest.approx(lag, abs=0.010), (j, sm)
+        pipeline.append(sm["motor_lag_s"][i] + sm["dead_time_s"][i] - lag)
+    assert np.ptp(pipeline) <= 0.012, pipeline
