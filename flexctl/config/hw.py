@@ -101,6 +101,7 @@ class ServoModelConfig(StrictModel):
     motor_lag_s: NonNegOrVec6 = 0.0
     deadband_deg: NonNegOrVec6 = 0.0
     dead_time_s: NonNegOrVec6 = 0.0
+    backlash_deg: NonNegOrVec6 = 0.0
 
 
 class SensorConfig(StrictModel):

@@ -72,6 +72,9 @@ class ServoModel:
         servo gets ``u(k - D - 1)`` for the first ``frac T`` and ``u(k - D)`` after.
     deadband : ndarray (n,)
         The servo's deadband (rad): it stops up to this short of its command; 0 = none.
+    backlash : ndarray (n,)
+        The play between servo output and link (rad), 0 = rigid; only the landing
+        (:mod:`flexctl.hw.landing`) simulates it.
     """
 
     a: np.ndarray
@@ -81,11 +84,12 @@ class ServoModel:
     delay: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=int))
     deadband: np.ndarray = field(default_factory=lambda: np.zeros(6))
     frac: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    backlash: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @classmethod
     def from_params(cls, time_constant_s, rate_limit_deg_s, period_s: float, n: int = 6, *,
-                    motor_lag_s=0.0, dead_time_s=0.0, deadband_deg=0.0) -> "ServoModel":
-        """From time constant (s), rate limit (deg/s), lag (s), dead time (s), deadband (deg); scalars or per joint.
+                    motor_lag_s=0.0, dead_time_s=0.0, deadband_deg=0.0, backlash_deg=0.0) -> "ServoModel":
+        """From time constant (s), rate limit (deg/s), lag (s), dead time (s), deadband and play (deg); scalars or per joint.
 
         A positive dead time counts with half a period for the board's ramp (the set point
         takes effect at its middle), split into whole periods and a fraction; no dead time
@@ -97,7 +101,8 @@ class ServoModel:
         periods = np.where(np.abs(periods - np.rint(periods)) < 1e-9, np.rint(periods), periods)
         delay = np.floor(periods).astype(int)
         return cls(np.exp(-period_s / tau), np.radians(_vec(rate_limit_deg_s, n)), float(period_s),
-                   _vec(motor_lag_s, n), delay, np.radians(_vec(deadband_deg, n)), periods - delay)
+                   _vec(motor_lag_s, n), delay, np.radians(_vec(deadband_deg, n)), periods - delay,
+                   np.radians(_vec(backlash_deg, n)))
 
     @property
     def n(self) -> int:

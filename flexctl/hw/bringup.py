@@ -383,16 +383,17 @@ def servo_model_content(hw: HwConfig, fits: list) -> dict:
     sm = hw.servo_model
     tau, rate = _vec6(sm.time_constant_s), _vec6(sm.rate_limit_deg_s)
     lag, db, dead = _vec6(sm.motor_lag_s), _vec6(sm.deadband_deg), _vec6(sm.dead_time_s)
+    play = _vec6(sm.backlash_deg)
     for f in fits:
         i = f.joint - 1
         tau[i], rate[i], lag[i] = f.time_constant_s, f.rate_limit_deg_s, f.motor_lag_s
-        db[i], dead[i] = f.deadband_deg, f.dead_time_s
+        db[i], dead[i], play[i] = f.deadband_deg, f.dead_time_s, f.backlash_deg
 
     def r(v, nd):
         return [round(float(x), nd) for x in v]
 
     return {"time_constant_s": r(tau, 5), "rate_limit_deg_s": r(rate, 2), "motor_lag_s": r(lag, 5),
-            "deadband_deg": r(db, 4), "dead_time_s": r(dead, 4)}
+            "deadband_deg": r(db, 4), "dead_time_s": r(dead, 4), "backlash_deg": r(play, 4)}
 
 
 def simulated_bringup(cfg: FlexctlConfig, rng: np.random.Generator) -> tuple[HwConfig, dict, dict]:

@@ -48,7 +48,8 @@ Servo model (:func:`fit_servo_model`)
     the fits repeated (at most half of them; ``segments_dropped`` in the report). The MPC's
     ``time_constant_s`` is ``1 / gain``, its ``rate_limit_deg_s`` is ``vmax``; the large step
     shows the rate limit only if the loop asks for more (``gain * step >= 1.2 vmax``,
-    ``rate_limit_reached``), otherwise ``vmax`` is a lower bound of what the fit could see.
+    ``rate_limit_reached``); otherwise any ``vmax`` above what the loop asked fits, and
+    ``1.2 gain * step`` is reported if the fit wandered above it.
 
     The deadband: where a joint stops after a step is set mostly by how fast it coasts into
     its band, so the steps hardly tell the band's width (a fit over them leaves it near its
@@ -61,6 +62,14 @@ Servo model (:func:`fit_servo_model`)
     fitted with that deadband held, and the staircase search repeated with the model kept
     (lag included). A log without the staircase (an older program) fits the deadband with
     the steps, as before.
+
+    The play: the staircase's rest angles cannot tell a play ``b`` between servo output
+    and link from the servo's own band ``db`` (a joint rests where a rigid servo with band
+    ``db + b / 2`` rests, docs/hardware.md "Deadband or play"), so the staircase measures
+    ``band = db + b / 2``. The motion can: after each reversal of the steps and the sweep
+    the link waits while the output crosses the play. The play is searched on a grid of
+    0.05 deg from 0 to ``min(2 band, 0.6 deg)`` with ``db = band - b / 2`` and the other
+    parameters refitted (:func:`_play_profile`), and reported as ``backlash_deg``.
 """
 
 from __future__ import annotations
@@ -90,6 +99,9 @@ _DT = 0.002
 OFFSET_SPAN_RAD = math.radians(3.0)
 #: The large step shows the rate limit only if the loop asks for this much more speed at its start.
 RATE_REACHED = 1.2
+#: The play searched (rad): a grid of this step up to twice the staircase's band or this much.
+PLAY_STEP_RAD = math.radians(0.05)
+PLAY_MAX_RAD = math.radians(0.6)
 #: A segment's dead time may differ from the first one's by this much (s): about a PWM frame.
 SHIFT_MAX_S = 0.02
 #: Deadbands tried by the deadband experiment's fit (from 0 to the staircase's half span).
@@ -202,13 +214,14 @@ def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndar
     return _response(c, gain, vmax, lag, deadband, p0, np.zeros(0, np.int64), np.zeros(0))
 
 
-def _response(c, gain, vmax, lag, deadband, p0, resets, reset_to) -> np.ndarray:
+def _response(c, gain, vmax, lag, deadband, p0, resets, reset_to, play: float = 0.0) -> np.ndarray:
     b = c.shape[0]
     lag = np.broadcast_to(np.asarray(lag, float), (b,))
     k = np.where(lag > 0.0, np.minimum(1.0, _DT / np.maximum(lag, 1e-12)), 1.0)
     return servo_response(np.ascontiguousarray(c, dtype=float), *(np.broadcast_to(np.asarray(a, float), (b,)).copy()
                                                                   for a in (gain, vmax, k, deadband)),
-                          np.zeros(b), _DT, np.broadcast_to(np.asarray(p0, float), (b,)).copy(), resets, reset_to)
+                          np.full(b, 0.5 * play), _DT, np.broadcast_to(np.asarray(p0, float), (b,)).copy(), resets,
+                          reset_to)
 
 
 @dataclass(frozen=True)
@@ -217,7 +230,8 @@ class JointModelFit:
 
     ``dead_time_s`` is the mean over the steps, ``dead_time_spread_s`` the range of the
     steps' dead times; ``rate_limit_reached`` says whether the large step drove the servo
-    into its rate limit (otherwise ``rate_limit_deg_s`` is only a lower bound).
+    into its rate limit (otherwise ``rate_limit_deg_s`` is at most 1.2 times the speed the
+    loop asked for, a value the data do not pin).
     """
 
     joint: int
@@ -225,6 +239,7 @@ class JointModelFit:
     rate_limit_deg_s: float
     motor_lag_s: float
     deadband_deg: float
+    backlash_deg: float
     dead_time_s: float
     rms_deg: float
     rms_first_order_deg: float
@@ -281,6 +296,8 @@ class _Problem:
         edges = np.searchsorted(self.t, [self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])
         self.windows = list(zip([0, *edges], [*edges, self.t.size]))
         self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
+        #: the play between servo output and link (rad) the simulation assumes (profiled, not fitted)
+        self.play = 0.0
         self.keep = np.ones(self.rows.size, dtype=bool) if valid is None else valid[self.rows]
 
     @property
@@ -305,7 +322,7 @@ class _Problem:
                 c[i, lo:hi] = np.interp(self.t0 + self.t[lo:hi], self.t_log + x[4] + shifts[k] + self.T, self.cmd)
             c[i] += x[5]
         p = _response(c, X[:, 0], X[:, 1], X[:, 2], X[:, 3], np.full(X.shape[0], self.p0[0]), self.resets,
-                      self.reset_to)
+                      self.reset_to, self.play)
         tq = self.t_log[self.rows] - self.t0
         return np.stack([np.interp(tq, self.t, pi) for pi in p])
 
@@ -375,6 +392,44 @@ def _deadband_problem(t_all: np.ndarray, label: np.ndarray, pulses: np.ndarray, 
     if use.sum() < 10 or span <= 0.0:
         return None
     return prob, use, span
+
+
+def _play_profile(prob: _Problem, x: np.ndarray, band: float, lo: np.ndarray, hi: np.ndarray,
+                  free: np.ndarray) -> tuple[np.ndarray, float]:
+    """The play (rad) that best explains the steps and the sweep, and the model refitted with it.
+
+    ``band`` is the staircase's deadband, which a play ``b`` shares with the servo's own
+    band ``db`` as ``band = db + b / 2`` (docs/hardware.md, "Deadband or play"): each
+    play on the grid (0 to ``min(2 band, PLAY_MAX_RAD)``) is simulated with
+    ``db = band - b / 2`` and the other ``free`` parameters refitted from the previous
+    grid point's; the best is refined by a parabola through it and its neighbours. The
+    steps and the sweep see a play where the link waits at each reversal while the
+    output crosses it; the staircase's rest angles do not.
+    """
+    grid = np.arange(0.0, min(2.0 * band, PLAY_MAX_RAD) + 1e-12, PLAY_STEP_RAD)
+    free = free.copy()
+    free[3] = False
+    fits, rms = [], []
+    start = x.copy()
+    for b in grid:
+        prob.play = float(b)
+        start[3] = max(band - 0.5 * b, 0.0)
+        xb, rb = _fit(prob, start, lo, hi, free)
+        fits.append(xb)
+        rms.append(rb)
+        if rb < 1.5 * min(rms):  # a fit that fell into another minimum does not start the next
+            start = xb.copy()
+    k = int(np.argmin(rms))
+    b = float(grid[k])
+    if 0 < k < grid.size - 1:
+        lo_, mid, hi_ = np.square(rms[k - 1:k + 2])
+        curv = lo_ - 2.0 * mid + hi_
+        if curv > 0.0:
+            b += 0.5 * (lo_ - hi_) / curv * PLAY_STEP_RAD
+    prob.play = b
+    best = fits[k].copy()
+    best[3] = max(band - 0.5 * b, 0.0)
+    return best, b
 
 
 def _mean_dead_time(x: np.ndarray) -> float:
@@ -489,20 +544,29 @@ def fit_servo_model(cols: dict[str, np.ndarray], joints: list[int], calib: Calib
             x2, rms2 = with_lag(x2)
         keep = rms2 <= (1.0 - LAG_GAIN_MIN) * rms1
         x = (x2 if keep else x1).copy()
+        play = 0.0
+        rms = rms2 if keep else rms1
         if staircase is not None:
             x[3] = _deadband_from_staircase(*staircase, x)
+            x, play = _play_profile(prob, x, x[3], lo, hi, every if keep else free1)
+            r = (prob.simulate(x)[0] - prob.y[prob.rows])[prob.keep]
+            rms = float(np.sqrt(np.mean(r ** 2)))
+        reached = bool(x[0] * np.ptp(cmd) >= RATE_REACHED * x[1])
+        if not reached:  # any top speed above what the loop asked fits: report the bound, not a wander
+            x[1] = min(x[1], RATE_REACHED * x[0] * np.ptp(cmd))
         pred = np.full(rows.size, math.nan)
         pred[prob.rows] = prob.simulate(x)[0]
         out.append(JointModelFit(
             joint=j, time_constant_s=float(1.0 / x[0]), rate_limit_deg_s=float(math.degrees(x[1])),
             motor_lag_s=float(x[2]) if keep else 0.0, deadband_deg=float(math.degrees(x[3])),
+            backlash_deg=float(math.degrees(play)),
             dead_time_s=_mean_dead_time(x),
-            rms_deg=float(math.degrees(rms2 if keep else rms1)),
+            rms_deg=float(math.degrees(rms)),
             rms_first_order_deg=float(math.degrees(rms1)),
             time_constant_first_order_s=float(1.0 / x1[0]),
             rate_limit_first_order_deg_s=float(math.degrees(x1[1])), lag_kept=bool(keep),
             dead_time_spread_s=float(np.ptp(np.concatenate([[0.0], x[6:]]))),
-            rate_limit_reached=bool(x[0] * np.ptp(cmd) >= RATE_REACHED * x[1]),
+            rate_limit_reached=reached,
             samples=int(prob.keep.sum()), segments_dropped=dropped,
             step_deg=float(math.degrees(np.ptp(cmd))),
             time_s=prob.t_log.tolist(), measured_deg=np.degrees(prob.y).tolist(),

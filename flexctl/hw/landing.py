@@ -16,8 +16,8 @@ describe that; this module simulates the identified servo itself (``hw identify`
 
 with ``c`` the set point sent (reaching the servo the model's delay later), ``o`` the
 joint's offset (calibration residual, gravity sag) and ``p`` the joint angle. Given a
-play ``b`` between the servo's output and the link (``backlash``; none by default: no
-identified model has one yet), ``p`` is the output and the link ``x`` moves only when one
+play ``b`` between the servo's output and the link (``backlash``, from ``hw identify``'s
+``backlash_deg``), ``p`` is the output and the link ``x`` moves only when one
 side of the play pushes it, ``x = clip(x, p - b/2, p + b/2)``; the joint angle is then
 ``x`` (:class:`Landing` keeps the link as ``p`` and the output as ``m``), and the MPC's
 bias carries the side of the play (its servo has none).
@@ -131,9 +131,10 @@ class Landing:
     track_speed_rad_s : float
         :meth:`track` acts only while the simulated joint is faster than this.
     backlash : ndarray (n,), optional
-        Total play between each servo's output and its link (rad; None: rigid). The
-        simulation then carries the servo output :attr:`m` beside the link :attr:`p`
-        (the MPC's joint), starting in the middle of the play.
+        Total play between each servo's output and its link (rad; None: the model's
+        ``backlash``, which ``hw identify`` fits). The simulation then carries the servo
+        output :attr:`m` beside the link :attr:`p` (the MPC's joint), starting in the
+        middle of the play.
     """
 
     def __init__(self, model: ServoModel, pulse_step: np.ndarray, q0: np.ndarray, *, tol_rad: float,
@@ -160,7 +161,8 @@ class Landing:
         n = model.n
         q0 = np.array(q0, dtype=float)
         self.p, self.v, self.o = q0.copy(), np.zeros(n), np.zeros(n)
-        self.backlash = np.zeros(n) if backlash is None else np.asarray(backlash, dtype=float).copy()
+        self.backlash = (np.asarray(model.backlash, dtype=float).copy() if backlash is None
+                         else np.asarray(backlash, dtype=float).copy())
         self.m = q0.copy()  # the servo output; the link p moves when one side of the play pushes it
         self._delay = model.delay
         self._split = np.rint(model.frac * self.sub).astype(int)  # sub-steps of a period on the older set point

@@ -55,7 +55,7 @@ def servo_model(hw: HwConfig) -> ServoModel:
     sm = hw.servo_model
     return ServoModel.from_params(sm.time_constant_s, sm.rate_limit_deg_s, hw.period_s,
                                   motor_lag_s=sm.motor_lag_s, dead_time_s=sm.dead_time_s,
-                                  deadband_deg=sm.deadband_deg)
+                                  deadband_deg=sm.deadband_deg, backlash_deg=sm.backlash_deg)
 
 
 def servo_hierarchical(hw: HwConfig) -> ServoHierarchicalStrategy:

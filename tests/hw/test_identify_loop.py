@@ -98,6 +98,55 @@ def test_the_fit_separates_the_motor_lag_from_the_dead_time(gain, lag_s):
     pipeline = 0.005 + 0.5 * 0.0197 + latency
     assert f.dead_time_s == pytest.approx(pipeline, abs=0.010), f
     assert 0.0 < f.dead_time_spread_s <= 0.03, f  # the frame moves a step's start by up to a frame
+    # the play is told from the band by the sweep's reversals, not by the rest angles
+    assert f.backlash_deg == pytest.approx(0.1, abs=0.05), f
+    assert f.deadband_deg == pytest.approx(0.2, abs=0.05), f
+
+
+def _bench_delay_s(cfg) -> float:
+    """The emulated bench's own delay, measured without any fit (s).
+
+    A servo without lag or deadband and with a loop of 400 /s runs at its 100 deg/s rate
+    limit after a 20 deg step; the delay is how much later than the step's log row the
+    joint estimate shows that ramp. Averaged over four phases of the run against the 20 ms
+    PWM frame (the emulator's delay is 37 or 47 ms, by phase).
+    """
+    from flexctl.hw.bringup import _program_config
+    from flexctl.hw.emulator import SimulatedBench
+    from flexctl.hw.script import Program, ProgramStrategy
+    from flexctl.hw.setup import make_bench
+
+    em = cfg.hw.emulator.model_copy(update={"motor_lag_s": 0.0, "servo_gain_1_s": 400.0, "deadband_deg": 0.0,
+                                            "rate_limit_deg_s": 100.0, "sensor_noise_deg": 0.0,
+                                            "backlash_deg": 0.0})
+    hw = cfg.hw.model_copy(update={"emulator": em})
+    step = np.zeros(6)
+    step[1] = math.radians(20.0)
+
+    def build(q0):
+        return Program(hw.period_s).hold(0.5, 0).step(step).hold(0.6, 1).arrays()
+
+    delays = []
+    for phase_s in (0.0, 0.005, 0.010, 0.015):
+        sim = SimulatedBench(hw, np.random.default_rng(0))
+        strat = ProgramStrategy("identify", build)
+        bench = make_bench(_program_config(cfg.model_copy(update={"hw": hw}), strat).hw, strat, sim.arm,
+                           sim.sensors, clock=sim.clock, sleep=sim.sleep)
+        ix = {c: i for i, c in enumerate(bench.columns())}
+        rows = []
+
+        class Sink:
+            def write(self, values):
+                rows.append([values[ix["t_s"]], values[ix["q2_est_deg"]], values[ix["program_label"]]])
+
+        sim.sleep(phase_s)
+        bench.run(Sink())
+        t, est, lab = np.array(rows, dtype=float).T
+        k = int(np.flatnonzero(lab == 1)[0])
+        moved = est - est[k - 1]
+        mid = (moved > 5.0) & (moved < 15.0)
+        delays.append(float(np.median(t[mid] - t[k] - moved[mid] / 100.0)))
+    return float(np.mean(delays))
 
 
 @pytest.mark.slow
@@ -108,15 +157,18 @@ def test_identify_finds_the_loop_of_servos_it_was_not_developed_on(family):
 
     Per joint 2-4: the time constant within 10 %, the rate limit within 10 % where the large
     step reaches it, the lag within 10 ms (a lag of 15 ms or less may be left in the dead
-    time: it is then not kept), and what lag and dead time leave for the bench's own delay
-    the same on every joint within 12 ms.
+    time: it is then not kept), and lag plus dead time within 10 ms of the true lag plus
+    the bench's own delay (measured without a fit, :func:`_bench_delay_s`); the play within
+    0.06 deg and the deadband within 0.1 deg of the truth (measured on these two families:
+    0.03 and 0.07 deg at worst; on families 2-9, 0.11 and 0.09).
     """
     from flexctl.hw.bringup import simulated_bringup
 
     cfg = _emulator_config(draw_servo_family(np.random.default_rng(family)))
     em = cfg.hw.emulator
     _, _, sm = simulated_bringup(cfg, np.random.default_rng(0))
-    pipeline = []
+    delay = _bench_delay_s(cfg)
+    assert 0.02 < delay < 0.08, delay  # the measurement saw the ramp
     for j in (2, 3, 4):
         i = j - 1
         gain, lag, rate = em.servo_gain_1_s[i], em.motor_lag_s[i], em.rate_limit_deg_s[i]
@@ -125,5 +177,6 @@ def test_identify_finds_the_loop_of_servos_it_was_not_developed_on(family):
             assert sm["rate_limit_deg_s"][i] == pytest.approx(rate, rel=0.10), (j, sm)
         if lag > 0.015 or sm["motor_lag_s"][i] > 0.0:
             assert sm["motor_lag_s"][i] == pytest.approx(lag, abs=0.010), (j, sm)
-        pipeline.append(sm["motor_lag_s"][i] + sm["dead_time_s"][i] - lag)
-    assert np.ptp(pipeline) <= 0.012, pipeline
+        assert sm["motor_lag_s"][i] + sm["dead_time_s"][i] == pytest.approx(lag + delay, abs=0.010), (j, delay, sm)
+        assert sm["backlash_deg"][i] == pytest.approx(em.backlash_deg[i], abs=0.06), (j, sm)
+        assert sm["deadband_deg"][i] == pytest.approx(em.deadband_deg[i], abs=0.10), (j, sm)
