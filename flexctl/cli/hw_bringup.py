@@ -179,8 +179,10 @@ def identify(
     plot_servo_fit(folder / "fit.csv", folder / "fit.png")
     console.print(table("servo model (the bench MPC's)",
                         ["joint", "time const s", "rate deg/s", "motor lag s", "deadband deg",
-                         "dead time s", "rms deg", "rms 1st order"],
-                        [[str(f.joint), f.time_constant_s, f.rate_limit_deg_s, f.motor_lag_s,
-                          f.deadband_deg, f.dead_time_s, f.rms_deg, f.rms_first_order_deg]
+                         "play deg", "dead time s", "rms deg", "rms 1st order"],
+                        [[str(f.joint), f.time_constant_s,
+                          f.rate_limit_deg_s if f.rate_limit_reached else f"<= {f.rate_limit_deg_s:.0f} (not reached)",
+                          f.motor_lag_s, f.deadband_deg, f.backlash_deg, f.dead_time_s, f.rms_deg,
+                          f.rms_first_order_deg]
                          for f in res.fits]))
     console.print(f"wrote {res.written}")
