@@ -1148,6 +1148,19 @@ _lean_cache_loading([rigid_body_terms, cholesky_resolve, cholesky_solve, cholesk
 
 
 @njit(cache=True)
+def _servo_substep(p, v, x, c, g, r, k, db, h, dt):
+    """One semi-implicit Euler sub-step of the deadband servo with play (see :func:`deadband_servo`)."""
+    e = c - p
+    if abs(e) < db:
+        drive = 0.0
+    else:
+        drive = min(max(g * e, -r), r)
+    v = v + (drive - v) * k
+    p = p + v * dt
+    return p, v, min(max(x, p - h), p + h)
+
+
+@njit(cache=True)
 def deadband_servo(p, v, x, c, gain, rate, k, deadband, half, dt, steps, still):
     """A deadband servo with play under constant commands for ``steps`` sub-steps (flexctl.hw.landing).
 
@@ -1164,14 +1177,7 @@ def deadband_servo(p, v, x, c, gain, rate, k, deadband, half, dt, steps, still):
         pi, vi, xi, ci, g, r, ki, db, h = p[i], v[i], x[i], c[i], gain[i], rate[i], k[i], deadband[i], half[i]
         last = 0
         for s in range(steps):
-            e = ci - pi
-            if abs(e) < db:
-                drive = 0.0
-            else:
-                drive = min(max(g * e, -r), r)
-            vi = vi + (drive - vi) * ki
-            pi = pi + vi * dt
-            xi = min(max(xi, pi - h), pi + h)
+            pi, vi, xi = _servo_substep(pi, vi, xi, ci, g, r, ki, db, h, dt)
             if abs(vi) >= still:
                 last = s + 1
         p[i] = pi
@@ -1205,12 +1211,5 @@ def servo_response(c, gain, rate, k, deadband, half, dt, p0, resets, reset_to):
                 x = reset_to[nxt]
                 nxt += 1
             out[i, m] = x
-            e = c[i, m] - p
-            if abs(e) < db:
-                drive = 0.0
-            else:
-                drive = min(max(g * e, -r), r)
-            v = v + (drive - v) * ki
-            p = p + v * dt
-            x = min(max(x, p - h), p + h)
+            p, v, x = _servo_substep(p, v, x, c[i, m], g, r, ki, db, h, dt)
     return out

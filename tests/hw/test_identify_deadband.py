@@ -41,24 +41,35 @@ def _synthetic_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, dead_s, offset
     delayed by ``dead_s`` and ramped over one period (the board's move); angles sampled
     once a period plus noise.
     """
-    hw = HwConfig()
-    cal = calibration(hw)
-    q0 = np.radians([0.0, 10.0, -20.0, 15.0, 0.0, 0.0])
-    off, lab = identification_program(hw.identify, hw.period_s, [2], q0, cal.lower, cal.upper)
-    period = hw.period_s
-    pulses = np.rint(np.array([cal.to_pulse(q0 + o) for o in off]))
-    cmd = np.array([cal.to_angle(p)[1] for p in pulses]) + math.radians(offset_deg)
-    t = np.arange(len(lab)) * period
+    prog = identify_program_joint2()
+    cmd, t, period = prog["cmd"] + math.radians(offset_deg), prog["t"], prog["period"]
     fine = np.arange(0.0, t[-1] + period, 0.002)
     c = np.interp(fine, t + dead_s + period, cmd)
     p = simulate_servo(fine, c[None, :], np.array([gain]), np.radians([rate_deg_s]),
                        np.array([lag_s]), np.radians([deadband_deg]), cmd[0])[0]
-    y = np.degrees(np.interp(t, fine, p)) + rng.normal(0.0, noise_deg, len(lab))
-    cols = {"t_s": t, "program_label": lab.astype(float)}
+    y = np.degrees(np.interp(t, fine, p)) + rng.normal(0.0, noise_deg, t.size)
+    return identify_log_columns(prog, y), prog["cal"], period
+
+
+def identify_program_joint2() -> dict:
+    """The default identify program of joint 2 from a fixed start pose: its pulses (whole us),
+    their command angles (rad) through the nominal calibration, the log times."""
+    hw = HwConfig()
+    cal = calibration(hw)
+    q0 = np.radians([0.0, 10.0, -20.0, 15.0, 0.0, 0.0])
+    off, lab = identification_program(hw.identify, hw.period_s, [2], q0, cal.lower, cal.upper)
+    pulses = np.rint(np.array([cal.to_pulse(q0 + o) for o in off]))
+    return {"cal": cal, "q0": q0, "off": off, "lab": lab, "pulses": pulses, "period": hw.period_s,
+            "cmd": np.array([cal.to_angle(p)[1] for p in pulses]), "t": np.arange(len(lab)) * hw.period_s}
+
+
+def identify_log_columns(prog: dict, y_deg: np.ndarray) -> dict:
+    """The log columns ``fit_servo_model`` reads, with ``y_deg`` as joint 2's estimate."""
+    cols = {"t_s": prog["t"], "program_label": prog["lab"].astype(float)}
     for j in range(1, 7):
-        cols[f"pulse{j}_us"] = pulses[:, j - 1]
-        cols[f"q{j}_est_deg"] = y if j == 2 else np.degrees(q0[j - 1] + off[:, j - 1])
-    return cols, cal, period
+        cols[f"pulse{j}_us"] = prog["pulses"][:, j - 1]
+        cols[f"q{j}_est_deg"] = y_deg if j == 2 else np.degrees(prog["q0"][j - 1] + prog["off"][:, j - 1])
+    return cols
 
 
 @pytest.mark.slow

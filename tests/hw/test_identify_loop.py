@@ -14,15 +14,12 @@ import math
 import numpy as np
 import pytest
 
-from flexctl.config.hw import HwConfig
 from flexctl.core.kernels import servo_response
 from flexctl.hw.emulator import draw_servo_family
 from flexctl.hw.fit import fit_servo_model
-from flexctl.hw.script import identification_program
 from flexctl.hw.servo import EmulatedServos
-from flexctl.hw.setup import calibration
 
-from test_identify_deadband import _emulator_config
+from test_identify_deadband import _emulator_config, identify_log_columns, identify_program_joint2
 
 
 def _emulated(c: np.ndarray, dt: float, gain, rate, lag, db, play, p0: float, shift_at=None, shift=0.0):
@@ -60,14 +57,8 @@ def _bench_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, play_deg, frame_s,
     step reaches the servo between 0 and a frame later) and holds it; the sensor reports
     the link ``latency_s`` late, plus noise. The servo runs at 1 ms.
     """
-    hw = HwConfig()
-    cal = calibration(hw)
-    q0 = np.radians([0.0, 10.0, -20.0, 15.0, 0.0, 0.0])
-    off, lab = identification_program(hw.identify, hw.period_s, [2], q0, cal.lower, cal.upper)
-    period = hw.period_s
-    pulses = np.rint(np.array([cal.to_pulse(q0 + o) for o in off]))
-    cmd = np.array([cal.to_angle(p)[1] for p in pulses])
-    t = np.arange(len(lab)) * period
+    prog = identify_program_joint2()
+    cmd, t, period = prog["cmd"], prog["t"], prog["period"]
     dt = 0.001
     fine = np.arange(0.0, t[-1] + period, dt)
     ramp = np.interp(fine, t + 0.005 + period, cmd)
@@ -75,12 +66,8 @@ def _bench_log(rng, *, gain, rate_deg_s, lag_s, deadband_deg, play_deg, frame_s,
     held = np.interp(frames, fine, ramp)
     link = _emulated(held, dt, gain, math.radians(rate_deg_s), lag_s, math.radians(deadband_deg),
                      math.radians(play_deg), cmd[0])
-    y = np.degrees(np.interp(t - latency_s, fine, link)) + rng.normal(0.0, noise_deg, len(lab))
-    cols = {"t_s": t, "program_label": lab.astype(float)}
-    for j in range(1, 7):
-        cols[f"pulse{j}_us"] = pulses[:, j - 1]
-        cols[f"q{j}_est_deg"] = y if j == 2 else np.degrees(q0[j - 1] + off[:, j - 1])
-    return cols, cal, period
+    y = np.degrees(np.interp(t - latency_s, fine, link)) + rng.normal(0.0, noise_deg, t.size)
+    return identify_log_columns(prog, y), prog["cal"], period
 
 
 @pytest.mark.parametrize("gain, lag_s", [(6.0, 0.06), (12.0, 0.03), (22.0, 0.045)])
