@@ -29,7 +29,7 @@ Servo model (:func:`fit_servo_model`)
     compiled :func:`flexctl.core.kernels.servo_response`), and compared with the measured
     joint angle. A joint that has not settled when the next step comes carries its motion
     into it; at each step the simulated joint is moved to the angle measured there, so a
-    rest a deadband or play left off does not leak into the next step. Three nuisances are
+    rest a deadband or play left off does not leak into the next step. Two nuisances are
     fitted with the servo: the command offset (what the calibration left), and per step a
     shift of its dead time within +-20 ms, because a hobby servo reads its command once per
     20 ms PWM frame, so when a step reaches it varies by up to a frame (a play taken up
@@ -215,6 +215,7 @@ def simulate_servo(t: np.ndarray, c: np.ndarray, gain: np.ndarray, vmax: np.ndar
 
 
 def _response(c, gain, vmax, lag, deadband, p0, resets, reset_to, play: float = 0.0) -> np.ndarray:
+    """:func:`flexctl.core.kernels.servo_response` for (b,) or scalar parameters (lag in s, play in rad)."""
     b = c.shape[0]
     lag = np.broadcast_to(np.asarray(lag, float), (b,))
     k = np.where(lag > 0.0, np.minimum(1.0, _DT / np.maximum(lag, 1e-12)), 1.0)
