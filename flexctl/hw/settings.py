@@ -64,8 +64,13 @@ class BenchMPCSettings(Settings):
              "most this from the farthest it has been (the braking a servo with a lag needs; the "
              "bench's aim is no reversal above 5 deg)", gt=0.0)
     setpoint_rate_factor: float | None = setting(
-        None, "With an identified servo model (lag or dead time): a set point moves at most this many "
-              "times the identified rate limit per period (None: unbounded)", gt=0.0)
+        1.0, "With an identified servo model (lag or dead time): a set point moves at most this many "
+              "times the identified rate limit per period (None: unbounded), on the joints whose loop "
+              "gain times motor lag is at least setpoint_rate_min_gain_lag", gt=0.0)
+    setpoint_rate_min_gain_lag: float = setting(
+        0.7, "The set-point rate bound applies to joints whose identified loop gain (1 / time constant) "
+             "times motor lag is at least this: a servo that rings on its own from about 0.75 (0: every joint)",
+        ge=0.0)
     rest_step: bool = setting(
         True, "With an identified servo model (lag or dead time): learn the bias in whole steps at rest, "
               "each followed by a wait for the servo's answer, instead of bias_gain per period and the "

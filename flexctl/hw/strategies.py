@@ -259,6 +259,10 @@ class BiasEstimator(Estimator):
         return np.clip(self.bias + np.where(step, innov, 0.0), -lim, lim)
 
 
+#: A joint left out of the set-point rate bound may move this many rate-limit periods' worth in one.
+UNBOUNDED_MOVES = 1.0e6
+
+
 def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
     """The bench MPC's :class:`MPCSettings` (the input itself held from ``nc`` on)."""
     n = model.n
@@ -266,9 +270,18 @@ def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarr
                        u_lo=np.asarray(lower, float), u_hi=np.asarray(upper, float), on_failure="hold",
                        blocking="setpoint",
                        dy_weight=np.full(n, cfg.speed_weight) if cfg.speed_weight > 0.0 else None,
-                       dy_max=model.max_move,
-                       du_max=None if model.first_order or cfg.setpoint_rate_factor is None
-                       else cfg.setpoint_rate_factor * model.max_move)
+                       dy_max=model.max_move, du_max=_setpoint_rate_bound(cfg, model))
+
+
+def _setpoint_rate_bound(cfg: BenchMPCSettings, model: ServoModel) -> np.ndarray | None:
+    """The set-point move bound per period (n,) rad, or None: ``setpoint_rate_factor`` times the rate
+    limit on the joints with ``gain * lag >= setpoint_rate_min_gain_lag``, the others unbounded."""
+    if model.first_order or cfg.setpoint_rate_factor is None:
+        return None
+    bounded = model.gain * model.lag_s >= cfg.setpoint_rate_min_gain_lag
+    if not np.any(bounded):
+        return None
+    return np.where(bounded, cfg.setpoint_rate_factor, UNBOUNDED_MOVES) * model.max_move
 
 
 class SetpointPath:
