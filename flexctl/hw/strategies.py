@@ -27,7 +27,11 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     and ``dy_max = rate T``: linear constraints, so the linear model stays valid; the
     target is held over the horizon). The speed term ``s`` makes the plan decelerate
     before the target: the servo's unmodelled inertia then has little speed left to
-    overshoot with. The estimator (:class:`BiasEstimator`) runs the model open loop on
+    overshoot with. With an identified servo that rings on its own (loop gain times motor
+    lag at least ``setpoint_rate_min_gain_lag``) the set point itself moves at most
+    ``setpoint_rate_factor`` times the rate limit per period (``du_max``): the model's drive
+    is not clipped at the rate limit, so a set point far ahead of a saturated servo plans a
+    braking it cannot follow. The estimator (:class:`BiasEstimator`) runs the model open loop on
     the set points actually sent and learns the input bias ``b`` (``x+ = a x + (1-a)(u +
     b)``) from the sensors while the model is at rest, which removes calibration error
     and gravity sag (offset-free tracking); during motion the measurement differs from
