@@ -276,7 +276,7 @@ class _Problem:
     """
 
     def __init__(self, t_log: np.ndarray, cmd_log: np.ndarray, y: np.ndarray, seg: np.ndarray,
-                 period_s: float, valid: np.ndarray | None = None, resets: bool = True) -> None:
+                 period_s: float, valid: np.ndarray | None = None) -> None:
         self.t_log = t_log - t_log[0]
         self.cmd = cmd_log
         self.y = y
@@ -288,13 +288,10 @@ class _Problem:
         self.rest_offset = float(self.p0[0] - cmd_log[self.segs[0][0] - 1])
         self.t0 = self.t_log[self.segs[0][0] - 1]
         self.t = np.arange(0.0, self.t_log[self.segs[-1][1] - 1] - self.t0 + 2 * _DT, _DT)
-        if resets:
-            at = np.array([self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])
-            self.resets = np.searchsorted(self.t, at - 0.5 * _DT).astype(np.int64)
-            self.reset_to = self.p0[1:].copy()
-        else:
-            self.resets, self.reset_to = np.zeros(0, np.int64), np.zeros(0)
-        edges = np.searchsorted(self.t, [self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])
+        at = np.array([self.t_log[a - 1] - self.t0 for a, _ in self.segs[1:]])  # later segments' starts
+        self.resets = np.searchsorted(self.t, at - 0.5 * _DT).astype(np.int64)
+        self.reset_to = self.p0[1:].copy()
+        edges = np.searchsorted(self.t, at)
         self.windows = list(zip([0, *edges], [*edges, self.t.size]))
         self.rows = np.concatenate([np.arange(a, b) for a, b in self.segs])
         #: the play between servo output and link (rad) the simulation assumes (profiled, not fitted)
