@@ -18,6 +18,12 @@ off unless given (the paper's problem is unchanged then, to the last bit):
 speed: the plan decelerates before the target), ``dy_max`` the linear constraints
 ``|y(m) - y(m-1)| <= dy_max`` (a rate limit on the predicted motion, which keeps a
 linear model inside the range where it holds). The LeArm bench uses both.
+
+``mixed`` (a :class:`MixedLimit`) bounds a linear map of the predicted state and the input
+at each step, ``|E x(m) + F u(m)| <= limit`` for ``m = 0 .. np_ - 1`` (rows that no decision
+reaches are left out): the bench keeps each servo's drive inside its rate limit with it.
+It needs the model condensed with ``E`` as its output (:func:`condense` of
+``AffineModel(A, B, c, E)``, passed to :func:`solve_condensed` as ``mixed_pred``).
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ import numpy as np
 from flexctl.core.kernels import condense_affine, condensed_qp, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
-__all__ = ["AffineModel", "Prediction", "condense", "MPCProblem", "MPCSolution", "qp_data", "output_moves",
+__all__ = ["AffineModel", "Prediction", "condense", "MixedLimit", "MPCProblem", "MPCSolution", "qp_data", "output_moves",
            "solve_condensed"]
 
 
@@ -88,13 +94,25 @@ def condense(model: AffineModel, np_: int, nc: int) -> Prediction:
 
 
 @dataclass(frozen=True)
+class MixedLimit:
+    """``|E x(m) + F u(m)| <= limit`` at every predicted step ``m = 0 .. np_ - 1`` (module docstring).
+
+    Shapes: ``E`` (k, nx), ``F`` (k, nu), ``limit`` (k,).
+    """
+
+    E: np.ndarray
+    F: np.ndarray
+    limit: np.ndarray
+
+
+@dataclass(frozen=True)
 class MPCProblem:
     """Weights and bounds of the condensed MPC.
 
     ``q_weight`` (ny,) and ``r_weight`` (nu,) are diagonal weights; ``u_lo``/``u_hi``
     (nu,) the input box; ``du_max`` (nu,) optional move limits (``None`` = none);
     ``dy_weight`` (ny,) an optional weight on the predicted output moves and ``dy_max``
-    (ny,) optional limits on them (module docstring).
+    (ny,) optional limits on them; ``mixed`` optional state-input limits (module docstring).
     """
 
     q_weight: np.ndarray
@@ -104,6 +122,7 @@ class MPCProblem:
     du_max: np.ndarray | None = None
     dy_weight: np.ndarray | None = None
     dy_max: np.ndarray | None = None
+    mixed: MixedLimit | None = None
 
 
 @dataclass(frozen=True)
@@ -166,6 +185,28 @@ def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = 
     return Gy, free
 
 
+def mixed_rows(mixed_pred: Prediction, x0: np.ndarray, mixed: MixedLimit, *, u_ff: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``E x(m) + F u(m)``, m = 0 .. np_ - 1, as ``Ge U + free``: ``Ge`` (np_ k, nc nu), ``free`` (np_ k,).
+
+    ``mixed_pred`` is the model condensed with ``E`` as its output; ``U`` and ``u_ff`` as in
+    :func:`qp_data` (``u(m) = u_ff(m) + U(min(m, nc - 1))``).
+    """
+    E, F = np.asarray(mixed.E, dtype=float), np.asarray(mixed.F, dtype=float)
+    k, np_, nc, nu = E.shape[0], mixed_pred.np_, mixed_pred.nc, mixed_pred.nu
+    uff = np.zeros((np_, nu)) if u_ff is None else np.asarray(u_ff, dtype=float).reshape(np_, nu)
+    e_free = mixed_pred.Fx @ x0 + mixed_pred.f
+    if u_ff is not None:
+        e_free = e_free + toeplitz_apply(mixed_pred.impulse, np.ascontiguousarray(uff))
+    free = np.concatenate([E @ x0, e_free[:(np_ - 1) * k]]) + (uff @ F.T).reshape(-1)
+    Ge = np.zeros((np_ * k, nc * nu))
+    Ge[k:] = mixed_pred.Fu[:(np_ - 1) * k]
+    for m in range(np_):
+        j = min(m, nc - 1)
+        Ge[m * k:(m + 1) * k, j * nu:(j + 1) * nu] += F
+    return Ge, free
+
+
 def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, prob: MPCProblem,
               u_ff: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None,
                                              np.ndarray, np.ndarray]:
@@ -215,7 +256,7 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
 
 def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
                     prob: MPCProblem, *, u_ff: np.ndarray | None = None, tol: float = 1e-9,
-                    unconstrained_first: bool = False) -> MPCSolution:
+                    unconstrained_first: bool = False, mixed_pred: Prediction | None = None) -> MPCSolution:
     """Solve one condensed MPC problem with Clarabel.
 
     Parameters
@@ -233,6 +274,8 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
     unconstrained_first : bool
         Return the unconstrained optimum without Clarabel when it violates no bound
         (exact: see :mod:`flexctl.core.qp`).
+    mixed_pred : Prediction, optional
+        The model condensed with ``prob.mixed.E`` as output; required with ``prob.mixed``.
 
     Returns an :class:`MPCSolution` whose ``u`` (nc, nu) are the actual inputs
     u(0) .. u(nc-1), or None when the solve failed; ``qp.reason`` says why. Never
@@ -248,16 +291,20 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
         off[:nu] += u_prev
         dmax = np.tile(prob.du_max, nc)
         lo, hi = off - dmax, off + dmax
+    rows = []
     if prob.dy_max is not None:
-        Gy, free = moves
-        ymax = np.tile(np.asarray(prob.dy_max, dtype=float), np_)
-        free_rows = ~np.any(Gy, axis=1)  # moves no decision reaches (a dead time): what the past committed
-        if np.any(free_rows):
-            Gy, free, ymax = Gy[~free_rows], free[~free_rows], ymax[~free_rows]
+        rows.append((*moves, np.tile(np.asarray(prob.dy_max, dtype=float), np_)))
+    if prob.mixed is not None:
+        if mixed_pred is None:
+            raise ValueError("mixed limits need the model condensed with their E (mixed_pred)")
+        rows.append((*mixed_rows(mixed_pred, x0, prob.mixed, u_ff=u_ff), np.tile(np.asarray(prob.mixed.limit, float), np_)))
+    for Gr, free, lim in rows:
+        reached = np.any(Gr, axis=1)  # rows no decision reaches (a dead time): what the past committed
+        Gr, free, lim = Gr[reached], free[reached], lim[reached]
         if G is None:
-            G, lo, hi = Gy, -ymax - free, ymax - free
+            G, lo, hi = Gr, -lim - free, lim - free
         else:
-            G, lo, hi = np.vstack([G, Gy]), np.concatenate([lo, -ymax - free]), np.concatenate([hi, ymax - free])
+            G, lo, hi = np.vstack([G, Gr]), np.concatenate([lo, -lim - free]), np.concatenate([hi, lim - free])
     res = solve_qp(P, q, G, lo, hi, lb, ub, tol=tol, unconstrained_first=unconstrained_first)
     u = None if res.x is None else res.x.reshape(nc, nu) + uff[:nc]
     return MPCSolution(u, res)

@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
 
-from flexctl.control.linear_mpc import (AffineModel, MPCProblem, MPCSolution, Prediction, condense,
+from flexctl.control.linear_mpc import (AffineModel, MixedLimit, MPCProblem, MPCSolution, Prediction, condense,
                                        solve_condensed)
 from flexctl.control.pd import PDGains, pd_feedback_matrix
 from flexctl.core.kernels import closed_loop_sample, modal_prep, modal_substep
@@ -172,7 +172,9 @@ class MPCSettings:
     :mod:`flexctl.core.qp`); False always runs Clarabel. ``dy_weight`` (n,) and
     ``dy_max`` (n,, rad per sample) weigh and limit the predicted output moves
     (:mod:`flexctl.control.linear_mpc`); both off by default (the paper's MPC).
-    The horizons, weights and bounds have no defaults here: the config sections that
+    ``mixed`` (a :class:`flexctl.control.linear_mpc.MixedLimit`) bounds a linear map of
+    the predicted state and set point at every step; a solve it makes infeasible is
+    repeated without it (counted as ``mixed_relaxed``). The horizons, weights and bounds have no defaults here: the config sections that
     set them (``control.mpc``, ``hw.mpc``) hold them.
     """
 
@@ -188,6 +190,7 @@ class MPCSettings:
     qp_shortcut: bool = True
     dy_weight: np.ndarray | None = None
     dy_max: np.ndarray | None = None
+    mixed: MixedLimit | None = None
 
 
 @dataclass(frozen=True)
@@ -227,8 +230,10 @@ class SetpointMPC:
         self.s = settings
         self.problem = MPCProblem(np.asarray(settings.q_weight, float), np.asarray(settings.r_weight, float),
                                   np.asarray(settings.u_lo, float), np.asarray(settings.u_hi, float),
-                                  _opt(settings.du_max), _opt(settings.dy_weight), _opt(settings.dy_max))
-        self._condensed: tuple[AffineModel, Prediction] | None = None
+                                  _opt(settings.du_max), _opt(settings.dy_weight), _opt(settings.dy_max),
+                                  settings.mixed)
+        self._condensed: tuple[AffineModel, Prediction, Prediction | None] | None = None
+        self.mixed_relaxed = 0
         self.status = Counter()
         self.methods = Counter()
         self.times: list[float] = []
@@ -246,15 +251,22 @@ class SetpointMPC:
         """
         t0 = time.perf_counter()
         aff = affine if affine is not None else self.model.at(state)
+        mixed = self.problem.mixed
         if self._condensed is not None and self._condensed[0] is aff:
-            pred = self._condensed[1]
+            pred, pred_mixed = self._condensed[1:]
         else:
             pred = condense(aff, self.s.np_, self.s.nc)
-            self._condensed = (aff, pred)
+            pred_mixed = (None if mixed is None else
+                          condense(AffineModel(aff.A, aff.B, aff.c, mixed.E), self.s.np_, self.s.nc))
+            self._condensed = (aff, pred, pred_mixed)
         t1 = time.perf_counter()
         ff = u_ff if self.s.blocking == "offset" else None
         sol = solve_condensed(pred, state, ref, u_prev, self.problem, u_ff=ff,
-                              unconstrained_first=self.s.qp_shortcut)
+                              unconstrained_first=self.s.qp_shortcut, mixed_pred=pred_mixed)
+        if not sol.ok and mixed is not None:  # the mixed limits are the first to give way
+            self.mixed_relaxed += 1
+            sol = solve_condensed(pred, state, ref, u_prev, replace(self.problem, mixed=None), u_ff=ff,
+                                  unconstrained_first=self.s.qp_shortcut)
         self.status[sol.qp.status] += 1
         self.methods[sol.qp.method] += 1
         fallback = not sol.ok
@@ -281,7 +293,7 @@ class SetpointMPC:
         if not self.times:
             return {"steps": 0}
         t = np.asarray(self.times)
-        return {
+        out = {
             "steps": int(t.size),
             "step_time_median_ms": float(np.median(t) * 1e3),
             "step_time_p99_ms": float(np.percentile(t, 99) * 1e3),
@@ -293,3 +305,6 @@ class SetpointMPC:
             "qp_method_counts": dict(self.methods),
             "fallbacks": self.fallbacks,
         }
+        if self.s.mixed is not None:
+            out["mixed_relaxed"] = self.mixed_relaxed
+        return out

@@ -42,7 +42,7 @@ from functools import cached_property
 import numpy as np
 from scipy.linalg import expm
 
-from flexctl.control.linear_mpc import AffineModel
+from flexctl.control.linear_mpc import AffineModel, MixedLimit
 
 __all__ = ["ServoModel"]
 
@@ -236,6 +236,30 @@ class ServoModel:
         C = np.zeros((n, N))
         C[:, :n] = np.eye(n)
         return AffineModel(A, B, np.zeros(N), C)
+
+    def drive_limit(self) -> MixedLimit:
+        """The servo's error kept inside its rate limit: ``|u_in(m) + b - x(m)| <= rate / gain``.
+
+        ``u_in(m)`` is the set point the servo gets in period ``m`` (``u(m - D)``, from the
+        state's queue for a dead time; the fraction's older set point is not counted): a
+        position loop whose drive ``gain * error`` stays below its rate limit never
+        saturates, so the linear model holds along the whole plan.
+        """
+        n = self.n
+        N = self.at(np.zeros(0)).A.shape[0]
+        E, F = np.zeros((n, N)), np.zeros((n, n))
+        for j in range(n):
+            E[j, j] = -1.0
+            if self.first_order:
+                E[j, n + j], F[j, j] = 1.0, 1.0
+                continue
+            E[j, 2 * n + j] = 1.0
+            d = int(self.delay[j])
+            if d == 0:
+                F[j, j] = 1.0
+            else:
+                E[j, 3 * n + (d - 1) * n + j] = 1.0
+        return MixedLimit(E, F, self.rate / self.gain)
 
     def at(self, state: np.ndarray) -> AffineModel:
         """The affine sample model on the MPC state; the same at every state (and the same object)."""

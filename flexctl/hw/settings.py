@@ -71,6 +71,10 @@ class BenchMPCSettings(Settings):
         0.7, "The set-point rate bound applies to joints whose identified loop gain (1 / time constant) "
              "times motor lag is at least this: a servo that rings on its own from about 0.75 (0: every joint)",
         ge=0.0)
+    drive_limit: bool = setting(
+        False, "With an identified servo model (lag or dead time): keep each servo's predicted drive, "
+               "gain times its error, inside the identified rate limit (the servo never saturates "
+               "along the plan, so the linear model holds)")
     rest_step: bool = setting(
         True, "With an identified servo model (lag or dead time): learn the bias in whole steps at rest, "
               "each followed by a wait for the servo's answer, instead of bias_gain per period and the "

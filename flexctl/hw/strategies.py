@@ -274,7 +274,8 @@ def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarr
                        u_lo=np.asarray(lower, float), u_hi=np.asarray(upper, float), on_failure="hold",
                        blocking="setpoint",
                        dy_weight=np.full(n, cfg.speed_weight) if cfg.speed_weight > 0.0 else None,
-                       dy_max=model.max_move, du_max=_setpoint_rate_bound(cfg, model))
+                       dy_max=model.max_move, du_max=_setpoint_rate_bound(cfg, model),
+                       mixed=model.drive_limit() if cfg.drive_limit and not model.first_order else None)
 
 
 def _setpoint_rate_bound(cfg: BenchMPCSettings, model: ServoModel) -> np.ndarray | None:

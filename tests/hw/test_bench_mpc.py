@@ -169,3 +169,107 @@ def test_deadband_share_of_the_bias_is_resigned_with_the_way_the_joint_comes():
     period(plain, np.zeros(6))
     period(plain, up)
     assert np.all(plain.bias == 0.0)  # no identified deadband: the first-order estimator
+
+
+def test_mixed_limits_hold_along_the_plan_and_agree_with_a_reference_solver():
+    """``|E x(m) + F u(m)| <= limit``: the condensed QP against SLSQP on the step-by-step rollout."""
+    from scipy.optimize import minimize
+
+    from flexctl.control.linear_mpc import AffineModel, MixedLimit, MPCProblem, condense, solve_condensed
+
+    rng = np.random.default_rng(7)
+    model, x0, ref, u_prev = _random_problem(rng)
+    np_, nc = 8, 3
+    qw, rw = np.array([1.0, 2.0]), np.array([0.1, 0.3])
+    E, F = rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
+
+    def rows(U):  # E x(m) + F u(m), m = 0 .. np_ - 1, by simulating the model
+        x, out = x0.copy(), []
+        for m in range(np_):
+            u = U[min(m, nc - 1)]
+            out.append(E @ x + F @ u)
+            x = model.A @ x + model.B @ u + model.c
+        return np.concatenate(out)
+
+    free = solve_condensed(condense(model, np_, nc), x0, ref, u_prev,
+                           MPCProblem(qw, rw, np.full(2, -9.0), np.full(2, 9.0)), tol=1e-12)
+    limit = np.full(3, 0.5 * np.abs(rows(free.u)).max())  # half the unconstrained plan's largest: active
+    prob = MPCProblem(qw, rw, np.full(2, -9.0), np.full(2, 9.0), mixed=MixedLimit(E, F, limit))
+    got = solve_condensed(condense(model, np_, nc), x0, ref, u_prev, prob, tol=1e-12, unconstrained_first=True,
+                          mixed_pred=condense(AffineModel(model.A, model.B, model.c, E), np_, nc))
+    assert got.ok and got.qp.method == "clarabel"
+    assert np.abs(rows(got.u)).max() <= limit[0] * (1 + 1e-7)
+    assert np.abs(rows(got.u)).max() >= limit[0] * (1 - 1e-7)  # and it binds
+
+    def cost(v):
+        return _rollout_cost(model, x0, ref, u_prev, v.reshape(nc, 2), nc, qw, rw, np.zeros(2))
+
+    cons = [{"type": "ineq", "fun": lambda v: limit[0] - rows(v.reshape(nc, 2))},
+            {"type": "ineq", "fun": lambda v: limit[0] + rows(v.reshape(nc, 2))}]
+    ref_sol = minimize(cost, free.u.ravel(), method="SLSQP", constraints=cons,
+                       options={"ftol": 1e-14, "maxiter": 500})
+    assert ref_sol.success
+    assert np.max(np.abs(got.u.ravel() - ref_sol.x)) < 1e-5
+    assert cost(got.u.ravel()) <= ref_sol.fun + 1e-9
+
+
+def _servo_step_run(drive_limit: bool):
+    """A 30 deg step of a lagging, delayed servo under the bench MPC, the servo simulated finely.
+
+    The MPC gets the fine servo's true state. Returns the largest drive ``gain * error`` over
+    the rate limit, the overshoot (deg), and how far (deg) the first plan's prediction, the
+    servo model's linear response, is from the fine servo driven open loop by that plan.
+    """
+    from flexctl.control.mpc import SetpointMPC
+    from flexctl.hw.servo import EmulatedServos
+    from flexctl.hw.strategies import servo_mpc_settings
+
+    T, gain, lag, rate = 0.02, 20.0, 0.05, 150.0  # gain x lag 1.0: the servo rings on its own
+    model = ServoModel.from_params(1.0 / gain, rate, T, motor_lag_s=lag, dead_time_s=0.03)
+    assert np.all(model.delay == 2) and np.all(model.frac == 0.0)
+    cfg = BenchMPCSettings(drive_limit=drive_limit, setpoint_rate_factor=None)
+    mpc = SetpointMPC(model, servo_mpc_settings(cfg, model, np.full(6, -3.0), np.full(6, 3.0)))
+    target = np.radians(np.full(6, 30.0))
+
+    def periods(servo, commands, worst=0.0, peak=-np.inf):  # the servo under u(k - 2), 200 sub-steps a period
+        path = []
+        for c in commands:
+            for _ in range(200):
+                worst = max(worst, float(np.max(np.abs(gain * (c - servo.m)))))
+                servo.step(c, T / 200)
+                peak = max(peak, float(servo.m[0]))
+            path.append(servo.m[0])
+        return worst, peak, np.array(path)
+
+    servo = EmulatedServos(gain, np.radians(rate), lag, 0.0, np.zeros(6))
+    sent = [np.zeros(6), np.zeros(6)]  # u(k-1), u(k-2)
+    worst, peak, plan_gap = 0.0, -np.inf, None
+    for k in range(60):
+        state = np.concatenate([servo.m, servo.v, np.zeros(6), sent[0], sent[1]])
+        step = mpc.step(state, np.tile(target, (cfg.np_, 1)), sent[0])
+        assert not step.fallback
+        if k == 0:  # the whole first plan open loop: the model's prediction against the servo
+            U = step.solution.u
+            plan = [U[min(m, cfg.nc - 1)] for m in range(cfg.np_)]
+            s, predicted = state.copy(), []
+            aff = model.at(state)
+            for u in plan:
+                s = aff.A @ s + aff.B @ u + aff.c
+                predicted.append(s[0])
+            _, _, actual = periods(EmulatedServos(gain, np.radians(rate), lag, 0.0, np.zeros(6)),
+                                   [np.zeros(6), np.zeros(6)] + plan[:-2])
+            plan_gap = float(np.degrees(np.max(np.abs(np.array(predicted) - actual))))
+        worst, peak, _ = periods(servo, [sent[1]], worst, peak)
+        sent = [np.array(step.u0), sent[0]]
+    assert abs(np.degrees(servo.m[0]) - 30.0) < 0.05  # arrives
+    return worst / np.radians(rate), np.degrees(peak) - 30.0, plan_gap
+
+
+def test_the_drive_limit_keeps_a_ringing_servo_out_of_saturation_so_the_plan_holds():
+    drive, overshoot, gap = _servo_step_run(True)
+    assert drive <= 1.0 + 1e-6  # never saturated
+    assert overshoot < 0.3  # deg on 30 (1 %)
+    assert gap < 0.05  # deg: the linear prediction is the servo's motion
+    drive_free, _, gap_free = _servo_step_run(False)
+    assert drive_free > 1.5  # without it the plan drives the servo into its rate limit
+    assert gap_free > 1.0  # and the servo does not do what the MPC planned
