@@ -63,16 +63,8 @@ class BenchMPCSettings(Settings):
         4.5, "With path_margin_deg: the set point may back off, against the way to the target, by at "
              "most this from the farthest it has been (the braking a servo with a lag needs; the "
              "bench's aim is no reversal above 5 deg)", gt=0.0)
-    setpoint_rate_factor: float | None = setting(
-        1.0, "With an identified servo model (lag or dead time): a set point moves at most this many "
-              "times the identified rate limit per period (None: unbounded), on the joints whose loop "
-              "gain times motor lag is at least setpoint_rate_min_gain_lag", gt=0.0)
-    setpoint_rate_min_gain_lag: float = setting(
-        0.7, "The set-point rate bound applies to joints whose identified loop gain (1 / time constant) "
-             "times motor lag is at least this: a servo that rings on its own from about 0.75 (0: every joint)",
-        ge=0.0)
     drive_limit: bool = setting(
-        False, "With an identified servo model (lag or dead time): keep each servo's predicted drive, "
+        True, "With an identified servo model (lag or dead time): keep each servo's predicted drive, "
                "gain times its error, inside the identified rate limit (the servo never saturates "
                "along the plan, so the linear model holds)")
     rest_step: bool = setting(
@@ -94,7 +86,7 @@ class BenchMPCSettings(Settings):
     landing_tol_deg: float = setting(
         0.05, "Landing: joints resting within this of their target are left alone", gt=0.0)
     landing_capture_deg: float = setting(
-        0.5, "Landing: take a moving joint over from the MPC once holding its set point lets the "
+        1.0, "Landing: take a moving joint over from the MPC once holding its set point lets the "
              "simulated joint rest within this of the target", gt=0.0)
     landing_capture_speed_deg_s: float = setting(
         40.0, "Landing: ... and the simulated joint is slower than this", gt=0.0)

@@ -27,11 +27,13 @@ loop, which takes set points only (``Command.tau_ff`` stays None).
     and ``dy_max = rate T``: linear constraints, so the linear model stays valid; the
     target is held over the horizon). The speed term ``s`` makes the plan decelerate
     before the target: the servo's unmodelled inertia then has little speed left to
-    overshoot with. With an identified servo that rings on its own (loop gain times motor
-    lag at least ``setpoint_rate_min_gain_lag``) the set point itself moves at most
-    ``setpoint_rate_factor`` times the rate limit per period (``du_max``): the model's drive
-    is not clipped at the rate limit, so a set point far ahead of a saturated servo plans a
-    braking it cannot follow. The estimator (:class:`BiasEstimator`) runs the model open loop on
+    overshoot with. With an identified servo (lag or dead time) and ``drive_limit`` (the
+    default) the plan also keeps each servo's drive inside its rate limit,
+    ``|u_in(m) + b - x(m)| <= rate / gain`` with ``u_in`` the set point the servo gets in
+    period ``m`` (:meth:`ServoModel.drive_limit`, the MPC's ``mixed`` limits): the model's
+    drive ``gain * error`` is not clipped at the rate limit, so without it a set point far
+    ahead of a servo that rings on its own planned a braking the saturated servo could not
+    follow. The estimator (:class:`BiasEstimator`) runs the model open loop on
     the set points actually sent and learns the input bias ``b`` (``x+ = a x + (1-a)(u +
     b)``) from the sensors while the model is at rest, which removes calibration error
     and gravity sag (offset-free tracking); during motion the measurement differs from
@@ -263,10 +265,6 @@ class BiasEstimator(Estimator):
         return np.clip(self.bias + np.where(step, innov, 0.0), -lim, lim)
 
 
-#: A joint left out of the set-point rate bound may move this many rate-limit periods' worth in one.
-UNBOUNDED_MOVES = 1.0e6
-
-
 def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarray, upper: np.ndarray) -> MPCSettings:
     """The bench MPC's :class:`MPCSettings` (the input itself held from ``nc`` on)."""
     n = model.n
@@ -274,19 +272,8 @@ def servo_mpc_settings(cfg: BenchMPCSettings, model: ServoModel, lower: np.ndarr
                        u_lo=np.asarray(lower, float), u_hi=np.asarray(upper, float), on_failure="hold",
                        blocking="setpoint",
                        dy_weight=np.full(n, cfg.speed_weight) if cfg.speed_weight > 0.0 else None,
-                       dy_max=model.max_move, du_max=_setpoint_rate_bound(cfg, model),
+                       dy_max=model.max_move,
                        mixed=model.drive_limit() if cfg.drive_limit and not model.first_order else None)
-
-
-def _setpoint_rate_bound(cfg: BenchMPCSettings, model: ServoModel) -> np.ndarray | None:
-    """The set-point move bound per period (n,) rad, or None: ``setpoint_rate_factor`` times the rate
-    limit on the joints with ``gain * lag >= setpoint_rate_min_gain_lag``, the others unbounded."""
-    if model.first_order or cfg.setpoint_rate_factor is None:
-        return None
-    bounded = model.gain * model.lag_s >= cfg.setpoint_rate_min_gain_lag
-    if not np.any(bounded):
-        return None
-    return np.where(bounded, cfg.setpoint_rate_factor, UNBOUNDED_MOVES) * model.max_move
 
 
 class SetpointPath:

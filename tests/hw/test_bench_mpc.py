@@ -227,7 +227,7 @@ def _servo_step_run(drive_limit: bool):
     T, gain, lag, rate = 0.02, 20.0, 0.05, 150.0  # gain x lag 1.0: the servo rings on its own
     model = ServoModel.from_params(1.0 / gain, rate, T, motor_lag_s=lag, dead_time_s=0.03)
     assert np.all(model.delay == 2) and np.all(model.frac == 0.0)
-    cfg = BenchMPCSettings(drive_limit=drive_limit, setpoint_rate_factor=None)
+    cfg = BenchMPCSettings(drive_limit=drive_limit)
     mpc = SetpointMPC(model, servo_mpc_settings(cfg, model, np.full(6, -3.0), np.full(6, 3.0)))
     target = np.radians(np.full(6, 30.0))
 

@@ -135,31 +135,12 @@ def test_no_chatter_on_servos_it_was_not_tuned_on(family):
     assert r.largest_reversal_deg <= 5.0 and r.largest_excursion_deg <= 1.5, r
 
 
-def test_the_set_point_rate_bound_holds_only_the_servos_that_ring():
-    """``setpoint_rate_factor`` bounds the set point's move per period on joints whose loop gain
-    times motor lag reaches ``setpoint_rate_min_gain_lag``; the others stay unbounded."""
-    from flexctl.control.servo_model import ServoModel
-    from flexctl.hw.settings import BenchMPCSettings
-    from flexctl.hw.strategies import _setpoint_rate_bound
-
-    tau = np.array([0.08, 0.04, 0.2, 0.05, 0.08, 0.08])
-    lag = np.array([0.0, 0.062, 0.043, 0.03, 0.0, 0.0])  # gain x lag: 0, 1.55, 0.215, 0.6, 0, 0
-    model = ServoModel.from_params(tau, 200.0, 0.02, motor_lag_s=lag, dead_time_s=0.04)
-    cfg = BenchMPCSettings(setpoint_rate_factor=1.0, setpoint_rate_min_gain_lag=0.7)
-    bound = _setpoint_rate_bound(cfg, model)
-    assert bound[1] == pytest.approx(R(200.0) * 0.02)  # 1.55: bounded at the rate limit
-    assert np.all(bound[[0, 2, 3, 4, 5]] >= 1e5 * R(200.0) * 0.02)  # the rest: no bound in effect
-    assert _setpoint_rate_bound(BenchMPCSettings(setpoint_rate_factor=None), model) is None
-    first = ServoModel.from_params(tau, 200.0, 0.02)  # the first-order model: no bound at all
-    assert _setpoint_rate_bound(cfg, first) is None
-
-
 @pytest.mark.slow
-def test_a_servo_that_rings_on_its_own_is_landed_with_its_set_point_rate_bounded():
+def test_a_servo_that_rings_on_its_own_lands_without_overshoot_with_its_drive_limited():
     """Drawn family 4 (joint 3: 24.5 /s, 62 ms lag, gain x lag 1.53, damping 0.41), seed 0:
-    the default (set point moving at most the servo's rate limit per period on that joint)
-    against the same run without the bound. Measured: 10 of 12 segments within 0.1 deg and
-    1 % against 8, worst 0.18 against 0.56 deg (`pd`: 0.34)."""
+    the default (the MPC keeps each servo's predicted drive inside its rate limit) against
+    the same run without the drive limit. Measured: 10 of 12 segments within 0.1 deg and 1 %
+    against 8, worst overshoot 0.54 % against 7.2 % (`pd`: 13.8 %)."""
     from flexctl.config.schema import load_config
     from flexctl.hw.emulator import draw_servo_family
     from flexctl.hw.family_check import check_family
@@ -169,8 +150,9 @@ def test_a_servo_that_rings_on_its_own_is_landed_with_its_set_point_rate_bounded
     cfg = load_config(ROOT / "configs" / "learm.yaml")
     em = cfg.hw.emulator.model_copy(update=draw_servo_family(np.random.default_rng(4)))
     hw = cfg.hw.model_copy(update={"emulator": em})
-    bounded = check_family(cfg.model_copy(update={"hw": hw}), (0,)).runs[0]
-    free = hw.model_copy(update={"mpc": hw.mpc.model_copy(update={"setpoint_rate_factor": None})})
-    unbounded = check_family(cfg.model_copy(update={"hw": free}), (0,)).runs[0]
-    assert bounded.segments_ok >= 10 and bounded.segments_ok > unbounded.segments_ok, (bounded, unbounded)
-    assert bounded.worst_error_deg < min(unbounded.worst_error_deg, bounded.pd_worst_error_deg), (bounded, unbounded)
+    limited = check_family(cfg.model_copy(update={"hw": hw}), (0,)).runs[0]
+    free = hw.model_copy(update={"mpc": hw.mpc.model_copy(update={"drive_limit": False})})
+    unlimited = check_family(cfg.model_copy(update={"hw": free}), (0,)).runs[0]
+    assert limited.segments_ok >= 10 and limited.segments_ok > unlimited.segments_ok, (limited, unlimited)
+    assert limited.worst_overshoot_pct <= 1.0 < unlimited.worst_overshoot_pct, (limited, unlimited)
+    assert limited.worst_error_deg < limited.pd_worst_error_deg, limited
