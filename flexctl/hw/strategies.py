@@ -340,6 +340,9 @@ class ServoHierarchicalStrategy(StrategyBase):
     def reset(self, ctx: BenchContext) -> None:
         self.ctx = ctx
         self.mpc = SetpointMPC(ctx.servo, servo_mpc_settings(self.cfg, ctx.servo, ctx.lower, ctx.upper))
+        # a throwaway solve loads the compiled kernels and the QP solver now (0.1 s), not in period 0
+        SetpointMPC(ctx.servo, self.mpc.s).step(ctx.servo.state(ctx.servo.initial(ctx.q0), np.zeros(ctx.servo.n)),
+                                                np.tile(ctx.target_q[0], (self.cfg.np_, 1)), np.asarray(ctx.q0, float))
         self.estimator = BiasEstimator(ctx.servo, self.cfg, ctx.q0, ctx.measured)
         self.u_prev = np.array(ctx.q0, dtype=float)
         self.last_ok = True
