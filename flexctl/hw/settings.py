@@ -157,7 +157,7 @@ class IdentifySettings(Settings):
     step goes the way the joint limits leave room for, and shrinks to fit them.
 
     Then the deadband experiment, towards the same side: a staircase over
-    ``2 * deadband_span_deg`` in steps of about ``deadband_step_deg`` (2 us on the LeArm),
+    ``2 * deadband_span_deg`` in steps of about ``deadband_step_deg`` (1 us on the LeArm),
     each held ``deadband_dwell_s``, up and the same way back down. Going up the servo stops
     up to a deadband short of its command, going down up to a deadband past it, so the
     hysteresis holds the band's width. ``deadband_span_deg`` must well exceed the deadband
@@ -167,7 +167,7 @@ class IdentifySettings(Settings):
     ``sweep_start_hz`` to ``sweep_end_hz`` over ``sweep_s``, on the large step's side. The
     closed loop's resonance tells the servo's motor lag from the bench's dead time. Its
     top speed, ``2 pi sweep_end_hz sweep_amplitude_deg`` (75 deg/s with the defaults),
-    should stay below the servo's rate limit. About 11 s per joint with the defaults (4 s of them the sweep).
+    should stay below the servo's rate limit. About 14.5 s per joint with the defaults (4 s of them the sweep).
     """
 
     small_step_deg: float = setting(6.0, "Small step and back: the linear response (deg)", gt=0.0, le=20.0)
@@ -175,7 +175,9 @@ class IdentifySettings(Settings):
     ramp_speed_deg_s: float = setting(100.0, "Ramp back after the large step (deg/s)", gt=0.0, le=500.0)
     hold_s: float = setting(0.6, "Each level held this long (s)", ge=0.2, le=5.0)
     deadband_span_deg: float = setting(1.0, "Deadband staircase: half its span (deg)", gt=0.0, le=5.0)
-    deadband_step_deg: float = setting(0.18, "Deadband staircase: step (deg)", gt=0.0, le=2.0)
+    deadband_step_deg: float = setting(
+        0.09, "Deadband staircase: step (deg); small, so that a servo with a lag hardly coasts past "
+              "the band's edge", gt=0.0, le=2.0)
     deadband_dwell_s: float = setting(0.16, "Deadband staircase: each step held this long (s)",
                                       ge=0.04, le=2.0)
     sweep_amplitude_deg: float = setting(3.0, "Frequency sweep: amplitude (deg; 0 = no sweep)", ge=0.0, le=10.0)
