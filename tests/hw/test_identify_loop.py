@@ -145,9 +145,9 @@ def test_identify_finds_the_loop_of_servos_it_was_not_developed_on(family):
     Per joint 2-4: the time constant within 10 %, the rate limit within 10 % where the large
     step reaches it, the lag within 10 ms (a lag of 15 ms or less may be left in the dead
     time: it is then not kept), and lag plus dead time within 10 ms of the true lag plus
-    the bench's own delay (measured without a fit, :func:`_bench_delay_s`); the play within
-    0.06 deg and the deadband within 0.1 deg of the truth (measured on these two families:
-    0.03 and 0.07 deg at worst; on families 2-9, 0.11 and 0.09).
+    the bench's own delay (measured without a fit, :func:`_bench_delay_s`); the play and the
+    deadband within 0.05 deg of the truth (measured with the staircase in 1 us steps on these
+    two families: 0.02 and 0.013 deg at worst; on families 6-9, 0.086 and 0.048).
     """
     from flexctl.hw.bringup import simulated_bringup
 
@@ -165,5 +165,5 @@ def test_identify_finds_the_loop_of_servos_it_was_not_developed_on(family):
         if lag > 0.015 or sm["motor_lag_s"][i] > 0.0:
             assert sm["motor_lag_s"][i] == pytest.approx(lag, abs=0.010), (j, sm)
         assert sm["motor_lag_s"][i] + sm["dead_time_s"][i] == pytest.approx(lag + delay, abs=0.010), (j, delay, sm)
-        assert sm["backlash_deg"][i] == pytest.approx(em.backlash_deg[i], abs=0.06), (j, sm)
-        assert sm["deadband_deg"][i] == pytest.approx(em.deadband_deg[i], abs=0.10), (j, sm)
+        assert sm["backlash_deg"][i] == pytest.approx(em.backlash_deg[i], abs=0.05), (j, sm)
+        assert sm["deadband_deg"][i] == pytest.approx(em.deadband_deg[i], abs=0.05), (j, sm)
