@@ -36,8 +36,8 @@ import numpy as np
 from flexctl.core.kernels import condense_affine, condensed_qp, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
-__all__ = ["AffineModel", "Prediction", "condense", "MixedLimit", "MPCProblem", "MPCSolution", "qp_data", "output_moves",
-           "solve_condensed"]
+__all__ = ["AffineModel", "Prediction", "condense", "MixedLimit", "MPCProblem", "MPCSolution", "qp_data",
+           "output_moves", "mixed_rows", "solve_condensed"]
 
 
 @dataclass(frozen=True)

@@ -174,8 +174,9 @@ class MPCSettings:
     (:mod:`flexctl.control.linear_mpc`); both off by default (the paper's MPC).
     ``mixed`` (a :class:`flexctl.control.linear_mpc.MixedLimit`) bounds a linear map of
     the predicted state and set point at every step; a solve it makes infeasible is
-    repeated without it (counted as ``mixed_relaxed``). The horizons, weights and bounds have no defaults here: the config sections that
-    set them (``control.mpc``, ``hw.mpc``) hold them.
+    repeated without it (counted as ``mixed_relaxed``). The horizons, weights and bounds
+    have no defaults here: the config sections that set them (``control.mpc``,
+    ``hw.mpc``) hold them.
     """
 
     np_: int
