@@ -273,3 +273,25 @@ def test_the_drive_limit_keeps_a_ringing_servo_out_of_saturation_so_the_plan_hol
     drive_free, _, gap_free = _servo_step_run(False)
     assert drive_free > 1.5  # without it the plan drives the servo into its rate limit
     assert gap_free > 1.0  # and the servo does not do what the MPC planned
+
+
+def test_drive_limit_rows_are_the_error_each_servo_sees():
+    """``E s + F u`` is ``u_in + b - x`` per joint: ``u_in`` the set point sent now (no dead
+    time) or the one sent ``D`` periods ago (the state's queue), for a first-order model too."""
+    rng = np.random.default_rng(3)
+    dead = np.array([0.0, 0.01, 0.03, 0.05, 0.0, 0.07])  # 0, 1, 2, 3, 0 and 4 periods (T 20 ms, half added)
+    model = ServoModel.from_params(0.06, 200.0, 0.02, motor_lag_s=0.03, dead_time_s=dead)
+    n, D = 6, model.delay
+    assert D.tolist() == [0, 1, 2, 3, 0, 4] and np.all(model.frac == 0.0)
+    x, v, b = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+    queue = rng.normal(size=(4, n))  # u(k-1) .. u(k-4)
+    u = rng.normal(size=n)
+    s = np.concatenate([x, v, b, queue.reshape(-1)])
+    lim = model.drive_limit()
+    u_in = np.array([u[j] if D[j] == 0 else queue[D[j] - 1, j] for j in range(n)])
+    assert np.allclose(lim.E @ s + lim.F @ u, u_in + b - x, atol=1e-15)
+    assert np.allclose(lim.limit, np.radians(200.0) * 0.06)  # rate x time constant: the error at full drive
+    first = ServoModel.from_params(0.06, 200.0, 0.02)
+    lim1 = first.drive_limit()
+    assert np.allclose(lim1.E @ np.concatenate([x, b]) + lim1.F @ u, u + b - x, atol=1e-15)
+    assert np.allclose(lim1.limit, np.radians(200.0) * 0.06)  # rate x time constant
