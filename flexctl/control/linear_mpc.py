@@ -22,8 +22,8 @@ linear model inside the range where it holds). The LeArm bench uses both.
 ``mixed`` (a :class:`MixedLimit`) bounds a linear map of the predicted state and the input
 at each step, ``|E x(m) + F u(m)| <= limit`` for ``m = 0 .. np_ - 1`` (rows that no decision
 reaches are left out): the bench keeps each servo's drive inside its rate limit with it.
-It needs the model condensed with ``E`` as its output (:func:`condense` of
-``AffineModel(A, B, c, E)``, passed to :func:`solve_condensed` as ``mixed_pred``).
+It needs its rows condensed (:func:`condense_mixed`, passed to :func:`solve_condensed` as
+``mixed_pred``).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from flexctl.core.kernels import condense_affine, condensed_qp, toeplitz_apply
 from flexctl.core.qp import QPResult, solve_qp
 
 __all__ = ["AffineModel", "Prediction", "condense", "MixedLimit", "MPCProblem", "MPCSolution", "qp_data",
-           "output_moves", "mixed_rows", "solve_condensed"]
+           "output_moves", "MixedPrediction", "condense_mixed", "mixed_rows", "solve_condensed"]
 
 
 @dataclass(frozen=True)
@@ -173,10 +173,7 @@ def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = 
     if pred.C is None:
         raise ValueError("output moves need the output map C of condense() in the Prediction")
     ny = pred.ny
-    y_free = pred.Fx @ x0 + pred.f
-    if u_ff is not None:
-        y_free = y_free + toeplitz_apply(pred.impulse, np.ascontiguousarray(u_ff, dtype=float)
-                                         .reshape(pred.np_, pred.nu))
+    y_free = _free_response(pred, x0, u_ff)
     free = y_free.copy()
     free[ny:] -= y_free[:-ny]
     free[:ny] -= pred.C @ x0
@@ -185,26 +182,51 @@ def output_moves(pred: Prediction, x0: np.ndarray, *, u_ff: np.ndarray | None = 
     return Gy, free
 
 
-def mixed_rows(mixed_pred: Prediction, x0: np.ndarray, mixed: MixedLimit, *, u_ff: np.ndarray | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """``E x(m) + F u(m)``, m = 0 .. np_ - 1, as ``Ge U + free``: ``Ge`` (np_ k, nc nu), ``free`` (np_ k,).
-
-    ``mixed_pred`` is the model condensed with ``E`` as its output; ``U`` and ``u_ff`` as in
-    :func:`qp_data` (``u(m) = u_ff(m) + U(min(m, nc - 1))``).
-    """
-    E, F = np.asarray(mixed.E, dtype=float), np.asarray(mixed.F, dtype=float)
-    k, np_, nc, nu = E.shape[0], mixed_pred.np_, mixed_pred.nc, mixed_pred.nu
-    uff = np.zeros((np_, nu)) if u_ff is None else np.asarray(u_ff, dtype=float).reshape(np_, nu)
-    e_free = mixed_pred.Fx @ x0 + mixed_pred.f
+def _free_response(pred: Prediction, x0: np.ndarray, u_ff: np.ndarray | None) -> np.ndarray:
+    """The stacked outputs (np_ ny,) from ``x0`` with every decision zero (``u_ff`` applied, if given)."""
+    y = pred.Fx @ x0 + pred.f
     if u_ff is not None:
-        e_free = e_free + toeplitz_apply(mixed_pred.impulse, np.ascontiguousarray(uff))
-    free = np.concatenate([E @ x0, e_free[:(np_ - 1) * k]]) + (uff @ F.T).reshape(-1)
-    Ge = np.zeros((np_ * k, nc * nu))
-    Ge[k:] = mixed_pred.Fu[:(np_ - 1) * k]
+        y = y + toeplitz_apply(pred.impulse, np.ascontiguousarray(u_ff, dtype=float).reshape(pred.np_, pred.nu))
+    return y
+
+
+@dataclass(frozen=True)
+class MixedPrediction:
+    """A :class:`MixedLimit`'s rows condensed: ``E x(m) + F u(m)`` (m = 0 .. np_ - 1) is
+    ``G U + free``, ``G`` (np_ k, nc nu) the same at every state (:func:`condense_mixed`)."""
+
+    pred: Prediction  # the model condensed with E as its output
+    G: np.ndarray
+
+
+def condense_mixed(model: AffineModel, mixed: MixedLimit, np_: int, nc: int) -> MixedPrediction:
+    """Condense ``mixed``'s rows over the horizon of :func:`condense` (``U`` as in :func:`qp_data`:
+    ``u(m) = u_ff(m) + U(min(m, nc - 1))``)."""
+    E, F = np.asarray(mixed.E, dtype=float), np.asarray(mixed.F, dtype=float)
+    pred = condense(AffineModel(model.A, model.B, model.c, E), np_, nc)
+    k, nu = E.shape[0], pred.nu
+    G = np.zeros((np_ * k, nc * nu))
+    G[k:] = pred.Fu[:(np_ - 1) * k]  # E x(m) for m >= 1; E x(0) no decision reaches
     for m in range(np_):
         j = min(m, nc - 1)
-        Ge[m * k:(m + 1) * k, j * nu:(j + 1) * nu] += F
-    return Ge, free
+        G[m * k:(m + 1) * k, j * nu:(j + 1) * nu] += F
+    G.setflags(write=False)
+    return MixedPrediction(pred, G)
+
+
+def mixed_rows(mixed_pred: MixedPrediction, x0: np.ndarray, mixed: MixedLimit, *, u_ff: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``E x(m) + F u(m)``, m = 0 .. np_ - 1, as ``G U + free``: ``G`` (np_ k, nc nu), ``free`` (np_ k,).
+
+    ``mixed_pred`` from :func:`condense_mixed`; ``U`` and ``u_ff`` as in :func:`qp_data`.
+    """
+    E, F, pred = np.asarray(mixed.E, dtype=float), np.asarray(mixed.F, dtype=float), mixed_pred.pred
+    k = E.shape[0]
+    e_free = _free_response(pred, x0, u_ff)
+    free = np.concatenate([E @ x0, e_free[:(pred.np_ - 1) * k]])
+    if u_ff is not None:
+        free += (np.asarray(u_ff, dtype=float).reshape(pred.np_, pred.nu) @ F.T).reshape(-1)
+    return mixed_pred.G, free
 
 
 def _qp_terms(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray, prob: MPCProblem,
@@ -256,7 +278,7 @@ def qp_data(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarra
 
 def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: np.ndarray,
                     prob: MPCProblem, *, u_ff: np.ndarray | None = None, tol: float = 1e-9,
-                    unconstrained_first: bool = False, mixed_pred: Prediction | None = None) -> MPCSolution:
+                    unconstrained_first: bool = False, mixed_pred: MixedPrediction | None = None) -> MPCSolution:
     """Solve one condensed MPC problem with Clarabel.
 
     Parameters
@@ -274,8 +296,8 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
     unconstrained_first : bool
         Return the unconstrained optimum without Clarabel when it violates no bound
         (exact: see :mod:`flexctl.core.qp`).
-    mixed_pred : Prediction, optional
-        The model condensed with ``prob.mixed.E`` as output; required with ``prob.mixed``.
+    mixed_pred : MixedPrediction, optional
+        ``prob.mixed``'s rows condensed (:func:`condense_mixed`); required with ``prob.mixed``.
 
     Returns an :class:`MPCSolution` whose ``u`` (nc, nu) are the actual inputs
     u(0) .. u(nc-1), or None when the solve failed; ``qp.reason`` says why. Never
@@ -296,7 +318,7 @@ def solve_condensed(pred: Prediction, x0: np.ndarray, ref: np.ndarray, u_prev: n
         rows.append((*moves, np.tile(np.asarray(prob.dy_max, dtype=float), np_)))
     if prob.mixed is not None:
         if mixed_pred is None:
-            raise ValueError("mixed limits need the model condensed with their E (mixed_pred)")
+            raise ValueError("mixed limits need their rows condensed (mixed_pred, condense_mixed)")
         rows.append((*mixed_rows(mixed_pred, x0, prob.mixed, u_ff=u_ff), np.tile(np.asarray(prob.mixed.limit, float), np_)))
     for Gr, free, lim in rows:
         reached = np.any(Gr, axis=1)  # rows no decision reaches (a dead time): what the past committed

@@ -31,8 +31,8 @@ from typing import Protocol
 
 import numpy as np
 
-from flexctl.control.linear_mpc import (AffineModel, MixedLimit, MPCProblem, MPCSolution, Prediction, condense,
-                                       solve_condensed)
+from flexctl.control.linear_mpc import (AffineModel, MixedLimit, MixedPrediction, MPCProblem, MPCSolution,
+                                       Prediction, condense, condense_mixed, solve_condensed)
 from flexctl.control.pd import PDGains, pd_feedback_matrix
 from flexctl.core.kernels import closed_loop_sample, modal_prep, modal_substep
 from flexctl.core.plant import FlexibleJointPlant, split_state
@@ -233,7 +233,7 @@ class SetpointMPC:
                                   np.asarray(settings.u_lo, float), np.asarray(settings.u_hi, float),
                                   _opt(settings.du_max), _opt(settings.dy_weight), _opt(settings.dy_max),
                                   settings.mixed)
-        self._condensed: tuple[AffineModel, Prediction, Prediction | None] | None = None
+        self._condensed: tuple[AffineModel, Prediction, MixedPrediction | None] | None = None
         self.mixed_relaxed = 0
         self.status = Counter()
         self.methods = Counter()
@@ -257,8 +257,7 @@ class SetpointMPC:
             pred, pred_mixed = self._condensed[1:]
         else:
             pred = condense(aff, self.s.np_, self.s.nc)
-            pred_mixed = (None if mixed is None else
-                          condense(AffineModel(aff.A, aff.B, aff.c, mixed.E), self.s.np_, self.s.nc))
+            pred_mixed = None if mixed is None else condense_mixed(aff, mixed, self.s.np_, self.s.nc)
             self._condensed = (aff, pred, pred_mixed)
         t1 = time.perf_counter()
         ff = u_ff if self.s.blocking == "offset" else None

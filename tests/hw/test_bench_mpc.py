@@ -175,7 +175,7 @@ def test_mixed_limits_hold_along_the_plan_and_agree_with_a_reference_solver():
     """``|E x(m) + F u(m)| <= limit``: the condensed QP against SLSQP on the step-by-step rollout."""
     from scipy.optimize import minimize
 
-    from flexctl.control.linear_mpc import AffineModel, MixedLimit, MPCProblem, condense, solve_condensed
+    from flexctl.control.linear_mpc import MixedLimit, MPCProblem, condense, condense_mixed, solve_condensed
 
     rng = np.random.default_rng(7)
     model, x0, ref, u_prev = _random_problem(rng)
@@ -196,7 +196,7 @@ def test_mixed_limits_hold_along_the_plan_and_agree_with_a_reference_solver():
     limit = np.full(3, 0.5 * np.abs(rows(free.u)).max())  # half the unconstrained plan's largest: active
     prob = MPCProblem(qw, rw, np.full(2, -9.0), np.full(2, 9.0), mixed=MixedLimit(E, F, limit))
     got = solve_condensed(condense(model, np_, nc), x0, ref, u_prev, prob, tol=1e-12, unconstrained_first=True,
-                          mixed_pred=condense(AffineModel(model.A, model.B, model.c, E), np_, nc))
+                          mixed_pred=condense_mixed(model, prob.mixed, np_, nc))
     assert got.ok and got.qp.method == "clarabel"
     assert np.abs(rows(got.u)).max() <= limit[0] * (1 + 1e-7)
     assert np.abs(rows(got.u)).max() >= limit[0] * (1 - 1e-7)  # and it binds
