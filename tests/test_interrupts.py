@@ -254,6 +254,17 @@ def test_run_tasks_logs_each_task_and_skips_the_logged_ones(tmp_path):
     assert out == [1, 4, 9] and ran == [2] and resumed.missing() == {}
 
 
+def test_a_task_on_disk_counts_though_the_interrupt_came_before_its_entry(tmp_path):
+    """A signal between a task's synced line and its in-memory entry: the kept run counts the line."""
+    j = TaskJournal(tmp_path / TASKS_FILE)
+    j.expect("draws", ["0", "1"])
+    with open(tmp_path / TASKS_FILE, "a") as fh:  # the line is on disk, the entry is not
+        fh.write(json.dumps({"part": "draws", "key": "0", "value": 7}) + "\n")
+    assert j.finished() == 0
+    j.settle()
+    assert j.finished() == 1 and j.done("draws") == {"0": 7} and j.missing() == {"draws": ["1"]}
+
+
 @pytest.mark.slow
 def test_reproduce_keeps_finished_sections_and_resumes(tmp_path):
     out = tmp_path / "paper"

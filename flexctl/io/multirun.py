@@ -119,6 +119,17 @@ class TaskJournal:
     def close(self) -> None:
         self._fh.close()
 
+    def settle(self) -> None:
+        """Close, and take the finished tasks from the file (what ``--resume`` will read).
+
+        An interrupt can land between a task's line reaching the disk and its entry here;
+        after this, :meth:`finished` and :meth:`missing` count exactly what is on disk.
+        """
+        self.close()
+        self._done = {}
+        for row in read_journal(self.path):
+            self._done.setdefault(row["part"], {})[row["key"]] = row.get("value")
+
 
 @dataclass
 class MultiRun:
@@ -224,12 +235,14 @@ def multi_run_dir(out: str | os.PathLike, manifest: Manifest, *, overwrite: bool
     run: MultiRun | None = None
 
     def keep(stage: Path, exc: BaseException) -> bool:
-        if run is None or run.journal.finished() == 0:
+        if run is None:
+            return False
+        run.journal.settle()
+        if run.journal.finished() == 0:
             return False  # nothing finished: nothing worth keeping
         missing = run.journal.missing()
         run.kept = {"folder": out, "finished": run.journal.finished(),
                     "missing": sum(len(v) for v in missing.values())}
-        run.journal.close()
         manifest.extra.update({"status": "interrupted", "signal": "SIGTERM" if isinstance(exc, Terminated)
                                else "SIGINT", "finished": run.journal.finished(), "missing": missing})
         manifest.finish().write(stage)
