@@ -152,3 +152,24 @@ def test_do_no_harm_under_an_unmodelled_spring_damping(motion):
     sc = _scenario(motion, plant={"spring_damping_nm_s_rad": 50.0})
     runs = _run(sc, [], ["hierarchical-ff", "feedforward"])
     assert _sse(runs["hierarchical-ff"]) <= 1.2 * _sse(runs["feedforward"])
+
+
+@pytest.mark.slow
+def test_speed_offsets_settle_exact_sensing_offset_free_under_a_stiffness_error():
+    """Stiffness 1.9x, link masses 0.8x, rotor inertia 1.45x, exact sensing: the option settles the hold.
+
+    With two torque states per joint against four measured outputs (two angles, two speeds) the
+    filter keeps innovations it cannot explain; at the default settings the hold then rings at
+    up to 0.3 mm (tuned: a stationary offset of 0.01-0.04 mm, docs/control.md, point 11). An
+    offset on each measured speed (``speed_offsets``, off by default) gives as many disturbance
+    states as measured outputs, the condition for offset-free estimation.
+    """
+    plant = {"stiffness_scale": 1.9, "link_mass_scale": 0.8, "motor_inertia_scale": 1.45}
+    runs = {so: _run(_scenario("reach", [f"control.mpc_ff.speed_offsets={so}"], plant), [],
+                     ["hierarchical-ff", "feedforward"]) for so in ("true", "false")}
+    hold_end = runs["true"]["feedforward"].t >= runs["true"]["feedforward"].t[-1] - 1.0
+    new, old = _err_mm(runs["true"]["hierarchical-ff"]), _err_mm(runs["false"]["hierarchical-ff"])
+    assert old[hold_end].max() > 0.1  # without the speed offsets the hold rings
+    assert new[hold_end].max() < 0.005 and new[-1] < new[hold_end][0]  # with them it settles
+    assert _sse(runs["true"]["hierarchical-ff"]) < 0.5 * _sse(runs["false"]["hierarchical-ff"]) \
+        < 0.1 * _sse(runs["true"]["feedforward"])

@@ -159,8 +159,15 @@ class TrackingSettings(Settings):
         0.5, "Prior std of the rotor inertia errors, as a fraction of the nominal rotor inertia", gt=0.0)
     rotor_inertia_walk_rel: float = setting(
         0.0, "Random-walk step of the rotor inertia errors per sample, as a fraction of the nominal", ge=0.0)
+    speed_offsets: bool = setting(
+        False, "Also estimate an offset on each measured speed: the model's one-sample prediction of a link it has "
+               "wrong can then differ from the measured speed without biasing the torques (docs/control.md)")
+    speed_offset_walk_std_rad_s: float = setting(
+        2.0e-4, "Random-walk step of the speed offsets per sample (rad/s)", gt=0.0)
+    speed_offset_prior_rad_s: float = setting(
+        1.0e-6, "Prior std of the speed offsets at the start (rad/s)", gt=0.0)
 
 
 V1_PRESET: dict = {"sensor_noise": "estimated", "delay_model": False, "rest_start": False, "startup_ramp_s": 0.0,
-                   "trust": False}
+                   "trust": False, "speed_offsets": False}
 """The settings that make ``hierarchical-ff-v1``: the hierarchy as first built (docs/control.md)."""

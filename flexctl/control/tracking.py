@@ -63,7 +63,7 @@ changes what it optimises:
    docs/control.md and docs/robustness.md.
 
 Points 7-10 make it do no harm off the paper case (docs/control.md, "Doing no harm"; all off in
-:data:`V1_PRESET`, the strategy ``hierarchical-ff-v1``):
+:data:`V1_PRESET`, the strategy ``hierarchical-ff-v1``); point 11 is an option, off by default:
 
 7. **Declared sensor.** The measurement noise is the run's declared :class:`SensorModel` (noise
    std, encoder rounding c^2/12 with its correlation time, speeds differenced over a PD update:
@@ -76,6 +76,14 @@ Points 7-10 make it do no harm off the paper case (docs/control.md, "Doing no ha
 10. **Trust.** :class:`TrustMonitor` compares the measured terminal deviation with the one the
    feed-forward alone would have left (the measurement less the model's response to the
    corrections sent) and scales the corrections down while they make it worse.
+11. **Speed offsets** (``speed_offsets``, off; torque prior only). An offset per measured speed (2n
+   random-walk states, ``measured speed = true + offset``): with them the filter has as many
+   disturbance states (2n torques, 2n offsets) as measured outputs (2n angles, 2n speeds), the
+   condition for offset-free estimation. Without them a model that cannot reproduce the true
+   arm's rest (a stiffness error) leaves constant innovations, a stationary point at which the
+   terminal point stays off (0.01-0.04 mm tuned) or the hold rings (0.3 mm at the defaults).
+   Not the default: under measurement noise with a compute delay they can let the hold drift
+   away late (docs/control.md).
 """
 
 from __future__ import annotations
@@ -190,12 +198,16 @@ class DeviationKalman(Estimator):
         self.offsets = cfg.disturbance == "measurement_offset"
         nd = 2 * n
         self.nb = n if (cfg.rotor_inertia and rotor_inertia_kg_m2 is not None) else 0
-        self.nd, self.N = nd, 4 * n + nd + self.nb
+        # offsets of the measured speeds (module doc, point 11); the offset prior has its own on the angles
+        self.ns = 2 * n if cfg.speed_offsets and not self.offsets else 0
+        self.nd, self.N = nd, 4 * n + nd + self.nb + self.ns
+        self._rotor = slice(4 * n + nd, 4 * n + nd + self.nb)
         sa, T = cfg.process_accel_std_rad_s2, dt_s
         walk = np.full(nd, cfg.offset_walk_std_rad) if self.offsets else np.full(nd, cfg.torque_walk_std_nm)
         J = np.zeros(0) if not self.nb else np.asarray(rotor_inertia_kg_m2, dtype=float)
         self.Qd = np.diag(np.r_[np.full(2 * n, (sa * T * T / 2) ** 2), np.full(2 * n, (sa * T) ** 2), walk ** 2,
-                                (cfg.rotor_inertia_walk_rel * J) ** 2])
+                                (cfg.rotor_inertia_walk_rel * J) ** 2,
+                                np.full(self.ns, cfg.speed_offset_walk_std_rad_s ** 2)])
         self.P_rotor0 = (cfg.rotor_inertia_std_rel * J) ** 2
         v_link = np.full(n, cfg.velocity_noise_std_rad_s)
         if cfg.alias_link_modes:  # link spring modes above the sample's Nyquist frequency ring unpredictably
@@ -211,6 +223,8 @@ class DeviationKalman(Estimator):
         self.Hm[:, :4 * n] = np.eye(4 * n)
         if self.offsets:
             self.Hm[:2 * n, 4 * n:6 * n] = np.eye(2 * n)  # measured angles = true + offset
+        if self.ns:
+            self.Hm[2 * n:, self.N - self.ns:] = np.eye(2 * n)  # measured speeds = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
         self.adaptive = cfg.adaptive and not self.offsets
         self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
@@ -252,7 +266,8 @@ class DeviationKalman(Estimator):
             M[5 * n:6 * n] = -M[4 * n:5 * n]                   # motor: +K (dtheta - dq)
         self.z = M @ e_meas
         self.P = M @ self.R_filter @ M.T
-        self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0])
+        self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0,
+                                                np.full(self.ns, (self.cfg.speed_offset_prior_rad_s) ** 2)])
 
     def true_deviation(self, e_meas: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The measured deviation (4n,) less the estimated measurement offsets (offset prior only)."""
@@ -287,7 +302,7 @@ class DeviationKalman(Estimator):
         const = B @ -d[n:] if self.offsets else self.E @ d
         if not self.nb:
             return const, None
-        return const, (accel * -z[6 * n:]) @ self.E[:, n:].T
+        return const, (accel * -z[self._rotor]) @ self.E[:, n:].T
 
     def _transition(self, A: np.ndarray, B: np.ndarray, accel: np.ndarray | None) -> np.ndarray:
         n, N = self.n, self.N
@@ -298,7 +313,7 @@ class DeviationKalman(Estimator):
         else:
             F[:4 * n, 4 * n:6 * n] = self.E
         if self.nb and accel is not None:
-            F[:4 * n, 6 * n:] = self.E[:, n:] * -accel  # motor torque -dJ a
+            F[:4 * n, self._rotor] = self.E[:, n:] * -accel  # motor torque -dJ a
         return F
 
     def predict(self, u: np.ndarray, model: tuple[np.ndarray, ...] | None = None) -> None:
@@ -426,7 +441,9 @@ class DeviationKalman(Estimator):
                 "jump_updates": self.jumps, "bias_updates": self.biased,
                 "final_disturbance_estimate": None if self.z is None else self.z[4 * self.n:6 * self.n].tolist(),
                 "final_rotor_inertia_error_kg_m2": None if self.z is None or not self.nb
-                else self.z[6 * self.n:].tolist(),
+                else self.z[self._rotor].tolist(),
+                "final_speed_offsets_rad_s": None if self.z is None or not self.ns
+                else self.z[self.N - self.ns:].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
