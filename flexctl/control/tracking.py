@@ -267,7 +267,7 @@ class DeviationKalman(Estimator):
         self.z = M @ e_meas
         self.P = M @ self.R_filter @ M.T
         self.P[4 * n:, 4 * n:] += np.diag(np.r_[np.diag(self.Qd)[4 * n:4 * n + self.nd] * 100, self.P_rotor0,
-                                                np.full(self.ns, (self.cfg.speed_offset_prior_rad_s) ** 2)])
+                                                np.full(self.ns, self.cfg.speed_offset_prior_rad_s ** 2)])
 
     def true_deviation(self, e_meas: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The measured deviation (4n,) less the estimated measurement offsets (offset prior only)."""

@@ -309,17 +309,14 @@ def _hierarchical_ff(sc: Scenario) -> Strategy:
                                   _tracking_settings(sc), sc.cfg.control.baselines.reference_timing, sc.sensor)
 
 
-def _hierarchical_ff_preset(name: str, preset: str) -> Callable[[Scenario], Strategy]:
-    """A ``hierarchical-ff`` under a preset of :mod:`flexctl.control.settings` (``V1_PRESET``, ...)."""
-    def make(sc: Scenario) -> Strategy:
-        from flexctl.control import settings
-        from flexctl.sim.strategies import FeedforwardMPCStrategy
+def _hierarchical_ff_v1(sc: Scenario) -> Strategy:
+    from flexctl.control.settings import V1_PRESET
+    from flexctl.sim.strategies import FeedforwardMPCStrategy
 
-        mpc = sc.cfg.control.mpc
-        return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
-                                      _tracking_settings(sc, getattr(settings, preset)), sc.cfg.control.baselines.reference_timing,
-                                      sc.sensor, name)
-    return make
+    mpc = sc.cfg.control.mpc
+    return FeedforwardMPCStrategy(sc.target.derivatives, mpc_settings(mpc, sc.model.n, sc.settings.dt_s),
+                                  _tracking_settings(sc, V1_PRESET), sc.cfg.control.baselines.reference_timing,
+                                  sc.sensor, "hierarchical-ff-v1")
 
 
 FF_MPC_TUNABLES = (*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log=True),
@@ -343,6 +340,6 @@ register("hierarchical", _hierarchical, "MPC set points over PD (the paper's str
 register("hierarchical-ff", _hierarchical_ff,
          "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter", family="mpc",
          tunables=FF_MPC_TUNABLES)
-register("hierarchical-ff-v1", _hierarchical_ff_preset("hierarchical-ff-v1", "V1_PRESET"),
+register("hierarchical-ff-v1", _hierarchical_ff_v1,
          "hierarchical-ff as first built: noise estimated from the signal, no delay model, no trust bound",
          family="mpc", tunables=FF_MPC_TUNABLES)

@@ -126,8 +126,12 @@ class TaskJournal:
         after this, :meth:`finished` and :meth:`missing` count exactly what is on disk.
         """
         self.close()
+        try:
+            rows = read_journal(self.path)
+        except OutputError:  # unreadable now: keep what this process logged
+            return
         self._done = {}
-        for row in read_journal(self.path):
+        for row in rows:
             self._done.setdefault(row["part"], {})[row["key"]] = row.get("value")
 
 
