@@ -202,6 +202,7 @@ class DeviationKalman(Estimator):
         self.ns = 2 * n if cfg.speed_offsets and not self.offsets else 0
         self.nd, self.N = nd, 4 * n + nd + self.nb + self.ns
         self._rotor = slice(4 * n + nd, 4 * n + nd + self.nb)
+        self._speed = slice(self.N - self.ns, self.N)
         sa, T = cfg.process_accel_std_rad_s2, dt_s
         walk = np.full(nd, cfg.offset_walk_std_rad) if self.offsets else np.full(nd, cfg.torque_walk_std_nm)
         J = np.zeros(0) if not self.nb else np.asarray(rotor_inertia_kg_m2, dtype=float)
@@ -224,7 +225,7 @@ class DeviationKalman(Estimator):
         if self.offsets:
             self.Hm[:2 * n, 4 * n:6 * n] = np.eye(2 * n)  # measured angles = true + offset
         if self.ns:
-            self.Hm[2 * n:, self.N - self.ns:] = np.eye(2 * n)  # measured speeds = true + offset
+            self.Hm[2 * n:, self._speed] = np.eye(2 * n)  # measured speeds = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
         self.adaptive = cfg.adaptive and not self.offsets
         self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
@@ -443,7 +444,7 @@ class DeviationKalman(Estimator):
                 "final_rotor_inertia_error_kg_m2": None if self.z is None or not self.nb
                 else self.z[self._rotor].tolist(),
                 "final_speed_offsets_rad_s": None if self.z is None or not self.ns
-                else self.z[self.N - self.ns:].tolist(),
+                else self.z[self._speed].tolist(),
                 "disturbance_units": "rad (q, theta offsets)" if self.offsets else "N m (link, motor torque)"}
 
 
