@@ -184,11 +184,13 @@ def test_tune_improves_on_the_defaults_and_reads_only_train(monkeypatch) -> None
         return real(cfg, split, index)
 
     monkeypatch.setattr(suite_mod, "draw_scenario", spy)
-    sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
+    sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)] + ["control.mpc.np=20"]
     res = tune_mod.tune(config_mapping(PAPER_CFG), "pd", sets, budget=6, scenarios=2, seed=0, batch=3,
                         executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG))
     assert set(seen) == {"train"}
     assert res.default["values"] == {"control.pd.w_rad_s": 30.0, "control.pd.zeta": 1.0}
+    # the overlay reproduces what was tuned: the control values set for the search, not the suite's
+    assert res.overlay() == {"control.mpc.np": 20, **res.best["values"]}
     assert res.best["objective"] < res.default["objective"]
     assert len(res.trials) == 6
     lo, hi = 10.0, 80.0
@@ -239,6 +241,7 @@ def test_tune_prunes_by_the_median_and_keeps_only_finished_trials() -> None:
 def test_every_declared_tunable_is_a_config_value() -> None:
     from flexctl.config.schema import config_from_mapping, config_mapping
     from flexctl.experiments.strategies import strategy_specs
+    from flexctl.experiments.tune import _get
 
     data = config_mapping(PAPER_CFG)
     for spec in strategy_specs():
@@ -249,6 +252,21 @@ def test_every_declared_tunable_is_a_config_value() -> None:
                 for part in t.key.split("."):
                     node = node[part]
                 assert node == pytest.approx(v), (spec.name, t.key)
+            if t.when is not None:  # a condition names a boolean option
+                assert isinstance(_get(config_from_mapping(data, []), t.when), bool), (spec.name, t.when)
+
+
+def test_a_tunable_of_an_option_is_searched_only_with_the_option_on() -> None:
+    from flexctl.config.schema import config_from_mapping, config_mapping
+    from flexctl.experiments.strategies import strategy_spec
+    from flexctl.experiments.tune import active_tunables
+
+    data = config_mapping(PAPER_CFG)
+    tunables = strategy_spec("hierarchical-ff").tunables
+    key = "control.mpc_ff.speed_offset_walk_std_rad_s"
+    off = [t.key for t in active_tunables(config_from_mapping(data, []), tunables)]
+    on = [t.key for t in active_tunables(config_from_mapping(data, ["control.mpc_ff.speed_offsets=true"]), tunables)]
+    assert key not in off and on == [*off, key]
 
 
 @pytest.mark.slow

@@ -65,7 +65,8 @@ WHERE: tuple[str, ...] = get_args(Where)
 class Tunable:
     """A config value ``flexctl tune`` searches: dotted ``key`` (as ``--set``) within [low, high].
 
-    ``log`` searches on a log scale; ``integer`` for whole numbers.
+    ``log`` searches on a log scale; ``integer`` for whole numbers. ``when``, the dotted key of a
+    boolean config value, searches it only where that value is true (a setting of an option).
     """
 
     key: str
@@ -73,13 +74,15 @@ class Tunable:
     high: float
     log: bool = False
     integer: bool = False
+    when: str | None = None
 
     def __post_init__(self) -> None:
         if not self.low < self.high or (self.log and self.low <= 0):
             raise ValueError(f"tunable {self.key}: needs low < high (and low > 0 on a log scale)")
 
     def to_dict(self) -> dict:
-        return {"key": self.key, "low": self.low, "high": self.high, "log": self.log, "integer": self.integer}
+        return {"key": self.key, "low": self.low, "high": self.high, "log": self.log, "integer": self.integer,
+                "when": self.when}
 
 
 PD_TUNABLES = (Tunable("control.pd.w_rad_s", 10.0, 80.0, log=True), Tunable("control.pd.zeta", 0.5, 2.0))
@@ -323,6 +326,9 @@ FF_MPC_TUNABLES = (*PD_TUNABLES, Tunable("control.mpc.r_weight", 1e-5, 1e-1, log
                    Tunable("control.mpc_ff.torque_walk_std_nm", 1e-4, 1e-1, log=True),
                    Tunable("control.mpc_ff.process_accel_std_rad_s2", 5e-3, 5.0, log=True))
 """What ``flexctl tune`` searches for the hierarchies around the feed-forward."""
+HFF_TUNABLES = (*FF_MPC_TUNABLES, Tunable("control.mpc_ff.speed_offset_walk_std_rad_s", 1e-6, 1e-3, log=True,
+                                          when="control.mpc_ff.speed_offsets"))
+"""``hierarchical-ff``'s: also the speed offsets' walk where ``speed_offsets`` is on."""
 
 # the built-in strategies (factories import their modules when called)
 register("pd", _pd, "the paper's baseline: set point = target, no model", bench=_pd)
@@ -339,7 +345,7 @@ register("hierarchical", _hierarchical, "MPC set points over PD (the paper's str
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,
          "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter", family="mpc",
-         tunables=FF_MPC_TUNABLES)
+         tunables=HFF_TUNABLES)
 register("hierarchical-ff-v1", _hierarchical_ff_v1,
          "hierarchical-ff as first built: noise estimated from the signal, no delay model, no trust bound",
          family="mpc", tunables=FF_MPC_TUNABLES)

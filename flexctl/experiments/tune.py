@@ -81,6 +81,11 @@ def default_values(cfg: FlexctlConfig, tunables: Sequence[Tunable]) -> dict[str,
     return out
 
 
+def active_tunables(cfg: FlexctlConfig, tunables: Sequence[Tunable]) -> list[Tunable]:
+    """The tunables searched under ``cfg``: those without a condition and those whose ``when`` is true."""
+    return [t for t in tunables if t.when is None or _get(cfg, t.when) is True]
+
+
 def _value(t: Tunable, v: float) -> float | int:
     return int(round(v)) if t.integer else float(v)
 
@@ -98,6 +103,8 @@ class TuneResult:
     wall_s: float = 0.0
 
     prune: bool = True
+    fixed: dict = field(default_factory=dict)
+    """The ``control.*`` values set for the whole search (``--set``): part of what was tuned."""
 
     @property
     def finished(self) -> list[dict]:
@@ -113,15 +120,16 @@ class TuneResult:
         return self.trials[0]
 
     def overlay(self) -> dict[str, float | int]:
-        """The best trial's values: ``{dotted key: value}`` (a ``--set`` / ``--tuned`` overlay)."""
-        return dict(self.best["values"])
+        """The best trial's values and the fixed ``control.*`` ones: ``{dotted key: value}`` (a ``--set`` /
+        ``--tuned`` overlay that reproduces the tuned strategy)."""
+        return {**self.fixed, **self.best["values"]}
 
     def overrides(self) -> list[str]:
         return [Override(tuple(k.split(".")), v).to_text() for k, v in self.overlay().items()]
 
     def to_dict(self) -> dict:
         return {"strategy": self.strategy, "split": "train", "scenarios": self.scenarios, "budget": self.budget,
-                "seed": self.seed, "tunables": [t.to_dict() for t in self.tunables],
+                "seed": self.seed, "tunables": [t.to_dict() for t in self.tunables], "fixed": self.fixed,
                 "objective": "geometric mean of (terminal SSE + suite.eps_mm2) over the train split, mm^2; "
                              "a diverged or failed run counts as suite.divergence_cost_mm2",
                 "default": self.default, "best": self.best,
@@ -176,6 +184,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     if not tunables:
         raise InputError(f"--strategy: {strategy!r} declares no tunable settings")
     base = config_from_mapping(dict(data), list(sets), source_file=source_file)
+    tunables = active_tunables(base, tunables)
     for t in tunables:  # every declared key must be a config value the strategy can take
         probe = config_from_mapping(dict(data), [*sets, parse_override(f"{t.key}={_value(t, t.low)}").to_text()],
                                     source_file=source_file)
@@ -189,7 +198,8 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
               else optuna.pruners.NopPruner())
     study = optuna.create_study(direction="minimize", sampler=sampler, pruner=pruner)
     study.enqueue_trial(default_values(base, tunables))
-    result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune)
+    fixed = {o.key: o.value for o in map(parse_override, sets) if o.path[0] == "control"}
+    result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed)
     n = len(train)
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
