@@ -162,6 +162,22 @@ def test_bad_suite_values_exit_2(args: list[str], needle: str) -> None:
     assert needle in res.stderr and "Traceback" not in res.stderr
 
 
+def test_the_best_trial_fails_the_fewest_train_runs_then_has_the_lowest_objective() -> None:
+    from flexctl.experiments.tune import TuneResult
+
+    def trial(i: int, obj: float, not_ok: int, pruned: bool = False) -> dict:
+        return {"trial": i, "values": {"control.pd.zeta": 1.0 + i}, "objective": obj, "scenarios": 20,
+                "pruned": pruned, "not_ok": not_ok}
+
+    res = TuneResult("pd", [], 20, 4, 0)
+    # trial 1 has the lowest objective but one diverged run; trial 3 is lower still but pruned
+    res.trials = [trial(0, 30.0, 0), trial(1, 12.0, 1), trial(2, 25.0, 0), trial(3, 5.0, 0, pruned=True)]
+    assert res.best["trial"] == 2
+    assert res.overlay() == {"control.pd.zeta": 3.0}
+    res.trials[2]["not_ok"] = 2  # now every finished trial fails a run: the fewest failures win
+    assert res.best["trial"] == 0
+
+
 def test_tuned_overlay_must_set_control_values(tmp_path: Path) -> None:
     bad = tmp_path / "tuned.yaml"
     bad.write_text("strategy: pd\noverrides: {plant.stiffness_scale: 2.0}\n")

@@ -113,7 +113,13 @@ class TuneResult:
 
     @property
     def best(self) -> dict:
-        return min(self.finished, key=lambda tr: (tr["objective"], tr["trial"]))
+        """The finished trial with the fewest failed (diverged) train runs, then the lowest objective.
+
+        In the objective a failed run costs ``suite.divergence_cost_mm2``, which a geometric mean over
+        many scenarios can outweigh; a setting that fails a train run another setting passed is not
+        chosen for its SSE elsewhere.
+        """
+        return min(self.finished, key=lambda tr: (tr.get("not_ok", 0), tr["objective"], tr["trial"]))
 
     @property
     def default(self) -> dict:
