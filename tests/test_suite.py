@@ -214,6 +214,32 @@ def test_tune_improves_on_the_defaults_and_reads_only_train(monkeypatch) -> None
 
 
 @pytest.mark.slow
+def test_tune_command_writes_an_overlay_that_suite_runs(tmp_path: Path) -> None:
+    """`flexctl tune` end to end: tuned.yaml names the strategy, its searched values and the control
+    value set for the search (not the suite's), tune.json says it; `suite --tuned` runs it."""
+    import yaml
+
+    out = tmp_path / "tune"
+    res = invoke_cli("tune", str(PAPER_CFG), "--strategy", "pd", "--budget", "2", "--scenarios", "1", "--batch", "2",
+                     "-j", "1", *SHORT, "--set", "control.mpc.np=20", "-o", str(out), "-q")
+    assert res.returncode == 0, res.stderr
+    tuned = yaml.safe_load((out / "tuned.yaml").read_text())
+    assert tuned["strategy"] == "pd"
+    assert set(tuned["overrides"]) == {"control.mpc.np", "control.pd.w_rad_s", "control.pd.zeta"}
+    assert tuned["overrides"]["control.mpc.np"] == 20
+    info = json.loads((out / "tune.json").read_text())
+    assert info["fixed"] == {"control.mpc.np": 20} and len(info["tunables"]) == 2
+    assert tuned["overrides"]["control.pd.zeta"] == info["best"]["values"]["control.pd.zeta"]
+    run = tmp_path / "suite"
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "1", "--strategies", "pd", "--tuned", str(out), *SHORT,
+                     "-o", str(run), "-q")
+    assert res.returncode == 0, res.stderr
+    with (run / "scenarios.csv").open() as fh:
+        labels = {r["strategy"] for r in csv.DictReader(fh)}
+    assert labels == {"pd", "pd+tuned"}
+
+
+@pytest.mark.slow
 def test_tune_prunes_by_the_median_and_keeps_only_finished_trials() -> None:
     """Pruning: a trial is stopped after a rung only when its objective so far is worse than the
     median of the trials finished before its batch at that rung (recomputed here from their runs),

@@ -103,7 +103,7 @@ class TuneResult:
     wall_s: float = 0.0
 
     prune: bool = True
-    fixed: dict = field(default_factory=dict)
+    fixed: dict[str, Any] = field(default_factory=dict)
     """The ``control.*`` values set for the whole search (``--set``): part of what was tuned."""
 
     @property
@@ -119,7 +119,7 @@ class TuneResult:
         many scenarios can outweigh; a setting that fails a train run another setting passed is not
         chosen for its SSE elsewhere.
         """
-        return min(self.finished, key=lambda tr: (tr.get("not_ok", 0), tr["objective"], tr["trial"]))
+        return min(self.finished, key=lambda tr: (tr["not_ok"], tr["objective"], tr["trial"]))
 
     @property
     def default(self) -> dict:
