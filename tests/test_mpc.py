@@ -178,6 +178,33 @@ def test_substep_discretisation_is_exact(damped):
     assert np.allclose(cd, E[:N, -1], rtol=1e-9, atol=1e-14)
 
 
+@pytest.mark.parametrize("a", [1.9, 2.1])
+def test_the_pd_substep_loop_is_stable_only_while_kd_h_over_the_rotor_inertia_is_below_2(a):
+    """Closed form: over a PD update h the spring and link barely move, so a rotor under a held
+    derivative torque follows v+ = (1 - Kd h / J) v; the loop is unstable once Kd h / J > 2 (the
+    limit a bandwidth-rule PD reaches on a light rotor at a high link inertia). Both the sub-step
+    model and the nonlinear plant's integrator show it."""
+    from flexctl.control.pd import PDGains
+
+    plant, gains = _arm()
+    h = 0.02 / 30
+    kd = gains.kd.copy()
+    kd[0] = a * plant.J[0] / h
+    pd = PDGains(gains.kp, kd)
+    s = plant.equilibrium(np.zeros(6))
+    H0, b0 = plant.dyn.mass_and_bias(s[:6], np.zeros(6))
+    eig = np.linalg.eigvals(ClosedLoopModel(plant, pd, h, 1).from_terms(H0, b0).A)
+    rotor = eig[np.argmin(np.abs(eig - (1.0 - a)))]  # the other modes sit at |lambda| ~ 1 over one h
+    assert abs(rotor - (1.0 - a)) < 0.02 * a
+    assert (abs(rotor) > 1.0) == (a > 2.0)
+    # the nonlinear plant: a motor-speed perturbation over one sample of 30 PD updates
+    s[18] += 1e-3
+    integ = TrapezoidWindowIntegrator(plant, h, 30)
+    end = integ.step(s, pd_feedback_matrix(pd), np.tile(pd.kp * s[6:12], (30, 1))).states[-1]
+    growth = abs(end[18]) / 1e-3
+    assert (growth > 5.0) if a > 2.0 else (growth < 0.2), growth
+
+
 def test_sample_model_predicts_the_plant():
     """One-sample prediction of the linearised closed loop vs the nonlinear plant under the same PD."""
     plant, gains = _arm()
