@@ -178,6 +178,65 @@ def test_the_best_trial_fails_the_fewest_train_runs_then_has_the_lowest_objectiv
     assert res.best["trial"] == 0
 
 
+def test_the_pd_update_check_is_the_bandwidth_rule_on_the_lightest_rotor_of_the_box() -> None:
+    """The worst Kd h / J of a trial, recomputed from the rule Kd = 2 zeta w (J + H_ii(q0)) at every
+    train start pose with the rotor inertia at the box's lower bound (0.7x on the Panda suite)."""
+    from flexctl.config.schema import config_from_mapping, config_mapping
+    from flexctl.core.plant import FlexibleJointPlant
+    from flexctl.experiments.suite import suite_scenarios
+    from flexctl.experiments.tune import pd_update_check
+    from tests.conftest import CONFIGS
+
+    src = CONFIGS / "suite-panda.yaml"
+    data = config_mapping(src)
+    base = config_from_mapping(dict(data), [])
+    train = suite_scenarios(base, "train", 4)
+    check = pd_update_check(data, [], train, str(src))
+    plant = FlexibleJointPlant(base.robot.to_model())
+    h = base.sim.dt_s / base.sim.pd_substeps
+    lo = base.suite.plant.motor_inertia_scale.uniform[0]
+    for w, zeta in ((30.0, 1.0), (76.5, 1.7)):
+        want = 0.0
+        for sc in train:
+            q0 = np.radians(config_from_mapping(dict(data), list(sc.overrides)).plan.waypoints_deg[0])
+            jeff = plant.J + np.diag(plant.dyn.mass_matrix(q0))
+            want = max(want, float(np.max(2.0 * zeta * w * jeff * h / (lo * plant.J))))
+        got = check({"control.pd.w_rad_s": w, "control.pd.zeta": zeta})
+        assert got == pytest.approx(want, rel=1e-12)
+    assert check({"control.pd.w_rad_s": 30.0, "control.pd.zeta": 1.0}) < 1.0  # the defaults are far from it
+
+
+@pytest.mark.slow
+def test_tune_does_not_run_a_trial_whose_pd_update_is_unstable(monkeypatch) -> None:
+    """With the limit lowered below the faster trials' ratios, those trials make no run, count
+    every train run as failed at the divergence cost, and the best is one that ran."""
+    from flexctl.config.schema import config_mapping
+    from flexctl.experiments import suite as suite_mod
+    from flexctl.experiments import tune as tune_mod
+    from flexctl.experiments.executor import ExecutorSpec
+
+    ran: list[str] = []
+    real = suite_mod.run_suite_task
+
+    def spy(task):
+        ran.append(task.strategy.label)
+        return real(task)
+
+    monkeypatch.setattr(tune_mod, "run_suite_task", spy)
+    monkeypatch.setattr(tune_mod, "PD_UPDATE_LIMIT", 0.3)
+    sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
+    res = tune_mod.tune(config_mapping(PAPER_CFG), "pd", sets, budget=6, scenarios=2, seed=0, batch=3,
+                        executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG), prune=False)
+    unstable = [t for t in res.trials if t["pd_update_ratio"] >= 0.3]
+    stable = [t for t in res.trials if t["pd_update_ratio"] < 0.3]
+    assert unstable and stable, [t["pd_update_ratio"] for t in res.trials]
+    for t in unstable:
+        assert f"pd#{t['trial']}" not in ran
+        assert t["not_ok"] == 2 and t["objective"] == pytest.approx(1e6 + 1e-4) and not t["pruned"]
+    assert all(ran.count(f"pd#{t['trial']}") == 2 for t in stable)
+    assert res.best["pd_update_ratio"] < 0.3
+
+
 def test_tuned_overlay_must_set_control_values(tmp_path: Path) -> None:
     bad = tmp_path / "tuned.yaml"
     bad.write_text("strategy: pd\noverrides: {plant.stiffness_scale: 2.0}\n")

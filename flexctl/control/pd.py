@@ -54,6 +54,20 @@ def bandwidth_gains(J: np.ndarray, H_diag: np.ndarray, w_rad_s: float, zeta: flo
                    f"bandwidth w={w_rad_s:g} rad/s zeta={zeta:g}", torque_limit)
 
 
+PD_UPDATE_LIMIT = 2.0
+"""The update ratio ``Kd h / J`` at which the PD's own update loop turns unstable (:func:`update_ratio`)."""
+
+
+def update_ratio(gains: PDGains, J: np.ndarray, h_s: float) -> np.ndarray:
+    """``a = Kd h / J`` per joint, shape (n,), for a PD update ``h_s`` (s) on rotors of inertia ``J`` (kg m^2).
+
+    Over one update the spring and the link barely move, so a rotor under the held derivative
+    torque follows ``v+ = (1 - a) v``: the loop rings from update to update above 1 and diverges
+    above :data:`PD_UPDATE_LIMIT` (docs/control.md, "The PD update's own stability limit").
+    """
+    return np.asarray(gains.kd, dtype=float) * h_s / np.asarray(J, dtype=float)
+
+
 def pd_feedback_matrix(gains: PDGains) -> np.ndarray:
     """State-feedback form ``tau = u - Kx s`` on ``s = [q, theta, q', theta']``.
 

@@ -9,6 +9,9 @@ a diverged or failed run counting as ``suite.divergence_cost_mm2``. The first tr
 the strategy's defaults (the config's values, clipped into the ranges), so the result
 can only improve on them. Only ``train`` scenarios are ever drawn here.
 
+A trial whose PD would be unstable on its own update on some arm of the suite's box is not
+run (:func:`pd_update_check`): it counts as failing every train run.
+
 With ``prune`` (the default) a trial is run on the train scenarios in rungs (the first
 quarter, the first half, all; :data:`RUNG_SHARES`) and stopped after a rung where its
 objective so far is worse than the median of the finished trials at the same rung
@@ -28,10 +31,13 @@ import numpy as np
 
 from flexctl.config.overrides import Override, parse_override
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
+from flexctl.control.pd import PD_UPDATE_LIMIT, update_ratio
+from flexctl.core.plant import FlexibleJointPlant
 from flexctl.errors import InputError
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
 from flexctl.experiments.strategies import Tunable, strategy_settings, strategy_spec
-from flexctl.experiments.suite import StrategyEntry, SuiteTask, run_suite_task, suite_scenarios
+from flexctl.experiments.scenario import joint_waypoints, pd_gains
+from flexctl.experiments.suite import StrategyEntry, SuiteScenario, SuiteTask, run_suite_task, suite_scenarios
 
 __all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET", "RUNG_SHARES"]
 
@@ -86,6 +92,35 @@ def active_tunables(cfg: FlexctlConfig, tunables: Sequence[Tunable]) -> list[Tun
     return [t for t in tunables if t.when is None or _get(cfg, t.when) is True]
 
 
+def _texts(values: Mapping[str, Any]) -> list[str]:
+    return [Override(tuple(k.split(".")), v).to_text() for k, v in values.items()]
+
+
+def pd_update_check(data: Mapping[str, Any], sets: Sequence[str], train: Sequence[SuiteScenario],
+                    source_file: str | None = None) -> Callable[[Mapping[str, Any]], float]:
+    """A function of a trial's values: its PD's largest update ratio ``Kd h / J``
+    (:func:`flexctl.control.pd.update_ratio`) over the train scenarios' start poses, on the
+    lightest rotors of the suite's box (``suite.plant.motor_inertia_scale``'s lower bound, or
+    ``plant.motor_inertia_scale``). At :data:`~flexctl.control.pd.PD_UPDATE_LIMIT` or above the PD
+    diverges by itself on such an arm, whatever the strategy above it does."""
+    base = config_from_mapping(dict(data), list(sets), source_file=source_file)
+    model = base.robot.to_model()
+    if not model.has_dynamics or base.sim is None:
+        return lambda values: 0.0  # the runs report what is missing
+    plant = FlexibleJointPlant(model)
+    box = base.suite.plant.motor_inertia_scale
+    scale = box.support()[0] if box is not None else float(np.min(base.plant.motor_inertia_scale))
+    h = base.sim.dt_s / base.sim.pd_substeps
+    poses = [joint_waypoints(config_from_mapping(dict(data), [*sets, *sc.overrides], source_file=source_file),
+                             model)[0] for sc in train]
+
+    def worst(values: Mapping[str, Any]) -> float:
+        pd = config_from_mapping(dict(data), [*sets, *_texts(values)], source_file=source_file).control.pd
+        return max(float(np.max(update_ratio(pd_gains(pd, plant, q0), plant.J * scale, h))) for q0 in poses)
+
+    return worst
+
+
 def _value(t: Tunable, v: float) -> float | int:
     return int(round(v)) if t.integer else float(v)
 
@@ -131,13 +166,14 @@ class TuneResult:
         return {**self.fixed, **self.best["values"]}
 
     def overrides(self) -> list[str]:
-        return [Override(tuple(k.split(".")), v).to_text() for k, v in self.overlay().items()]
+        return _texts(self.overlay())
 
     def to_dict(self) -> dict:
         return {"strategy": self.strategy, "split": "train", "scenarios": self.scenarios, "budget": self.budget,
                 "seed": self.seed, "tunables": [t.to_dict() for t in self.tunables], "fixed": self.fixed,
                 "objective": "geometric mean of (terminal SSE + suite.eps_mm2) over the train split, mm^2; "
-                             "a diverged or failed run counts as suite.divergence_cost_mm2",
+                             "a diverged or failed run counts as suite.divergence_cost_mm2; a trial whose PD update "
+                             "ratio Kd h / J reaches 2 on the box's lightest rotors is not run and fails every run",
                 "default": self.default, "best": self.best,
                 "improvement": self.default["objective"] / self.best["objective"],
                 "prune": self.prune, "pruned": len(self.trials) - len(self.finished),
@@ -146,9 +182,9 @@ class TuneResult:
     def history(self) -> tuple[list[str], list[list]]:
         """``history.csv``: one row per trial (a pruned trial's objective is over its ``scenarios``)."""
         keys = [t.key for t in self.tunables]
-        header = ["trial", *keys, "objective_mm2", "scenarios", "pruned", "not_ok", "wall_s"]
+        header = ["trial", *keys, "objective_mm2", "scenarios", "pruned", "not_ok", "pd_update_ratio", "wall_s"]
         rows = [[tr["trial"], *(tr["values"].get(k, "") for k in keys), tr["objective"], tr["scenarios"],
-                 int(tr["pruned"]), tr["not_ok"], tr["wall_s"]] for tr in self.trials]
+                 int(tr["pruned"]), tr["not_ok"], tr["pd_update_ratio"], tr["wall_s"]] for tr in self.trials]
         return header, rows
 
 
@@ -196,6 +232,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                                     source_file=source_file)
         strategy_settings(probe.control.strategies, "sim", strategy, source_file)
     train = suite_scenarios(base, "train", scenarios)
+    pd_ratio = pd_update_check(data, sets, train, source_file)
     eps, cost = base.suite.eps_mm2, base.suite.divergence_cost_mm2
     dists = {t.key: (optuna.distributions.IntDistribution(int(t.low), int(t.high), log=t.log) if t.integer else
                      optuna.distributions.FloatDistribution(t.low, t.high, log=t.log)) for t in tunables}
@@ -214,11 +251,11 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
         while done < budget:
             trials = [study.ask(dists) for _ in range(min(batch, budget - done))]
             values = [{t.key: _value(t, tr.params[t.key]) for t in tunables} for tr in trials]
-            entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy,
-                                     tuple(Override(tuple(k.split(".")), v).to_text() for k, v in vals.items()))
+            entries = [StrategyEntry(f"{strategy}#{tr.number}", strategy, tuple(_texts(vals)))
                        for tr, vals in zip(trials, values)]
+            ratios = [pd_ratio(vals) for vals in values]
             rows: list[list[dict]] = [[] for _ in trials]
-            live, start = list(range(len(trials))), 0
+            live, start = [k for k, a in enumerate(ratios) if a < PD_UPDATE_LIMIT], 0
             tb = time.perf_counter()
             for stop in stops:
                 where = [(k, i) for k in live for i in range(start, stop)]
@@ -240,12 +277,15 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                 live = [k for k in live if k not in cut]
             wall = (time.perf_counter() - tb) / len(trials)
             for k, (tr, vals) in enumerate(zip(trials, values)):
-                obj = objective(rows[k], eps, cost)
-                if k in live:
+                unstable = ratios[k] >= PD_UPDATE_LIMIT  # not run: every train run counts as failed
+                obj = cost if unstable else objective(rows[k], eps, cost)
+                if k in live or unstable:
                     study.tell(tr, obj)
-                result.trials.append({"trial": tr.number, "values": vals, "objective": obj, "scenarios": len(rows[k]),
-                                      "pruned": k not in live, "not_ok": sum(r["status"] != "ok" for r in rows[k]),
-                                      "wall_s": wall})
+                result.trials.append({"trial": tr.number, "values": vals, "objective": obj,
+                                      "scenarios": n if unstable else len(rows[k]),
+                                      "pruned": k not in live and not unstable,
+                                      "not_ok": n if unstable else sum(r["status"] != "ok" for r in rows[k]),
+                                      "pd_update_ratio": ratios[k], "wall_s": wall})
             done += len(trials)
             if progress:
                 progress(done, budget)
