@@ -370,6 +370,28 @@ def test_a_tunable_of_an_option_is_searched_only_with_the_option_on() -> None:
     assert key not in off and on == [*off, key]
 
 
+def test_an_interrupt_right_after_a_row_is_written_counts_that_row(tmp_path: Path, monkeypatch) -> None:
+    """A signal between a run's row reaching the table and the run being counted: the manifest
+    counts what the table holds (what --resume reads), not what the loop had counted."""
+    from flexctl.io import sweep
+
+    real = sweep.SweepTable.append
+
+    def append_then_interrupt(self, cells):
+        real(self, cells)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep.SweepTable, "append", append_then_interrupt)
+    out = tmp_path / "s"
+    res = invoke_cli("suite", str(PAPER_CFG), "-n", "2", "--strategies", "pd", *SHORT, "-j", "1", "-q",
+                     "--out", str(out))
+    assert res.returncode == 130, res.stderr
+    rows = list(csv.DictReader(open(out / "scenarios.csv", encoding="utf-8")))
+    man = json.loads((out / "manifest.json").read_text())
+    assert len(rows) == 1
+    assert man["status"] == "interrupted" and man["finished"] == 1 and man["missing"] == 1
+
+
 @pytest.mark.slow
 def test_sigterm_keeps_the_finished_runs_and_resume_completes_them(tmp_path: Path) -> None:
     import os

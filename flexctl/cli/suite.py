@@ -9,7 +9,7 @@ import typer
 from flexctl.cli.app import app, console, err_console, interrupt_reported
 from flexctl.cli.common import (ConfigArg, ExecutorName, ExecutorOpt, OutOpt, OverwriteOpt, SchedulerOpt, SetOpt,
                                 WorkersOpt, compile_notice, fmt, progress_bar, resolve_out, shown_text, table)
-from flexctl.errors import InputError
+from flexctl.errors import InputError, OutputError
 
 TUNED_YAML = "tuned.yaml"
 
@@ -102,6 +102,10 @@ def suite(
             run_suite(plan, spec, skip=skip, progress=upd, on_row=on_row)
     except BaseException as exc:  # Ctrl-C, SIGTERM, a lost cluster, ...: the table so far stays valid
         stopped = as_interrupt(exc) is not None
+        try:  # the closed table is what --resume reads (a signal may land between a row and its count)
+            finished = {(r["scenario"], r["strategy"]) for r in read_sweep_csv(folder / SCENARIOS_CSV)[1]} & wanted
+        except (OSError, OutputError):
+            pass
         man.extra.update(status="interrupted" if stopped else "failed", finished=len(finished),
                          missing=len(wanted - finished))
         man.finish().write(folder)
