@@ -29,7 +29,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from flexctl.config.overrides import Override, parse_override
+from flexctl.config.overrides import Override, parse_override, parse_overrides
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
 from flexctl.control.pd import PD_UPDATE_LIMIT, update_ratio
 from flexctl.core.plant import FlexibleJointPlant
@@ -241,7 +241,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
               else optuna.pruners.NopPruner())
     study = optuna.create_study(direction="minimize", sampler=sampler, pruner=pruner)
     study.enqueue_trial(default_values(base, tunables))
-    fixed = {o.key: o.value for o in map(parse_override, sets) if o.path[0] == "control"}
+    fixed = {o.key: o.value for o in parse_overrides(sets) if o.path[0] == "control"}
     result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed)
     n = len(train)
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
