@@ -175,6 +175,38 @@ def _kalman(n=2, **kw):
     return DeviationKalman(TrackingSettings(**kw), n, 0.02, E, np.ones(n), np.zeros(n))
 
 
+@pytest.mark.parametrize("speed_offsets", [False, True])
+def test_an_update_after_a_jump_is_the_textbook_kalman_update_with_the_raised_covariance(speed_offsets):
+    """A jump raises the covariance before the gain is formed: the update must then be
+    ``K = P H^T (H P H^T + R)^-1``, ``z+ = z + K nu``, ``P+ = (I - K H) P`` with that raised ``P``
+    and the full measurement map ``H`` (with speed offsets ``H`` is not ``[I 0]``: the measured
+    speeds are the true ones plus the offsets), computed here from scratch."""
+    n = 2
+    kf = _kalman(n, speed_offsets=speed_offsets, adapt_noise=False, gate_sigma=1e9)
+    kf.correct(np.zeros(4 * n))
+    A = np.eye(4 * n)
+    A[:2 * n, 2 * n:] = 0.02 * np.eye(2 * n)
+    kf.predict(np.zeros(4 * n), (A, np.zeros((4 * n, n))))
+    z0 = kf.z.copy()
+    raised = {}
+    adapt = kf._adapt
+
+    def spy(nu, S):
+        jumped = adapt(nu, S)
+        raised["P"], raised["jumped"] = kf.P.copy(), jumped
+        return jumped
+
+    kf._adapt = spy
+    y = np.r_[0.05, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]  # joint 1 displaced by 50 mrad: a jump
+    z = kf.correct(y)
+    assert raised["jumped"]
+    P, H, R = raised["P"], kf.Hm, kf.R_filter
+    assert speed_offsets == bool(np.any(H[:, 4 * n:]))
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    np.testing.assert_allclose(z, z0 + K @ (y - H @ z0), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(kf.P, (np.eye(kf.N) - K @ H) @ P, rtol=1e-7, atol=1e-15)
+
+
 def test_the_assumed_angle_noise_follows_the_measured_roughness_within_the_stated_bounds():
     """White noise of std s has second differences of variance 6 s^2 (closed form); a smooth signal has ~none.
 

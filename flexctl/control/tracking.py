@@ -227,6 +227,7 @@ class DeviationKalman(Estimator):
         if self.ns:
             self.Hm[2 * n:, self._speed] = np.eye(2 * n)  # measured speeds = true + offset
         self.E = E  # [link, motor] torque -> state, per sample
+        self._plain = not self.offsets and not self.ns  # Hm = [I 0]: its products are slices (exact)
         self.adaptive = cfg.adaptive and not self.offsets
         self.jump_cap_var = np.tile(kp * cfg.jump_cap_rad, 2) ** 2  # (2n,) N m^2
         self.lam = min(1.0, dt_s / cfg.bias_time_s)
@@ -347,14 +348,12 @@ class DeviationKalman(Estimator):
         if not self._predicted:
             raise RuntimeError("DeviationKalman.correct called twice without predict in between")
         self._predicted = False
-        HP = self.Hm @ self.P
         R = self._noise(e_meas)
-        S = HP @ self.Hm.T + R
-        nu = e_meas - self.Hm @ self.z
+        HP, S = self._projected(R)
+        nu = e_meas - (self.z[:4 * self.n] if self._plain else self.Hm @ self.z)
         # the jump and bias tests judge the innovations against the stated noise
         if self.adaptive and self._adapt(nu, S if R is self.R else S - R + self.R):
-            HP = self.P[:4 * self.n].copy()
-            S = HP[:, :4 * self.n] + R
+            HP, S = self._projected(R)
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
             self.gated += 1
@@ -363,10 +362,22 @@ class DeviationKalman(Estimator):
             S = HP @ self.Hm.T + R
         K = np.linalg.solve(S, HP).T
         self.z = self.z + K @ nu
-        IKH = np.eye(self.N) - K @ self.Hm
+        if self._plain:
+            IKH = np.eye(self.N)
+            IKH[:, :4 * self.n] -= K
+        else:
+            IKH = np.eye(self.N) - K @ self.Hm
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
         self.updates += 1
         return self.z.copy()
+
+    def _projected(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Hm P, Hm P Hm^T + R)``: the covariance seen by the measurement and the innovations'."""
+        if self._plain:
+            HP = self.P[:4 * self.n].copy()
+            return HP, HP[:, :4 * self.n] + R
+        HP = self.Hm @ self.P
+        return HP, HP @ self.Hm.T + R
 
     def _noise(self, e_meas: np.ndarray) -> np.ndarray:
         """The measurement noise covariance of this update (4n, 4n), diagonal.

@@ -1,4 +1,4 @@
-"""Performance figures (``flexctl bench``): plant step cost, PD and hierarchical runs, MPC step times.
+"""Performance figures (``flexctl bench``): plant step cost, PD and both hierarchies' runs, MPC step times.
 
 Speed is measured here, never asserted in unit tests. Each figure is the best
 (minimum) of ``repeats`` runs unless stated, which is the usual way to factor out
@@ -35,6 +35,9 @@ TARGETS: dict[str, tuple[str, float]] = {
     "hierarchical_run": (">=", 15.0),
     "mpc_median": ("<=", 0.6),  # ms
     "mpc_p99": ("<=", 2.0),
+    "hierarchical_ff_run": (">=", 15.0),
+    "hierarchical_ff_mpc_median": ("<=", 0.6),  # ms: the MPC around the feed-forward (filter, model, QP)
+    "hierarchical_ff_mpc_p99": ("<=", 2.0),
     "pd_process": (">=", 12.0),  # x real time, whole `flexctl simulate -q` process
     "hierarchical_process": (">=", 8.0),
     "startup": ("<=", 0.5),  # s, `flexctl --version`
@@ -131,7 +134,7 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
                           f"{w / m * 1e6:.1f} us per PD sub-step, incl. PD"))
 
     sim_time = sc.settings.k_max * T
-    for name in ("pd", "hierarchical"):
+    for name in ("pd", "hierarchical", "hierarchical-ff"):
         say(f"{name} run")
         walls, stats = [], {}
         for _ in range(repeats if name == "pd" else max(1, repeats - 1)):
@@ -140,9 +143,10 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
             if res.wall_time_s <= min(walls):
                 stats = res.strategy_stats
         wall = min(walls)
+        key = name.replace("-", "_")
         rows.append(bench_row(f"{name} paper run ({sim_time:.1f} s simulated)", sim_time / wall, "x real time",
                               f"wall {wall:.3f} s (best of {len(walls)}, median {np.median(walls):.3f} s)",
-                              f"{name}_run"))
+                              f"{key}_run"))
         if name == "hierarchical":
             mpc = stats["mpc"]
             qp = mpc.get("qp_method_counts", {})
@@ -152,6 +156,13 @@ def bench_simulation(cfg: FlexctlConfig, repeats: int = 3,
                                   f"(else the unconstrained optimum: no bound active)", "mpc_median"))
             rows.append(bench_row("MPC step (estimate, model, QP), p99", mpc["step_time_p99_ms"], "ms",
                                   f"max {mpc['step_time_max_ms']:.2f} ms", "mpc_p99"))
+        elif name == "hierarchical-ff":
+            mpc = stats["mpc"]
+            rows.append(bench_row("hierarchical-ff MPC step (filter, model, QP), median", mpc["step_time_median_ms"],
+                                  "ms", f"{mpc['step_time_includes']}: {mpc['model_table_s'] * 1e3:.0f} ms "
+                                  "once per run", "hierarchical_ff_mpc_median"))
+            rows.append(bench_row("hierarchical-ff MPC step (filter, model, QP), p99", mpc["step_time_p99_ms"], "ms",
+                                  "", "hierarchical_ff_mpc_p99"))
     return rows
 
 

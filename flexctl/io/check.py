@@ -37,7 +37,7 @@ IGNORED_KEYS = {
     "wall_time_s", "realtime_factor", "runtime_s", "duration_s", "start_time", "end_time", "git_commit",
     "step_time_median_ms", "step_time_p99_ms", "step_time_max_ms", "model_time_median_ms",
     "clarabel_solve_time_median_ms", "clarabel_share_of_step", "condense_time_median_ms",
-    "estimate_and_model_time_median_ms", "platform", "machine", "processor",
+    "estimate_and_model_time_median_ms", "step_time_includes", "model_table_s", "platform", "machine", "processor",
     "cpu_count", "python", "numpy", "load_average", "flexctl_version", "config_file", "overruns",
     "loop_time_p99_ms", "loop_time_median_ms", "runtime_median_s", "runtime_max_s", "runtime_mean_s",
     "n_evaluations", "evaluations",  # search effort: sensitive to rounding, not a result

@@ -65,6 +65,10 @@ class FeedforwardMPCStrategy(StrategyBase):
         self.lag_i, r = divmod(update_index(self.delay_s, ctx.dt_s / m), m)
         self.lags = self.lag_i + (r > 0)
         self.late = ClosedLoopModel(ctx.model, ctx.gains, (m - r) * ctx.dt_s / m, m - r) if r else None
+        # the sample models depend on the plan only: linearised once per sample here, not in the loop
+        t0 = time.perf_counter()
+        self._table = [self._linearise(k) for k in range(ctx.k_max + 1)]
+        self._table_s = time.perf_counter() - t0
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
         self.kf = DeviationKalman(self.tracking, n, ctx.dt_s, torque_map(self.model, H0, b0), ctx.gains.kp,
@@ -88,15 +92,22 @@ class FeedforwardMPCStrategy(StrategyBase):
         """The correction of sample ``k`` (the first one holds before it: the runner's hold)."""
         return self._sent[min(max(k, 0), len(self._sent) - 1)] if self._sent else np.zeros_like(self.delta)
 
-    def _models(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(A, B_early, B_late)`` of sample k on the reference state (module doc of the delay)."""
+    def _linearise(self, k: int) -> tuple[np.ndarray, ...]:
+        """``(A, B, B_early, B_late, A_m, B_m)`` of sample k on the reference state (module doc of
+        the delay): the sample model, its input matrix split by the delay, and the model the MPC
+        predicts with (with a compute delay, the corrections in flight as states, :func:`delay_model`)."""
         q, _, qd, _ = np.split(self.x_d[k], 4)
         H0, b0 = self.model.plant.dyn.mass_and_bias(q, qd)
         aff = self.model.from_terms(H0, b0)
         if self.late is None:
-            return aff.A, np.zeros_like(aff.B), aff.B
-        B_late = self.late.from_terms(H0, b0).B
-        return aff.A, aff.B - B_late, B_late
+            A, B_early, B_late = aff.A, np.zeros_like(aff.B), aff.B
+        else:
+            B_late = self.late.from_terms(H0, b0).B
+            A, B_early, B_late = aff.A, aff.B - B_late, B_late
+        B = B_early + B_late
+        if not self.lags:
+            return A, B, B_early, B_late, A, B
+        return A, B, B_early, B_late, *delay_model(A, B_early, B_late, self.lag_i, self.lags)
 
     def command(self, obs: Observation) -> Command:
         t0 = time.perf_counter()
@@ -104,19 +115,15 @@ class FeedforwardMPCStrategy(StrategyBase):
         e_meas = obs.state - self.x_d[k]
         z = self.kf.correct(e_meas)
         beta = 1.0 if self.trust is None else self.trust.update(self.kf.true_deviation(e_meas, z), self.W[k])
-        A, B_early, B_late = self._models(k)
-        B = B_early + B_late
+        A, B, B_early, B_late, A_m, B_m = self._table[k] if k < len(self._table) else self._linearise(k)
         offset, varying = self.kf.disturbance_offsets(z, B, self.accel[k:k + self.mpc.np_])
         base = self.ff.command(obs)
         x0 = z[:4 * n]
         if self.lags:  # the corrections in flight as states
-            A_m, B_m = delay_model(A, B_early, B_late, self.lag_i, self.lags)
             pad = self.lags * n
             x0 = np.r_[x0, np.concatenate([self._sent_at(k - p) for p in range(1, self.lags + 1)])]
             offset = np.r_[offset, np.zeros(pad)]
             varying = None if varying is None else np.hstack([varying, np.zeros((varying.shape[0], pad))])
-        else:
-            A_m, B_m = A, B
         self.delta = self.mpc.step(A_m, B_m, offset, x0, self.delta, base.theta_set, varying)
         beta *= min(1.0, (k + 1) / self.ramp)  # phased in over the first samples
         self.delta = beta * self.delta
@@ -136,6 +143,7 @@ class FeedforwardMPCStrategy(StrategyBase):
                "trust": None if self.trust is None else self.trust.describe()}
         if t.size:
             out["mpc"] |= {"step_time_median_ms": float(np.median(t)), "step_time_p99_ms": float(np.percentile(t, 99)),
-                           "step_time_includes": "deviation, filter, linearisation + exact discretisation, "
-                                                 "condensing, QP"}
+                           "step_time_includes": "deviation, filter, condensing, QP (the sample models along the "
+                                                 "plan are linearised and discretised at reset)",
+                           "model_table_s": self._table_s}
         return out
