@@ -19,8 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-EXACT_TAGS = {"clean", "external_torque", "state_step"}  # no noise, encoder or delay; nothing persisting
-
 
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -30,6 +28,7 @@ def main() -> None:
     ap.add_argument("--eps", type=float, default=1e-4)
     a = ap.parse_args()
     from flexctl.experiments.strategies import strategy_spec
+    from flexctl.experiments.suite import EXACT_TAGS
 
     rows = list(csv.DictReader(open(a.run_dir / "scenarios.csv", encoding="utf-8")))
     by: dict[str, dict[str, dict]] = {}

@@ -162,20 +162,42 @@ def test_bad_suite_values_exit_2(args: list[str], needle: str) -> None:
     assert needle in res.stderr and "Traceback" not in res.stderr
 
 
-def test_the_best_trial_fails_the_fewest_train_runs_then_has_the_lowest_objective() -> None:
+def test_the_best_trial_fails_the_fewest_train_runs_then_settles_then_has_the_lowest_objective() -> None:
     from flexctl.experiments.tune import TuneResult
 
-    def trial(i: int, obj: float, not_ok: int, pruned: bool = False) -> dict:
+    def trial(i: int, obj: float, not_ok: int, pruned: bool = False, unsettled: int = 0) -> dict:
         return {"trial": i, "values": {"control.pd.zeta": 1.0 + i}, "objective": obj, "scenarios": 20,
-                "pruned": pruned, "not_ok": not_ok}
+                "pruned": pruned, "not_ok": not_ok, "unsettled": unsettled}
 
     res = TuneResult("pd", [], 20, 4, 0)
     # trial 1 has the lowest objective but one diverged run; trial 3 is lower still but pruned
     res.trials = [trial(0, 30.0, 0), trial(1, 12.0, 1), trial(2, 25.0, 0), trial(3, 5.0, 0, pruned=True)]
     assert res.best["trial"] == 2
     assert res.overlay() == {"control.pd.zeta": 3.0}
+    res.trials[2]["unsettled"] = 1  # an exact run left off the target: the settled trial 0 wins
+    assert res.best["trial"] == 0
+    res.trials[2]["unsettled"] = 0
     res.trials[2]["not_ok"] = 2  # now every finished trial fails a run: the fewest failures win
     assert res.best["trial"] == 0
+
+
+def test_unsettled_counts_exact_runs_that_end_the_hold_off_the_target() -> None:
+    """Only ``ok`` runs on scenarios whose tags hold no noise, encoder, delay or payload count, at
+    ``final_error_mm >= settle_mm``; nothing counts without a requirement."""
+    from flexctl.experiments.suite import SuiteScenario
+    from flexctl.experiments.tune import unsettled
+
+    def sc(*tags: str) -> SuiteScenario:
+        return SuiteScenario("train", 0, "train-0000", (), (), {}, tags)
+
+    scenarios = [sc("clean"), sc("state_step"), sc("external_torque"), sc("noise"), sc("payload"),
+                 sc("encoder", "state_step"), sc("clean")]
+    assert [s.exact for s in scenarios] == [True, True, True, False, False, False, True]
+    rows = [{"status": "ok", "final_error_mm": e} for e in (0.02, 0.01, 0.009, 5.0, 5.0, 5.0)]
+    rows.append({"status": "diverged", "final_error_mm": ""})  # a failure, counted as such elsewhere
+    assert unsettled(rows, scenarios, 0.01) == 2
+    assert unsettled(rows, scenarios, 0.03) == 0
+    assert unsettled(rows, scenarios, None) == 0
 
 
 def test_the_pd_update_check_is_the_bandwidth_rule_on_the_lightest_rotor_of_the_box() -> None:

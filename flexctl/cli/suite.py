@@ -197,6 +197,9 @@ def tune(
         rows = [[k, fmt(d["values"].get(k)), fmt(v)] for k, v in b["values"].items()]
         rows.append(["objective (geomean SSE, mm^2)", fmt(d["objective"]), fmt(b["objective"])])
         rows.append(["failed train runs", str(d["not_ok"]), str(b["not_ok"])])
+        if res.settle_mm is not None:
+            rows.append([f"exact train runs ending >= {res.settle_mm:g} mm off", str(d["unsettled"]),
+                         str(b["unsettled"])])
         rows.append(["PD update ratio Kd h / J (diverges at 2)", fmt(d["pd_update_ratio"]), fmt(b["pd_update_ratio"])])
         pruned = len(res.trials) - len(res.finished)
         console.print(table(f"tune {strategy}: defaults vs best of {budget} trials ({pruned} pruned) on "

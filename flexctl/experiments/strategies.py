@@ -97,7 +97,8 @@ class StrategySpec:
 
     ``factory`` builds it for a simulation run (None: bench only); ``bench`` for a bench
     run (a callable or a ``"module:function"`` path; None: simulation only); ``settings``
-    the dataclass of its own config section (None: it has none).
+    the dataclass of its own config section (None: it has none). ``settle_mm``: the end-of-hold
+    error (mm) its tuning requires on the train runs with exact sensing (None: no requirement).
     """
 
     name: str
@@ -107,6 +108,7 @@ class StrategySpec:
     tunables: tuple[Tunable, ...] = PD_TUNABLES
     bench: BenchFactory | str | None = None
     settings: type | None = None
+    settle_mm: float | None = None
 
     @property
     def runs_on(self) -> tuple[str, ...]:
@@ -119,14 +121,17 @@ _REGISTRY: dict[str, StrategySpec] = {}
 
 def register(name: str, factory: Callable[..., Strategy] | None, summary: str, *,
              bench: BenchFactory | str | None = None, family: str = "baseline",
-             tunables: tuple[Tunable, ...] = PD_TUNABLES, settings: type | None = None) -> None:
+             tunables: tuple[Tunable, ...] = PD_TUNABLES, settings: type | None = None,
+             settle_mm: float | None = None) -> None:
     """Make ``name`` available to every command where it can run; re-registering a name replaces it.
 
     ``factory`` builds it for the simulation and ``bench`` for the bench (either may be
     None, not both; ``bench`` may be a ``"module:function"`` path). ``family`` is
     ``baseline`` (no MPC) or ``mpc``; ``tunables`` are the settings ``flexctl tune``
     searches (default: the PD bandwidth and damping); ``settings`` the dataclass of the
-    strategy's own config section (module docstring), passed to both factories.
+    strategy's own config section (module docstring), passed to both factories. With
+    ``settle_mm`` a tuning trial is ranked by its train runs with exact sensing that end the hold
+    ``settle_mm`` or more off the target, after its failed runs and before its objective.
     """
     if not name or any(c in name for c in " ,=+"):
         raise ValueError(f"strategy names must be non-empty without spaces, commas, '=' or '+': {name!r}")
@@ -138,7 +143,9 @@ def register(name: str, factory: Callable[..., Strategy] | None, summary: str, *
         raise ValueError(f"strategy {name!r}: a bench factory path is 'module:function', got {bench!r}")
     if settings is not None and not (dataclasses.is_dataclass(settings) and hasattr(settings, "of")):
         raise ValueError(f"strategy {name!r}: settings must be a Settings dataclass, got {settings!r}")
-    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench, settings)
+    if settle_mm is not None and not settle_mm > 0:
+        raise ValueError(f"strategy {name!r}: settle_mm must be > 0 or None, got {settle_mm!r}")
+    _REGISTRY[name] = StrategySpec(name, factory, summary, family, tuple(tunables), bench, settings, settle_mm)
 
 
 def strategy_spec(name: str, runs_on: Where = "sim", where: str = "strategy") -> StrategySpec:
@@ -345,7 +352,7 @@ register("hierarchical", _hierarchical, "MPC set points over PD (the paper's str
                    Tunable("control.mpc.estimator.process_accel_std_rad_s2", 5e-3, 5.0, log=True)))
 register("hierarchical-ff", _hierarchical_ff,
          "MPC corrections of the flatness feed-forward over PD, disturbance-augmented filter", family="mpc",
-         tunables=HFF_TUNABLES)
+         tunables=HFF_TUNABLES, settle_mm=0.01)
 register("hierarchical-ff-v1", _hierarchical_ff_v1,
          "hierarchical-ff as first built: noise estimated from the signal, no delay model, no trust bound",
          family="mpc", tunables=FF_MPC_TUNABLES)

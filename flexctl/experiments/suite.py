@@ -38,11 +38,13 @@ from flexctl.experiments.runs import make_strategy, run_strategy
 from flexctl.experiments.scenario import scenario_from_config
 from flexctl.experiments.strategies import check_strategy_names, strategy_spec
 
-__all__ = ["SuiteScenario", "SuiteTask", "draw_scenario", "suite_scenarios", "run_suite_task", "run_suite",
+__all__ = ["EXACT_TAGS", "SuiteScenario", "SuiteTask", "draw_scenario", "suite_scenarios", "run_suite_task", "run_suite",
            "summarize_suite", "ratio_table", "TAUS", "STATUSES", "METRICS", "StrategyEntry", "SuitePlan",
            "plan_suite", "suite_header", "row_cells", "tag_ratios", "paper_scenario", "TUNED_SUFFIX"]
 
 STATUSES = ("ok", "diverged", "failed", "error")
+EXACT_TAGS = frozenset({"clean", "external_torque", "state_step"})
+"""Tags of the scenarios with exact sensing and no disturbance that persists (:attr:`SuiteScenario.exact`)."""
 METRICS = ("terminal_sse_mm2", "terminal_max_mm", "final_error_mm", "setpoint_rate_max_rad_s", "wall_s")
 """Per run: terminal SSE over the run (mm^2), peak terminal error (mm), the largest terminal
 error over the last ``suite.settle_window_s`` (mm), the largest set-point rate (rad/s) and
@@ -92,6 +94,12 @@ class SuiteScenario:
     def to_dict(self) -> dict:
         return {"split": self.split, "index": self.index, "name": self.name, "overrides": list(self.overrides),
                 "cases": list(self.cases), "params": self.params, "tags": list(self.tags)}
+
+    @property
+    def exact(self) -> bool:
+        """Exact sensing (no noise, encoder or compute delay) and nothing that persists to the end
+        (a torque pulse or a state step at most, no payload): a settled loop ends at rest on the target."""
+        return set(self.tags) <= EXACT_TAGS
 
 
 def _set(key: str, value: Any) -> str:

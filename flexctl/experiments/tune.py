@@ -10,7 +10,10 @@ the strategy's defaults (the config's values, clipped into the ranges), so the r
 can only improve on them. Only ``train`` scenarios are ever drawn here.
 
 A trial whose PD would be unstable on its own update on some arm of the suite's box is not
-run (:func:`pd_update_check`): it counts as failing every train run.
+run (:func:`pd_update_check`): it counts as failing every train run. A strategy registered with
+``settle_mm`` also counts its *unsettled* train runs (:func:`unsettled`): exact sensing, and the
+hold ends ``settle_mm`` or more off the target. The best trial is the one with the fewest failed
+runs, then the fewest unsettled ones, then the lowest objective (:attr:`TuneResult.best`).
 
 With ``prune`` (the default) a trial is run on the train scenarios in rungs (the first
 quarter, the first half, all; :data:`RUNG_SHARES`) and stopped after a rung where its
@@ -39,7 +42,7 @@ from flexctl.experiments.strategies import Tunable, strategy_settings, strategy_
 from flexctl.experiments.scenario import joint_waypoints, pd_gains
 from flexctl.experiments.suite import StrategyEntry, SuiteScenario, SuiteTask, run_suite_task, suite_scenarios
 
-__all__ = ["TuneResult", "tune", "objective", "default_values", "OPTUNA_MISSING", "MAX_BUDGET", "RUNG_SHARES"]
+__all__ = ["TuneResult", "tune", "objective", "unsettled", "default_values", "OPTUNA_MISSING", "MAX_BUDGET", "RUNG_SHARES"]
 
 OPTUNA_MISSING = "flexctl tune needs Optuna, which is not installed; install it with: pip install 'flexctl[tune]'"
 MAX_BUDGET = 10_000
@@ -62,6 +65,15 @@ def objective(rows: Sequence[Mapping[str, Any]], eps: float, divergence_cost: fl
     """Geometric mean of ``SSE + eps`` (mm^2) over ``rows``; a run not ``ok`` counts as ``divergence_cost``."""
     c = [float(r["terminal_sse_mm2"]) if r["status"] == "ok" else divergence_cost for r in rows]
     return float(math.exp(np.mean(np.log(np.asarray(c) + eps))))
+
+
+def unsettled(rows: Sequence[Mapping[str, Any]], scenarios: Sequence[SuiteScenario], settle_mm: float | None) -> int:
+    """Runs of ``rows`` (one per scenario, in order) on an exact scenario (:attr:`SuiteScenario.exact`)
+    that finished ``ok`` with an end-of-hold error ``final_error_mm >= settle_mm``; 0 without ``settle_mm``."""
+    if settle_mm is None:
+        return 0
+    return sum(r["status"] == "ok" and sc.exact and float(r["final_error_mm"]) >= settle_mm
+               for r, sc in zip(rows, scenarios))
 
 
 def _get(cfg: FlexctlConfig, key: str) -> Any:
@@ -140,6 +152,8 @@ class TuneResult:
     prune: bool = True
     fixed: dict[str, Any] = field(default_factory=dict)
     """The ``control.*`` values set for the whole search (``--set``): part of what was tuned."""
+    settle_mm: float | None = None
+    """The strategy's end-of-hold requirement on exact train runs (module docstring)."""
 
     @property
     def finished(self) -> list[dict]:
@@ -148,13 +162,15 @@ class TuneResult:
 
     @property
     def best(self) -> dict:
-        """The finished trial with the fewest failed (diverged) train runs, then the lowest objective.
+        """The finished trial with the fewest failed (diverged) train runs, then the fewest unsettled
+        ones (module docstring), then the lowest objective.
 
         In the objective a failed run costs ``suite.divergence_cost_mm2``, which a geometric mean over
         many scenarios can outweigh; a setting that fails a train run another setting passed is not
-        chosen for its SSE elsewhere.
+        chosen for its SSE elsewhere. An end-of-hold error of a few tenths of a millimetre hardly moves
+        the terminal SSE, so the objective does not see it.
         """
-        return min(self.finished, key=lambda tr: (tr["not_ok"], tr["objective"], tr["trial"]))
+        return min(self.finished, key=lambda tr: (tr["not_ok"], tr["unsettled"], tr["objective"], tr["trial"]))
 
     @property
     def default(self) -> dict:
@@ -174,6 +190,9 @@ class TuneResult:
                 "objective": "geometric mean of (terminal SSE + suite.eps_mm2) over the train split, mm^2; "
                              "a diverged or failed run counts as suite.divergence_cost_mm2; a trial whose PD update "
                              "ratio Kd h / J reaches 2 on the box's lightest rotors is not run and fails every run",
+                "settle_mm": self.settle_mm,
+                "best_rule": "fewest failed train runs, then fewest unsettled (exact sensing, end-of-hold error "
+                             ">= settle_mm), then lowest objective",
                 "default": self.default, "best": self.best,
                 "improvement": self.default["objective"] / self.best["objective"],
                 "prune": self.prune, "pruned": len(self.trials) - len(self.finished),
@@ -182,9 +201,11 @@ class TuneResult:
     def history(self) -> tuple[list[str], list[list]]:
         """``history.csv``: one row per trial (a pruned trial's objective is over its ``scenarios``)."""
         keys = [t.key for t in self.tunables]
-        header = ["trial", *keys, "objective_mm2", "scenarios", "pruned", "not_ok", "pd_update_ratio", "wall_s"]
+        header = ["trial", *keys, "objective_mm2", "scenarios", "pruned", "not_ok", "unsettled", "pd_update_ratio",
+                  "wall_s"]
         rows = [[tr["trial"], *(tr["values"].get(k, "") for k in keys), tr["objective"], tr["scenarios"],
-                 int(tr["pruned"]), tr["not_ok"], tr["pd_update_ratio"], tr["wall_s"]] for tr in self.trials]
+                 int(tr["pruned"]), tr["not_ok"], tr["unsettled"], tr["pd_update_ratio"], tr["wall_s"]]
+                for tr in self.trials]
         return header, rows
 
 
@@ -242,7 +263,8 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     study = optuna.create_study(direction="minimize", sampler=sampler, pruner=pruner)
     study.enqueue_trial(default_values(base, tunables))
     fixed = {o.key: o.value for o in parse_overrides(sets) if o.path[0] == "control"}
-    result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed)
+    result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed,
+                        settle_mm=spec.settle_mm)
     n = len(train)
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
@@ -255,6 +277,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                        for tr, vals in zip(trials, values)]
             ratios = [pd_ratio(vals) for vals in values]
             rows: list[list[dict]] = [[] for _ in trials]
+            ran: list[list[SuiteScenario]] = [[] for _ in trials]  # the scenario of each row
             live, start = [k for k, a in enumerate(ratios) if a < PD_UPDATE_LIMIT], 0
             tb = time.perf_counter()
             for stop in stops:
@@ -263,9 +286,10 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                 got: list[dict | None] = [None] * len(tasks)
                 for j, row in iter_tasks(run_suite_task, tasks, pool=pool):
                     got[j] = row
-                for (k, _i), row in zip(where, got):
+                for (k, i), row in zip(where, got):
                     if row is not None:
                         rows[k].append(row)
+                        ran[k].append(train[i])
                 start = stop
                 if stop == n:
                     break
@@ -285,6 +309,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                                       "scenarios": n if unstable else len(rows[k]),
                                       "pruned": k not in live and not unstable,
                                       "not_ok": n if unstable else sum(r["status"] != "ok" for r in rows[k]),
+                                      "unsettled": 0 if unstable else unsettled(rows[k], ran[k], spec.settle_mm),
                                       "pd_update_ratio": ratios[k], "wall_s": wall})
             done += len(trials)
             if progress:
