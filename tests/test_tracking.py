@@ -45,6 +45,26 @@ def test_nominal_run_is_the_feedforward_itself():
     assert hf.strategy_stats["estimator"]["jump_updates"] == 0
 
 
+@pytest.mark.parametrize("delay_s", [0.0, 0.0273])
+def test_models_tabulated_at_reset_equal_those_linearised_in_the_loop(monkeypatch, delay_s):
+    """The sample models along the plan are tabulated at reset up to ``MODEL_TABLE_BYTES`` and
+    linearised in the loop beyond: a run whose table holds a single sample must give the same
+    set points to the last bit (a 27.3 ms delay: one sample and a part, the corrections in
+    flight as states and the input split into an early and a late part)."""
+    import flexctl.sim.strategies.tracking as tracking_mod
+    from flexctl.experiments.cases import run_case
+
+    cfg = load_config(PAPER_CFG, ["sim.k_max=120", f"cases.compute_delay.delay_s={delay_s}",
+                                  "plant.stiffness_scale=1.5"])  # a model error: the MPC corrects
+    sc = scenario_from_config(cfg)
+    setup = case_setup(cfg, ["compute_delay"] if delay_s else [], sc.model.n)
+    runs = run_case(sc, setup, ["hierarchical-ff", "feedforward"])
+    monkeypatch.setattr(tracking_mod, "MODEL_TABLE_BYTES", 1)
+    capped = run_case(sc, setup, ["hierarchical-ff"])["hierarchical-ff"]
+    assert np.array_equal(runs["hierarchical-ff"].set_points, capped.set_points)
+    assert np.max(np.abs(capped.set_points - runs["feedforward"].set_points)) > 1e-4  # rad of corrections
+
+
 @pytest.mark.slow
 def test_offset_free_at_rest_under_a_constant_link_torque():
     """A constant torque on every link at a static pose: the PD settles at ``tau (1/K + 1/Kp)``, the hierarchy at 0.

@@ -33,7 +33,10 @@ from flexctl.sim.runner import Command, Observation, SimSettings, StrategyContex
 from flexctl.sim.strategies.baselines import FeedforwardStrategy
 from flexctl.sim.strategies.inverse_dynamics import ReferenceFn
 
-__all__ = ["FeedforwardMPCStrategy"]
+__all__ = ["FeedforwardMPCStrategy", "MODEL_TABLE_BYTES"]
+
+MODEL_TABLE_BYTES = 256_000_000
+"""Memory for the sample models tabulated at reset (a 14 s paper run takes 4 MB)."""
 
 
 class FeedforwardMPCStrategy(StrategyBase):
@@ -66,8 +69,19 @@ class FeedforwardMPCStrategy(StrategyBase):
         self.lags = self.lag_i + (r > 0)
         self.late = ClosedLoopModel(ctx.model, ctx.gains, (m - r) * ctx.dt_s / m, m - r) if r else None
         # the sample models depend on the plan only: linearised once per sample here, not in the loop
+        # (as many samples as MODEL_TABLE_BYTES hold; any later ones are linearised when reached)
         t0 = time.perf_counter()
-        self._table = [self._linearise(k) for k in range(ctx.k_max + 1)]
+        N = 4 * n
+        per_sample = 8 * N * (N + (2 if r else 1) * n)
+        rows = min(ctx.k_max + 1, max(1, MODEL_TABLE_BYTES // per_sample))
+        self._A = np.empty((rows, N, N))
+        self._B_late = np.empty((rows, N, n))
+        self._B_early = np.empty((rows, N, n)) if r else None
+        for k in range(rows):
+            A, B_early, B_late = self._linearise(k)
+            self._A[k], self._B_late[k] = A, B_late
+            if r:
+                self._B_early[k] = B_early
         self._table_s = time.perf_counter() - t0
         q0 = nominal.q[0]
         H0, b0 = ctx.model.dyn.mass_and_bias(q0, np.zeros(n))
@@ -92,19 +106,30 @@ class FeedforwardMPCStrategy(StrategyBase):
         """The correction of sample ``k`` (the first one holds before it: the runner's hold)."""
         return self._sent[min(max(k, 0), len(self._sent) - 1)] if self._sent else np.zeros_like(self.delta)
 
-    def _linearise(self, k: int) -> tuple[np.ndarray, ...]:
-        """``(A, B, B_early, B_late, A_m, B_m)`` of sample k on the reference state (module doc of
-        the delay): the sample model, its input matrix split by the delay, and the model the MPC
-        predicts with (with a compute delay, the corrections in flight as states, :func:`delay_model`)."""
+    def _linearise(self, k: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """``(A, B_early, B_late)`` of sample k on the reference state (module doc of the delay;
+        ``B_early`` None without a part-sample delay)."""
         q, _, qd, _ = np.split(self.x_d[k], 4)
         H0, b0 = self.model.plant.dyn.mass_and_bias(q, qd)
         aff = self.model.from_terms(H0, b0)
         if self.late is None:
-            A, B_early, B_late = aff.A, np.zeros_like(aff.B), aff.B
+            return aff.A, None, aff.B
+        B_late = self.late.from_terms(H0, b0).B
+        return aff.A, aff.B - B_late, B_late
+
+    def _models(self, k: int) -> tuple[np.ndarray, ...]:
+        """``(A, B, B_early, B_late, A_m, B_m)`` of sample k: the sample model, its input matrix split
+        by the delay, and the model the MPC predicts with (with a compute delay, the corrections in
+        flight as states, :func:`delay_model`)."""
+        if k < self._A.shape[0]:
+            A, B_late = self._A[k], self._B_late[k]
+            B_early = None if self._B_early is None else self._B_early[k]
         else:
-            B_late = self.late.from_terms(H0, b0).B
-            A, B_early, B_late = aff.A, aff.B - B_late, B_late
-        B = B_early + B_late
+            A, B_early, B_late = self._linearise(k)
+        if B_early is None:
+            B_early, B = np.zeros_like(B_late), B_late
+        else:
+            B = B_early + B_late
         if not self.lags:
             return A, B, B_early, B_late, A, B
         return A, B, B_early, B_late, *delay_model(A, B_early, B_late, self.lag_i, self.lags)
@@ -115,7 +140,7 @@ class FeedforwardMPCStrategy(StrategyBase):
         e_meas = obs.state - self.x_d[k]
         z = self.kf.correct(e_meas)
         beta = 1.0 if self.trust is None else self.trust.update(self.kf.true_deviation(e_meas, z), self.W[k])
-        A, B, B_early, B_late, A_m, B_m = self._table[k] if k < len(self._table) else self._linearise(k)
+        A, B, B_early, B_late, A_m, B_m = self._models(k)
         offset, varying = self.kf.disturbance_offsets(z, B, self.accel[k:k + self.mpc.np_])
         base = self.ff.command(obs)
         x0 = z[:4 * n]
