@@ -260,13 +260,10 @@ def test_tune_does_not_run_a_trial_whose_pd_update_is_unstable(monkeypatch) -> N
 
 
 @pytest.mark.slow
-def test_tune_counts_unsettled_exact_runs_and_tells_the_sampler(monkeypatch) -> None:
+def test_tune_counts_unsettled_exact_runs(monkeypatch) -> None:
     """With a settle requirement (here on ``pd``, 1 nm: nothing settles that close) every finished
-    trial's unsettled runs are its ``ok`` runs on exact scenarios, and each told trial carries them
-    as the sampler's constraint."""
+    trial's unsettled runs are its ``ok`` runs on the exact train scenarios."""
     import dataclasses
-
-    import optuna
 
     from flexctl.config.schema import config_mapping
     from flexctl.experiments import tune as tune_mod
@@ -275,10 +272,6 @@ def test_tune_counts_unsettled_exact_runs_and_tells_the_sampler(monkeypatch) -> 
 
     spec = dataclasses.replace(tune_mod.strategy_spec("pd"), settle_mm=1e-6)
     monkeypatch.setattr(tune_mod, "strategy_spec", lambda name: spec)
-    told: list[float] = []
-    real = optuna.trial.Trial.set_constraint
-    monkeypatch.setattr(optuna.trial.Trial, "set_constraint",
-                        lambda self, key, value: (told.append(value), real(self, key, value)))
     sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
     res = tune_mod.tune(config_mapping(PAPER_CFG), "pd", sets, budget=3, scenarios=6, seed=0, batch=3,
                         executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG), prune=False)
@@ -287,7 +280,6 @@ def test_tune_counts_unsettled_exact_runs_and_tells_the_sampler(monkeypatch) -> 
     assert 0 < exact < 6, [sc.tags for sc in train]
     for t in res.trials:
         assert t["not_ok"] == 0 and t["unsettled"] == exact
-    assert told == [float(exact)] * 3
     assert res.to_dict()["settle_mm"] == 1e-6
 
 

@@ -13,8 +13,7 @@ A trial whose PD would be unstable on its own update on some arm of the suite's 
 run (:func:`pd_update_check`): it counts as failing every train run. A strategy registered with
 ``settle_mm`` also counts its *unsettled* train runs (:func:`unsettled`): exact sensing, and the
 hold ends ``settle_mm`` or more off the target. The best trial is the one with the fewest failed
-runs, then the fewest unsettled ones, then the lowest objective (:attr:`TuneResult.best`); the
-unsettled runs are also the sampler's constraint, so that TPE models where the requirement holds.
+runs, then the fewest unsettled ones, then the lowest objective (:attr:`TuneResult.best`).
 
 With ``prune`` (the default) a trial is run on the train scenarios in rungs (the first
 quarter, the first half, all; :data:`RUNG_SHARES`) and stopped after a rung where its
@@ -267,13 +266,6 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed,
                         settle_mm=spec.settle_mm)
     n = len(train)
-
-    def settle(trial: Any, rows_k: list[dict], ran_k: list[SuiteScenario]) -> None:
-        """Tell the sampler the trial's unsettled runs as a constraint (feasible at 0), so that it
-        samples where the requirement holds, not only ranks by it afterwards."""
-        if spec.settle_mm is not None:
-            trial.set_constraint("unsettled_runs", float(unsettled(rows_k, ran_k, spec.settle_mm)))
-
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
     done = 0
@@ -305,7 +297,6 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                     trials[k].report(objective(rows[k], eps, cost), stop)
                 cut = [k for k in live if trials[k].should_prune()]
                 for k in cut:
-                    settle(trials[k], rows[k], ran[k])
                     study.tell(trials[k], state=optuna.trial.TrialState.PRUNED)
                 live = [k for k in live if k not in cut]
             wall = (time.perf_counter() - tb) / len(trials)
@@ -313,7 +304,6 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                 unstable = ratios[k] >= PD_UPDATE_LIMIT  # not run: every train run counts as failed
                 obj = cost if unstable else objective(rows[k], eps, cost)
                 if k in live or unstable:
-                    settle(tr, rows[k], ran[k])
                     study.tell(tr, obj)
                 result.trials.append({"trial": tr.number, "values": vals, "objective": obj,
                                       "scenarios": n if unstable else len(rows[k]),
