@@ -10,7 +10,8 @@ See :mod:`flexctl.control.tracking` for the design and why. Per sample k:
    paper arm's wrist);
 2. the disturbance-augmented Kalman filter fuses it (prediction with last sample's model and the
    corrections that acted over it; measurement noise from the declared sensor, ``Scenario.sensor``);
-3. the PD closed loop is linearised on the reference state ``x_ref(k)``;
+3. the PD closed loop linearised on the reference state ``x_ref(k)`` (known before the run, so
+   tabulated at reset for every sample, up to :data:`MODEL_TABLE_BYTES`);
 4. the MPC picks the set-point correction ``delta`` (with a declared compute delay, the corrections
    in flight are states of its model and the feed-forward is evaluated a delay later);
 5. the correction is scaled by the trust (do no harm) and, over the first ``startup_ramp_s``,
