@@ -349,17 +349,19 @@ class DeviationKalman(Estimator):
             raise RuntimeError("DeviationKalman.correct called twice without predict in between")
         self._predicted = False
         R = self._noise(e_meas)
-        HP, S = self._projected(R)
+        HP = self._seen()
+        S = self._innovation_cov(HP, R)
         nu = e_meas - (self.z[:4 * self.n] if self._plain else self.Hm @ self.z)
         # the jump and bias tests judge the innovations against the stated noise
         if self.adaptive and self._adapt(nu, S if R is self.R else S - R + self.R):
-            HP, S = self._projected(R)
+            HP = self._seen()
+            S = self._innovation_cov(HP, R)
         big = np.abs(nu) > self.cfg.gate_sigma * np.sqrt(np.diag(S))
         if np.any(big):  # an outlier (or a jump the model did not expect): trust it less this time
             self.gated += 1
             R = R.copy()
             R[big, big] *= (np.abs(nu[big]) / (self.cfg.gate_sigma * np.sqrt(np.diag(S)[big]))) ** 2
-            S = HP @ self.Hm.T + R
+            S = self._innovation_cov(HP, R)
         K = np.linalg.solve(S, HP).T
         self.z = self.z + K @ nu
         if self._plain:
@@ -371,13 +373,13 @@ class DeviationKalman(Estimator):
         self.updates += 1
         return self.z.copy()
 
-    def _projected(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(Hm P, Hm P Hm^T + R)``: the covariance seen by the measurement and the innovations'."""
-        if self._plain:
-            HP = self.P[:4 * self.n].copy()
-            return HP, HP[:, :4 * self.n] + R
-        HP = self.Hm @ self.P
-        return HP, HP @ self.Hm.T + R
+    def _seen(self) -> np.ndarray:
+        """``Hm P`` (4n, N): the covariance as the measurement sees it."""
+        return self.P[:4 * self.n].copy() if self._plain else self.Hm @ self.P
+
+    def _innovation_cov(self, HP: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """``Hm P Hm^T + R`` (4n, 4n) from ``HP = Hm P``."""
+        return (HP[:, :4 * self.n] if self._plain else HP @ self.Hm.T) + R
 
     def _noise(self, e_meas: np.ndarray) -> np.ndarray:
         """The measurement noise covariance of this update (4n, 4n), diagonal.
