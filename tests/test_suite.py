@@ -187,14 +187,13 @@ def test_unsettled_counts_exact_runs_that_end_the_hold_off_the_target() -> None:
     from flexctl.experiments.suite import SuiteScenario
     from flexctl.experiments.tune import unsettled
 
-    def sc(*tags: str) -> SuiteScenario:
-        return SuiteScenario("train", 0, "train-0000", (), (), {}, tags)
-
-    scenarios = [sc("clean"), sc("state_step"), sc("external_torque"), sc("noise"), sc("payload"),
-                 sc("encoder", "state_step"), sc("clean")]
+    tags = [("clean",), ("state_step",), ("external_torque",), ("noise",), ("payload",), ("encoder", "state_step"),
+            ("clean",)]
+    scenarios = [SuiteScenario("train", i, f"train-{i:04d}", (), (), {}, t) for i, t in enumerate(tags)]
     assert [s.exact for s in scenarios] == [True, True, True, False, False, False, True]
-    rows = [{"status": "ok", "final_error_mm": e} for e in (0.02, 0.01, 0.009, 5.0, 5.0, 5.0)]
-    rows.append({"status": "diverged", "final_error_mm": ""})  # a failure, counted as such elsewhere
+    rows = [{"scenario": f"train-{i:04d}", "status": "ok", "final_error_mm": e}
+            for i, e in enumerate((0.02, 0.01, 0.009, 5.0, 5.0, 5.0))]
+    rows.append({"scenario": "train-0006", "status": "diverged", "final_error_mm": ""})  # counted elsewhere
     assert unsettled(rows, scenarios, 0.01) == 2
     assert unsettled(rows, scenarios, 0.03) == 0
     assert unsettled(rows, scenarios, None) == 0

@@ -68,12 +68,14 @@ def objective(rows: Sequence[Mapping[str, Any]], eps: float, divergence_cost: fl
 
 
 def unsettled(rows: Sequence[Mapping[str, Any]], scenarios: Sequence[SuiteScenario], settle_mm: float | None) -> int:
-    """Runs of ``rows`` (one per scenario, in order) on an exact scenario (:attr:`SuiteScenario.exact`)
-    that finished ``ok`` with an end-of-hold error ``final_error_mm >= settle_mm``; 0 without ``settle_mm``."""
+    """Runs of ``rows`` on an exact scenario of ``scenarios`` (:attr:`SuiteScenario.exact`; a row names
+    its scenario) that finished ``ok`` with an end-of-hold error ``final_error_mm >= settle_mm``; 0
+    without ``settle_mm``."""
     if settle_mm is None:
         return 0
-    return sum(r["status"] == "ok" and sc.exact and float(r["final_error_mm"]) >= settle_mm
-               for r, sc in zip(rows, scenarios))
+    exact = {sc.name for sc in scenarios if sc.exact}
+    return sum(r["status"] == "ok" and r["scenario"] in exact and float(r["final_error_mm"]) >= settle_mm
+               for r in rows)
 
 
 def _get(cfg: FlexctlConfig, key: str) -> Any:
@@ -277,7 +279,6 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                        for tr, vals in zip(trials, values)]
             ratios = [pd_ratio(vals) for vals in values]
             rows: list[list[dict]] = [[] for _ in trials]
-            ran: list[list[SuiteScenario]] = [[] for _ in trials]  # the scenario of each row
             live, start = [k for k, a in enumerate(ratios) if a < PD_UPDATE_LIMIT], 0
             tb = time.perf_counter()
             for stop in stops:
@@ -286,10 +287,9 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                 got: list[dict | None] = [None] * len(tasks)
                 for j, row in iter_tasks(run_suite_task, tasks, pool=pool):
                     got[j] = row
-                for (k, i), row in zip(where, got):
+                for (k, _i), row in zip(where, got):
                     if row is not None:
                         rows[k].append(row)
-                        ran[k].append(train[i])
                 start = stop
                 if stop == n:
                     break
@@ -309,7 +309,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                                       "scenarios": n if unstable else len(rows[k]),
                                       "pruned": k not in live and not unstable,
                                       "not_ok": n if unstable else sum(r["status"] != "ok" for r in rows[k]),
-                                      "unsettled": 0 if unstable else unsettled(rows[k], ran[k], spec.settle_mm),
+                                      "unsettled": 0 if unstable else unsettled(rows[k], train, spec.settle_mm),
                                       "pd_update_ratio": ratios[k], "wall_s": wall})
             done += len(trials)
             if progress:
