@@ -205,6 +205,78 @@ def test_the_pd_substep_loop_is_stable_only_while_kd_h_over_the_rotor_inertia_is
     assert (growth > 5.0) if a > 2.0 else (growth < 0.2), growth
 
 
+def _differenced_loop(plant, pd, h):
+    """The sub-step map with the PD's speed differenced from the motor angles of two updates:
+    state ``[s_j, theta_{j-1}]``, ``tau_j = -Kp theta_j - Kd (theta_j - theta_{j-1}) / h``."""
+    n, N = plant.n, 4 * plant.n
+    s = plant.equilibrium(np.zeros(n))
+    H0, b0 = plant.dyn.mass_and_bias(s[:n], np.zeros(n))
+    Ad, Bd, _ = ClosedLoopModel(plant, pd, h, 1).substep(H0, b0)
+    T = np.zeros((n, N + n))
+    T[:, n:2 * n] = -np.diag(pd.kp) - np.diag(pd.kd) / h
+    T[:, N:] = np.diag(pd.kd) / h
+    M = np.zeros((N + n, N + n))
+    M[:N, :N] = Ad
+    M[:N] += Bd @ T
+    M[N:, n:2 * n] = np.eye(n)
+    return M
+
+
+@pytest.mark.parametrize("a", [1.6, 1.871, 1.96])
+def test_with_differenced_speeds_the_pd_update_mode_keeps_sqrt_a_over_2_per_update(a):
+    """Closed form (flexctl.control.pd.update_limit): a speed differenced from the angles of two
+    updates is the mean speed over the update, so the rotor follows v+ = v - (a/2)(v + v-), whose
+    complex poles have modulus sqrt(a/2). The full sub-step model (springs, links) has that mode,
+    and at the limit for 30 updates a sample leaves 1/e of it."""
+    from flexctl.control.pd import PDGains, update_limit
+
+    plant, gains = _arm()
+    h = 0.02 / 30
+    kd = gains.kd.copy()
+    kd[0] = a * plant.J[0] / h
+    eig = np.linalg.eigvals(_differenced_loop(plant, PDGains(gains.kp, kd), h))
+    fast = eig[np.abs(eig.imag) > 0.5]  # the update mode rings near a quarter of the update rate
+    mode = fast[np.argmin(np.abs(np.abs(fast) - np.sqrt(a / 2.0)))]
+    assert abs(abs(mode) - np.sqrt(a / 2.0)) < 0.005
+    limit = update_limit(30, differenced=True)
+    assert limit == pytest.approx(1.871, abs=1e-3) and update_limit(30, differenced=False) == pytest.approx(1.967, abs=1e-3)
+    if a == 1.871:
+        assert abs(mode) ** 30 == pytest.approx(np.exp(-1.0), rel=0.1)
+
+
+def test_on_the_plant_a_differenced_speed_leaves_the_update_mode_ringing_where_an_exact_one_does_not():
+    """The nonlinear plant, one PD update at a time, a rotor-speed kick of 1e-3 rad/s on joint 1:
+    at a = 1.96 (inside the stability limit 2) the exact speed damps the kick to a few per cent
+    within three samples (0.96 per update), the differenced one keeps about a third of it (0.99 per
+    update); at a = 1.8, below the differenced limit 1.871, both have died out."""
+    from flexctl.sim.feedback import EncoderSensing, ExactSensing
+
+    plant, gains = _arm()
+    n, h = plant.n, 0.02 / 30
+
+    def left(a, sensing):
+        kd = gains.kd.copy()
+        kd[0] = a * plant.J[0] / h
+        s = plant.equilibrium(np.zeros(n))
+        Kx = np.zeros((n, 4 * n))
+        Kx[:, n:2 * n] = np.diag(gains.kp)
+        integ = TrapezoidWindowIntegrator(plant, h, 1)
+        x = s.copy()
+        x[3 * n] += 1e-3
+        v = [x[3 * n]]
+        for j in range(120):
+            thd = sensing.measure(j, x, np.zeros((2, n)))[3]
+            x = integ.step(x, Kx, (gains.kp * s[n:2 * n] - kd * thd)[None, :]).states[-1]
+            v.append(x[3 * n])
+        d = np.abs(np.diff(v))  # the update mode, without the slow motion the kick also starts
+        return d[90:].max() / d[:10].max()
+
+    fine = 2 ** 52  # counts per revolution: differencing without quantisation
+    assert left(1.96, EncoderSensing(n, fine, h)) > 0.25
+    assert left(1.96, ExactSensing(n)) < 0.1
+    assert left(1.8, EncoderSensing(n, fine, h)) < 0.1
+
+
 def test_sample_model_predicts_the_plant():
     """One-sample prediction of the linearised closed loop vs the nonlinear plant under the same PD."""
     plant, gains = _arm()

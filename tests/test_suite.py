@@ -227,6 +227,18 @@ def test_the_pd_update_check_is_the_bandwidth_rule_on_the_lightest_rotor_of_the_
     assert check({"control.pd.w_rad_s": 30.0, "control.pd.zeta": 1.0}) < 1.0  # the defaults are far from it
 
 
+def test_the_pd_update_limit_is_the_differenced_one_where_the_box_draws_encoders() -> None:
+    """30 PD updates per sample: 2 exp(-2/30) with encoders in the box, 1 + exp(-1/30) without."""
+    from flexctl.config.schema import config_from_mapping, config_mapping
+    from flexctl.experiments.tune import pd_update_limit
+    from tests.conftest import CONFIGS
+
+    data = config_mapping(CONFIGS / "suite-panda.yaml")
+    assert pd_update_limit(config_from_mapping(dict(data), [])) == pytest.approx(2.0 * np.exp(-2.0 / 30), rel=1e-12)
+    exact = config_from_mapping(dict(data), ["suite.sensing.encoder_probability=0"])
+    assert pd_update_limit(exact) == pytest.approx(1.0 + np.exp(-1.0 / 30), rel=1e-12)
+
+
 @pytest.mark.slow
 def test_tune_does_not_run_a_trial_whose_pd_update_is_unstable(monkeypatch) -> None:
     """With the limit lowered below the faster trials' ratios, those trials make no run, count
@@ -244,7 +256,7 @@ def test_tune_does_not_run_a_trial_whose_pd_update_is_unstable(monkeypatch) -> N
         return real(task)
 
     monkeypatch.setattr(tune_mod, "run_suite_task", spy)
-    monkeypatch.setattr(tune_mod, "PD_UPDATE_LIMIT", 0.3)
+    monkeypatch.setattr(tune_mod, "pd_update_limit", lambda cfg: 0.3)
     sets = [SHORT[i + 1] for i in range(0, len(SHORT), 2)]
     res = tune_mod.tune(config_mapping(PAPER_CFG), "pd", sets, budget=6, scenarios=2, seed=0, batch=3,
                         executor=ExecutorSpec("local", 1), source_file=str(PAPER_CFG), prune=False)

@@ -200,7 +200,7 @@ def tune(
         if res.settle_mm is not None:
             rows.append([f"exact train runs ending >= {res.settle_mm:g} mm off", str(d["unsettled"]),
                          str(b["unsettled"])])
-        rows.append(["PD update ratio Kd h / J (diverges at 2)", fmt(d["pd_update_ratio"]), fmt(b["pd_update_ratio"])])
+        rows.append([f"PD update ratio Kd h / J (not run at {res.pd_update_limit:.3f})", fmt(d["pd_update_ratio"]), fmt(b["pd_update_ratio"])])
         pruned = len(res.trials) - len(res.finished)
         console.print(table(f"tune {strategy}: defaults vs best of {budget} trials ({pruned} pruned) on "
                             f"{res.scenarios} train scenarios",

@@ -68,6 +68,26 @@ def update_ratio(gains: PDGains, J: np.ndarray, h_s: float) -> np.ndarray:
     return np.asarray(gains.kd, dtype=float) * h_s / np.asarray(J, dtype=float)
 
 
+def update_limit(substeps: int, differenced: bool) -> float:
+    """The largest update ratio ``a = Kd h / J`` whose update mode still decays by a factor e
+    within one sample of ``substeps`` PD updates (docs/control.md, "The PD update's own stability limit").
+
+    * Exact speeds: ``v+ = (1 - a) v``, so ``|1 - a|^m <= 1/e``: ``a <= 1 + exp(-1/m)``.
+    * Speeds differenced over one update: with the torque held over an update, the speed from the
+      angles of updates j-1 and j is the mean ``(v_{j-1} + v_j) / 2``, so
+      ``v_{j+1} = v_j - (a/2) (v_j + v_{j-1})``, with poles ``z^2 - (1 - a/2) z + a/2 = 0``: complex
+      above ``a = 6 - 4 sqrt(2)`` with modulus ``sqrt(a/2)``, hence ``a <= 2 exp(-2/m)``. The loop
+      is still stable up to :data:`PD_UPDATE_LIMIT`, but far less damped near it: at ``a = 1.96`` a
+      disturbance keeps 0.99 of itself per update against 0.96 with exact speeds.
+
+    Both tend to :data:`PD_UPDATE_LIMIT` as ``substeps`` grows; for 30 updates they are 1.967 and 1.871.
+    """
+    m = int(substeps)
+    if m < 1:
+        raise ValueError(f"substeps must be at least 1, got {substeps!r}")
+    return 2.0 * float(np.exp(-2.0 / m)) if differenced else 1.0 + float(np.exp(-1.0 / m))
+
+
 def pd_feedback_matrix(gains: PDGains) -> np.ndarray:
     """State-feedback form ``tau = u - Kx s`` on ``s = [q, theta, q', theta']``.
 

@@ -9,8 +9,9 @@ a diverged or failed run counting as ``suite.divergence_cost_mm2``. The first tr
 the strategy's defaults (the config's values, clipped into the ranges), so the result
 can only improve on them. Only ``train`` scenarios are ever drawn here.
 
-A trial whose PD would be unstable on its own update on some arm of the suite's box is not
-run (:func:`pd_update_check`): it counts as failing every train run. A strategy registered with
+A trial whose PD's own update loop would not settle within a sample, or would be unstable, on
+some arm of the suite's box is not run (:func:`pd_update_check`, :func:`pd_update_limit`): it
+counts as failing every train run. A strategy registered with
 ``settle_mm`` also counts its *unsettled* train runs (:func:`unsettled`): exact sensing, and the
 hold ends ``settle_mm`` or more off the target. The best trial is the one with the fewest failed
 runs, then the fewest unsettled ones, then the lowest objective (:attr:`TuneResult.best`).
@@ -34,7 +35,7 @@ import numpy as np
 
 from flexctl.config.overrides import Override, parse_override, parse_overrides
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
-from flexctl.control.pd import PD_UPDATE_LIMIT, update_ratio
+from flexctl.control.pd import update_limit, update_ratio
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.errors import InputError
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
@@ -110,13 +111,21 @@ def _texts(values: Mapping[str, Any]) -> list[str]:
     return [Override(tuple(k.split(".")), v).to_text() for k, v in values.items()]
 
 
+def pd_update_limit(cfg: FlexctlConfig) -> float:
+    """The update ratio ``Kd h / J`` a trial's PD must stay below on every arm of the suite's box
+    (:func:`flexctl.control.pd.update_limit`): its update mode decays by e within one sample, with
+    the speeds differenced from encoder angles wherever the box draws encoders."""
+    differenced = cfg.suite.sensing.encoder_probability > 0.0
+    return update_limit(cfg.sim.pd_substeps if cfg.sim is not None else 1, differenced)
+
+
 def pd_update_check(data: Mapping[str, Any], sets: Sequence[str], train: Sequence[SuiteScenario],
                     source_file: str | None = None) -> Callable[[Mapping[str, Any]], float]:
     """A function of a trial's values: its PD's largest update ratio ``Kd h / J``
     (:func:`flexctl.control.pd.update_ratio`) over the train scenarios' start poses, on the
     lightest rotors of the suite's box (``suite.plant.motor_inertia_scale``'s lower bound, or
-    ``plant.motor_inertia_scale``). At :data:`~flexctl.control.pd.PD_UPDATE_LIMIT` or above the PD
-    diverges by itself on such an arm, whatever the strategy above it does."""
+    ``plant.motor_inertia_scale``). At :func:`pd_update_limit` or above the PD's own update loop
+    on such an arm outlasts a sample, or diverges, whatever the strategy above it does."""
     base = config_from_mapping(dict(data), list(sets), source_file=source_file)
     model = base.robot.to_model()
     if not model.has_dynamics or base.sim is None:
@@ -156,6 +165,8 @@ class TuneResult:
     """The ``control.*`` values set for the whole search (``--set``): part of what was tuned."""
     settle_mm: float | None = None
     """The strategy's end-of-hold requirement on exact train runs (module docstring)."""
+    pd_update_limit: float | None = None
+    """The PD update ratio at which a trial is not run (:func:`pd_update_limit`)."""
 
     @property
     def finished(self) -> list[dict]:
@@ -191,8 +202,9 @@ class TuneResult:
                 "seed": self.seed, "tunables": [t.to_dict() for t in self.tunables], "fixed": self.fixed,
                 "objective": "geometric mean of (terminal SSE + suite.eps_mm2) over the train split, mm^2; "
                              "a diverged or failed run counts as suite.divergence_cost_mm2; a trial whose PD update "
-                             "ratio Kd h / J reaches 2 on the box's lightest rotors is not run and fails every run",
-                "settle_mm": self.settle_mm,
+                             "ratio Kd h / J reaches pd_update_limit on the box's lightest rotors is not run and "
+                             "fails every run",
+                "settle_mm": self.settle_mm, "pd_update_limit": self.pd_update_limit,
                 "best_rule": "fewest failed train runs, then fewest unsettled (exact sensing, end-of-hold error "
                              ">= settle_mm), then lowest objective",
                 "default": self.default, "best": self.best,
@@ -255,7 +267,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                                     source_file=source_file)
         strategy_settings(probe.control.strategies, "sim", strategy, source_file)
     train = suite_scenarios(base, "train", scenarios)
-    pd_ratio = pd_update_check(data, sets, train, source_file)
+    pd_ratio, pd_limit = pd_update_check(data, sets, train, source_file), pd_update_limit(base)
     eps, cost = base.suite.eps_mm2, base.suite.divergence_cost_mm2
     dists = {t.key: (optuna.distributions.IntDistribution(int(t.low), int(t.high), log=t.log) if t.integer else
                      optuna.distributions.FloatDistribution(t.low, t.high, log=t.log)) for t in tunables}
@@ -266,7 +278,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
     study.enqueue_trial(default_values(base, tunables))
     fixed = {o.key: o.value for o in parse_overrides(sets) if o.path[0] == "control"}
     result = TuneResult(strategy, tunables, len(train), budget, seed, prune=prune, fixed=fixed,
-                        settle_mm=spec.settle_mm)
+                        settle_mm=spec.settle_mm, pd_update_limit=pd_limit)
     n = len(train)
     stops = sorted({*(max(1, math.ceil(share * n)) for share in RUNG_SHARES if prune), n})
     t0 = time.perf_counter()
@@ -279,7 +291,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                        for tr, vals in zip(trials, values)]
             ratios = [pd_ratio(vals) for vals in values]
             rows: list[list[dict]] = [[] for _ in trials]
-            live, start = [k for k, a in enumerate(ratios) if a < PD_UPDATE_LIMIT], 0
+            live, start = [k for k, a in enumerate(ratios) if a < pd_limit], 0
             tb = time.perf_counter()
             for stop in stops:
                 where = [(k, i) for k in live for i in range(start, stop)]
@@ -301,7 +313,7 @@ def tune(data: Mapping[str, Any], strategy: str, sets: Sequence[str] = (), *, bu
                 live = [k for k in live if k not in cut]
             wall = (time.perf_counter() - tb) / len(trials)
             for k, (tr, vals) in enumerate(zip(trials, values)):
-                unstable = ratios[k] >= PD_UPDATE_LIMIT  # not run: every train run counts as failed
+                unstable = ratios[k] >= pd_limit  # not run: every train run counts as failed
                 obj = cost if unstable else objective(rows[k], eps, cost)
                 if k in live or unstable:
                     study.tell(tr, obj)
