@@ -52,6 +52,23 @@ def test_check_bench_is_coarse(tmp_path):
     assert compare_trees(a, b)[0]
 
 
+def test_check_of_the_suites_is_statistical_but_their_scenarios_and_tuned_values_are_exact(tmp_path):
+    """Held-out suites: a statistic within 25 %, sizes of 1e3 and more (or diverged: null) within
+    a factor 10, the plan (scenarios, tuned values) to the default tolerance."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    committed = {"plan": {"w": 42.25}, "summary": {"median": 0.93, "share": 0.66, "worst": 2.0e5, "p90": None}}
+    _tree(a, {"generalisation/x/suite.json": committed})
+    _tree(b, {"generalisation/x/suite.json": {"plan": {"w": 42.25}, "summary": {
+        "median": 1.1, "share": 0.68, "worst": 9.0e5, "p90": 3.0e4}}})
+    assert compare_trees(a, b)[0] == []
+    for change in ({"summary": {**committed["summary"], "median": 1.3}},
+                   {"summary": {**committed["summary"], "worst": 1.0e2}},
+                   {"summary": {**committed["summary"], "worst": 3.0e6}},
+                   {"plan": {"w": 42.26}}):
+        _tree(b, {"generalisation/x/suite.json": {**committed, **change}})
+        assert compare_trees(a, b)[0], change
+
+
 def test_check_only_restricts_sections(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     _tree(a, {"table6/compare.json": {"x": 1}, "noise/compare.json": {"x": 1}})

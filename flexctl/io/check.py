@@ -16,8 +16,9 @@ from typing import Any
 
 __all__ = ["TOLERANCES", "IGNORED_KEYS", "Mismatch", "compare_trees"]
 
-# (relative, absolute) tolerance per top-level folder of results/paper
-TOLERANCES: dict[str, tuple[float, float]] = {
+# (relative, absolute[, coarse]) tolerance per top-level folder of results/paper; with ``coarse``,
+# two numbers both at or beyond it in size (or not finite) need only agree within a factor COARSE_FACTOR
+TOLERANCES: dict[str, tuple[float, ...]] = {
     "planning": (1e-6, 1e-9),
     "table6": (1e-6, 1e-9),
     "noise": (1e-6, 1e-9),
@@ -31,8 +32,20 @@ TOLERANCES: dict[str, tuple[float, float]] = {
     # the bench runs in real time against the emulator on pseudo-terminals: scheduling
     # jitter changes the sampled curves, so only coarse agreement is required
     "bench": (0.5, 0.2),
+    # held-out suites: in the encoder scenarios an angle on a count boundary turns a last-bit
+    # difference between CPUs into a different count, and the run then differs by up to 40 % in
+    # SSE (the other scenarios agree to 1e-9); the paper's hierarchy diverges on a fifth of them,
+    # where the sizes are chaos. Between two machines the statistics over 100 scenarios moved by
+    # up to 4 %, a family's median over a dozen by up to 16 %, a share by a scenario or two (0.01
+    # each); ratios and SSEs of 1e3 and more (runs far behind the best, or diverged) only agree in
+    # order of magnitude (docs/suite.md, "Reproducing the suites on another machine")
+    "generalisation": (0.25, 0.02, 1e3),
     "": (1e-6, 1e-9),
 }
+COARSE_FACTOR = 10.0
+SECTION_KEYS: dict[str, set[str]] = {"generalisation": {"summary", "by_family"}}
+"""Where a section's tolerance applies only to some top-level keys of its files (the statistics);
+the rest (the scenarios drawn, the strategies and their tuned values) is compared at the default."""
 IGNORED_KEYS = {
     "wall_time_s", "realtime_factor", "runtime_s", "duration_s", "start_time", "end_time", "git_commit",
     "step_time_median_ms", "step_time_p99_ms", "step_time_max_ms", "model_time_median_ms",
@@ -77,8 +90,14 @@ class Mismatch:
         return f"{self.file}: {self.path}: committed {self.committed!r}, fresh {self.fresh!r} ({self.why})"
 
 
-def _cmp(a: Any, b: Any, path: str, tol: tuple[float, float], out: list[tuple[str, Any, Any, str]]) -> None:
-    rtol, atol = tol
+def _beyond(x: Any, coarse: float) -> bool:
+    return x is None or (isinstance(x, (int, float)) and not isinstance(x, bool)
+                         and (not math.isfinite(x) or abs(x) >= coarse))
+
+
+def _cmp(a: Any, b: Any, path: str, tol: tuple[float, ...], out: list[tuple[str, Any, Any, str]]) -> None:
+    rtol, atol, *rest = tol
+    coarse = rest[0] if rest else None
     if isinstance(a, dict) and isinstance(b, dict):
         for k in a:
             if k in IGNORED_KEYS:
@@ -94,6 +113,11 @@ def _cmp(a: Any, b: Any, path: str, tol: tuple[float, float], out: list[tuple[st
             return
         for i, (x, y) in enumerate(zip(a, b)):
             _cmp(x, y, f"{path}[{i}]", tol, out)
+        return
+    if coarse is not None and _beyond(a, coarse) and _beyond(b, coarse):
+        sizes = [abs(x) for x in (a, b) if x is not None and math.isfinite(x)]
+        if len(sizes) == 2 and max(sizes) > COARSE_FACTOR * min(sizes):
+            out.append((path, a, b, f"differs beyond a factor {COARSE_FACTOR:g} (both beyond {coarse:g})"))
         return
     if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
         if a != b:
@@ -132,6 +156,15 @@ def compare_trees(committed: Path, fresh: Path, only: set[str] | None = None) ->
         section = rel.parts[0] if len(rel.parts) > 1 else ""
         tol = TOLERANCES.get(section, TOLERANCES[""])
         found: list[tuple[str, Any, Any, str]] = []
-        _cmp(json.loads(f.read_text()), json.loads(g.read_text()), "$", tol, found)
+        a, b = json.loads(f.read_text()), json.loads(g.read_text())
+        keys = SECTION_KEYS.get(section)
+        if keys is not None and isinstance(a, dict) and isinstance(b, dict):
+            for k in a:
+                if k not in b:
+                    found.append((f"$.{k}", a[k], None, "missing in the fresh result"))
+                else:
+                    _cmp(a[k], b[k], f"$.{k}", tol if k in keys else TOLERANCES[""], found)
+        else:
+            _cmp(a, b, "$", tol, found)
         problems += [Mismatch(str(rel), p, a, b, w) for p, a, b, w in found]
     return problems, n
