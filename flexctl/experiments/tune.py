@@ -35,7 +35,7 @@ import numpy as np
 
 from flexctl.config.overrides import Override, parse_override, parse_overrides
 from flexctl.config.schema import FlexctlConfig, config_from_mapping
-from flexctl.control.pd import update_limit, update_ratio
+from flexctl.control.pd import PD_UPDATE_LIMIT, update_limit, update_ratio
 from flexctl.core.plant import FlexibleJointPlant
 from flexctl.errors import InputError
 from flexctl.experiments.executor import ExecutorSpec, iter_tasks, task_pool
@@ -115,8 +115,9 @@ def pd_update_limit(cfg: FlexctlConfig) -> float:
     """The update ratio ``Kd h / J`` a trial's PD must stay below on every arm of the suite's box
     (:func:`flexctl.control.pd.update_limit`): its update mode decays by e within one sample, with
     the speeds differenced from encoder angles wherever the box draws encoders."""
-    differenced = cfg.suite.sensing.encoder_probability > 0.0
-    return update_limit(cfg.sim.pd_substeps if cfg.sim is not None else 1, differenced)
+    if cfg.sim is None:  # nothing is simulated: the runs report what is missing
+        return PD_UPDATE_LIMIT
+    return update_limit(cfg.sim.pd_substeps, differenced=cfg.suite.sensing.encoder_probability > 0.0)
 
 
 def pd_update_check(data: Mapping[str, Any], sets: Sequence[str], train: Sequence[SuiteScenario],
