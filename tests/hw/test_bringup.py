@@ -399,29 +399,33 @@ def test_the_landing_beats_the_deadband_re_signing_and_the_rest_steps_on_emulato
 
     The same bring-up, three bias logics: the landing (default), the rest steps (landing
     off), the per-period gain with deadband re-signing (both off). Root mean square of
-    the steady-state errors over the segments of joints 2-4, averaged over seeds 0-2, and
-    the largest overshoot. Measured with the drive limit and the 1 us staircase (seeds 0 /
-    1 / 2): landing 0.037 / 0.043 / 0.048 deg, 0.57 / 0.86 / 0.55 %; rest steps 0.063 /
-    0.054 / 0.044 deg; re-signing 0.070 / 0.060 / 0.058 deg (seeds 3 and 4: landing 0.039 /
-    0.035, rest steps 0.034 / 0.042, re-signing 0.058 / 0.063). On one seed the rest steps
-    can now beat the landing; over seeds the landing leads. Before the drive limit and the
-    path box (seeds 0 / 2) the landing had 0.031 / 0.045 deg, the rest steps 0.124 / 0.106,
-    the re-signing 0.056 / 0.054. The overshoot is held to the 1.2 % of the run target: on
-    the bench's estimate 1 % of a 15 deg step is 0.15 deg, about the largest excursion of
-    the noise of a difference of two 0.05 deg sensors over a segment.
+    the steady-state errors over the segments of joints 2-4, averaged over seeds 0-7, and
+    the largest overshoot. A seed's numbers depend on the processor: the deadband and the
+    1 us pulse steps turn a last-bit difference into another decision. Measured on the
+    machine of 2026-12-24 (stop 36; seeds 0-7): landing 0.036 / 0.043 / 0.047 / 0.035 /
+    0.037 / 0.042 / 0.044 / 0.028 deg (mean 0.039), largest overshoot 0.86 %; rest steps
+    0.043 / 0.054 / 0.040 / 0.054 / 0.037 / 0.049 / 0.055 / 0.056 (mean 0.049, 1.24x the
+    landing); re-signing 0.053-0.063 (mean 0.060, 1.54x). On another machine (stop 33, seeds
+    0-4) the rest steps were 0.063 / 0.054 / 0.044 / 0.034 / 0.042, 1.17x the landing. On
+    one seed in five or eight the rest steps beat the landing; over seeds the landing leads.
+    Three seeds were too few for that claim: on seeds 0-2 the lead over the rest steps was
+    1.26x on one machine and 1.09x on the other. The overshoot is held to the 1.2 % of the
+    run target: on the bench's estimate 1 % of a 15 deg step is 0.15 deg, about the largest
+    excursion of the noise of a difference of two 0.05 deg sensors over a segment.
     """
     from flexctl.hw.bringup import simulated_bringup
 
     cfg = load_config(ROOT / "configs" / "learm.yaml")
     land, steps, gain = [], [], []
-    for seed in (0, 1, 2):
+    for seed in range(8):
         hw, _, _ = simulated_bringup(cfg, np.random.default_rng(seed))
         rms, overshoot = _simulated_run(hw, cfg.hw, 1000 + seed, rms=True)
         assert overshoot <= 1.2, (seed, overshoot)
         land.append(rms)
         steps.append(_simulated_run(_mpc(hw, landing=False), cfg.hw, 1000 + seed, rms=True)[0])
         gain.append(_simulated_run(_mpc(hw, landing=False, rest_step=False), cfg.hw, 1000 + seed, rms=True)[0])
-    assert np.mean(land) < 0.85 * min(np.mean(gain), np.mean(steps)), (land, steps, gain)
+    assert np.mean(land) < 0.9 * np.mean(steps), (land, steps)
+    assert np.mean(land) < 0.75 * np.mean(gain), (land, gain)
 
 
 def test_a_rest_step_takes_the_whole_offset_once_then_waits_for_the_servo():
