@@ -4,8 +4,8 @@
 
 Reads ``scenarios.csv`` of a ``flexctl suite`` run and prints, for the strategy: divergences;
 its worst ratio to ``--reference`` and the scenarios above 1.2x; its median ratio to the best
-baseline (every strategy registered as ``baseline`` in the run, defaults and tuned) and the share
-within 1.2x of it; the error at the end of the hold against the reference's on every scenario;
+baseline (every strategy registered as ``baseline`` in the run, defaults and tuned), the share
+within 1.2x of it and, per scenario tag, how many scenarios are above 1.2x of it; the error at the end of the hold against the reference's on every scenario;
 and that error on the scenarios with exact sensing and no persisting disturbance (target 0.01 mm).
 """
 
@@ -49,12 +49,18 @@ def main() -> None:
     exact = [p for p, c in by.items() if set(c[s]["tags"].split()) <= EXACT_TAGS]
     ring = [p for p in exact if by[p][s]["status"] != "ok" or float(by[p][s]["final_error_mm"]) >= 0.01]
     above = sorted(((v, p) for p, v in vs_ref.items() if v > 1.2), reverse=True)
+    by_tag: dict[str, list[int]] = {}  # tag: [scenarios above 1.2x the best baseline, scenarios]
+    for c, v in zip(by.values(), vs_best):
+        for tag in c[s]["tags"].split() or ["clean"]:
+            by_tag.setdefault(tag, [0, 0])[1] += 1
+            by_tag[tag][0] += int(v > 1.2)
     out = {
         "scenarios": len(by), "strategy": s, "reference": ref, "baselines": baselines,
         "diverged": div,
         "vs_reference_worst": max(vs_ref.values()), "vs_reference_above_1_2": [[p, v] for v, p in above],
         "vs_best_baseline_median": float(np.median(vs_best)),
         "vs_best_baseline_within_1_2": float(np.mean(vs_best <= 1.2)),
+        "vs_best_baseline_above_1_2_by_tag": dict(sorted(by_tag.items())),
         "settle_worse_than_reference": len(worse_settle),
         "exact_scenarios": len(exact), "exact_final_error_ge_0_01_mm": ring,
         "exact_final_error_max_mm": max((float(by[p][s]["final_error_mm"]) for p in exact
