@@ -158,12 +158,9 @@ def compare_trees(committed: Path, fresh: Path, only: set[str] | None = None) ->
         found: list[tuple[str, Any, Any, str]] = []
         a, b = json.loads(f.read_text()), json.loads(g.read_text())
         keys = SECTION_KEYS.get(section)
-        if keys is not None and isinstance(a, dict) and isinstance(b, dict):
-            for k in a:
-                if k not in b:
-                    found.append((f"$.{k}", a[k], None, "missing in the fresh result"))
-                else:
-                    _cmp(a[k], b[k], f"$.{k}", tol if k in keys else TOLERANCES[""], found)
+        if keys is not None and isinstance(a, dict) and isinstance(b, dict):  # the statistics at the section's
+            _cmp({k: v for k, v in a.items() if k in keys}, b, "$", tol, found)  # tolerance, the rest exactly
+            _cmp({k: v for k, v in a.items() if k not in keys}, b, "$", TOLERANCES[""], found)
         else:
             _cmp(a, b, "$", tol, found)
         problems += [Mismatch(str(rel), p, a, b, w) for p, a, b, w in found]
