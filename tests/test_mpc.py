@@ -222,26 +222,38 @@ def _differenced_loop(plant, pd, h):
     return M
 
 
-@pytest.mark.parametrize("a", [1.6, 1.871, 1.96])
-def test_with_differenced_speeds_the_pd_update_mode_keeps_sqrt_a_over_2_per_update(a):
-    """Closed form (flexctl.control.pd.update_limit): a speed differenced from the angles of two
-    updates is the mean speed over the update, so the rotor follows v+ = v - (a/2)(v + v-), whose
-    complex poles have modulus sqrt(a/2). The full sub-step model (springs, links) has that mode,
-    and at the limit for 30 updates a sample leaves 1/e of it."""
-    from flexctl.control.pd import PDGains, update_limit
+def _differenced_mode(a):
+    """The update mode of joint 1 at update ratio ``a`` in :func:`_differenced_loop`: of the modes
+    that ring near a quarter of the update rate, the one nearest the closed form's modulus sqrt(a/2)."""
+    from flexctl.control.pd import PDGains
 
     plant, gains = _arm()
     h = 0.02 / 30
     kd = gains.kd.copy()
     kd[0] = a * plant.J[0] / h
     eig = np.linalg.eigvals(_differenced_loop(plant, PDGains(gains.kp, kd), h))
-    fast = eig[np.abs(eig.imag) > 0.5]  # the update mode rings near a quarter of the update rate
-    mode = fast[np.argmin(np.abs(np.abs(fast) - np.sqrt(a / 2.0)))]
-    assert abs(abs(mode) - np.sqrt(a / 2.0)) < 0.005
+    fast = eig[np.abs(eig.imag) > 0.5]
+    return fast[np.argmin(np.abs(np.abs(fast) - np.sqrt(a / 2.0)))]
+
+
+@pytest.mark.parametrize("a", [1.6, 1.96])
+def test_with_differenced_speeds_the_pd_update_mode_keeps_sqrt_a_over_2_per_update(a):
+    """Closed form (flexctl.control.pd.update_limit): a speed differenced from the angles of two
+    updates is the mean speed over the update, so the rotor follows v+ = v - (a/2)(v + v-), whose
+    complex poles have modulus sqrt(a/2). The full sub-step model (springs, links) has that mode."""
+    assert abs(abs(_differenced_mode(a)) - np.sqrt(a / 2.0)) < 0.005
+
+
+def test_at_the_differenced_update_limit_a_sample_leaves_1_over_e_of_the_update_mode():
+    """At ``update_limit(30, differenced=True)`` the full sub-step model's update mode keeps 1/e of
+    itself over the 30 updates of a sample (and its modulus is still sqrt(a/2))."""
+    from flexctl.control.pd import update_limit
+
     limit = update_limit(30, differenced=True)
     assert limit == pytest.approx(1.871, abs=1e-3) and update_limit(30, differenced=False) == pytest.approx(1.967, abs=1e-3)
-    if a == 1.871:
-        assert abs(mode) ** 30 == pytest.approx(np.exp(-1.0), rel=0.1)
+    mode = _differenced_mode(limit)
+    assert abs(abs(mode) - np.sqrt(limit / 2.0)) < 0.005
+    assert abs(mode) ** 30 == pytest.approx(np.exp(-1.0), rel=0.1)
 
 
 def test_on_the_plant_a_differenced_speed_leaves_the_update_mode_ringing_where_an_exact_one_does_not():
